@@ -1,0 +1,323 @@
+"""Measured or simulated experiment data: the :class:`Dataset` type and its file formats.
+
+A dataset holds, for ``n_experiments`` experiments of ``n_samples`` samples each at the
+sampling frequency ``fs`` (Hz):
+
+* ``r`` ``(n_exp, n_samples, n_r)``: the excitation (the paper's Figure 3 ``r1`` added at
+  the plant input, ``r_entry="input"``, or ``r2`` added at the setpoint,
+  ``r_entry="reference"``);
+* ``u`` ``(n_exp, n_samples, m)``: the plant input actually applied;
+* ``y`` ``(n_exp, n_samples, l)``: the measured plant output.
+
+Open-loop data is stored with ``r = u`` and ``r_entry="input"`` (with no controller the
+excitation added at the plant input *is* the plant input); :meth:`Dataset.open_loop`
+builds it. The on-disk format ``workbench.dataset/1`` (NPZ, MATLAB ``.mat`` and a CSV
+variant for one experiment) is described in ``docs/dataset.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, NamedTuple, Sequence
+
+import numpy as np
+
+from .errors import DatasetError
+from .io import atomic_write
+
+__all__ = [
+    "SCHEMA",
+    "Dataset",
+    "Periods",
+    "REntry",
+    "load_dataset",
+    "save_dataset",
+]
+
+SCHEMA = "workbench.dataset/1"
+REntry = Literal["input", "reference"]
+_R_ENTRIES = ("input", "reference")
+_SIGNALS = ("r", "u", "y")
+
+
+class Periods(NamedTuple):
+    """Period-wise views of a periodic dataset, each ``(n_exp, n_periods, period, n)``."""
+
+    r: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+
+
+def _signal(value: Any, name: str) -> np.ndarray:
+    """Return a signal as a read-only, C-contiguous ``(n_exp, n_samples, n)`` float copy."""
+    if value is None:
+        raise DatasetError(f"{name}: expected an array (n_experiments, n_samples, n_signals), got None")
+    try:
+        arr = np.array(value, dtype=float)  # always a copy: the dataset owns its arrays
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{name}: expected a real numeric array, got {type(value).__name__}") from exc
+    if arr.ndim == 2:
+        arr = arr[np.newaxis]
+    if arr.ndim != 3:
+        raise DatasetError(
+            f"{name}: expected a 3-D array (n_experiments, n_samples, n_signals) or a 2-D array "
+            f"(n_samples, n_signals) for one experiment, got shape {arr.shape}"
+        )
+    if arr.size == 0:
+        raise DatasetError(f"{name}: expected a non-empty array, got shape {arr.shape}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        idx = tuple(int(i) for i in np.argwhere(~finite)[0])
+        bad = int(arr.size - np.count_nonzero(finite))
+        raise DatasetError(
+            f"{name}: expected finite values, found {arr[idx]} at (experiment, sample, signal) = "
+            f"{idx} ({bad} NaN/Inf entries in total)"
+        )
+    arr = np.ascontiguousarray(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def _signal_names(value: Any, n: int, prefix: str, name: str) -> tuple[str, ...]:
+    if value is None:
+        return tuple(f"{prefix}{i + 1}" for i in range(n))
+    if isinstance(value, str):
+        value = [value]
+    out = tuple(str(v) for v in value)
+    if len(out) != n:
+        raise DatasetError(f"{name}: expected {n} names (one per signal), got {len(out)}: {list(out)}")
+    dup = sorted({v for v in out if out.count(v) > 1})
+    if dup:
+        raise DatasetError(f"{name}: expected distinct names, got duplicates {dup}")
+    return out
+
+
+def _integer(value: Any, name: str) -> int:
+    if isinstance(value, (bool, np.bool_)):
+        raise DatasetError(f"{name}: expected an integer, got {value!r}")
+    try:
+        f = float(value)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{name}: expected an integer, got {value!r}") from exc
+    if not np.isfinite(f) or f != int(f):
+        raise DatasetError(f"{name}: expected an integer, got {value!r}")
+    return int(f)
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Time-domain data of one or more experiments on a plant, in or out of a loop.
+
+    Parameters
+    ----------
+    fs : float
+        Sampling frequency in Hz (> 0).
+    r, u, y : array_like
+        Excitation ``(n_exp, n_samples, n_r)``, plant input ``(n_exp, n_samples, m)`` and
+        plant output ``(n_exp, n_samples, l)``, in stage units. A 2-D array
+        ``(n_samples, n)`` is one experiment and is promoted to 3-D. The arrays are copied
+        and stored read-only.
+    period : int
+        Samples per period of a periodic excitation, or ``0`` if not periodic. When
+        ``> 0`` the record must hold a whole number (at least two) of periods.
+    input_names, output_names, reference_names : sequence of str, optional
+        Signal names; defaults ``u1..``, ``y1..``, ``r1..``.
+    r_entry : {"input", "reference"} or None
+        Where ``r`` enters the loop: ``"input"`` added to the plant input (Figure 3 ``r1``;
+        also used for open-loop data, where ``r = u``), ``"reference"`` added to the
+        setpoint (``r2``; the controller sees ``y - r``), ``None`` if unknown.
+    metadata : dict
+        Free JSON-serialisable information (stored as a deep copy).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> r = rng.standard_normal((2, 400, 1))
+    >>> ds = Dataset(fs=1000.0, r=r, u=r, y=0.5 * r, period=100, r_entry="input")
+    >>> ds.n_experiments, ds.n_samples, ds.n_periods, ds.periods().y.shape
+    (2, 400, 4, (2, 4, 100, 1))
+    """
+
+    fs: float
+    r: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    period: int = 0
+    input_names: Sequence[str] | None = None
+    output_names: Sequence[str] | None = None
+    reference_names: Sequence[str] | None = None
+    r_entry: REntry | None = None
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        try:
+            fs = float(self.fs)
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(f"fs: expected a sampling frequency > 0 Hz, got {self.fs!r}") from exc
+        if not (np.isfinite(fs) and fs > 0):
+            raise DatasetError(f"fs: expected a sampling frequency > 0 Hz, got {self.fs!r}")
+        if self.r is None or np.size(self.r) == 0:
+            got = "None" if self.r is None else f"an empty array of shape {np.shape(self.r)}"
+            raise DatasetError(
+                "r: expected the excitation (n_experiments, n_samples, n_r), got "
+                f"{got}; for open-loop data use r = u with r_entry='input' (Dataset.open_loop)"
+            )
+        sig = {k: _signal(getattr(self, k), k) for k in _SIGNALS}
+        n_exp, n_samples = sig["r"].shape[:2]
+        for k in ("u", "y"):
+            if sig[k].shape[0] != n_exp:
+                raise DatasetError(
+                    f"{k}: expected {n_exp} experiments (as r), got {sig[k].shape[0]} (shape {sig[k].shape})"
+                )
+            if sig[k].shape[1] != n_samples:
+                raise DatasetError(
+                    f"{k}: expected {n_samples} samples (as r), got {sig[k].shape[1]} (shape {sig[k].shape})"
+                )
+        period = _integer(self.period, "period")
+        if period < 0:
+            raise DatasetError(f"period: expected 0 (not periodic) or samples per period > 0, got {period}")
+        if period > 0:
+            if n_samples % period:
+                raise DatasetError(
+                    f"period: expected n_samples = {n_samples} to be a whole number of periods, got "
+                    f"period = {period} ({n_samples / period:.6g} periods)"
+                )
+            if n_samples // period < 2:
+                raise DatasetError(
+                    f"period: expected at least 2 periods, got {n_samples // period} "
+                    f"(n_samples = {n_samples}, period = {period})"
+                )
+        r_entry = self.r_entry
+        if r_entry is not None and r_entry not in _R_ENTRIES:
+            raise DatasetError(f"r_entry: expected 'input', 'reference' or None, got {r_entry!r}")
+        md = {} if self.metadata is None else self.metadata
+        if not isinstance(md, dict):
+            raise DatasetError(f"metadata: expected a dict, got {type(md).__name__}")
+        try:
+            md = json.loads(json.dumps(md, allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(f"metadata: expected a JSON-serialisable dict, got one that is not ({exc})") from exc
+        for k, v in sig.items():
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "fs", fs)
+        object.__setattr__(self, "period", period)
+        object.__setattr__(self, "r_entry", r_entry)
+        object.__setattr__(self, "metadata", md)
+        object.__setattr__(
+            self, "input_names", _signal_names(self.input_names, sig["u"].shape[2], "u", "input_names")
+        )
+        object.__setattr__(
+            self, "output_names", _signal_names(self.output_names, sig["y"].shape[2], "y", "output_names")
+        )
+        object.__setattr__(
+            self,
+            "reference_names",
+            _signal_names(self.reference_names, sig["r"].shape[2], "r", "reference_names"),
+        )
+
+    # -- constructors --------------------------------------------------------------------
+    @classmethod
+    def open_loop(
+        cls,
+        fs: float,
+        u,
+        y,
+        period: int = 0,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+        metadata: dict | None = None,
+    ) -> "Dataset":
+        """Open-loop data: ``r = u`` (excitation at the plant input), ``r_entry="input"``.
+
+        ``metadata["loop"]`` is set to ``"open"`` unless given.
+
+        Examples
+        --------
+        >>> u = np.sin(np.linspace(0, 20, 200))[:, None]
+        >>> ds = Dataset.open_loop(100.0, u, 2 * u, input_names=["torque"], output_names=["acc"])
+        >>> ds.r_entry, ds.reference_names, bool(np.array_equal(ds.r, ds.u))
+        ('input', ('torque',), True)
+        """
+        md = dict(metadata or {})
+        md.setdefault("loop", "open")
+        u_arr = _signal(u, "u")
+        ref_names = None if input_names is None else list(input_names)
+        return cls(
+            fs=fs,
+            r=u_arr,
+            u=u_arr,
+            y=y,
+            period=period,
+            input_names=input_names,
+            output_names=output_names,
+            reference_names=ref_names,
+            r_entry="input",
+            metadata=md,
+        )
+
+    # -- sizes ---------------------------------------------------------------------------
+    @property
+    def n_experiments(self) -> int:
+        return self.r.shape[0]
+
+    @property
+    def n_samples(self) -> int:
+        return self.r.shape[1]
+
+    @property
+    def n_references(self) -> int:
+        return self.r.shape[2]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.u.shape[2]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.y.shape[2]
+
+    @property
+    def n_periods(self) -> int:
+        """Number of whole periods (``0`` if not periodic)."""
+        return self.n_samples // self.period if self.period else 0
+
+    @property
+    def dt(self) -> float:
+        """Sample time ``1 / fs`` in seconds."""
+        return 1.0 / self.fs
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times ``k / fs`` in seconds, shape ``(n_samples,)``."""
+        return np.arange(self.n_samples) / self.fs
+
+    # -- views and changes ---------------------------------------------------------------
+    def experiment(self, i: int) -> "Dataset":
+        """Experiment ``i`` (negative counts from the end) as a one-experiment dataset."""
+        ii = _integer(i, "i")
+        if not -self.n_experiments <= ii < self.n_experiments:
+            raise DatasetError(
+                f"i: expected an experiment index in [{-self.n_experiments}, {self.n_experiments}), got {i}"
+            )
+        sl = slice(ii, ii + 1 if ii != -1 else None)
+        return dataclasses.replace(self, r=self.r[sl], u=self.u[sl], y=self.y[sl])
+
+    def periods(self) -> Periods:
+        """Read-only views ``(n_exp, n_periods, period, n)`` of ``r``, ``u`` and ``y``."""
+        if not self.period:
+            raise DatasetError("period: periods() needs a periodic dataset (period > 0), got period = 0")
+        shape = (self.n_experiments, self.n_periods, self.period)
+        return Periods(*(getattr(self, k).reshape(shape + (-1,)) for k in _SIGNALS))
+
+    def replace(self, **changes) -> "Dataset":
+        """A new, re-validated dataset with ``changes`` applied (see :func:`dataclasses.replace`)."""
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise DatasetError(f"replace: unknown field(s) {unknown}")
+        return dataclasses.replace(self, **changes)
