@@ -17,9 +17,7 @@ variant for one experiment) is described in ``docs/dataset.md``.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import os
 from dataclasses import dataclass, field
@@ -28,6 +26,8 @@ from typing import Any, Literal, NamedTuple, Sequence
 
 import numpy as np
 
+from . import _dataset_files as _files
+from ._dataset_files import SCHEMA
 from .errors import DatasetError
 from .io import atomic_write
 
@@ -40,7 +40,6 @@ __all__ = [
     "save_dataset",
 ]
 
-SCHEMA = "workbench.dataset/1"
 REntry = Literal["input", "reference"]
 _R_ENTRIES = ("input", "reference")
 _SIGNALS = ("r", "u", "y")
@@ -321,3 +320,124 @@ class Dataset:
         if unknown:
             raise DatasetError(f"replace: unknown field(s) {unknown}")
         return dataclasses.replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------------------
+# Files: NPZ, MATLAB .mat and CSV (one experiment)
+# ---------------------------------------------------------------------------------------
+_FORMATS = {".npz": "npz", ".mat": "mat", ".csv": "csv"}
+_REQUIRED = ("schema", "fs", "period", "r", "u", "y")
+_OPTIONAL = ("input_names", "output_names", "reference_names", "r_entry", "metadata")
+
+
+def _format(path: Path) -> str:
+    fmt = _FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise DatasetError(f"path: expected a file ending in .npz, .mat or .csv, got {str(path)!r}")
+    return fmt
+
+
+def _fields(ds: Dataset) -> dict[str, Any]:
+    out: dict[str, Any] = dict(
+        schema=SCHEMA, fs=ds.fs, period=ds.period, r=ds.r, u=ds.u, y=ds.y,
+        input_names=list(ds.input_names), output_names=list(ds.output_names),
+        reference_names=list(ds.reference_names), metadata=json.dumps(ds.metadata),
+    )
+    if ds.r_entry is not None:
+        out["r_entry"] = ds.r_entry
+    return out
+
+
+def save_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
+    """Write ``ds`` to ``path`` atomically; the suffix (.npz, .mat, .csv) picks the format.
+
+    CSV holds one experiment only. Returns the path written. See ``docs/dataset.md``.
+    """
+    if not isinstance(ds, Dataset):
+        raise DatasetError(f"ds: expected a Dataset, got {type(ds).__name__}")
+    path = Path(path)
+    fmt = _format(path)
+    if fmt == "csv" and ds.n_experiments != 1:
+        raise DatasetError(
+            f"ds: a CSV file holds one experiment, got {ds.n_experiments}; save as .npz or .mat, "
+            "or save ds.experiment(i)"
+        )
+    f = _fields(ds)
+
+    def write(fh) -> None:
+        if fmt == "npz":
+            _files.write_npz(fh, f)
+        elif fmt == "mat":
+            _files.write_mat(fh, f)
+        else:
+            fh.write(_files.csv_text(ds).encode("utf-8"))
+
+    return atomic_write(path, write)
+
+
+def load_dataset(
+    path: str | os.PathLike,
+    *,
+    fs: float | None = None,
+    period: int | None = None,
+    inputs: Sequence[str] | None = None,
+    outputs: Sequence[str] | None = None,
+    references: Sequence[str] | None = None,
+    r_entry: REntry | None = None,
+    open_loop: bool = False,
+) -> Dataset:
+    """Read a dataset from a .npz, .mat or .csv file (see ``docs/dataset.md``).
+
+    The keyword arguments apply to CSV files only and take precedence over the CSV's
+    ``# key: value`` header lines: ``fs`` (Hz), ``period`` (samples), the column names of
+    ``inputs`` (``u``), ``outputs`` (``y``) and ``references`` (``r``), ``r_entry``, and
+    ``open_loop=True`` for a file without excitation columns (then ``r = u``,
+    ``r_entry="input"``).
+
+    Raises
+    ------
+    DatasetError
+        If the file is missing, unreadable or not a ``workbench.dataset/1`` file, a field
+        is missing or malformed, or the data fail :class:`Dataset` validation. The
+        message starts with the name of the offending field.
+    """
+    path = Path(path)
+    fmt = _format(path)
+    if not path.is_file():
+        raise DatasetError(f"path: expected an existing file, got {str(path)!r} ({'a directory' if path.is_dir() else 'not found'})")
+    csv_kw = dict(fs=fs, period=period, inputs=inputs, outputs=outputs, references=references,
+                  r_entry=r_entry, open_loop=open_loop or None)
+    if fmt == "csv":
+        kw = _files.read_csv(path, **csv_kw)
+        try:
+            return Dataset.open_loop(**{k: v for k, v in kw.items() if k != "open_loop"}) if kw.get("open_loop") else Dataset(**kw)
+        except DatasetError as exc:
+            raise DatasetError(f"{exc} (in {str(path)!r})") from exc
+    given = [k for k, v in csv_kw.items() if v is not None]
+    if given:
+        raise DatasetError(f"{given[0]}: keyword applies to CSV files only, got it for {str(path)!r}")
+    raw = _files.read_npz(path) if fmt == "npz" else _files.read_mat(path)
+    return _from_fields(raw, str(path))
+
+
+def _from_fields(raw: dict[str, Any], src: str) -> Dataset:
+    unknown = sorted(set(raw) - set(_REQUIRED) - set(_OPTIONAL))
+    if "schema" not in raw:
+        raise DatasetError(f"schema: expected {SCHEMA!r}, field missing in {src!r} (not a workbench dataset)")
+    if raw["schema"] != SCHEMA:
+        raise DatasetError(f"schema: expected {SCHEMA!r}, got {raw['schema']!r} in {src!r}")
+    for k in _REQUIRED:
+        if k not in raw:
+            raise DatasetError(f"{k}: field missing in {src!r} (required by {SCHEMA})")
+    if unknown:
+        raise DatasetError(f"{unknown[0]}: unknown field in {src!r}; {SCHEMA} fields are {list(_REQUIRED + _OPTIONAL)}")
+    md = raw.get("metadata", "{}")
+    try:
+        metadata = json.loads(md) if isinstance(md, str) else md
+    except ValueError as exc:
+        raise DatasetError(f"metadata: expected a JSON object string, got {md!r} in {src!r}") from exc
+    kw = {k: raw[k] for k in ("fs", "period", "r", "u", "y") + _OPTIONAL[:4] if k in raw}
+    try:
+        return Dataset(**kw, metadata=metadata)
+    except DatasetError as exc:
+        raise DatasetError(f"{exc} (in {src!r})") from exc

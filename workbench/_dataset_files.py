@@ -1,0 +1,286 @@
+"""Readers and writers of the ``workbench.dataset/1`` file formats (NPZ, MAT, CSV).
+
+Private helpers of :mod:`workbench.data`: readers return plain field dictionaries, and
+:func:`workbench.data.load_dataset` builds and validates the :class:`~workbench.data.Dataset`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import DatasetError
+
+SCHEMA = "workbench.dataset/1"
+SIGNALS = ("r", "u", "y")
+NAME_FIELDS = {"r": "reference_names", "u": "input_names", "y": "output_names"}
+_CSV_KEYS = ("schema", "fs", "period", "r_entry", "references", "inputs", "outputs", "metadata")
+_CSV_ROLES = {"references": "r", "inputs": "u", "outputs": "y"}
+
+
+def write_npz(fh, fields: dict[str, Any]) -> None:
+    """Write ``fields`` (strings and name lists as unicode arrays) as an NPZ archive."""
+    arrays = {k: np.asarray(v, dtype=str) if isinstance(v, (str, list)) else np.asarray(v) for k, v in fields.items()}
+    np.savez(fh, **arrays)
+
+
+def write_mat(fh, fields: dict[str, Any]) -> None:
+    """Write ``fields`` as a MATLAB v5 file (name lists as cell arrays of char)."""
+    import scipy.io
+
+    mat = {k: np.array(v, dtype=object) if isinstance(v, list) else v for k, v in fields.items()}
+    scipy.io.savemat(fh, mat, do_compression=True)
+
+
+# -- NPZ -----------------------------------------------------------------------------------
+def read_npz(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise ValueError("a single .npy array, not an .npz archive")
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise DatasetError(f"path: cannot read {str(path)!r} as an NPZ dataset ({exc})") from exc
+    except Exception as exc:  # zipfile.BadZipFile and friends
+        raise DatasetError(f"path: cannot read {str(path)!r} as an NPZ dataset ({exc})") from exc
+    raw: dict[str, Any] = {}
+    for k, a in arrays.items():
+        if k in ("schema", "r_entry", "metadata"):
+            raw[k] = str(a.item()) if a.size == 1 else a.tolist()
+        elif k in ("fs", "period"):
+            raw[k] = _scalar(a, k, path)
+        elif k in NAME_FIELDS.values():
+            raw[k] = [str(v) for v in np.atleast_1d(a).tolist()]
+        else:
+            raw[k] = a
+    return raw
+
+
+def _scalar(a: np.ndarray, name: str, path: Path) -> Any:
+    if a.size != 1:
+        raise DatasetError(f"{name}: expected a scalar, got an array of shape {a.shape} in {str(path)!r}")
+    return a.reshape(()).item()
+
+
+# -- MAT -----------------------------------------------------------------------------------
+def _mat_text(a: Any) -> list[str]:
+    """Strings of a MATLAB char array (one per row) or cell array of char arrays."""
+    if isinstance(a, str):
+        return [a]
+    a = np.asarray(a)
+    if a.dtype == object:
+        return [s for v in a.ravel() for s in _mat_text(v)]
+    if a.dtype.kind == "U":
+        return [str(s).rstrip() for s in a.ravel()]
+    return [str(v) for v in a.ravel().tolist()]
+
+
+def read_mat(path: Path) -> dict[str, Any]:
+    import scipy.io
+
+    try:
+        mat = scipy.io.loadmat(path, squeeze_me=False, chars_as_strings=True)
+    except NotImplementedError as exc:  # MATLAB v7.3 (HDF5)
+        raise DatasetError(f"path: cannot read {str(path)!r}: MATLAB v7.3 files are not supported, save with -v7 ({exc})") from exc
+    except Exception as exc:
+        raise DatasetError(f"path: cannot read {str(path)!r} as a MATLAB .mat dataset ({exc})") from exc
+    raw: dict[str, Any] = {}
+    for k, a in mat.items():
+        if k.startswith("__"):
+            continue
+        if k in ("schema", "r_entry", "metadata"):
+            txt = _mat_text(a)
+            raw[k] = txt[0] if len(txt) == 1 else "".join(txt) if k == "metadata" else txt
+        elif k in ("fs", "period"):
+            raw[k] = _scalar(np.asarray(a), k, path)
+        elif k in NAME_FIELDS.values():
+            raw[k] = _mat_text(a)
+        else:
+            raw[k] = a
+    _unsqueeze_mat(raw)
+    return raw
+
+
+def _unsqueeze_mat(raw: dict[str, Any]) -> None:
+    """Undo MATLAB's dropping of a trailing singleton dimension and row-vector signals.
+
+    A 2-D signal ``(a, b)`` may be ``(n_samples, n)`` of one experiment (the default),
+    ``(n_exp, n_samples)`` of a single signal (trailing 1 dropped), or a row vector
+    ``(n, n_samples)``; the signal's names and the other signals' shapes decide.
+    """
+    ref = next((raw[k].shape[:2] for k in SIGNALS if isinstance(raw.get(k), np.ndarray) and raw[k].ndim == 3), None)
+    for k in SIGNALS:
+        a = raw.get(k)
+        if not isinstance(a, np.ndarray) or a.ndim != 2 or a.dtype == object:
+            continue
+        n_ch = len(raw[NAME_FIELDS[k]]) if NAME_FIELDS[k] in raw else None
+        if n_ch is None and ref is None:
+            raw[k] = a.T[None] if a.shape[0] == 1 < a.shape[1] else a[None]
+        else:
+            cands = [a[None], a[:, :, None], a.T[None]]
+            good = [c for c in cands if (n_ch is None or c.shape[2] == n_ch) and (ref is None or c.shape[:2] == ref)]
+            raw[k] = good[0] if good else a[None]
+        ref = ref or raw[k].shape[:2]
+
+
+# -- CSV -----------------------------------------------------------------------------------
+def csv_text(ds) -> str:
+    """The CSV text of a one-experiment dataset."""
+    head = {"schema": SCHEMA, "fs": ds.fs, "period": ds.period, "r_entry": ds.r_entry,
+            "references": list(ds.reference_names), "inputs": list(ds.input_names),
+            "outputs": list(ds.output_names), "metadata": ds.metadata}
+    lines = [f"# {k}: {json.dumps(v)}" for k, v in head.items() if v is not None]
+    signals = list(ds.reference_names + ds.input_names + ds.output_names)
+    cols = signals if "t" in signals else ["t"] + signals
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(cols)
+    data = np.concatenate([ds.r[0], ds.u[0], ds.y[0]], axis=1)
+    if "t" not in signals:
+        data = np.concatenate([ds.t[:, None], data], axis=1)
+    np.savetxt(buf, data, fmt="%.17g", delimiter=",")
+    return "\n".join(lines) + "\n" + buf.getvalue()
+
+
+def _csv_value(key: str, text: str) -> Any:
+    try:
+        value = json.loads(text)
+    except ValueError:
+        value = text
+    if key in _CSV_ROLES and isinstance(value, str):
+        value = [v.strip() for v in value.split(",") if v.strip()]
+    return value
+
+
+def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
+    """Dataset keyword arguments from a CSV file (``open_loop=True`` means use ``Dataset.open_loop``)."""
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"path: cannot read {src!r} as a CSV dataset ({exc})") from exc
+    lines = text.splitlines()
+    head: dict[str, Any] = {}
+    i = 0
+    while i < len(lines) and (lines[i].lstrip().startswith("#") or not lines[i].strip()):
+        body = lines[i].lstrip()[1:].strip()
+        key, sep, value = body.partition(":")
+        key = key.strip()
+        if sep and key.isidentifier():
+            if key not in _CSV_KEYS:
+                raise DatasetError(f"{key}: unknown CSV header key in {src!r} (line {i + 1}); known keys are {list(_CSV_KEYS)}")
+            head[key] = _csv_value(key, value.strip())
+        i += 1
+    if i == len(lines):
+        raise DatasetError(f"path: expected a header row of column names in {src!r}, found none")
+    if "schema" in head and head["schema"] != SCHEMA:
+        raise DatasetError(f"schema: expected {SCHEMA!r}, got {head['schema']!r} in {src!r}")
+    header_row = i + 1
+    columns = [c.strip() for c in next(csv.reader([lines[i]]))]
+    opt = {k: (kw[k] if kw.get(k) is not None else head.get(k)) for k in ("fs", "period", "r_entry", "metadata")}
+    roles = {}
+    for key in _CSV_ROLES:
+        v = kw[key] if kw.get(key) is not None else head.get(key)
+        roles[key] = None if v is None else ([v] if isinstance(v, str) else [str(c) for c in v])
+    for key in ("inputs", "outputs"):
+        if not roles[key]:
+            raise DatasetError(
+                f"{key}: expected the {key[:-1]} column names, got none for {src!r}; pass "
+                f"load_dataset(path, {key}=[...]) or add a '# {key}: [...]' header line (columns: {columns})"
+            )
+    if kw.get("open_loop"):
+        if roles["references"]:
+            raise DatasetError(f"open_loop: expected no reference columns with open_loop=True, got {roles['references']}")
+        if opt["r_entry"] not in (None, "input"):
+            raise DatasetError(f"r_entry: open-loop data has r_entry='input', got {opt['r_entry']!r}")
+    elif not roles["references"]:
+        raise DatasetError(
+            f"references: expected the excitation (r) column names, got none for {src!r}; pass "
+            "references=[...] or a '# references: [...]' header line, or open_loop=True for open-loop data (r = u)"
+        )
+    # rows
+    rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:]), start=i + 1) if row and any(c.strip() for c in row)]
+    if not rows:
+        raise DatasetError(f"path: expected data rows after the header row (line {header_row}) of {src!r}, found none")
+    data = np.empty((len(rows), len(columns)))
+    for r_i, (line_no, row) in enumerate(rows):
+        if len(row) != len(columns):
+            raise DatasetError(f"path: expected {len(columns)} values per row in {src!r}, got {len(row)} on line {line_no}")
+        try:
+            data[r_i] = [float(c) for c in row]
+        except ValueError:
+            bad = next(j for j, c in enumerate(row) if not _is_float(c))
+            raise DatasetError(
+                f"{columns[bad]}: expected a number, got {row[bad]!r} on line {line_no} of {src!r}"
+            ) from None
+    # columns per role: by position if the header lists them all in file order, else by name
+    signals = [c for key in _CSV_ROLES for c in (roles[key] or [])]
+    t_col = 0 if columns[0] == "t" and "t" not in signals else None
+    rest = columns[1:] if t_col == 0 else columns
+    pick: dict[str, np.ndarray] = {}
+    if rest == signals:
+        start = (t_col == 0)
+        for key in _CSV_ROLES:
+            n = len(roles[key] or [])
+            pick[key] = data[:, start:start + n]
+            start += n
+    else:
+        for key in _CSV_ROLES:
+            if roles[key]:
+                pick[key] = data[:, [_column(columns, c, key, src) for c in roles[key]]]
+        if "t" in columns and "t" not in signals:
+            t_col = columns.index("t")
+    fs = _csv_fs(opt["fs"], None if t_col is None else data[:, t_col], src)
+    period = 0 if opt["period"] is None else opt["period"]
+    md = opt["metadata"] if opt["metadata"] is not None else {}
+    common = dict(fs=fs, period=period, input_names=roles["inputs"], output_names=roles["outputs"], metadata=md)
+    if kw.get("open_loop"):
+        return dict(common, u=pick["inputs"], y=pick["outputs"], open_loop=True)
+    return dict(common, r=pick["references"], u=pick["inputs"], y=pick["outputs"],
+                reference_names=roles["references"], r_entry=opt["r_entry"])
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _column(columns: list[str], name: str, key: str, src: str) -> int:
+    count = columns.count(name)
+    if count != 1:
+        what = "not found" if count == 0 else f"found {count} times"
+        raise DatasetError(f"{key}: column {name!r} {what} in {src!r}; columns are {columns}")
+    return columns.index(name)
+
+
+def _csv_fs(fs: Any, t: np.ndarray | None, src: str) -> float:
+    """The sampling frequency from ``fs`` and/or the ``t`` column (checked against each other)."""
+    if t is None:
+        if fs is None:
+            raise DatasetError(
+                f"fs: expected a sampling frequency in Hz, got none for {src!r}; pass load_dataset(path, fs=...), "
+                "add a '# fs: ...' header line or a 't' column"
+            )
+        return fs
+    if t.size < 2:
+        return fs
+    dt = np.diff(t)
+    mean_dt = (t[-1] - t[0]) / (t.size - 1)
+    if not (mean_dt > 0 and np.all(np.abs(dt - mean_dt) <= 0.1 * mean_dt)):
+        raise DatasetError(f"t: expected uniformly spaced, increasing sample times in {src!r}, got spacings from {dt.min():.6g} to {dt.max():.6g} s")
+    if fs is None:
+        return 1.0 / mean_dt
+    try:
+        fs_f = float(fs)
+    except (TypeError, ValueError):
+        return fs  # Dataset reports the bad value
+    if fs_f > 0 and abs(mean_dt * fs_f - 1.0) > 1e-4:
+        raise DatasetError(f"t: expected a sample spacing of 1/fs = {1 / fs_f:.6g} s, got {mean_dt:.6g} s in {src!r}")
+    return fs
