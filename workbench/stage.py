@@ -321,11 +321,6 @@ class StageSimulator:
         if self._y is None and self._noise_std is not None:
             self.output()  # keep the noise sequence aligned with samples even if output() was skipped
         x = self.x
-        if self._forces:
-            x = x.copy()
-            for e, iq, iv, bf in self._forces:
-                f = e.modal_force(self.x[:, iq], self.x[:, iv], 1.0 / self.fs)
-                x += f[:, None] * bf[None]
         if not self._delayed:
             x_next = x @ self._Ad.T + u @ self._B0
         else:
@@ -341,6 +336,9 @@ class StageSimulator:
                 x_next = x @ self._Ad.T + np.hstack([u_new, u_old]) @ self._B01
             else:
                 x_next = x @ self._Ad.T + u_new @ self._B0
+        for e, iq, iv, bf in self._forces:
+            f = e.modal_force(x[:, iq], x[:, iv], 1.0 / self.fs)
+            x_next += f[:, None] * bf[None]
         if self._dist:
             x_next += self.disturbance @ self._Bdist
         self.x = x_next
