@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import scipy.io
 import scipy.signal
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from workbench import _dataset_files
 from workbench.data import SCHEMA, Dataset, load_dataset, save_dataset
@@ -165,6 +167,11 @@ def test_round_trip_binary(tmp_path, suffix):
 def test_round_trip_without_r_entry_single_signal(tmp_path, suffix):
     ds = _ds(n_exp=2, m=1, l=1, n_r=1, period=0, r_entry=None, metadata={})
     _same(load_dataset(save_dataset(tmp_path / f"d{suffix}", ds)), ds)
+
+
+def test_csv_names_that_look_like_syntax(tmp_path):
+    ds = _ds(n_exp=1, m=1, l=2, n_r=1, reference_names=["#F"], input_names=["t"], output_names=["a,b", 'q"'])
+    _same(load_dataset(save_dataset(tmp_path / "odd.csv", ds)), ds)
 
 
 def test_round_trip_csv(tmp_path):
@@ -393,3 +400,26 @@ def test_metadata_is_json_in_the_file(tmp_path):
         assert json.loads(str(z["metadata"])) == ds.metadata
         assert str(z["schema"]) == SCHEMA and z["input_names"].tolist() == ["F0", "F1"]
     assert load_dataset(tmp_path / "m.npz").metadata["note"] == "ünïcode"
+
+
+_NAME = st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zs", "Zl", "Zp")), min_size=1, max_size=6)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    n_r=st.integers(1, 3), m=st.integers(1, 3), l=st.integers(1, 3), n_periods=st.integers(2, 4),
+    period=st.integers(1, 9), data=st.data(),
+)
+def test_round_trip_property(tmp_path, n_r, m, l, n_periods, period, data):
+    """Any valid one-experiment dataset, with arbitrary names and values, survives all formats."""
+    names = {k: data.draw(st.lists(_NAME, min_size=n, max_size=n, unique=True), label=k)
+             for k, n in (("reference_names", n_r), ("input_names", m), ("output_names", l))}
+    values = st.floats(allow_nan=False, allow_infinity=False, width=64)
+    n = n_periods * period
+    arr = {k: np.array(data.draw(st.lists(values, min_size=n * c, max_size=n * c), label=k)).reshape(n, c)
+           for k, c in (("r", n_r), ("u", m), ("y", l))}
+    fs = data.draw(st.floats(1e-3, 1e6), label="fs")
+    ds = Dataset(fs=fs, period=period, r_entry=data.draw(st.sampled_from([None, "input", "reference"])),
+                 metadata={"names": list(names["input_names"])}, **arr, **names)
+    for suffix in (".npz", ".mat", ".csv"):
+        _same(load_dataset(save_dataset(tmp_path / f"p{suffix}", ds)), ds)

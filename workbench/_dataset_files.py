@@ -138,7 +138,8 @@ def csv_text(ds) -> str:
     signals = list(ds.reference_names + ds.input_names + ds.output_names)
     cols = signals if "t" in signals else ["t"] + signals
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(cols)
+    quoting = csv.QUOTE_ALL if cols[0].startswith("#") else csv.QUOTE_MINIMAL  # not a comment line
+    csv.writer(buf, lineterminator="\n", quoting=quoting).writerow(cols)
     data = np.concatenate([ds.r[0], ds.u[0], ds.y[0]], axis=1)
     if "t" not in signals:
         data = np.concatenate([ds.t[:, None], data], axis=1)
@@ -223,7 +224,7 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
     rest = columns[1:] if t_col == 0 else columns
     pick: dict[str, np.ndarray] = {}
     if rest == signals:
-        start = (t_col == 0)
+        start = 1 if t_col == 0 else 0
         for key in _CSV_ROLES:
             n = len(roles[key] or [])
             pick[key] = data[:, start:start + n]
