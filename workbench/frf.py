@@ -1,0 +1,222 @@
+"""Nonparametric MIMO frequency response from periodic multi-experiment data.
+
+For a periodic dataset with ``n_exp >= m`` experiments (the orthogonal multisine design of
+:mod:`workbench.excitation`), :func:`estimate_frf`
+
+1. drops the transient period(s) and takes the DFT of every remaining period;
+2. finds the excited lines from the spectrum of ``r`` (bins whose amplitude is above
+   ``threshold`` times the largest);
+3. averages ``U`` and ``Y`` over the ``P`` periods and solves ``G = Y U^-1`` at every
+   excited line (``U`` is ``m x n_exp``: one column per experiment; least squares when
+   ``n_exp > m``). This is the *closed-loop* estimate: it uses the measured plant input,
+   so the controller does not enter, and it is consistent for noise on ``y``;
+4. propagates the period-to-period spread: with ``dU_p``, ``dY_p`` the deviations of one
+   period from the mean, the residual ``e_p = dY_p - G dU_p`` has a sample covariance
+   ``C_j`` per experiment; the mean over ``P`` periods has ``C_j / P``, and
+   ``G = Y W`` (``W = U^-1``) gives ``var(G_ab) = sum_j |W_jb|^2 C_j[a, a] / P``
+   (full covariance of ``vec(G)`` on request);
+5. reports, on the non-excited odd (detection) and even lines inside the band, the output
+   level ``|mean Y|^2`` against the noise floor ``var(mean Y)``: about 1 for a linear system,
+   well above 1 where nonlinear distortion appears.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .errors import DatasetError
+
+__all__ = ["FRF", "estimate_frf", "excited_lines"]
+
+
+@dataclass(frozen=True, eq=False)
+class FRF:
+    """A measured MIMO frequency response with its uncertainty and distortion levels.
+
+    Attributes
+    ----------
+    f_hz : ndarray, shape (n_freq,)
+        Frequencies of the excited lines in Hz.
+    G : ndarray, shape (n_freq, l, m)
+        Estimated response (plant input to measured output).
+    var : ndarray, shape (n_freq, l, m)
+        Variance of every element of ``G`` (``E|G_est - G|^2``).
+    lines : ndarray of int, shape (n_freq,)
+        DFT bins of the excited lines (``f = bin * fs / period``).
+    detection_lines, even_lines : ndarray of int
+        Non-excited odd and even bins between the lowest and the highest excited line.
+    detection_level, even_level : ndarray, shape (n_det, l) / (n_even, l)
+        Output power ``|mean_p Y|^2`` on those lines (mean over experiments).
+    detection_floor, even_floor : ndarray, same shapes
+        Noise floor there: the variance of the period mean, ``var_p(Y) / P``.
+    noise_y : ndarray, shape (n_freq, l)
+        Noise floor of the outputs at the excited lines (same definition).
+    n_periods : int
+        Periods used (after the transient).
+    n_transient : int
+        Periods dropped.
+    fs : float
+    period : int
+    input_names, output_names : tuple of str
+    cov : ndarray, shape (n_freq, l*m, l*m) or None
+        Covariance of ``vec(G)`` (row-major ``G.reshape(l*m)``) if requested.
+    """
+
+    f_hz: np.ndarray
+    G: np.ndarray
+    var: np.ndarray
+    lines: np.ndarray
+    detection_lines: np.ndarray
+    detection_level: np.ndarray
+    detection_floor: np.ndarray
+    even_lines: np.ndarray
+    even_level: np.ndarray
+    even_floor: np.ndarray
+    noise_y: np.ndarray
+    n_periods: int
+    n_transient: int
+    fs: float
+    period: int
+    input_names: Sequence[str]
+    output_names: Sequence[str]
+    cov: np.ndarray | None = None
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviation of every element of ``G``."""
+        return np.sqrt(self.var)
+
+    @property
+    def detection_f_hz(self) -> np.ndarray:
+        return self.detection_lines * self.fs / self.period
+
+    @property
+    def even_f_hz(self) -> np.ndarray:
+        return self.even_lines * self.fs / self.period
+
+    def distortion_ratio(self, even: bool = False) -> np.ndarray:
+        """Level over noise floor on the detection (or even) lines, shape ``(n, l)``.
+
+        About 1 (exponentially distributed) where only noise is present.
+        """
+        level, floor = (self.even_level, self.even_floor) if even else (self.detection_level, self.detection_floor)
+        tiny = np.finfo(float).tiny
+        return level / np.maximum(floor, tiny)
+
+    def plot(self, model=None, **kwargs):
+        """Bode magnitude grid (see :func:`workbench.plots.frf.bode_grid`)."""
+        from .plots.frf import bode_grid
+
+        return bode_grid(self, model=model, **kwargs)
+
+
+def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:
+    """Bins excited in ``r_spectrum`` ``(..., n_bins, n_r)`` (one-sided, DC and Nyquist excluded).
+
+    A bin is excited if any channel's amplitude exceeds ``threshold`` times the largest.
+    """
+    amp = np.abs(r_spectrum).reshape(-1, r_spectrum.shape[-2], r_spectrum.shape[-1]).max(axis=(0, 2))
+    amp[0] = 0.0
+    top = amp.max()
+    if top == 0:
+        raise DatasetError("r: expected a periodic excitation, got an all-zero r")
+    k = np.flatnonzero(amp > threshold * top)
+    return k
+
+
+def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 1e-8,
+                 full_covariance: bool = False) -> FRF:
+    """Nonparametric FRF of a periodic multi-experiment dataset (see the module docstring).
+
+    Parameters
+    ----------
+    dataset : Dataset
+        Periodic (``period > 0``), ``n_experiments >= n_inputs``.
+    n_transient : int, optional
+        Leading periods to drop; default ``dataset.metadata["transient_periods"]`` or 1.
+    threshold : float
+        Relative amplitude of ``r`` above which a bin counts as excited.
+    full_covariance : bool
+        Also return the full covariance of ``vec(G)`` per line.
+
+    Returns
+    -------
+    FRF
+    """
+    if not getattr(dataset, "period", 0):
+        raise DatasetError("period: estimate_frf needs a periodic dataset (period > 0), got period = 0")
+    if n_transient is None:
+        n_transient = int(dataset.metadata.get("transient_periods", 1)) if isinstance(dataset.metadata, dict) else 1
+    if int(n_transient) != n_transient or n_transient < 0:
+        raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
+    n_transient = int(n_transient)
+    P = dataset.n_periods - n_transient
+    if P < 2:
+        raise DatasetError(
+            f"n_periods: expected at least {n_transient + 2} periods ({n_transient} transient + 2 for a "
+            f"variance), got {dataset.n_periods}"
+        )
+    m, l, n_exp, N = dataset.n_inputs, dataset.n_outputs, dataset.n_experiments, dataset.period
+    if n_exp < m:
+        raise DatasetError(
+            f"n_experiments: expected at least as many experiments as inputs ({m}) to determine the "
+            f"MIMO FRF, got {n_exp}"
+        )
+    per = dataset.periods()
+    R = np.fft.rfft(per.r[:, n_transient:], axis=2)
+    k = excited_lines(R.mean(axis=1), threshold)
+    k = k[k < N / 2]  # the Nyquist bin of an even period is real: not usable
+    if k.size == 0:
+        raise DatasetError("r: no excited line found below the Nyquist frequency")
+    U = np.fft.rfft(per.u[:, n_transient:], axis=2)  # (n_exp, P, n_bins, m)
+    Y = np.fft.rfft(per.y[:, n_transient:], axis=2)
+    Ub, Yb = U.mean(axis=1), Y.mean(axis=1)           # (n_exp, n_bins, .)
+    # Per line: U_k (m, n_exp), Y_k (l, n_exp).
+    Uk = Ub[:, k, :].transpose(1, 2, 0)
+    Yk = Yb[:, k, :].transpose(1, 2, 0)
+    s = np.linalg.svd(Uk, compute_uv=False)
+    cond = s[:, 0] / np.maximum(s[:, -1], np.finfo(float).tiny)
+    bad = np.flatnonzero(cond > 1e10)
+    if bad.size:
+        f_bad = (k[bad] * dataset.fs / N)[:5]
+        raise DatasetError(
+            f"u: the input spectra of the experiments are (nearly) dependent at {bad.size} excited "
+            f"lines (e.g. {np.round(f_bad, 3).tolist()} Hz; condition number up to {cond.max():.3g}); "
+            "the MIMO FRF needs an orthogonal multi-experiment excitation"
+        )
+    W = np.linalg.pinv(Uk)                             # (n_k, n_exp, m)
+    G = Yk @ W                                         # (n_k, l, m)
+    # Period-to-period residuals e_p = dY_p - G dU_p per experiment.
+    dU = (U[:, :, k, :] - Ub[:, None, k, :]).transpose(2, 0, 1, 3)  # (n_k, n_exp, P, m)
+    dY = (Y[:, :, k, :] - Yb[:, None, k, :]).transpose(2, 0, 1, 3)  # (n_k, n_exp, P, l)
+    E = dY - np.einsum("kab,kjpb->kjpa", G, dU)
+    scale = 1.0 / ((P - 1) * P)
+    var_e = np.sum(np.abs(E) ** 2, axis=2) * scale                  # (n_k, n_exp, l)
+    var = np.einsum("kjb,kja->kab", np.abs(W) ** 2, var_e)
+    cov = None
+    if full_covariance:
+        Ce = np.einsum("kjpa,kjpc->kjac", E, E.conj()) * scale      # (n_k, n_exp, l, l)
+        cov = np.einsum("kjb,kjd,kjac->kabcd", W, W.conj(), Ce).reshape(k.size, l * m, l * m)
+    noise_y = (np.sum(np.abs(dY) ** 2, axis=2) * scale).mean(axis=1)  # (n_k, l)
+
+    def levels(bins):
+        if bins.size == 0:
+            return np.zeros((0, l)), np.zeros((0, l))
+        level = np.mean(np.abs(Yb[:, bins, :]) ** 2, axis=0)
+        floor = np.mean(np.sum(np.abs(Y[:, :, bins, :] - Yb[:, None, bins, :]) ** 2, axis=1) * scale, axis=0)
+        return level, floor
+
+    inside = np.arange(k.min(), k.max() + 1)
+    free = np.setdiff1d(inside, k)
+    det, even = free[free % 2 == 1], free[free % 2 == 0]
+    det_level, det_floor = levels(det)
+    even_level, even_floor = levels(even)
+    return FRF(
+        f_hz=k * dataset.fs / N, G=G, var=var, lines=k, detection_lines=det, detection_level=det_level,
+        detection_floor=det_floor, even_lines=even, even_level=even_level, even_floor=even_floor,
+        noise_y=noise_y, n_periods=P, n_transient=n_transient, fs=float(dataset.fs), period=N,
+        input_names=tuple(dataset.input_names), output_names=tuple(dataset.output_names), cov=cov,
+    )
