@@ -55,7 +55,19 @@ def test_sizes_time_and_defaults():
     assert ds.input_names == ("u1", "u2") and ds.output_names == ("y1", "y2", "y3")
     assert ds.reference_names == ("r1",) and ds.r_entry is None and ds.metadata == {}
     np.testing.assert_allclose(np.diff(ds.t), 0.01)
+    assert repr(ds) == ("Dataset(fs=100 Hz, n_experiments=1, n_samples=40, period=10, r_entry=None, "
+                        "r=['r1'], u=['u1', 'u2'], y=['y1', 'y2', 'y3'])")
     assert ds.t[0] == 0 and ds.t.shape == (40,)
+
+
+def test_metadata_is_a_json_copy():
+    md = {"seed": np.int64(3), "gains": np.array([1.0, 2.0]), "nested": {"a": (1, 2)}}
+    ds = Dataset(fs=1.0, r=np.ones((4, 1)), u=np.ones((4, 1)), y=np.ones((4, 1)), metadata=md)
+    assert ds.metadata == {"seed": 3, "gains": [1.0, 2.0], "nested": {"a": [1, 2]}}
+    md["nested"]["a"] = "changed"
+    assert ds.metadata["nested"]["a"] == [1, 2]
+    with pytest.raises(DatasetError, match="metadata: .*Out of range float"):
+        ds.replace(metadata={"x": float("nan")})
 
 
 def test_arrays_are_owned_and_read_only():

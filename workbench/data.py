@@ -97,6 +97,13 @@ def _signal_names(value: Any, n: int, prefix: str, name: str) -> tuple[str, ...]
     return out
 
 
+def _json_default(obj: Any) -> Any:
+    """Let metadata hold numpy scalars and arrays (stored as plain numbers and lists)."""
+    if isinstance(obj, (np.generic, np.ndarray)):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
 def _integer(value: Any, name: str) -> int:
     if isinstance(value, (bool, np.bool_)):
         raise DatasetError(f"{name}: expected an integer, got {value!r}")
@@ -109,7 +116,7 @@ def _integer(value: Any, name: str) -> int:
     return int(f)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Dataset:
     """Time-domain data of one or more experiments on a plant, in or out of a loop.
 
@@ -199,7 +206,7 @@ class Dataset:
         if not isinstance(md, dict):
             raise DatasetError(f"metadata: expected a dict, got {type(md).__name__}")
         try:
-            md = json.loads(json.dumps(md, allow_nan=False))
+            md = json.loads(json.dumps(md, allow_nan=False, default=_json_default))
         except (TypeError, ValueError) as exc:
             raise DatasetError(f"metadata: expected a JSON-serialisable dict, got one that is not ({exc})") from exc
         for k, v in sig.items():
@@ -218,6 +225,13 @@ class Dataset:
             self,
             "reference_names",
             _signal_names(self.reference_names, sig["r"].shape[2], "r", "reference_names"),
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Dataset(fs={self.fs:g} Hz, n_experiments={self.n_experiments}, n_samples={self.n_samples}, "
+            f"period={self.period}, r_entry={self.r_entry!r}, r={list(self.reference_names)}, "
+            f"u={list(self.input_names)}, y={list(self.output_names)})"
         )
 
     # -- constructors --------------------------------------------------------------------
