@@ -388,3 +388,25 @@ def test_bad_configuration_is_reported():
         Stage().simulator(FS, 2).step(np.zeros((6,)))
     st = Stage().with_effects(InputDelay(1e-4)).with_effects(MeasurementNoise(1e-6))
     assert [type(e) for e in st.effects] == [InputDelay, MeasurementNoise] and not st.is_linear
+
+
+# -- nonlinear distortion seen by the closed-loop multisine experiment ------------------------------
+def _distortion(stage):
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.frf import estimate_frf
+
+    cfg = ExperimentConfig(period=2000, n_periods=5, n_transient=1)  # 5 Hz lines, 1 % output noise
+    return estimate_frf(run_experiment(stage, cfg, rng=1))
+
+
+def test_friction_shows_on_detection_lines_linear_effects_do_not():
+    fr = _distortion(Stage(effects=(CoulombFriction("y", force=1e4, velocity_scale=1e-5),)))
+    ratio_db = 10 * np.log10(fr.distortion_ratio())
+    low = fr.detection_f_hz < 500
+    assert low.sum() >= 8
+    assert np.median(ratio_db[low, 1]) > 20.0  # y: friction distortion >= 20 dB over the noise floor
+    linear = Stage(effects=(InputDelay(1.3e-4), ModeShift("m1", 0.97), SensorCrosstalk.random(0.01, 1),
+                            ParasiticStiffness("z", 3.0, 0.1), ActuatorGainError(1.05), ActuatorLowpass(3000.0)))
+    fl = _distortion(linear)
+    mean = fl.distortion_ratio().mean(axis=0)  # ~1 on pure noise (exponential, mean over lines)
+    assert np.all((mean > 0.75) & (mean < 1.3)), mean
