@@ -206,7 +206,7 @@ def design_excitation(stage: Stage, controller, config: ExperimentConfig,
 def _with_noise(stage: Stage, std: np.ndarray) -> Stage:
     from .effects import MeasurementNoise
 
-    return dataclasses.replace(stage, effects=tuple(stage.effects) + (MeasurementNoise(std),))
+    return stage.with_effects(MeasurementNoise(std))
 
 
 def run_experiment(

@@ -178,7 +178,8 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
     Uk = Ub[:, k, :].transpose(1, 2, 0)
     Yk = Yb[:, k, :].transpose(1, 2, 0)
     s = np.linalg.svd(Uk, compute_uv=False)
-    cond = s[:, 0] / np.maximum(s[:, -1], np.finfo(float).tiny)
+    with np.errstate(divide="ignore", over="ignore"):
+        cond = s[:, 0] / s[:, -1]
     bad = np.flatnonzero(cond > 1e10)
     if bad.size:
         f_bad = (k[bad] * dataset.fs / N)[:5]
