@@ -1,0 +1,230 @@
+"""Physics tests of the structured modal fits (``workbench.fit``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from workbench.errors import ConfigError, FitError
+from workbench.fit import (FitSettings, FitWarning, ModalStructure, ResponseProblem, StructureOptions,
+                           fit_to_frf, fit_to_model)
+from workbench.fit.fitting import relative_frf_error
+from workbench.models import ModalModel, StateSpaceModel, paper_model
+
+FS = 1e4
+
+
+@dataclasses.dataclass(frozen=True)
+class _FRF:
+    """Stand-in FRF: f_hz, G, var (variance of the complex estimate), fs."""
+
+    f_hz: np.ndarray
+    G: np.ndarray
+    var: np.ndarray
+    fs: float = FS
+
+
+def _perturbed(rng, model=None, df=0.004, dz=0.15, dv=0.03) -> ModalModel:
+    """The paper model with frequencies off by df, damping by dz and vectors by ~dv."""
+    pm = model or paper_model()
+    fl = pm.indices("flexible")
+    om, ze = pm.omega.copy(), pm.zeta.copy()
+    om[fl] *= 1 + df * rng.choice([-1, 1], fl.size)
+    ze[fl] *= 1 + dz * rng.choice([-1, 1], fl.size)
+    cq, cv = pm.c_q.copy(), pm.c_v.copy()
+    cq[:, fl] *= 1 + dv * rng.standard_normal((pm.n_outputs, fl.size))
+    cv[:, fl] *= 1 + dv * rng.standard_normal((pm.n_outputs, fl.size))
+    b = pm.b * (1 + dv * rng.standard_normal(pm.b.shape))
+    return dataclasses.replace(pm, omega=om, zeta=ze, b=b, c_q=cq, c_v=cv)
+
+
+def _lines(f_max=4000.0):
+    f = np.arange(1, f_max, 2.0)
+    return f[(np.arange(f.size) % 4) != 3]  # random-odd-like: every fourth odd line left out
+
+
+def _synthetic_frf(rng, rel_noise=0.01, model=None) -> tuple[_FRF, np.ndarray]:
+    """ZOH response of the paper model on odd lines plus circular complex noise of known variance."""
+    pm = model or paper_model()
+    f = _lines()
+    G = pm.to_statespace().c2d(1 / FS).frequency_response(f)
+    var = (rel_noise * np.sqrt(np.mean(np.abs(G) ** 2, axis=(1, 2))))[:, None, None] ** 2 * np.ones(G.shape)
+    noise = np.sqrt(var / 2) * (rng.standard_normal(G.shape) + 1j * rng.standard_normal(G.shape))
+    return _FRF(f, G + noise, var), G
+
+
+def _rel(G, G_ref):
+    return np.max(np.abs(G - G_ref)) / np.max(np.abs(G_ref))
+
+
+F_CHECK = np.array([0.3, 1.0, 10.0, 97.0, 913.0, 918.4, 1031.5, 2500.0, 4999.0, 7300.0])
+
+
+# -- structure: exact responses -------------------------------------------------------------
+def test_zoh_response_is_exact_against_c2d():
+    pm = paper_model()
+    st = ModalStructure.from_model(pm, dt=1 / FS)
+    G = st.frequency_response(st.p0, F_CHECK)
+    G_ref = pm.to_statespace().c2d(1 / FS).frequency_response(F_CHECK)
+    for k in range(F_CHECK.size):
+        assert _rel(G[k], G_ref[k]) < 1e-8
+
+
+def test_continuous_response_matches_modal_model():
+    pm = paper_model()
+    st = ModalStructure.from_model(pm, dt=0.0)
+    for k, (g, g_ref) in enumerate(zip(st.frequency_response(st.p0, F_CHECK), pm.frequency_response(F_CHECK))):
+        assert _rel(g, g_ref) < 1e-10
+
+
+def test_integer_delay_and_parasitic_stiffness_exact_against_c2d():
+    pm = paper_model()
+    om, ze = pm.omega.copy(), pm.zeta.copy()
+    om[1], ze[1] = 2 * np.pi * 3.0, 0.2  # parasitic stiffness on y: low-frequency mode at 3 Hz
+    model = dataclasses.replace(pm, omega=om, zeta=ze, input_delay=2e-4)
+    st = ModalStructure.from_model(model, StructureOptions(parasitic=("y",)), dt=1 / FS)
+    G = st.frequency_response(st.p0, F_CHECK)
+    G_ref = model.to_statespace().c2d(1 / FS).frequency_response(F_CHECK)  # 2 whole samples
+    for k in range(F_CHECK.size):
+        assert _rel(G[k], G_ref[k]) < 1e-8
+    # the plateau instead of 1/w^2: the y column at 0.3 Hz is bounded by the stiffness
+    assert abs(G[0, 1, 1]) < abs(G_ref[0, 0, 0]) * 10
+
+
+def test_fractional_delay_exact_against_oversampled_simulation():
+    """Delay 1.25 samples: the ZOH input switches inside the sample. Reference: the model
+    sampled 4x faster with a 5-substep delay and the input held over 4 substeps."""
+    pm = paper_model().select([6, 7])  # the two flexible modes (decaying impulse response)
+    tau, n_sub = 1.25 / FS, 4
+    st = ModalStructure.from_model(dataclasses.replace(pm, input_delay=tau), dt=1 / FS)
+    fine = pm.to_statespace().c2d(1 / (FS * n_sub))
+    n = 8000
+    x = np.zeros((fine.n_states, pm.n_inputs))
+    h = np.zeros((n, pm.n_outputs, pm.n_inputs))
+    delay = 5
+    for k in range(n * n_sub):
+        h[k // n_sub] = fine.C @ x if k % n_sub == 0 else h[k // n_sub]
+        u = 1.0 if delay <= k < delay + n_sub else 0.0
+        x = fine.A @ x + fine.B * u
+    f = np.array([10.0, 500.0, 918.4, 1031.5, 3000.0])
+    z = np.exp(-2j * np.pi * np.outer(f, np.arange(n)) / FS)
+    G_ref = np.einsum("fk,kij->fij", z, h)
+    G = st.frequency_response(st.p0, f)
+    for k in range(f.size):
+        assert _rel(G[k], G_ref[k]) < 1e-8
+
+
+def test_round_trip_and_labels():
+    pm = paper_model()
+    st = ModalStructure.from_model(pm, dt=1 / FS)
+    back = st.to_modal(st.p0)
+    for key in ("omega", "zeta", "b", "c_q", "c_v", "D"):
+        np.testing.assert_allclose(getattr(back, key), getattr(pm, key), rtol=1e-12, atol=1e-300)
+    assert st.n_params == len(st.labels) == 36 + 2 * (2 + 6 + 5 + 6)
+    assert "m1.omega" in st.labels and "rigid.b[1,4]" in st.labels
+    # rigid outputs "free": the c columns are fitted, the rigid b rows are fixed
+    st_free = ModalStructure.from_model(pm, StructureOptions(rigid_outputs="free"), dt=1 / FS)
+    assert "rigid.c_q[0,0]" in st_free.labels and not any(x.startswith("rigid.b") for x in st_free.labels)
+
+
+def test_scale_ambiguity_removed_jacobian_full_rank():
+    pm = paper_model()
+    st = ModalStructure.from_model(pm, StructureOptions(fit_feedthrough=True, fit_delay=True), dt=1 / FS)
+    pb = ResponseProblem(st, _lines())
+    G = pm.to_statespace().c2d(1 / FS).frequency_response(pb.f_hz)
+    tgt, wgt = pb.pack(G, 1 / np.linalg.norm(G, axis=(1, 2))[:, None, None])
+    _, _, H = pb.gauss_newton(st.p0, tgt, wgt)
+    d = np.sqrt(np.diag(H))
+    assert np.linalg.matrix_rank(H / np.outer(d, d), tol=1e-10) == st.n_params
+
+
+def test_bad_options_and_inputs():
+    pm = paper_model()
+    with pytest.raises(ConfigError, match="rigid_outputs"):
+        StructureOptions(rigid_outputs="loose")
+    with pytest.raises(ConfigError, match="parasitic"):
+        ModalStructure.from_model(pm, StructureOptions(parasitic=("q",)), dt=1 / FS)
+    with pytest.raises(ConfigError, match="unit"):
+        ModalStructure.from_model(pm.select([0, 1, 6, 7]), dt=1 / FS)
+    with pytest.raises(ConfigError, match="max_iter"):
+        FitSettings(max_iter=0)
+    st = ModalStructure.from_model(pm, dt=1 / FS)
+    with pytest.raises(FitError, match="p: expected 74"):
+        st.frequency_response(np.zeros(3), [1.0])
+    frf, _ = _synthetic_frf(np.random.default_rng(0))
+    with pytest.raises(FitError, match="frf"):
+        fit_to_frf(pm, _FRF(frf.f_hz, frf.G[:-1], frf.var))
+    with pytest.raises(FitError, match="band_hz"):
+        fit_to_frf(pm, frf, settings=FitSettings(band_hz=(5000.0, 6000.0)))
+
+
+# -- fits ------------------------------------------------------------------------------------
+def test_fit_to_model_recovers_the_model_exactly():
+    """Noise-free: fitting the structure to a model it contains returns that model."""
+    rng = np.random.default_rng(3)
+    truth = _perturbed(rng, df=0.001, dz=0.05, dv=0.01)
+    start = _perturbed(rng)
+    res = fit_to_model(truth.to_statespace().c2d(1 / FS), start)
+    assert res.converged and res.report.status == "converged"
+    fl = truth.indices("flexible")
+    np.testing.assert_allclose(res.model.omega[fl], truth.omega[fl], rtol=1e-9)
+    np.testing.assert_allclose(res.model.zeta[fl], truth.zeta[fl], rtol=1e-7)
+    np.testing.assert_allclose(res.model.b[:6], truth.b[:6], rtol=1e-7)
+    f = np.array([2.0, 918.0, 1500.0])
+    assert relative_frf_error(res.model, truth.to_statespace().c2d(1 / FS).frequency_response(f), f, FS).max() < 1e-8
+
+
+def test_refinement_on_noisy_frf_and_solvers_agree():
+    rng = np.random.default_rng(1)
+    pm = paper_model()
+    frf, G_true = _synthetic_frf(rng)
+    first = fit_to_model(_perturbed(rng, df=5e-4, dz=0.03, dv=0.005).to_statespace().c2d(1 / FS), _perturbed(rng))
+    gn = fit_to_frf(first, frf)
+    ip = fit_to_frf(first, frf, settings=FitSettings(method="ipopt"))
+    assert gn.converged and ip.converged and ip.report.status == "Solve_Succeeded"
+    assert [r.stage for r in gn.reports] == ["subspace", "frf"]
+    np.testing.assert_allclose(gn.model.omega, ip.model.omega, rtol=1e-9)
+    np.testing.assert_allclose(gn.model.zeta, ip.model.zeta, rtol=1e-5)
+    fl = pm.indices("flexible")
+    z_f = (gn.model.frequency_hz[fl] - pm.frequency_hz[fl]) / gn.frequency_hz_std[fl]
+    z_z = (gn.model.zeta[fl] - pm.zeta[fl]) / gn.damping_ratio_std[fl]
+    assert np.all(np.abs(z_f) < 4) and np.all(np.abs(z_z) < 4)
+    assert 0.9 < gn.report.chi2_per_dof < 1.1  # the weights are the true inverse variances
+    assert np.median(relative_frf_error(gn.model, G_true, frf.f_hz, FS)) < 1e-3
+
+
+def test_non_convergence_is_reported():
+    rng = np.random.default_rng(2)
+    frf, _ = _synthetic_frf(rng)
+    start = _perturbed(rng)
+    with pytest.warns(FitWarning, match="did not converge"):
+        res = fit_to_frf(start, frf, settings=FitSettings(max_iter=1))
+    assert not res.converged and not res.report.converged and res.report.status == "max_iter"
+    assert res.report.cost < res.report.cost_start  # the best model so far, not the start
+    with pytest.warns(FitWarning, match="Maximum_Iterations_Exceeded"):
+        res = fit_to_frf(start, frf, settings=FitSettings(max_iter=1, method="ipopt"))
+    assert not res.converged
+
+
+@pytest.mark.slow
+def test_standard_deviations_are_honest_over_seeds():
+    """20 seeded noise realisations of the FRF (refinement step only): the truth lies within
+    2 sigma in at least 85% of the cases for every flexible frequency and damping."""
+    pm = paper_model()
+    fl = pm.indices("flexible")
+    start = _perturbed(np.random.default_rng(99), df=0.001, dz=0.05, dv=0.01)
+    hits = np.zeros((2, fl.size))
+    problem = None
+    n = 20
+    for seed in range(n):
+        frf, _ = _synthetic_frf(np.random.default_rng(seed), rel_noise=0.02)
+        if problem is None:
+            problem = ResponseProblem(ModalStructure.from_model(start, dt=1 / FS), frf.f_hz)
+        res = fit_to_frf(start, frf, problem=problem)
+        assert res.converged
+        hits[0] += np.abs(res.model.omega[fl] - pm.omega[fl]) < 2 * res.frequency_hz_std[fl] * 2 * np.pi
+        hits[1] += np.abs(res.model.zeta[fl] - pm.zeta[fl]) < 2 * res.damping_ratio_std[fl]
+    assert np.all(hits / n >= 0.85), hits / n
