@@ -351,6 +351,21 @@ def test_parse_effect_round_trips():
                             "friction", "ripple", "noise", "disturbance", "quantization"}
 
 
+@pytest.mark.parametrize("effect", [
+    InputDelay([0, 1.234e-4, 0, 0, 3e-5, 0]), ActuatorLowpass([2000.0, 1500.0], inputs=("u1", 3)),
+    ExtraMode(1500, 0.01, np.arange(6.0), np.ones(6) / 3, mode_name="cable"), SensorCrosstalk.random(0.01, 2),
+    ModeShift("m1", 0.97), CoulombFriction("y", 1e4, 1e-5), ForceRipple(0, 1.5, 0.01), MeasurementNoise(1e-6),
+    ForceDisturbance([0.1, 0.2, 0.1, 0.1, 0.1, 0.3], 30), Quantization(1e-9), ActuatorGainError(1.05),
+    ParasiticStiffness("z", 3, 0.1),
+], ids=lambda e: e.name)
+def test_to_text_round_trips(effect):
+    back = parse_effect(effect.to_text())
+    assert back == effect and repr(back) == repr(effect)
+    f = np.array([2.0, 900.0])
+    np.testing.assert_array_equal(Stage(effects=(back,)).linear_model().frequency_response(f),
+                                  Stage(effects=(effect,)).linear_model().frequency_response(f))
+
+
 @pytest.mark.parametrize("text, match", [
     ("wobble:x=1", "effect: expected one of delay"),
     ("delay:sec=1", r"delay.sec: unknown parameter; expected one of seconds"),

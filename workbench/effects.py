@@ -121,7 +121,7 @@ def resolve_flexible_mode(model: ModalModel, mode: str | int, name: str) -> int:
 
 
 # -- base -----------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Effect:
     """Base class of the stage's non-idealities.
 
@@ -147,9 +147,34 @@ class Effect:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def _items(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                yield f.name, v
+
+    def __repr__(self) -> str:
+        def fmt(v):
+            if isinstance(v, np.ndarray):
+                return repr(float(v)) if v.ndim == 0 else repr(v.tolist())
+            return repr(v)
+
+        return f"{type(self).__name__}({', '.join(f'{k}={fmt(v)}' for k, v in self._items())})"
+
+    def to_text(self) -> str:
+        """The effect in :func:`parse_effect` syntax (exact round trip)."""
+        def fmt(v):
+            if isinstance(v, (tuple, list)):
+                return ";".join(str(x) for x in v)
+            if isinstance(v, np.ndarray):
+                return ";".join(repr(float(x)) for x in v.reshape(-1))
+            return repr(float(v)) if isinstance(v, float) else str(v)
+
+        return f"{self.name}:" + ",".join(f"{k}={fmt(v)}" for k, v in self._items())
+
 
 # -- linear effects -------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class InputDelay(Effect):
     """Transport / computation delay of the plant inputs.
 
@@ -173,7 +198,7 @@ class InputDelay(Effect):
         return dataclasses.replace(model, input_delay=model.input_delay + tau)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ActuatorLowpass(Effect):
     """First-order low-pass ``1 / (1 + s / (2 pi f_c))`` on actuator inputs (adds one state each).
 
@@ -222,7 +247,7 @@ class ActuatorLowpass(Effect):
         return out
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ExtraMode(Effect):
     """An additional flexible mode ``q'' + 2 zeta w q' + w^2 q = b u``, ``y += c_q q + c_v q'``.
 
@@ -287,7 +312,7 @@ class ExtraMode(Effect):
         )
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ParasiticStiffness(Effect):
     """Parasitic stiffness (e.g. a cable slab) on a rigid-body mode.
 
@@ -324,7 +349,7 @@ class ParasiticStiffness(Effect):
         return dataclasses.replace(model, omega=omega, zeta=zeta, kinds=list(model.kinds))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class SensorCrosstalk(Effect):
     """Sensor crosstalk ``y_meas = (I + X) y``.
 
@@ -370,7 +395,7 @@ class SensorCrosstalk(Effect):
         return dataclasses.replace(model, c_q=M @ model.c_q, c_v=M @ model.c_v, D=M @ model.D)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ActuatorGainError(Effect):
     """Actuator gain error: input ``j`` acts as ``gains[j] * u_j``.
 
@@ -393,7 +418,7 @@ class ActuatorGainError(Effect):
         return dataclasses.replace(model, b=model.b * g[None], D=model.D * g[None])
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ModeShift(Effect):
     """Shift of a flexible mode (e.g. a payload change): ``w -> s_f w``, ``zeta -> s_d zeta``.
 
@@ -426,7 +451,7 @@ class ModeShift(Effect):
 
 
 # -- nonlinear forces on a rigid-body mode ----------------------------------------------------
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class CoulombFriction(Effect):
     """Smooth Coulomb friction ``f = -force * tanh(v / velocity_scale)`` on a rigid-body mode.
 
@@ -464,7 +489,7 @@ class CoulombFriction(Effect):
         return -np.sign(v) * np.minimum(np.abs(f), np.abs(v) / dt)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ForceRipple(Effect):
     """Position-periodic force ``f = amplitude * sin(2 pi q / pitch)`` on a rigid-body mode.
 
@@ -499,7 +524,7 @@ class ForceRipple(Effect):
 
 
 # -- sensor and random effects ---------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class MeasurementNoise(Effect):
     """White Gaussian noise on the measured outputs (after crosstalk, before quantization).
 
@@ -518,7 +543,7 @@ class MeasurementNoise(Effect):
         object.__setattr__(self, "std", _vector(self.std, "noise.std", low=0.0))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ForceDisturbance(Effect):
     """Low-pass filtered random force at the plant input.
 
@@ -545,7 +570,7 @@ class ForceDisturbance(Effect):
         object.__setattr__(self, "cutoff_hz", _scalar(self.cutoff_hz, "disturbance.cutoff_hz", low=0.0, strict=True))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Quantization(Effect):
     """Encoder quantization of the measured outputs: ``y -> resolution * round(y / resolution)``.
 
