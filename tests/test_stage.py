@@ -211,7 +211,7 @@ def test_linear_effects_simulate_like_discrete_model():
 
 
 # -- nonlinear effects in the time response ----------------------------------------------------
-def _rigid_state(stage, axis_index):
+def _rigid_state(axis_index):
     return 2 * axis_index, 2 * axis_index + 1
 
 
@@ -219,7 +219,7 @@ def _rigid_state(stage, axis_index):
 def test_friction_decelerates_saturates_and_stops(sign):
     Ff, vs = 5.0, 1e-4
     st = Stage(effects=(CoulombFriction("y", force=Ff, velocity_scale=vs),))
-    iq, iv = _rigid_state(st, 1)
+    iq, iv = _rigid_state(1)
     sim = st.simulator(FS, 1)
     x0 = np.zeros(sim.n_states)
     v0 = sign * 0.02  # 200 vs: deep in saturation

@@ -36,6 +36,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from ._effect_params import (  # noqa: F401  (resolve_* re-exported for the stage)
+    _label, _per_channel, _scalar, _vector, resolve_flexible_mode, resolve_rigid_axis,
+)
 from .errors import ConfigError
 from .models import ModalModel
 
@@ -44,80 +47,6 @@ __all__ = [
     "ActuatorGainError", "ModeShift", "CoulombFriction", "ForceRipple", "MeasurementNoise",
     "ForceDisturbance", "Quantization", "EFFECTS", "parse_effect", "describe_effects",
 ]
-
-
-# -- validation helpers -------------------------------------------------------------------
-def _scalar(value, name: str, *, low: float | None = None, strict: bool = False, high: float | None = None) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name}: expected a real number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ConfigError(f"{name}: expected a finite number, got {value!r}")
-    if low is not None and (v <= low if strict else v < low):
-        raise ConfigError(f"{name}: expected a value {'>' if strict else '>='} {low:g}, got {v:g}")
-    if high is not None and v > high:
-        raise ConfigError(f"{name}: expected a value <= {high:g}, got {v:g}")
-    return v
-
-
-def _vector(value, name: str, *, low: float | None = None, strict: bool = False) -> np.ndarray:
-    """A scalar or 1-D float array (read-only), checked element-wise against ``low``."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name}: expected a number or a sequence of numbers, got {value!r}") from None
-    if arr.ndim > 1 or arr.size == 0:
-        raise ConfigError(f"{name}: expected a scalar or a 1-D sequence, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{name}: expected finite values, got {arr.tolist()}")
-    if low is not None and np.any(arr <= low if strict else arr < low):
-        raise ConfigError(f"{name}: expected values {'>' if strict else '>='} {low:g}, got {arr.tolist()}")
-    arr.setflags(write=False)
-    return arr
-
-
-def _per_channel(arr: np.ndarray, n: int, name: str, what: str) -> np.ndarray:
-    """Broadcast a validated scalar/vector parameter to ``n`` channels."""
-    if arr.ndim == 0:
-        return np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ConfigError(f"{name}: expected a scalar or {n} values (one per {what}), got {arr.size}")
-    return arr.astype(float).copy()
-
-
-def _label(value, name: str) -> str | int:
-    if isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{name}: expected a name or an integer index, got {value!r}")
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, str) and value.strip():
-        return value.strip()
-    raise ConfigError(f"{name}: expected a name or an integer index, got {value!r}")
-
-
-def resolve_rigid_axis(model: ModalModel, axis: str | int, name: str) -> int:
-    """Index (into the model's modes) of the rigid-body mode ``axis`` (name or 0-based rigid index)."""
-    rigid = [int(i) for i in model.indices("rigid")]
-    names = [model.mode_names[i] for i in rigid]
-    if isinstance(axis, int):
-        if 0 <= axis < len(rigid):
-            return rigid[axis]
-    elif axis in names:
-        return rigid[names.index(axis)]
-    raise ConfigError(f"{name}: expected a rigid-body mode, one of {names} or 0..{len(rigid) - 1}, got {axis!r}")
-
-
-def resolve_flexible_mode(model: ModalModel, mode: str | int, name: str) -> int:
-    """Index (into the model's modes) of flexible mode ``mode`` (name or 0-based flexible index)."""
-    flex = [int(i) for i in model.indices("flexible")]
-    names = [model.mode_names[i] for i in flex]
-    if isinstance(mode, int):
-        if 0 <= mode < len(flex):
-            return flex[mode]
-    elif mode in names:
-        return flex[names.index(mode)]
-    raise ConfigError(f"{name}: expected a flexible mode, one of {names} or 0..{len(flex) - 1}, got {mode!r}")
 
 
 # -- base -----------------------------------------------------------------------------------

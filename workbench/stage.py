@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg
 
 from . import effects as fx
+from ._effect_params import _per_channel
 from .errors import ConfigError
 from .models import ModalModel, StateSpaceModel, paper_model
 
@@ -210,7 +211,8 @@ class StageSimulator:
         n, m, l = lin.n_states, lin.n_inputs, lin.n_outputs
         self.n_states, self.n_inputs, self.n_outputs = n, m, l
         A, B = lin.A, lin.B
-        self._Ad, Bd = _zoh(A, B, T)
+        Ad, Bd = _zoh(A, B, T)
+        self._Ad = Ad.T.copy()
         self._C = lin.C.T.copy()
 
         # input delay: integer part by a ring buffer, fractional part by a split ZOH
@@ -226,7 +228,7 @@ class StageSimulator:
             E_new, G_new = _zoh(A, B[:, cols], (1 - fr) * T)
             _, G_old = _zoh(A, B[:, cols], fr * T)
             B0[:, cols], B1[:, cols] = G_new, E_new @ G_old
-        self._B0, self._B01 = B0.T.copy(), np.vstack([B0.T, B1.T])
+        self._B0, self._B1 = B0.T.copy(), B1.T.copy()
         self._delayed = bool(np.any(d > 0) or self._has_old)
         self._uniform = bool(np.all(d == d[0]))
         self._L = int(d.max()) + 2
@@ -248,15 +250,15 @@ class StageSimulator:
             Bp[:k2] = dataclasses.replace(modal, input_delay=None).to_statespace().B
             self._Bdist = _zoh(A, Bp, T)[1].T.copy()
             for e in stage.of_type(fx.ForceDisturbance):
-                std = fx._per_channel(e.std, m, "disturbance.std", "input")
+                std = _per_channel(e.std, m, "disturbance.std", "input")
                 a = float(np.exp(-2 * np.pi * e.cutoff_hz * T))
                 self._dist.append((a, std * np.sqrt(1 - a * a), std, np.random.default_rng(rng.integers(2**63))))
 
         # sensor: white noise (independent effects add in variance), then quantizers in order
-        noise = [fx._per_channel(e.std, l, "noise.std", "output") for e in stage.of_type(fx.MeasurementNoise)]
+        noise = [_per_channel(e.std, l, "noise.std", "output") for e in stage.of_type(fx.MeasurementNoise)]
         self._noise_std = np.sqrt(sum(s**2 for s in noise)) if noise else None
         self._noise_rng = np.random.default_rng(rng.integers(2**63)) if noise else None
-        self._quant = [fx._per_channel(e.resolution, l, "quantization.resolution", "output")
+        self._quant = [_per_channel(e.resolution, l, "quantization.resolution", "output")
                        for e in stage.of_type(fx.Quantization)]
         self.reset()
 
@@ -322,7 +324,7 @@ class StageSimulator:
             self.output()  # keep the noise sequence aligned with samples even if output() was skipped
         x = self.x
         if not self._delayed:
-            x_next = x @ self._Ad.T + u @ self._B0
+            x_next = x @ self._Ad + u @ self._B0
         else:
             L, k = self._L, self.k
             self._hist[k % L] = u
@@ -333,9 +335,9 @@ class StageSimulator:
                 u_new = self._hist[(k - self._d) % L, :, self._cols].T
                 u_old = self._hist[(k - self._d - 1) % L, :, self._cols].T
             if self._has_old:
-                x_next = x @ self._Ad.T + np.hstack([u_new, u_old]) @ self._B01
+                x_next = x @ self._Ad + u_new @ self._B0 + u_old @ self._B1
             else:
-                x_next = x @ self._Ad.T + u_new @ self._B0
+                x_next = x @ self._Ad + u_new @ self._B0
         for e, iq, iv, bf in self._forces:
             f = e.modal_force(x[:, iq], x[:, iv], 1.0 / self.fs)
             x_next += f[:, None] * bf[None]
@@ -350,7 +352,7 @@ class StageSimulator:
     # -- random force --------------------------------------------------------------------------
     def _update_disturbance(self) -> None:
         if self._dist:
-            self.disturbance = sum(self._dist_state)
+            self.disturbance = self._dist_state[0] if len(self._dist) == 1 else sum(self._dist_state)
 
     def _advance_disturbance(self) -> None:
         if self._dist_pos >= self._BLOCK or self._dist_blocks[0] is None:
