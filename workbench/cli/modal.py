@@ -1,0 +1,85 @@
+"""``workbench modal MODEL.npz [--json] [--plots DIR]``: the modal analysis of a model file."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModelError
+
+
+def _load(path: str):
+    try:
+        from ..modelfile import load_model
+    except ImportError:  # model files not available: read the plain A, B, C, D (, dt) arrays
+        load_model = None
+    if load_model is not None:
+        return load_model(path)
+    from ..models import StateSpaceModel
+
+    p = Path(path)
+    if not p.is_file():
+        raise ModelError(f"MODEL: no such file: {path}")
+    with np.load(p, allow_pickle=False) as z:
+        missing = [k for k in "ABCD" if k not in z.files]
+        if missing:
+            raise ModelError(f"MODEL: expected arrays A, B, C, D in {path}, missing {missing}")
+        dt = float(z["dt"]) if "dt" in z.files else 0.0
+        return StateSpaceModel(z["A"], z["B"], z["C"], z["D"], dt=dt)
+
+
+def run(args: argparse.Namespace) -> int:
+    import warnings
+
+    from ..modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
+
+    model = _load(args.model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModalWarning)  # reported below instead
+        conv = to_modal(model, rigid_tol_hz=args.rigid_tol_hz)
+    crit = modal_criteria(conv.modal)
+    if args.json:
+        print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
+    else:
+        print(f"conversion error (relative FRF): {conv.conversion_error:.3g}\n")
+        print(modal_table(conv.modal, crit, conv.complexity))
+        for w in conv.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+    if args.plots:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from ..io import atomic_write
+        from ..plots.modal import mode_superposition, pole_map
+
+        out = Path(args.plots)
+        figs = {"modal_superposition.png": mode_superposition(conv.modal, output=args.output),
+                "modal_poles.png": pole_map(conv.modal, reference=conv.continuous.poles())}
+        for name, fig in figs.items():
+            atomic_write(out / name, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
+            plt.close(fig)
+            print(f"wrote {out / name}", file=sys.stderr)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "modal",
+        help="convert a model to the paper's modal form; controllability/observability per mode",
+        description="Convert a state-space model file (continuous or discrete) to the modal model "
+                    "(rigid double integrators + companion-form flexible modes), with per-mode "
+                    "complexity, Hankel measures, the paper's criteria and the exact PBH test.",
+    )
+    p.add_argument("model", metavar="MODEL.npz", help="model file (workbench.model/1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of Markdown tables")
+    p.add_argument("--plots", metavar="DIR", help="write modal_superposition.png and modal_poles.png to DIR")
+    p.add_argument("--output", default="y", help="DOF of the mode-superposition figure (default y)")
+    p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz",
+                   help="poles below this |s|/2pi (Hz) are rigid (default 1e-3 x largest pole)")
+    p.set_defaults(func=run)

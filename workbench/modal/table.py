@@ -1,0 +1,158 @@
+"""The modal table (Table 1 and eqs. (24)-(25) of the paper), its JSON form and the report section."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModalError
+from ..models import ModalModel
+from .conversion import ModalConversion
+from .criteria import Criteria, modal_criteria
+
+__all__ = ["modal_table", "modal_dict", "add_modal_section"]
+
+
+def _g(x: float) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x:.4g}"
+
+
+def _yn(x) -> str:
+    return "yes" if bool(x) else "no"
+
+
+def modal_table(modal: ModalModel, criteria: Criteria | None = None,
+                complexity: np.ndarray | None = None) -> str:
+    """Markdown: a mode table (like Table 1), the input rows ``b_i`` (eq. (24)) and the output
+    columns ``c_qi``, ``c_vi`` (eqs. (20), (25)).
+
+    Examples
+    --------
+    >>> from workbench import paper_model
+    >>> print(modal_table(paper_model()).splitlines()[2][:40])
+    | x | rigid | 0 | - | 7.61e+05 | - | 3.327
+    """
+    if not isinstance(modal, ModalModel):
+        raise ModalError(f"modal: expected a ModalModel, got {type(modal).__name__}")
+    crit = criteria if criteria is not None else modal_criteria(modal)
+    comp = np.zeros(modal.n_modes) if complexity is None else np.asarray(complexity, float)
+    lines = [
+        "| mode | kind | frequency [Hz] | damping ratio | norm b | Hankel gamma | band H2 | complexity "
+        "| controllable (paper / PBH) | observable (paper / PBH) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    nb = np.linalg.norm(modal.b, axis=1)
+    for i, name in enumerate(modal.mode_names):
+        rigid = modal.kinds[i] == "rigid"
+        lines.append(
+            f"| {name} | {modal.kinds[i]} | {0 if rigid else _g(modal.frequency_hz[i])} | "
+            f"{'-' if rigid else _g(modal.zeta[i])} | {nb[i]:.3g} | {_g(crit.hankel[i])} | "
+            f"{crit.h2_band[i]:.4g} | {comp[i]:.2g} | "
+            f"{_yn(crit.paper_controllable[i])} / {_yn(crit.pbh_controllable[i])} | "
+            f"{_yn(crit.paper_observable[i])} / {_yn(crit.pbh_observable[i])} |"
+        )
+    lines += ["", f"Band of the H2 norms: {crit.band_hz[0]:.4g}-{crit.band_hz[1]:.4g} Hz. "
+              f"Paper criteria: controllable {_yn(crit.paper_verdict['controllable'])}, observable "
+              f"{_yn(crit.paper_verdict['observable'])}. PBH: controllable {_yn(crit.controllable)}, "
+              f"observable {_yn(crit.observable)}.", ""]
+    lines += ["Modal input rows b_i (eq. (24)):", "",
+              "| mode | " + " | ".join(modal.input_names) + " |",
+              "|---|" + "---|" * modal.n_inputs]
+    for i, name in enumerate(modal.mode_names):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.4g}" for v in modal.b[i]) + " |")
+    heads = [f"c_q {n} | c_v {n}" for n in modal.mode_names]
+    lines += ["", "Modal output columns c_qi, c_vi (eqs. (20), (25)):", "",
+              "| output | " + " | ".join(heads) + " |", "|---|" + "---|---|" * modal.n_modes]
+    for r, out in enumerate(modal.output_names):
+        cells = [f"{modal.c_q[r, i]:.4g} | {modal.c_v[r, i]:.4g}" for i in range(modal.n_modes)]
+        lines.append(f"| {out} | " + " | ".join(cells) + " |")
+    if crit.notes:
+        lines += [""] + [f"- {n}" for n in crit.notes]
+    return "\n".join(lines) + "\n"
+
+
+def modal_dict(modal: ModalModel, criteria: Criteria | None = None,
+               conversion: ModalConversion | None = None) -> dict:
+    """The JSON form: ``modes`` (kind, frequency, damping, vectors, complexity, Hankel measure,
+    verdicts), ``paper_criteria`` and ``pbh`` for the whole model, ``conversion_error``."""
+    crit = criteria if criteria is not None else modal_criteria(modal)
+    comp = conversion.complexity if conversion is not None else np.zeros(modal.n_modes)
+    modes = []
+    for i, name in enumerate(modal.mode_names):
+        rigid = modal.kinds[i] == "rigid"
+        h = crit.h2_band[i] if rigid else crit.hankel[i]
+        if not rigid and not np.isfinite(h):
+            h = crit.hankel_block[i]
+        modes.append({
+            "name": name, "kind": modal.kinds[i],
+            "frequency_hz": float(modal.frequency_hz[i]), "damping_ratio": float(modal.zeta[i]),
+            "b": modal.b[i].tolist(), "c_q": modal.c_q[:, i].tolist(), "c_v": modal.c_v[:, i].tolist(),
+            "complexity": float(comp[i]),
+            "hankel": None if not np.isfinite(h) else float(h),
+            "hankel_measure": "band_h2" if rigid else "hankel_gamma",
+            "controllable": bool(crit.pbh_controllable[i]), "observable": bool(crit.pbh_observable[i]),
+            "paper_controllable": bool(crit.paper_controllable[i]),
+            "paper_observable": bool(crit.paper_observable[i]),
+        })
+    out = {
+        "modes": modes,
+        "paper_criteria": crit.paper_verdict,
+        "pbh": crit.pbh_verdict,
+        "conversion_error": None if conversion is None else float(conversion.conversion_error),
+        "band_hz": list(crit.band_hz),
+        "input_names": list(modal.input_names), "output_names": list(modal.output_names),
+        "notes": list(crit.notes),
+    }
+    if conversion is not None:
+        out["conversion"] = conversion.to_dict()
+    return out
+
+
+def add_modal_section(report, conversion: ModalConversion, criteria: Criteria | None = None,
+                      frf=None, out_dir: str | os.PathLike = ".", *, output: str | int = "y",
+                      title: str = "Modal analysis"):
+    """Add the modal table, the mode-superposition figure, the pole map (and, with ``frf``, the
+    Bode grid of the modal model over the measured FRF) and both verdicts to a
+    ``workbench.report.Report`` (``report.add_section(title, text, table, figures)``).
+
+    Figures are written as PNG files into ``out_dir``; their paths are returned.
+    """
+    from ..io import atomic_write
+    from ..plots import modal as mplots
+
+    crit = criteria if criteria is not None else modal_criteria(conversion.modal)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs = {"modal_superposition.png": mplots.mode_superposition(conversion.modal, output=output),
+            "modal_poles.png": mplots.pole_map(conversion.modal, reference=conversion.continuous.poles())}
+    if frf is not None:
+        try:
+            from ..plots.frf import bode_grid
+        except ImportError:  # pragma: no cover - plots.frf not available
+            bode_grid = None
+        if bode_grid is not None:
+            figs["modal_bode.png"] = bode_grid(frf, model=conversion.modal)
+    paths = []
+    for name, fig in figs.items():
+        path = out_dir / name
+
+        def _save(fh, fig=fig):
+            fig.savefig(fh, format="png", dpi=110)
+
+        atomic_write(path, _save)
+        paths.append(path)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    text = (f"Conversion of the model to the paper's modal form: relative FRF error "
+            f"{conversion.conversion_error:.3g} (rigid cluster {conversion.rigid_error:.3g}). "
+            f"Paper criteria: controllable {_yn(crit.paper_verdict['controllable'])}, observable "
+            f"{_yn(crit.paper_verdict['observable'])}. Exact PBH test: controllable "
+            f"{_yn(crit.controllable)}, observable {_yn(crit.observable)}.")
+    if conversion.warnings:
+        text += "\n\n" + "\n".join(f"- {w}" for w in conversion.warnings)
+    report.add_section(title, text=text, table=modal_table(conversion.modal, crit, conversion.complexity),
+                       figures=tuple(paths))
+    return paths
