@@ -168,9 +168,10 @@ def test_fractional_delay_step_response_is_exact():
             np.testing.assert_allclose(y[k, j], ref, rtol=1e-8, atol=1e-12 * np.abs(ref).max() + 1e-300)
 
 
-def test_delay_and_lowpass_match_upsampled_zoh():
-    """Fractional delay + low-pass at fs == undelayed plant at 4 fs with an integer input shift."""
-    tau, up, n = 2.25 / FS, 4, 60
+@pytest.mark.parametrize("delay_samples", [0.25, 1.0, 2.25, [0, 0.75, 3.5, 1.0, 0.25, 0]])
+def test_delay_and_lowpass_match_upsampled_zoh(delay_samples):
+    """Fractional delay + low-pass at fs == undelayed plant at 4 fs with integer input shifts."""
+    tau, up, n = np.broadcast_to(np.asarray(delay_samples, float), (6,)) / FS, 4, 60
     effects = (ActuatorLowpass(1500.0, inputs=("u1", "u4")),)
     st = Stage(effects=effects + (InputDelay(tau),))
     rng = np.random.default_rng(0)
@@ -182,9 +183,9 @@ def test_delay_and_lowpass_match_upsampled_zoh():
         sim.step(u[k])
     lin = Stage(effects=effects).linear_model()
     Ad, Bd, Cd, _, _ = scipy.signal.cont2discrete((lin.A, lin.B, lin.C, lin.D), 1 / (up * FS), method="zoh")
-    shift = int(round(tau * up * FS))
     uf = np.repeat(u, up, axis=0)
-    uf = np.concatenate([np.zeros((shift, 2, 6)), uf])[: n * up]
+    for j, shift in enumerate(np.round(tau * up * FS).astype(int)):
+        uf[:, :, j] = np.concatenate([np.zeros((shift, 2)), uf[:, :, j]])[: n * up]
     x = np.zeros((2, lin.n_states))
     ref = np.empty((n, 2, 6))
     for k in range(n * up):
