@@ -267,7 +267,7 @@ def run_experiment(
         "transient_periods": config.n_transient,
         "seed": None if seed is None else int(seed),
         "controller": controller.name,
-        "effects": [repr(e) for e in stage.effects],
+        "effects": [e.to_text() if hasattr(e, "to_text") else repr(e) for e in stage.effects],
         "noise_std": noise_std.tolist(),
         "predicted_y_rms": exc.y_rms.tolist(),
         "n_excited_lines": int(exc.grid.excited.size),

@@ -1,0 +1,210 @@
+"""A small, generic report: sections of markdown text, tables and PNG figures.
+
+Every stage of the pipeline adds its own section; :meth:`Report.write` renders the report as
+``index.md`` and ``index.html`` (plus one PNG per figure) in an output directory, each file
+written atomically. The report knows nothing about the numbers it shows.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> rep = Report("Demo")
+>>> rep.add_section("Experiment", "Six experiments of *seven* periods.",
+...                 table={"quantity": ["lines", "noise"], "value": [1500, "1 %"]})
+>>> out = pathlib.Path(tempfile.mkdtemp())
+>>> sorted(p.name for p in rep.write(out).parent.iterdir())
+['index.html', 'index.md']
+"""
+
+from __future__ import annotations
+
+import html
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from .errors import ConfigError
+from .io import atomic_write, atomic_write_text
+
+__all__ = ["Report", "Section"]
+
+Table = Mapping[str, Sequence[Any]] | Sequence[Sequence[Any]]
+
+
+@dataclass
+class Section:
+    """One report section: a title, markdown text, an optional table and figures."""
+
+    title: str
+    text: str = ""
+    header: list[str] = field(default_factory=list)
+    rows: list[list[str]] = field(default_factory=list)
+    figures: list[Any] = field(default_factory=list)   # matplotlib figures or PNG paths
+    captions: list[str] = field(default_factory=list)
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _table(table: Table | None) -> tuple[list[str], list[list[str]]]:
+    if table is None:
+        return [], []
+    if isinstance(table, Mapping):
+        header = [str(k) for k in table]
+        cols = [list(v) for v in table.values()]
+        n = {len(c) for c in cols}
+        if len(n) > 1:
+            raise ConfigError(f"table: expected columns of equal length, got lengths {sorted(n)}")
+        rows = [[_cell(c[i]) for c in cols] for i in range(n.pop() if n else 0)]
+        return header, rows
+    rows = [list(r) for r in table]
+    if not rows:
+        return [], []
+    header, body = [str(h) for h in rows[0]], rows[1:]
+    if any(len(r) != len(header) for r in body):
+        raise ConfigError(f"table: expected rows of {len(header)} cells (as the header), got {[len(r) for r in body]}")
+    return header, [[_cell(c) for c in r] for r in body]
+
+
+def _slug(text: str) -> str:
+    s = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+    return s or "section"
+
+
+_INLINE = [
+    (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
+    (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
+    (re.compile(r"\*([^*]+)\*"), r"<em>\1</em>"),
+]
+
+
+def _inline(text: str) -> str:
+    out = html.escape(text, quote=False)
+    for pat, rep in _INLINE:
+        out = pat.sub(rep, out)
+    return out
+
+
+def _markdown_to_html(text: str) -> str:
+    """Paragraphs, ``-`` bullet lists, inline code/bold/italic; everything else escaped."""
+    blocks, out = re.split(r"\n\s*\n", text.strip()), []
+    for block in blocks:
+        if not block.strip():
+            continue
+        lines = block.splitlines()
+        if all(l.lstrip().startswith(("- ", "* ")) for l in lines):
+            out.append("<ul>" + "".join(f"<li>{_inline(l.lstrip()[2:])}</li>" for l in lines) + "</ul>")
+        else:
+            out.append(f"<p>{_inline(' '.join(l.strip() for l in lines))}</p>")
+    return "\n".join(out)
+
+
+class Report:
+    """An ordered collection of sections rendered to markdown and HTML.
+
+    Parameters
+    ----------
+    title : str
+        Report title (first heading).
+    """
+
+    def __init__(self, title: str) -> None:
+        self.title = str(title)
+        self.sections: list[Section] = []
+
+    def add_section(self, title: str, text: str = "", table: Table | None = None,
+                    figures: Sequence[Any] = (), captions: Sequence[str] = ()) -> Section:
+        """Append a section.
+
+        Parameters
+        ----------
+        title : str
+        text : str
+            Markdown (paragraphs, ``-`` lists, inline code, bold, italic).
+        table : mapping of column -> values, or sequence of rows (first row the header)
+        figures : sequence of matplotlib figures or paths to PNG files
+        captions : sequence of str, optional
+            One caption per figure.
+        """
+        header, rows = _table(table)
+        figures = list(figures)
+        captions = [str(c) for c in captions]
+        if captions and len(captions) != len(figures):
+            raise ConfigError(f"captions: expected {len(figures)} captions (one per figure), got {len(captions)}")
+        for i, f in enumerate(figures):
+            if not (hasattr(f, "savefig") or isinstance(f, (str, Path))):
+                raise ConfigError(f"figures[{i}]: expected a matplotlib figure or a PNG path, got {type(f).__name__}")
+        sec = Section(str(title), str(text), header, rows, figures, captions)
+        self.sections.append(sec)
+        return sec
+
+    def _figure_files(self, out: Path) -> list[list[str]]:
+        names, used = [], set()
+        for si, sec in enumerate(self.sections):
+            sec_names = []
+            for fi, fig in enumerate(sec.figures):
+                name = f"fig{si + 1:02d}-{fi + 1}-{_slug(sec.title)}.png"
+                while name in used:
+                    name = "x" + name
+                used.add(name)
+                path = out / name
+                if hasattr(fig, "savefig"):
+                    atomic_write(path, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
+                else:
+                    src = Path(fig)
+                    if not src.is_file():
+                        raise ConfigError(f"figures: expected an existing PNG file, got {str(src)!r}")
+                    atomic_write(path, lambda fh, src=src: fh.write(src.read_bytes()))
+                sec_names.append(name)
+            names.append(sec_names)
+        return names
+
+    def to_markdown(self, figure_names: list[list[str]] | None = None) -> str:
+        """The report as markdown (figure names as written by :meth:`write`)."""
+        out = [f"# {self.title}", ""]
+        for si, sec in enumerate(self.sections):
+            out += [f"## {sec.title}", ""]
+            if sec.text.strip():
+                out += [sec.text.strip(), ""]
+            if sec.header:
+                out.append("| " + " | ".join(sec.header) + " |")
+                out.append("|" + "|".join("---" for _ in sec.header) + "|")
+                out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in sec.rows]
+                out.append("")
+            for fi, name in enumerate((figure_names or [[]] * len(self.sections))[si]):
+                cap = sec.captions[fi] if sec.captions else sec.title
+                out += [f"![{cap}]({name})", ""]
+        return "\n".join(out)
+
+    def to_html(self, figure_names: list[list[str]] | None = None) -> str:
+        """The report as a standalone HTML page."""
+        esc = html.escape
+        body = [f"<h1>{esc(self.title)}</h1>"]
+        for si, sec in enumerate(self.sections):
+            body.append(f'<h2 id="{_slug(sec.title)}">{esc(sec.title)}</h2>')
+            if sec.text.strip():
+                body.append(_markdown_to_html(sec.text))
+            if sec.header:
+                head = "".join(f"<th>{esc(h)}</th>" for h in sec.header)
+                rows = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in sec.rows)
+                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+            for fi, name in enumerate((figure_names or [[]] * len(self.sections))[si]):
+                cap = sec.captions[fi] if sec.captions else sec.title
+                body.append(f'<figure><img src="{esc(name)}" alt="{esc(cap)}"><figcaption>{esc(cap)}</figcaption></figure>')
+        style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
+                 "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
+                 "img{max-width:100%}code{background:#f2f2f2}")
+        return ("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\">"
+                f"<title>{esc(self.title)}</title><style>{style}</style></head>\n<body>\n"
+                + "\n".join(body) + "\n</body></html>\n")
+
+    def write(self, out_dir) -> Path:
+        """Write ``index.md``, ``index.html`` and the figures to ``out_dir``; returns ``index.html``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names = self._figure_files(out)
+        atomic_write_text(out / "index.md", self.to_markdown(names))
+        return atomic_write_text(out / "index.html", self.to_html(names))
