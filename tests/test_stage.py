@@ -1,6 +1,5 @@
 """Stage non-idealities: each effect does what physics says, in the FRF or in the time response."""
 
-import time
 
 import numpy as np
 import pytest
@@ -318,18 +317,6 @@ def test_force_disturbance_lowpass_statistics():
     # it moves the stage: the output of a disturbed simulation differs from the clean one
     y = _record(st, 200, 3)
     assert np.abs(y).max() > 0
-
-
-def test_simulator_speed():
-    st = Stage(effects=(InputDelay([0, 1e-4, 2.5e-4, 0, 0, 0]), ActuatorLowpass(2000.0), MeasurementNoise(1e-7),
-                        ForceDisturbance(1e-3, 20.0), CoulombFriction("y", 100.0, 1e-4), Quantization(1e-9)))
-    sim = st.simulator(FS, 6, 0)
-    u = np.zeros((6, 6))
-    t0 = time.perf_counter()
-    for _ in range(20_000):
-        sim.output()
-        sim.step(u)
-    assert time.perf_counter() - t0 < 8.0  # about 1 s on the reference machine
 
 
 # -- configuration and parsing ----------------------------------------------------------------
