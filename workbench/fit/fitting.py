@@ -118,8 +118,12 @@ class FitResult:
     structure : ModalStructure
     reports : tuple of FitReport
         One per fit, in order.
+    start : ModalModel
+        Where the first fit started.
     converged : bool
         All fits converged.
+    history : tuple of ModalModel
+        The model after each fit, in order (the last is ``model``).
     """
 
     model: ModalModel
@@ -130,6 +134,7 @@ class FitResult:
     reports: tuple[FitReport, ...]
     start: ModalModel
     converged: bool
+    history: tuple[ModalModel, ...] = ()
 
     @property
     def report(self) -> FitReport:
@@ -325,7 +330,7 @@ def _uncertainty(structure: ModalStructure, p, JtJ, s2):
     return cov, std
 
 
-def _finish(structure, problem, target, weight, p0, settings, stage, start, previous=()):
+def _finish(structure, problem, target, weight, p0, settings, stage, start, previous=(), history=()):
     p, J, s2, rep = _solve(problem, target, weight, p0, settings, stage)
     cov, std = _uncertainty(structure, p, J, s2)
     reports = tuple(previous) + (rep,)
@@ -334,7 +339,8 @@ def _finish(structure, problem, target, weight, p0, settings, stage, start, prev
         warnings.warn(f"modal fit '{stage}' did not converge ({settings.method}: {rep.status} after "
                       f"{rep.iterations} iterations); returning its best model, flagged unconverged",
                       FitWarning, stacklevel=3)
-    return FitResult(structure.to_modal(p), std, p, cov, structure, reports, start, converged)
+    model = structure.to_modal(p)
+    return FitResult(model, std, p, cov, structure, reports, start, converged, tuple(history) + (model,))
 
 
 def stage1_grid(model: ModalModel, fs: float, n_grid: int = 400, f_min: float = 1.0) -> np.ndarray:
@@ -423,9 +429,9 @@ def fit_to_frf(start, frf, *, fs: float | None = None, options: StructureOptions
         A problem built earlier on the same structure and lines (reused: no rebuild).
     """
     settings = settings or FitSettings()
-    previous = ()
+    previous, history, first_start = (), (), None
     if isinstance(start, FitResult):
-        previous, start_model = start.reports, start.model
+        previous, history, start_model, first_start = start.reports, start.history, start.model, start.start
     elif isinstance(start, ModalModel):
         start_model = start
     else:
@@ -443,7 +449,7 @@ def fit_to_frf(start, frf, *, fs: float | None = None, options: StructureOptions
     p0 = _p_for(structure, start_model)
     weight = frf_weight(frf)[keep]
     return _finish(structure, problem, np.asarray(frf.G)[keep], weight, p0, settings, "frf",
-                   start_model, previous)
+                   start_model if first_start is None else first_start, previous, history)
 
 
 def _p_for(structure: ModalStructure, model: ModalModel) -> np.ndarray:
