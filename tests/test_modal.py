@@ -375,16 +375,14 @@ def test_superposition_figure_and_report_section(tmp_path):
     assert np.all(total <= np.sum(parts, axis=0) * (1 + 1e-12))  # |sum| <= sum of |parts|
     assert len(pole_map(pm).axes[0].get_lines()) >= 1
 
-    class Recorder:
-        def __init__(self):
-            self.sections = []
+    from workbench.report import Report
 
-        def add_section(self, title, text="", table=None, figures=()):
-            self.sections.append((title, text, table, tuple(figures)))
-
-    rep = Recorder()
+    rep = Report("modal")
     conv = to_modal(pm)
-    paths = add_modal_section(rep, conv, modal_criteria(conv.modal), out_dir=tmp_path)
-    title, text, table, figures = rep.sections[0]
-    assert "PBH" in text and "918.4" in table and len(figures) == 2
-    assert all(p.exists() for p in paths)
+    f = np.geomspace(1, 3000, 200)
+    frf = (f, pm.to_statespace().frequency_response(f))
+    paths = add_modal_section(rep, conv, modal_criteria(conv.modal), frf=frf, out_dir=tmp_path)
+    assert len(paths) == 3 and all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+    rep.write(tmp_path / "report")
+    md = (tmp_path / "report" / "index.md").read_text()
+    assert "PBH" in md and "918.4" in md and "7.713e+05" in md

@@ -276,7 +276,7 @@ def to_modal(
     --------
     >>> from workbench import paper_model
     >>> conv = to_modal(paper_model().to_statespace().c2d(1e-4))
-    >>> [round(f, 1) for f in conv.modal.frequency_hz[6:]]
+    >>> [round(float(f), 1) for f in conv.modal.frequency_hz[6:]]
     [918.4, 1031.5]
     """
     if isinstance(model, ModalModel):

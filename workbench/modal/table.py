@@ -12,7 +12,7 @@ from ..models import ModalModel
 from .conversion import ModalConversion
 from .criteria import Criteria, modal_criteria
 
-__all__ = ["modal_table", "modal_dict", "add_modal_section"]
+__all__ = ["modal_table", "modal_dict", "mode_columns", "add_modal_section"]
 
 
 def _g(x: float) -> str:
@@ -32,7 +32,7 @@ def modal_table(modal: ModalModel, criteria: Criteria | None = None,
     --------
     >>> from workbench import paper_model
     >>> print(modal_table(paper_model()).splitlines()[2][:40])
-    | x | rigid | 0 | - | 7.61e+05 | - | 3.327
+    | x | rigid | 0 | - | 7.6e+05 | - | 1.57
     """
     if not isinstance(modal, ModalModel):
         raise ModalError(f"modal: expected a ModalModel, got {type(modal).__name__}")
@@ -110,49 +110,75 @@ def modal_dict(modal: ModalModel, criteria: Criteria | None = None,
     return out
 
 
+def mode_columns(modal: ModalModel, criteria: Criteria, complexity=None) -> dict:
+    """The mode table (Table 1 plus verdicts) as columns: ``{header: values}``."""
+    comp = np.zeros(modal.n_modes) if complexity is None else np.asarray(complexity, float)
+    rigid = [k == "rigid" for k in modal.kinds]
+    return {
+        "mode": list(modal.mode_names), "kind": list(modal.kinds),
+        "frequency [Hz]": ["0" if r else _g(f) for r, f in zip(rigid, modal.frequency_hz)],
+        "damping ratio": ["-" if r else _g(z) for r, z in zip(rigid, modal.zeta)],
+        "norm b": [f"{v:.3g}" for v in np.linalg.norm(modal.b, axis=1)],
+        "Hankel gamma": [_g(h) for h in criteria.hankel],
+        "band H2": [f"{h:.4g}" for h in criteria.h2_band],
+        "complexity": [f"{c:.2g}" for c in comp],
+        "controllable (paper / PBH)": [f"{_yn(a)} / {_yn(b)}" for a, b in
+                                       zip(criteria.paper_controllable, criteria.pbh_controllable)],
+        "observable (paper / PBH)": [f"{_yn(a)} / {_yn(b)}" for a, b in
+                                     zip(criteria.paper_observable, criteria.pbh_observable)],
+    }
+
+
 def add_modal_section(report, conversion: ModalConversion, criteria: Criteria | None = None,
                       frf=None, out_dir: str | os.PathLike = ".", *, output: str | int = "y",
                       title: str = "Modal analysis"):
-    """Add the modal table, the mode-superposition figure, the pole map (and, with ``frf``, the
-    Bode grid of the modal model over the measured FRF) and both verdicts to a
-    ``workbench.report.Report`` (``report.add_section(title, text, table, figures)``).
+    """Add the modal analysis to a ``workbench.report.Report``.
 
-    Figures are written as PNG files into ``out_dir``; their paths are returned.
+    Three sections: the mode table (Table 1 with Hankel / band-H2 measures, complexity and both
+    verdicts) with the mode-superposition figure and the pole map (and, with ``frf``, the Bode
+    grid of the modal model over the measured FRF, :func:`workbench.plots.frf.bode_grid`); the
+    input rows ``b_i`` (eq. (24)); the output columns (eqs. (20), (25)). Figures are written as
+    PNG files into ``out_dir``; their paths are returned.
     """
+    import matplotlib.pyplot as plt
+
     from ..io import atomic_write
     from ..plots import modal as mplots
 
-    crit = criteria if criteria is not None else modal_criteria(conversion.modal)
+    modal = conversion.modal
+    crit = criteria if criteria is not None else modal_criteria(modal)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    figs = {"modal_superposition.png": mplots.mode_superposition(conversion.modal, output=output),
-            "modal_poles.png": mplots.pole_map(conversion.modal, reference=conversion.continuous.poles())}
+    figs = {"modal_superposition.png": (mplots.mode_superposition(modal, output=output),
+                                        "Mode superposition of one DOF (rigid + flexible modes and their sum)"),
+            "modal_poles.png": (mplots.pole_map(modal, reference=conversion.continuous.poles()),
+                                "Poles of the modal model over those of the converted model")}
     if frf is not None:
-        try:
-            from ..plots.frf import bode_grid
-        except ImportError:  # pragma: no cover - plots.frf not available
-            bode_grid = None
-        if bode_grid is not None:
-            figs["modal_bode.png"] = bode_grid(frf, model=conversion.modal)
+        from ..plots.frf import bode_grid
+
+        figs["modal_bode.png"] = (bode_grid(frf, model=modal, model_label="modal model"),
+                                  "Modal model over the measured FRF")
     paths = []
-    for name, fig in figs.items():
-        path = out_dir / name
-
-        def _save(fh, fig=fig):
-            fig.savefig(fh, format="png", dpi=110)
-
-        atomic_write(path, _save)
-        paths.append(path)
-        import matplotlib.pyplot as plt
-
+    for name, (fig, _) in figs.items():
+        atomic_write(out_dir / name, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
         plt.close(fig)
-    text = (f"Conversion of the model to the paper's modal form: relative FRF error "
+        paths.append(out_dir / name)
+    text = (f"Conversion to the paper's modal form: relative FRF error "
             f"{conversion.conversion_error:.3g} (rigid cluster {conversion.rigid_error:.3g}). "
-            f"Paper criteria: controllable {_yn(crit.paper_verdict['controllable'])}, observable "
-            f"{_yn(crit.paper_verdict['observable'])}. Exact PBH test: controllable "
-            f"{_yn(crit.controllable)}, observable {_yn(crit.observable)}.")
-    if conversion.warnings:
-        text += "\n\n" + "\n".join(f"- {w}" for w in conversion.warnings)
-    report.add_section(title, text=text, table=modal_table(conversion.modal, crit, conversion.complexity),
-                       figures=tuple(paths))
+            f"Paper criteria (Lemmas 1, 2): controllable {_yn(crit.paper_verdict['controllable'])}, "
+            f"observable {_yn(crit.paper_verdict['observable'])}. Exact PBH test: controllable "
+            f"{_yn(crit.controllable)}, observable {_yn(crit.observable)}. Band of the H2 norms: "
+            f"{crit.band_hz[0]:.4g}-{crit.band_hz[1]:.4g} Hz.")
+    extra = list(conversion.warnings) + list(crit.notes)
+    if extra:
+        text += "\n\n" + "\n".join(f"- {w}" for w in extra)
+    report.add_section(title, text=text, table=mode_columns(modal, crit, conversion.complexity),
+                       figures=tuple(paths), captions=tuple(c for _, c in figs.values()))
+    b_cols = {"mode": list(modal.mode_names)}
+    b_cols.update({u: [f"{v:.4g}" for v in modal.b[:, j]] for j, u in enumerate(modal.input_names)})
+    report.add_section(f"{title}: modal input rows b_i (eq. (24))", table=b_cols)
+    c_cols = {"output": list(modal.output_names)}
+    for i, name in enumerate(modal.mode_names):
+        c_cols[f"c_q {name}"] = [f"{v:.4g}" for v in modal.c_q[:, i]]
+        c_cols[f"c_v {name}"] = [f"{v:.4g}" for v in modal.c_v[:, i]]
+    report.add_section(f"{title}: modal output columns (eqs. (20), (25))", table=c_cols)
     return paths
