@@ -203,3 +203,15 @@ def test_config_errors():
         ExperimentConfig(10_000.0)  # keyword-only
     with pytest.raises(WorkbenchError, match="config: expected an ExperimentConfig"):
         run_experiment(config={"fs": 1000})
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import workbench.excitation
+    import workbench.report
+    import workbench.simulate
+
+    for mod in (workbench.excitation, workbench.report, workbench.simulate):
+        res = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
+        assert res.attempted > 0 and res.failed == 0, mod.__name__

@@ -11,6 +11,11 @@ excitation to the output (bounded by ``max_ratio``), so the output's signal-to-n
 is about the same at every excited line. Measurement noise is set relative to the output:
 ``noise = 0.01`` adds white noise whose standard deviation is 1 % of each output's rms,
 which is predicted from the closed-loop response and the multisine's spectrum.
+
+Two transient periods are the default because the slowest closed-loop poles of the 30 Hz
+baseline loop (about 3.5 Hz, ``|z| = 0.9978`` at 10 kHz) decay by only ``2e-10`` per second:
+after one second the remaining transient still shows at the lowest lines at the ``1e-8``
+level, after two it is below ``1e-9``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Examples
 --------
 >>> import tempfile, pathlib
 >>> rep = Report("Demo")
->>> rep.add_section("Experiment", "Six experiments of *seven* periods.",
+>>> sec = rep.add_section("Experiment", "Six experiments of *seven* periods.",
 ...                 table={"quantity": ["lines", "noise"], "value": [1500, "1 %"]})
 >>> out = pathlib.Path(tempfile.mkdtemp())
 >>> sorted(p.name for p in rep.write(out).parent.iterdir())
