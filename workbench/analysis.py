@@ -1,0 +1,337 @@
+"""Loop analysis of a discrete controller closed on the (simulated) stage.
+
+The loop follows the controller convention (``docs/controller.md``): the plant is the
+zero-order-hold discretization of the stage's linear model at ``fs`` (its input delays
+included exactly), the controller ``K(z)`` maps measured ``y`` to plant ``u`` with the
+feedback sign inside, and the ``u`` computed at sample ``k`` is applied from ``k + 1``.
+With that, the output loop gain, sensitivity and complementary sensitivity are
+
+``L(z) = -G(z) z^-1 K(z)``, ``S = (I + L)^-1``, ``T = I - S``,
+
+and the process sensitivity (disturbance force to position) is ``S G``.
+Everything is evaluated on the stage, not on a design model.
+
+python-control's ``bandwidth`` only handles SISO continuous systems, so the crossover and
+bandwidth searches are done here on a dense frequency grid with log interpolation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from .controllers.base import LinearController
+from .errors import ControllerError, ModelError
+from .models import ModalModel, StateSpaceModel
+
+__all__ = [
+    "LoopResponse",
+    "LoopMetrics",
+    "discretize",
+    "plant_model",
+    "loop_response",
+    "closed_loop_matrix",
+    "closed_loop_poles",
+    "pole_damping",
+    "loop_metrics",
+    "frequency_grid",
+]
+
+
+# -- plant ----------------------------------------------------------------------------------
+def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
+    """Exact ZOH discretization including (fractional) input delays, as a delay-free model.
+
+    For an input delay ``tau = N dt + theta`` (``0 <= theta < dt``) the input held over
+    ``[k, k+1)`` is ``u[k-N-1]`` for the first ``theta`` seconds and ``u[k-N]`` after that;
+    the past inputs become extra states (a shift register).
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous-time model (``dt == 0``).
+    dt : float
+        Sample time in seconds.
+    """
+    if model.is_discrete:
+        if not np.isclose(model.dt, dt, rtol=1e-9):
+            raise ModelError(f"model: expected a continuous model or dt = {dt}, got dt = {model.dt}")
+        return model
+    tau = np.asarray(model.input_delay, float)
+    if not np.any(tau > 0):
+        return model.c2d(dt)
+    n, m = model.n_states, model.n_inputs
+    N = np.floor(tau / dt + 1e-9).astype(int)
+    theta = np.clip(tau - N * dt, 0.0, None)
+    theta[np.isclose(theta, dt)] = 0.0
+    depth = int(N.max()) + 1  # past inputs u[k-1] .. u[k-depth]
+
+    def zoh(h: float) -> tuple[np.ndarray, np.ndarray]:
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = model.A, model.B
+        E = scipy.linalg.expm(M * h)
+        return E[:n, :n], E[:n, n:]
+
+    Ad, _ = zoh(dt)
+    nx = n + depth * m
+    A = np.zeros((nx, nx))
+    B = np.zeros((nx, m))
+    A[:n, :n] = Ad
+    for j in range(m):
+        Phi_late, G_late = zoh(dt - theta[j])       # second part of the sample: u[k-N]
+        _, G_early = zoh(theta[j])                  # first part: u[k-N-1]
+        b_late = G_late[:, j]
+        b_early = Phi_late @ G_early[:, j]
+        for lag, col in ((N[j], b_late), (N[j] + 1, b_early)):
+            if lag == 0:
+                B[:n, j] += col
+            else:
+                A[:n, n + (lag - 1) * m + j] += col
+    # shift register: s1 <- u[k], s_i <- s_{i-1}
+    B[n:n + m] = np.eye(m)
+    for i in range(1, depth):
+        A[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+    C = np.hstack([model.C, np.zeros((model.n_outputs, depth * m))])
+    return StateSpaceModel(A, B, C, model.D, dt, None, model.input_names, model.output_names)
+
+
+def plant_model(plant, fs: float) -> StateSpaceModel:
+    """The discrete plant seen by the controller: ``Stage``, ``ModalModel`` or ``StateSpaceModel``.
+
+    A ``Stage`` contributes its ``linear_model()`` (with every linear effect); the result is the
+    ZOH discretization at ``fs`` with input delays as states.
+    """
+    if hasattr(plant, "linear_model"):
+        lin = plant.linear_model()
+    elif isinstance(plant, ModalModel):
+        lin = plant.to_statespace()
+    elif isinstance(plant, StateSpaceModel):
+        lin = plant
+    else:
+        raise ModelError(f"stage_or_model: expected a Stage, ModalModel or StateSpaceModel, got {type(plant).__name__}")
+    if not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
+    return discretize(lin, 1.0 / fs)
+
+
+def _check_pair(G: StateSpaceModel, K: LinearController) -> None:
+    if not np.isclose(G.dt, K.dt, rtol=1e-9):
+        raise ControllerError(f"controller: expected dt = {G.dt:g} s (the loop's sample time), got {K.dt:g} s")
+    if K.n_inputs != G.n_outputs or K.n_outputs != G.n_inputs:
+        raise ControllerError(
+            f"controller: expected {G.n_outputs} inputs and {G.n_inputs} outputs to match the plant, "
+            f"got {K.n_inputs} inputs and {K.n_outputs} outputs")
+    if np.any(G.D):
+        raise ModelError("stage_or_model: expected a strictly proper plant (D = 0)")
+
+
+# -- frequency domain -------------------------------------------------------------------------
+def frequency_grid(fs: float, f_min: float = 1.0, n: int = 2500, dense: Sequence[float] = ()) -> np.ndarray:
+    """Log grid from ``f_min`` to just below Nyquist, refined (+/-8 %) around ``dense`` frequencies."""
+    f = [np.geomspace(f_min, 0.499 * fs, n)]
+    for fd in dense:
+        if 0 < fd < 0.5 * fs:
+            f.append(np.linspace(0.92 * fd, min(1.08 * fd, 0.499 * fs), 600))
+    return np.unique(np.concatenate(f))
+
+
+@dataclass(frozen=True, eq=False)
+class LoopResponse:
+    """Frequency responses of the closed loop, each ``(n_freq, ., .)``, frequencies in Hz."""
+
+    f_hz: np.ndarray
+    G: np.ndarray   # plant (l, m)
+    K: np.ndarray   # controller including the one-sample delay z^-1 (m, l)
+    L: np.ndarray   # output loop gain -G z^-1 K (l, l)
+    S: np.ndarray   # (I + L)^-1
+    T: np.ndarray   # I - S
+    SG: np.ndarray  # process sensitivity (l, m)
+    output_names: tuple[str, ...] = ()
+
+    @property
+    def sigma_S(self) -> np.ndarray:
+        """Singular values of ``S`` per frequency, ``(n_freq, l)``, largest first."""
+        return np.linalg.svd(self.S, compute_uv=False)
+
+
+def loop_response(stage_or_model, controller: LinearController, fs: float, f_hz=None) -> LoopResponse:
+    """``L``, ``S``, ``T`` and ``S G`` of ``controller`` closed on the discrete plant."""
+    G_d = plant_model(stage_or_model, fs)
+    _check_pair(G_d, controller)
+    if f_hz is None:
+        f_hz = frequency_grid(fs, dense=_flexible_hz(stage_or_model))
+    f = np.asarray(f_hz, float).reshape(-1)
+    G = G_d.frequency_response(f)
+    z = np.exp(2j * np.pi * f / fs)
+    K = controller.frequency_response(f) / z[:, None, None]
+    L = -G @ K
+    eye = np.eye(G.shape[1])[None]
+    S = np.linalg.inv(eye + L)
+    return LoopResponse(f, G, K, L, S, eye - S, S @ G, tuple(G_d.output_names))
+
+
+# -- time domain (state matrix) ---------------------------------------------------------------
+def closed_loop_matrix(stage_or_model, controller: LinearController, fs: float) -> np.ndarray:
+    """State matrix of the loop, state ``[x_plant, u_applied, x_controller]``.
+
+    ``x+ = Ad x + Bd u_a``, ``u_a+ = Ck xk + Dk C x``, ``xk+ = Ak xk + Bk C x``.
+    """
+    G = plant_model(stage_or_model, fs)
+    _check_pair(G, controller)
+    n, m, nk = G.n_states, G.n_inputs, controller.n_states
+    K = controller
+    A = np.zeros((n + m + nk, n + m + nk))
+    A[:n, :n] = G.A
+    A[:n, n:n + m] = G.B
+    A[n:n + m, :n] = K.Dk @ G.C
+    A[n:n + m, n + m:] = K.Ck
+    A[n + m:, :n] = K.Bk @ G.C
+    A[n + m:, n + m:] = K.Ak
+    return A
+
+
+def closed_loop_poles(stage_or_model, controller: LinearController, fs: float) -> np.ndarray:
+    """Closed-loop z-plane poles (see :func:`closed_loop_matrix`)."""
+    return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))
+
+
+def pole_damping(z: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Natural frequency (Hz) and damping ratio of z-plane poles via ``s = log(z) fs``.
+
+    Poles at ``z = 0`` get frequency ``inf`` and damping 1.
+    """
+    z = np.asarray(z, complex)
+    with np.errstate(divide="ignore"):
+        s = np.log(np.where(z == 0, 1e-300, z)) * fs
+    wn = np.abs(s)
+    zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1.0), 1.0)
+    return wn / (2 * np.pi), zeta
+
+
+# -- metrics ----------------------------------------------------------------------------------
+def _first_crossing(f: np.ndarray, mag: np.ndarray, level: float, falling: bool) -> float:
+    """First frequency where ``mag`` crosses ``level`` (downwards if ``falling``); log-interpolated."""
+    above = mag > level
+    idx = np.nonzero(above[:-1] & ~above[1:])[0] if falling else np.nonzero(~above[:-1] & above[1:])[0]
+    if idx.size == 0:
+        return float("nan")
+    i = idx[0]
+    x0, x1 = np.log(f[i]), np.log(f[i + 1])
+    y0, y1 = np.log(mag[i]), np.log(mag[i + 1])
+    t = (np.log(level) - y0) / (y1 - y0) if y1 != y0 else 0.0
+    return float(np.exp(x0 + t * (x1 - x0)))
+
+
+def _flexible_hz(plant) -> list[float]:
+    model = None
+    if hasattr(plant, "linear_modal"):
+        try:
+            model = plant.linear_modal()
+        except Exception:  # effects that leave the modal class (e.g. a low-pass)
+            model = getattr(plant, "model", None)
+    elif hasattr(plant, "model"):
+        model = plant.model
+    elif isinstance(plant, ModalModel):
+        model = plant
+    if model is None:
+        return []
+    return [float(f) for f, k in zip(model.frequency_hz, model.kinds) if k == "flexible"]
+
+
+@dataclass(frozen=True, eq=False)
+class LoopMetrics:
+    """Numbers that summarise a loop (see :func:`loop_metrics`)."""
+
+    axes: tuple[str, ...]
+    crossover_hz: np.ndarray        # first |L_ii| = 1 crossing per axis
+    bandwidth_hz: np.ndarray        # first -3 dB crossing of |T_ii| per axis
+    sensitivity_bandwidth_hz: float  # first crossing of sigma_max(S) above -3 dB
+    S_peak_db: float                # ||S||inf (inverse modulus margin) in dB
+    S_peak_hz: float
+    spectral_radius: float
+    stable: bool
+    flexible_band_hz: tuple[float, float]
+    flexible_poles: np.ndarray      # closed-loop z-poles in the band (upper half plane)
+    flexible_frequency_hz: np.ndarray
+    flexible_damping: np.ndarray
+    min_flexible_damping: float
+    flexible_mode_hz: np.ndarray    # the stage's flexible frequencies
+    SG_peak_db: np.ndarray          # peak sigma_max(S G) within +/-5 % of each of them
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (the ``workbench validate --json`` keys)."""
+        def fl(x):
+            return None if not np.isfinite(x) else float(x)
+
+        return {
+            "crossover_hz": {a: fl(v) for a, v in zip(self.axes, self.crossover_hz)},
+            "bandwidth_hz": {a: fl(v) for a, v in zip(self.axes, self.bandwidth_hz)},
+            "sensitivity_bandwidth_hz": fl(self.sensitivity_bandwidth_hz),
+            "S_peak_db": fl(self.S_peak_db),
+            "S_peak_hz": fl(self.S_peak_hz),
+            "stable": bool(self.stable),
+            "spectral_radius": float(self.spectral_radius),
+            "flexible_damping": fl(self.min_flexible_damping),
+            "flexible_poles": [{"frequency_hz": float(f), "damping": float(d)}
+                               for f, d in zip(self.flexible_frequency_hz, self.flexible_damping)],
+            "SG_peak_db": {f"{f:.1f}": fl(v) for f, v in zip(self.flexible_mode_hz, self.SG_peak_db)},
+        }
+
+
+def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
+                 flexible_band_hz: tuple[float, float] = (750.0, 1250.0), f_hz=None,
+                 response: LoopResponse | None = None) -> LoopMetrics:
+    """Close ``controller`` on the stage at ``fs`` and summarise the loop.
+
+    Parameters
+    ----------
+    stage_or_model : Stage, ModalModel or StateSpaceModel
+        The plant (continuous; discretized by ZOH at ``fs`` with its input delays).
+    controller : LinearController
+        Discrete controller at ``dt = 1/fs`` (feedback sign inside).
+    fs : float
+        Sample rate in Hz.
+    flexible_band_hz : (float, float)
+        Band whose closed-loop poles (observer poles included) must be damped.
+    f_hz : array_like, optional
+        Frequency grid; default a dense log grid refined around the stage's flexible modes.
+
+    Returns
+    -------
+    LoopMetrics
+    """
+    resp = response or loop_response(stage_or_model, controller, fs, f_hz)
+    f = resp.f_hz
+    l = resp.L.shape[1]
+    Ld = np.abs(np.diagonal(resp.L, axis1=1, axis2=2))
+    Td = np.abs(np.diagonal(resp.T, axis1=1, axis2=2))
+    xo = np.array([_first_crossing(f, Ld[:, i], 1.0, True) for i in range(l)])
+    bw = np.array([_first_crossing(f, Td[:, i], 10 ** (-3 / 20), True) for i in range(l)])
+    sS = resp.sigma_S[:, 0]
+    s_bw = _first_crossing(f, sS, 10 ** (-3 / 20), False)
+    i_pk = int(np.argmax(sS))
+    z = closed_loop_poles(stage_or_model, controller, fs)
+    rho = float(np.max(np.abs(z))) if z.size else 0.0
+    fn, zeta = pole_damping(z, fs)
+    lo, hi = flexible_band_hz
+    sel = (fn >= lo) & (fn <= hi) & (z.imag >= 0)
+    order = np.argsort(fn[sel])
+    fz, dz = fn[sel][order], zeta[sel][order]
+    modes = np.array(_flexible_hz(stage_or_model), float)
+    sg = np.linalg.svd(resp.SG, compute_uv=False)[:, 0]
+    pk = []
+    for fm in modes:
+        w = (f >= 0.95 * fm) & (f <= 1.05 * fm)
+        pk.append(20 * np.log10(sg[w].max()) if np.any(w) else np.nan)
+    return LoopMetrics(
+        axes=tuple(resp.output_names) or tuple(f"y{i + 1}" for i in range(l)),
+        crossover_hz=xo, bandwidth_hz=bw, sensitivity_bandwidth_hz=s_bw,
+        S_peak_db=float(20 * np.log10(sS[i_pk])), S_peak_hz=float(f[i_pk]),
+        spectral_radius=rho, stable=bool(rho < 1.0), flexible_band_hz=(float(lo), float(hi)),
+        flexible_poles=z[sel][order], flexible_frequency_hz=fz, flexible_damping=dz,
+        min_flexible_damping=float(dz.min()) if dz.size else float("nan"),
+        flexible_mode_hz=modes, SG_peak_db=np.array(pk, float),
+    )

@@ -1,0 +1,355 @@
+"""Pole-placement modal controller: modal state feedback plus a modal observer.
+
+Design model (discrete, ``dt = 1/fs``)
+--------------------------------------
+The modal model's state space (``ModalModel.to_statespace``: ``[q_i, q_i']`` per mode) is
+discretized by zero-order hold, ``x+ = Ad x + Bd u_a``, ``y = C x``. The loop convention
+puts one sample of computation delay between the controller and the plant, so the applied
+input is a state, ``u_a+ = u``. Integral action on the rigid axes adds
+``xi+ = xi + dt * E y`` where ``E`` maps the measured outputs onto the rigid-body
+coordinates (``E = (C_r)^+``, the identity for the paper's unit output columns). The design
+model has the state ``z = [x, u_a, xi]`` and the input ``u`` (the command computed now).
+
+State feedback ``u = -F z`` places, for every rigid axis, a pair at the target bandwidth
+(damping ``rigid_damping``), an integrator pole at ``bandwidth / integral_ratio`` and the
+delay state at ``delay_pole``; each flexible pair keeps its natural frequency and gets the
+damping ``flexible_damping``. Everything is mapped to the z-plane by ``z = exp(s dt)``.
+
+Observer
+--------
+A current estimator of the modal states ``x`` from the outputs,
+``x(k|k) = x(k|k-1) + M (y_k - C x(k|k-1))``, ``x(k+1|k) = Ad x(k|k) + Bd u_a``, with the
+error poles ``eig(Ad - Ad M C)`` placed: rigid pairs at ``observer_ratio`` times the bandwidth
+and flexible pairs at their frequency with ``observer_damping``. ``u_a`` and ``xi`` are known
+to the controller and need no estimation. Separation: the nominal closed-loop poles are the
+feedback poles plus the observer poles (tested).
+
+Robustness to mode-frequency error
+----------------------------------
+Damping a lightly damped mode through an observer is sensitive to the mode frequency.
+``frequency_spread`` (e.g. 0.03) makes each flexible mode's feedback and observer poles
+a *pair of pairs*: the design model then carries, for every flexible mode, two copies at
+``(1 -/+ spread)`` times the identified frequency (sharing the mode's input and output
+vectors, each with half the output weight), so the controller damps a band of frequencies
+rather than a single one. With ``frequency_spread=0`` the model is used as is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from ..errors import ControllerError
+from ..models import ModalModel
+from .base import LinearController
+
+__all__ = ["pole_placement", "PolePlacementDesign", "pole_placement_design"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PolePlacementDesign:
+    """The pieces of a pole-placement design (for inspection and tests)."""
+
+    controller: LinearController
+    A: np.ndarray            # design model state matrix [x, u_a, xi]
+    B: np.ndarray
+    F: np.ndarray            # state feedback u = -F z
+    feedback_poles: np.ndarray   # requested z-plane poles of A - B F
+    Ad: np.ndarray           # discrete modal model
+    Bd: np.ndarray
+    C: np.ndarray
+    M: np.ndarray            # current-estimator gain
+    observer_poles: np.ndarray   # requested poles of Ad - Ad M C
+    model: ModalModel        # the (possibly spread) design model
+
+
+def _pair(f_hz: float, zeta: float, dt: float) -> list[complex]:
+    w = 2 * np.pi * f_hz
+    s = complex(-zeta * w, w * np.sqrt(max(1.0 - zeta**2, 0.0)))
+    if zeta >= 1.0:
+        r = np.sqrt(zeta**2 - 1.0)
+        return [np.exp((-zeta + r) * w * dt), np.exp((-zeta - r) * w * dt)]
+    z = np.exp(s * dt)
+    return [z, np.conj(z)]
+
+
+def _spread(model: ModalModel, spread: float) -> ModalModel:
+    """Replace each flexible mode by two copies at (1 -/+ spread) times its frequency."""
+    if spread == 0:
+        return model
+    om, ze, b, cq, cv, kinds, names = [], [], [], [], [], [], []
+    for i, kind in enumerate(model.kinds):
+        copies = [(1.0, 1.0)] if kind != "flexible" else [(1 - spread, 0.5), (1 + spread, 0.5)]
+        for scale, weight in copies:
+            om.append(model.omega[i] * scale)
+            ze.append(model.zeta[i])
+            b.append(model.b[i])
+            cq.append(model.c_q[:, i] * weight)
+            cv.append(model.c_v[:, i] * weight)
+            kinds.append(kind)
+            names.append(model.mode_names[i] if len(copies) == 1 else f"{model.mode_names[i]}{'-+'[copies.index((scale, weight))]}")
+    return dataclasses.replace(model, omega=np.array(om), zeta=np.array(ze), b=np.array(b),
+                               c_q=np.array(cq).T, c_v=np.array(cv).T, kinds=kinds, mode_names=names)
+
+
+def _place_siso(A: np.ndarray, b: np.ndarray, poles, what: str) -> np.ndarray:
+    """Unique single-input placement (Ackermann via ``place_poles``)."""
+    try:
+        return scipy.signal.place_poles(A, b.reshape(-1, 1), np.asarray(poles)).gain_matrix
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ControllerError(f"{what}: pole placement failed ({exc})") from exc
+
+
+def _move_pair(A: np.ndarray, B: np.ndarray, current: complex, target: complex) -> np.ndarray:
+    """Minimum-norm gain ``F`` moving the conjugate pair ``current`` of ``A`` to ``target``.
+
+    With ``y`` the left eigenvector (``y^H A = current y^H``), ``F = g y^H + conj`` leaves every
+    other eigenvalue in place; ``g`` is the least-norm solution of ``y^H B g = current - target``.
+    """
+    w, vl = scipy.linalg.eig(A, left=True, right=False)
+    i = int(np.argmin(np.abs(w - current)))
+    y = vl[:, i]
+    Y = np.vstack([y.conj(), y])            # rows y^H and y^T (left eigvecs of the pair)
+    W = Y @ B                               # 2 x m
+    d = np.array([w[i] - target, np.conj(w[i] - target)])
+    G = np.linalg.pinv(W) @ np.diag(d)      # m x 2
+    return np.real(G @ Y)
+
+
+def _exact(A: np.ndarray, B: np.ndarray, F: np.ndarray, targets: np.ndarray, what: str,
+           directions: dict | None = None) -> np.ndarray:
+    """Exact placement near an approximate design (the parametric Sylvester method).
+
+    With ``Lam`` the real block-diagonal matrix of the targets and ``X0`` the matching real
+    eigenvectors of ``A - B F``, ``G = F X0``; solving ``A X - X Lam = B G`` gives
+    ``A - B G X^-1 = X Lam X^-1`` exactly, and ``G X^-1 = F`` when ``F`` was already exact.
+    """
+    targets = np.asarray(targets, complex)
+    N, m = B.shape
+    # balance the states (modal coordinates span many orders of magnitude)
+    H = np.zeros((N + m, N + m))
+    H[:N, :N], H[:N, N:] = A, B
+    _, (sc, _) = scipy.linalg.matrix_balance(H, permute=False, separate=True)
+    ts = sc[:N] / sc[N:].mean()
+    A, B, F = A * (1 / ts)[:, None] * ts[None, :], B / ts[:, None], F * ts[None, :]
+    w, V = np.linalg.eig(A - B @ F)
+    order = _match(w, targets)
+    Lam = np.zeros((N, N))
+    X0 = np.zeros((N, N))
+    i = 0
+    while i < N:
+        t = targets[i]
+        v = V[:, order[i]]
+        if abs(t.imag) > 0:
+            if w[order[i]].imag * t.imag < 0:
+                v = v.conj()
+            Lam[i:i + 2, i:i + 2] = [[t.real, t.imag], [-t.imag, t.real]]
+            X0[:, i], X0[:, i + 1] = v.real, v.imag
+            i += 2
+        else:
+            Lam[i, i] = t.real
+            X0[:, i] = v.real if np.linalg.norm(v.real) > 1e-8 else v.imag
+            i += 1
+    X0 = X0 / np.linalg.norm(X0, axis=0, keepdims=True)
+    G = F @ X0
+    for i, g in (directions or {}).items():   # chosen input directions (pairs)
+        g = np.asarray(g, complex)
+        G[:, i], G[:, i + 1] = g.real, g.imag
+    X = scipy.linalg.solve_sylvester(A, -Lam, B @ G)
+    cn = np.linalg.norm(X, axis=0)
+    X, G = X / cn, G / cn
+    if np.linalg.cond(X) > 1e13:
+        raise ControllerError(f"{what}: the eigenvector matrix is singular; choose distinct poles")
+    F_new = np.real(G @ np.linalg.inv(X))
+    got = np.linalg.eigvals(A - B @ F_new)
+    err = np.max(np.abs(got[_match(got, targets)] - targets))
+    if err > 1e-6:
+        raise ControllerError(f"{what}: pole placement did not reach the requested poles (max error {err:.1e})")
+    return F_new / ts[None, :]
+
+
+def _match(w: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Permutation of ``w`` closest to ``targets`` (Hungarian assignment)."""
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.abs(targets[:, None] - w[None, :])
+    _, col = linear_sum_assignment(cost)
+    return col
+
+
+def pole_placement_design(
+    model: ModalModel,
+    fs: float,
+    *,
+    bandwidth_hz: float,
+    flexible_damping: float = 0.15,
+    rigid_damping: float = 0.7,
+    integral_ratio: float = 4.0,
+    delay_pole_hz: float = 2000.0,
+    observer_ratio: float = 3.0,
+    observer_damping: float | None = None,
+    frequency_spread: float = 0.0,
+    axis_bandwidth_scale=None,
+) -> PolePlacementDesign:
+    """Design the modal controller and return it with its design pieces.
+
+    Parameters
+    ----------
+    model : ModalModel
+        Design model (paper model or a fitted one); rigid modes with ``omega = 0``.
+    fs : float
+        Sample rate in Hz.
+    bandwidth_hz : float
+        Natural frequency of the placed rigid-body pairs (the loop crossover lands near
+        ``1.3 - 1.5`` times this for ``rigid_damping = 0.7``).
+    flexible_damping : float
+        Damping of the placed flexible pairs (state feedback).
+    rigid_damping : float
+        Damping of the rigid-body pairs.
+    integral_ratio : float
+        Integrator pole at ``bandwidth_hz / integral_ratio``; ``0`` drops integral action.
+    delay_pole_hz : float
+        Real pole for each delayed-input state (``s = -2 pi delay_pole_hz``).
+    observer_ratio : float
+        Rigid observer pairs at ``observer_ratio * bandwidth_hz``.
+    observer_damping : float, optional
+        Damping of the flexible observer pairs; default ``flexible_damping``.
+    frequency_spread : float
+        Relative frequency uncertainty covered per flexible mode (see the module docstring).
+    axis_bandwidth_scale : array_like, optional
+        Per rigid axis factor on ``bandwidth_hz`` (default all ones).
+    """
+    if not isinstance(model, ModalModel):
+        raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
+    if not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
+    if not 0 < bandwidth_hz < fs / 8:
+        raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, got {bandwidth_hz}")
+    if not 0 < flexible_damping < 1:
+        raise ControllerError(f"flexible_damping: expected a damping ratio in (0, 1), got {flexible_damping}")
+    if not 0 <= frequency_spread < 0.2:
+        raise ControllerError(f"frequency_spread: expected 0 <= spread < 0.2, got {frequency_spread}")
+    if np.any(model.input_delay):
+        raise ControllerError("model: expected no input delay in the design model (the one-sample "
+                              "computation delay is added by the design)")
+    if model.indices("real").size:
+        raise ControllerError("model: real (overdamped) modes are not supported by the modal design")
+    dt = 1.0 / fs
+    rigid = model.indices("rigid")
+    if rigid.size == 0:
+        raise ControllerError("model: expected rigid-body modes, found none")
+    obs_damp = flexible_damping if observer_damping is None else float(observer_damping)
+    scale = np.ones(rigid.size) if axis_bandwidth_scale is None else np.asarray(axis_bandwidth_scale, float)
+    if scale.shape != (rigid.size,) or np.any(scale <= 0):
+        raise ControllerError(f"axis_bandwidth_scale: expected {rigid.size} positive factors, got {scale.tolist()}")
+
+    dm = _spread(model, frequency_spread)
+    ss = dm.to_statespace().c2d(dt)
+    Ad, Bd, C = ss.A, ss.B, ss.C
+    n, m, l = Ad.shape[0], Bd.shape[1], C.shape[0]
+    nr = rigid.size
+    rigid_d = dm.indices("rigid")
+    Cr = C[:, 2 * rigid_d]  # output columns of the rigid positions
+    E = np.linalg.pinv(Cr)  # outputs -> rigid coordinates
+    ni = nr if integral_ratio else 0
+
+    A = np.zeros((n + m + ni, n + m + ni))
+    B = np.zeros((n + m + ni, m))
+    A[:n, :n], A[:n, n:n + m] = Ad, Bd
+    B[n:n + m] = np.eye(m)
+    if ni:
+        A[n + m:, :n] = dt * E @ C
+        A[n + m:, n + m:] = np.eye(ni)
+
+    # Rigid axes first, decoupled through the rigid input rows (v = B_r u, q_k'' = v_k): one
+    # single-input chain [q, q', v_a, xi] per axis, whose placement is unique.
+    Br = dm.b[rigid_d]
+    Br_inv = np.linalg.pinv(Br)
+    fb, ob = [], []
+    jitter = 1.0 + 1e-2 * np.arange(nr)   # keeps repeated targets distinct (simple poles)
+    Fv = np.zeros((nr, n + m + ni))
+    Lr = np.zeros((n, nr))
+    chain = np.array([[1.0, dt, dt * dt / 2, 0.0], [0.0, 1.0, dt, 0.0], [0.0, 0.0, 0.0, 0.0], [dt, 0.0, 0.0, 1.0]])
+    chain = chain[:3 + (1 if ni else 0), :3 + (1 if ni else 0)]
+    b_chain = np.eye(chain.shape[0])[2]
+    for k, i in enumerate(rigid_d):
+        wb = bandwidth_hz * scale[k] * jitter[k]
+        pk = _pair(wb, rigid_damping, dt) + [np.exp(-2 * np.pi * delay_pole_hz * jitter[k] * dt)]
+        if ni:
+            pk.append(np.exp(-2 * np.pi * wb / integral_ratio * dt))
+        f = _place_siso(chain, b_chain, pk, "state feedback")[0]
+        Fv[k, 2 * i], Fv[k, 2 * i + 1] = f[0], f[1]
+        Fv[k, n:n + m] = f[2] * Br[k]
+        if ni:
+            Fv[k, n + m + k] = f[3]
+        fb += pk
+        po = _pair(observer_ratio * wb, rigid_damping, dt)
+        lo = _place_siso(np.array([[1.0, dt], [0.0, 1.0]]).T, np.array([1.0, 0.0]), po, "observer")[0]
+        Lr[2 * i, k], Lr[2 * i + 1, k] = lo[0], lo[1]
+        ob += po
+    F = Br_inv @ Fv
+    Lt = (Lr @ E).T  # dual gain: eig(Ad^T - C^T Lt) = eig(Ad - L C), L = Lt^T
+    # Then each flexible pair, with the mode's own input (output) vector as the direction of
+    # its closed-loop eigenvector's input (output injection), solved exactly with the rigid
+    # eigenvectors of the decoupled design (parametric Sylvester method).
+    dir_f, dir_o = {}, {}
+    for i in dm.indices("flexible"):
+        f_i, z_i = dm.frequency_hz[i], dm.zeta[i]
+        z_open = _pair(f_i, z_i, dt)[0]
+        tf, to = _pair(f_i, flexible_damping, dt), _pair(f_i, obs_damp, dt)
+        dir_f[len(fb)] = dm.b[i]
+        dir_o[len(ob)] = dm.c_q[:, i] + 1j * dm.omega[i] * dm.c_v[:, i]
+        fb += tf
+        ob += to
+    fb, ob = np.array(fb), np.array(ob)
+    # Finally remove the small couplings (flexible output in the integrators, rigid velocity
+    # columns of a fitted model) with the exact (Sylvester) placement started from this design.
+    F = _exact(A, B, F, fb, "state feedback", dir_f)
+    Lt = _exact(Ad.T, C.T, Lt, ob, "observer", dir_o)
+    M = np.linalg.solve(Ad, Lt.T)
+
+    Fx, Fu = F[:, :n], F[:, n:n + m]
+    Fi = F[:, n + m:]
+    # controller state xk = [xhat(k|k-1), u_a, xi]; input y_k; output u_k
+    # xc = xhat + M (y - C xhat) = (I - M C) xhat + M y
+    # u  = -Fx xc - Fu u_a - Fi xi
+    IMC = np.eye(n) - M @ C
+    nk = n + m + ni
+    Ak = np.zeros((nk, nk))
+    Bk = np.zeros((nk, l))
+    Ck = np.zeros((m, nk))
+    Ck[:, :n] = -Fx @ IMC
+    Ck[:, n:n + m] = -Fu
+    Dk = -Fx @ M
+    if ni:
+        Ck[:, n + m:] = -Fi
+    Ak[:n, :n] = Ad @ IMC
+    Ak[:n, n:n + m] = Bd
+    Bk[:n] = Ad @ M
+    Ak[n:n + m] = Ck       # u_a(k+1) = u(k)
+    Bk[n:n + m] = Dk
+    if ni:
+        Ak[n + m:, n + m:] = np.eye(ni)
+        Bk[n + m:] = dt * E
+    K = LinearController(Ak, Bk, Ck, Dk, dt, model.output_names, model.input_names,
+                         name=f"pole placement {bandwidth_hz:g} Hz")
+    return PolePlacementDesign(K, A, B, F, fb, Ad, Bd, C, M, ob, dm)
+
+
+def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexible_damping: float = 0.15,
+                   **options) -> LinearController:
+    """Modal pole-placement controller (see :func:`pole_placement_design` for the options).
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> K = pole_placement(paper_model(), 1e4, bandwidth_hz=150.0)
+    >>> K.n_inputs, K.n_outputs
+    (6, 6)
+    """
+    return pole_placement_design(model, fs, bandwidth_hz=bandwidth_hz, flexible_damping=flexible_damping,
+                                 **options).controller
+
