@@ -168,10 +168,15 @@ class StateSpaceModel:
         M = np.zeros((n + m, n + m))
         M[:n, :n], M[:n, n:] = self.A, self.B
         M[n:, n:] = np.eye(m)
-        L = scipy.linalg.logm(M)
-        L = np.real_if_close(L, tol=1e6)
+        # logm of the real Schur form, rotated back: far smaller back-substitution error than
+        # logm of M itself when ||A|| is large (stiff flexible modes at 10 kHz).
+        T, Z = scipy.linalg.schur(M, output="real")
+        L = Z @ scipy.linalg.logm(T) @ Z.T
         if np.iscomplexobj(L):
-            raise ModelError("d2c: the matrix logarithm is not real; the model has no real ZOH equivalent")
+            # rounding leaves tiny imaginary parts on clusters of poles at z = 1 (rigid modes)
+            if np.linalg.norm(L.imag) > 1e-8 * np.linalg.norm(L.real):
+                raise ModelError("d2c: the matrix logarithm is not real; the model has no real ZOH equivalent")
+            L = L.real
         L = L / self.dt
         return dataclasses.replace(self, A=L[:n, :n], B=L[:n, n:], dt=0.0)
 
