@@ -10,7 +10,7 @@ import pytest
 
 from workbench.errors import ConfigError, FitError
 from workbench.fit import (FitSettings, FitWarning, ModalStructure, ResponseProblem, StructureOptions,
-                           fit_to_frf, fit_to_model)
+                           fit_modal, fit_to_frf, fit_to_model)
 from workbench.fit.fitting import relative_frf_error
 from workbench.models import ModalModel, StateSpaceModel, paper_model
 
@@ -209,10 +209,109 @@ def test_non_convergence_is_reported():
     assert not res.converged
 
 
+# -- acceptance on simulated closed-loop experiments ---------------------------------------------
+def _true_zoh(f, fs):
+    return paper_model().to_statespace().c2d(1 / fs).frequency_response(f)
+
+
+def _errors(model: ModalModel, truth: ModalModel = None):
+    """Relative errors of the flexible frequencies and damping ratios, and of the rigid b rows."""
+    pm = truth or paper_model()
+    fl, rig = pm.indices("flexible"), pm.indices("rigid")
+    assert list(model.kinds) == list(pm.kinds)
+    ef = np.abs(model.omega[fl] / pm.omega[fl] - 1)
+    ez = np.abs(model.zeta[fl] / pm.zeta[fl] - 1)
+    eb = np.linalg.norm(model.b[rig] - pm.b[rig], axis=1) / np.linalg.norm(pm.b[rig], axis=1)
+    return ef, ez, eb
+
+
+def _band_errors(model, frf):
+    """Median over lines of ||G_fit - G_true||_F / ||G_true||_F in 1-20 Hz and 20 Hz-3 kHz."""
+    f = frf.f_hz
+    e = relative_frf_error(model, _true_zoh(f, frf.fs), f, frf.fs)
+    return np.median(e[(f >= 1) & (f <= 20)]), np.median(e[(f > 20) & (f <= 3000)])
+
+
+def _standin_fit(ds, frf, seed=5):
+    """Both fits from stand-in starting points: a perturbed subspace estimate (0.05 % in
+    frequency, 5 % in damping, 1 % in the vectors) and a coarser modal start."""
+    estimate = _perturbed(np.random.default_rng(seed), df=5e-4, dz=0.05, dv=0.01).to_statespace().c2d(1 / ds.fs)
+    start = _perturbed(np.random.default_rng(seed + 1), df=0.003, dz=0.15, dv=0.03)
+    return fit_modal(estimate, frf, start=start)
+
+
+@pytest.fixture(scope="module")
+def default_data():
+    from workbench.experiment import run_experiment
+    from workbench.frf import estimate_frf
+
+    ds = run_experiment(rng=0)
+    return ds, estimate_frf(ds)
+
+
+def test_acceptance_default_experiment(default_data):
+    ds, frf = default_data
+    res = _standin_fit(ds, frf)
+    assert res.converged and [r.stage for r in res.reports] == ["subspace", "frf"]
+    ef, ez, eb = _errors(res.model)
+    assert np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb)
+    rigid, band = _band_errors(res.model, frf)
+    assert rigid < 0.01 and band < 0.02, (rigid, band)
+    # the refined model is closer to the truth than the raw FRF it was fitted to
+    raw = np.linalg.norm(frf.G - _true_zoh(frf.f_hz, frf.fs), axis=(1, 2)) / np.linalg.norm(
+        _true_zoh(frf.f_hz, frf.fs), axis=(1, 2))
+    assert band < np.median(raw)
+
+
+@pytest.mark.parametrize("case", ["fs5k", "reference", "bandwidth60_odd"])
+def test_other_experiment_settings(case):
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.frf import estimate_frf
+
+    cfg = {"fs5k": ExperimentConfig(fs=5000.0, period=5000, band=(1.0, 2000.0), bandwidth_hz=20.0),
+           "reference": ExperimentConfig(entry="reference", amplitude=1e-6),
+           "bandwidth60_odd": ExperimentConfig(bandwidth_hz=60.0, grid="odd")}[case]
+    ds = run_experiment(config=cfg, rng=1)
+    res = _standin_fit(ds, estimate_frf(ds))
+    ef, ez, eb = _errors(res.model)
+    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb)
+
+
+def test_noise_and_force_disturbance():
+    """Measurement noise a sixth of each output's rms plus a 5 Hz low-pass force disturbance
+    (std 1e-4 input units: its output share is of the order of the noise)."""
+    from workbench.effects import ForceDisturbance
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.frf import estimate_frf
+    from workbench.stage import Stage
+
+    ds = run_experiment(Stage(effects=(ForceDisturbance(1e-4, 5.0),)), ExperimentConfig(noise=1 / 6), rng=1)
+    res = _standin_fit(ds, estimate_frf(ds))
+    ef, ez, eb = _errors(res.model)
+    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.02), (ef, ez, eb)
+
+
+def test_fit_section_and_figures(default_data, tmp_path):
+    from workbench.fit.report import add_fit_section
+    from workbench.report import Report
+
+    ds, frf = default_data
+    res = _standin_fit(ds, frf)
+    rep = Report("fit")
+    add_fit_section(rep, res, frf, tmp_path)
+    rep.write(tmp_path)
+    text = (tmp_path / "index.md").read_text()
+    assert "m1" in text and "refined on FRF" in text and len(list(tmp_path.glob("*.png"))) == 2
+
+
 @pytest.mark.slow
-def test_standard_deviations_are_honest_over_seeds():
-    """20 seeded noise realisations of the FRF (refinement step only): the truth lies within
-    2 sigma in at least 85% of the cases for every flexible frequency and damping."""
+def test_standard_deviations_are_honest_over_experiments():
+    """20 seeded experiments (default settings on an odd grid, so every seed excites the same
+    lines), refinement step only (one problem built, reused): the truth lies within 2 sigma in
+    at least 85 % of the cases for every flexible frequency and damping ratio."""
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.frf import estimate_frf
+
     pm = paper_model()
     fl = pm.indices("flexible")
     start = _perturbed(np.random.default_rng(99), df=0.001, dz=0.05, dv=0.01)
@@ -220,11 +319,11 @@ def test_standard_deviations_are_honest_over_seeds():
     problem = None
     n = 20
     for seed in range(n):
-        frf, _ = _synthetic_frf(np.random.default_rng(seed), rel_noise=0.02)
+        frf = estimate_frf(run_experiment(config=ExperimentConfig(grid="odd"), rng=100 + seed))
         if problem is None:
-            problem = ResponseProblem(ModalStructure.from_model(start, dt=1 / FS), frf.f_hz)
+            problem = ResponseProblem(ModalStructure.from_model(start, dt=1 / frf.fs), frf.f_hz)
         res = fit_to_frf(start, frf, problem=problem)
         assert res.converged
-        hits[0] += np.abs(res.model.omega[fl] - pm.omega[fl]) < 2 * res.frequency_hz_std[fl] * 2 * np.pi
+        hits[0] += np.abs(res.model.frequency_hz[fl] - pm.frequency_hz[fl]) < 2 * res.frequency_hz_std[fl]
         hits[1] += np.abs(res.model.zeta[fl] - pm.zeta[fl]) < 2 * res.damping_ratio_std[fl]
     assert np.all(hits / n >= 0.85), hits / n
