@@ -327,3 +327,46 @@ def test_standard_deviations_are_honest_over_experiments():
         hits[0] += np.abs(res.model.frequency_hz[fl] - pm.frequency_hz[fl]) < 2 * res.frequency_hz_std[fl]
         hits[1] += np.abs(res.model.zeta[fl] - pm.zeta[fl]) < 2 * res.damping_ratio_std[fl]
     assert np.all(hits / n >= 0.85), hits / n
+
+
+def test_full_pipeline_on_default_experiment(default_data, tmp_path):
+    """identify -> modal conversion -> both fits, then the model file round trip and the CLI."""
+    pytest.importorskip("workbench.identify")
+    from workbench.fit.pipeline import fit_dataset, frf_errors
+
+    ds, frf = default_data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = fit_dataset(ds)
+    res = out.result
+    ef, ez, eb = _errors(res.model)
+    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb, out.notes)
+    rigid, band = _band_errors(res.model, frf)
+    assert rigid < 0.01 and band < 0.02
+    assert frf_errors(res.model, frf)["band_20hz_3khz"] <= frf_errors(res.start, frf)["band_20hz_3khz"]
+    pytest.importorskip("workbench.modelfile")
+    import json
+
+    from workbench.cli import main
+    from workbench.data import save_dataset
+    from workbench.fit.pipeline import load_fitted_model, save_fitted_model
+
+    save_fitted_model(tmp_path / "m.npz", res)
+    back = load_fitted_model(tmp_path / "m.npz")
+    np.testing.assert_allclose(back.omega, res.model.omega)
+    np.testing.assert_allclose(back.b, res.model.b)
+    assert back.kinds == res.model.kinds and back.mode_names == res.model.mode_names
+    save_dataset(tmp_path / "d.npz", ds)
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["fit", str(tmp_path / "d.npz"), "--out", str(tmp_path / "cli.npz"), "--json",
+                     "--plots", str(tmp_path / "plots")])
+    assert code == 0
+    summary = json.loads(buf.getvalue())
+    flex = [m for m in summary["modes"] if m["kind"] == "flexible"]
+    assert len(flex) == 2 and abs(flex[0]["frequency_hz"] / 918.4 - 1) < 1e-4 and flex[0]["frequency_hz_std"] > 0
+    assert np.shape(summary["rigid_b"]) == (6, 6) and summary["converged"]
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 2

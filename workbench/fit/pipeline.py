@@ -12,6 +12,7 @@ deviations stored beside them as extras:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -23,7 +24,7 @@ from ..models import ModalModel
 from .fitting import FitResult, FitSettings, fit_modal, relative_frf_error
 from .structure import StructureOptions
 
-__all__ = ["FitPipelineResult", "fit_dataset", "modal_std_arrays", "fit_summary", "save_fitted_model",
+__all__ = ["FitPipelineResult", "fit_dataset", "starting_model", "modal_std_arrays", "fit_summary", "save_fitted_model",
            "load_fitted_model", "frf_errors"]
 
 _KINDS = ("rigid", "flexible", "real")
@@ -38,6 +39,7 @@ class FitPipelineResult:
     identified: Any
     conversion: Any
     seconds: dict
+    notes: tuple[str, ...] = ()
 
 
 def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions | None = None,
@@ -82,14 +84,71 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         conversion = to_modal(identified.model)
         tick("modal", t0)
         t0 = time.perf_counter()
-        result = fit_modal(identified, frf, start=conversion.modal, fs=dataset.fs, options=options,
-                           settings=settings)
+        start, notes = starting_model(conversion.modal, frf, dataset.fs)
+        result = fit_modal(identified, frf, start=start, fs=dataset.fs, options=options, settings=settings)
         tick("fit", t0)
     finally:
         if bar is not None:
             bar.close()
     sec["total"] = sum(sec.values())
-    return FitPipelineResult(result, frf, identified, conversion, sec)
+    return FitPipelineResult(result, frf, identified, conversion, sec, tuple(notes))
+
+
+def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = 0.2,
+                   rigid_band_hz: tuple[float, float] = (1.0, 20.0)) -> tuple[ModalModel, list[str]]:
+    """A usable start for the fits from a modal conversion, with notes on what was changed.
+
+    The estimate's feedthrough is set to zero (it is held fixed unless fitted, and a subspace
+    estimate's small ``D`` is not physical for a force-driven stage).
+
+    Keeps the rigid modes and the lightly damped resonances (``0 < zeta <= max_damping``,
+    below Nyquist); drops unstable, overdamped or real-pole modes (typically fragments of a
+    badly identified rigid cluster). If the rigid modes are not one per output, they are
+    replaced by one per output with unit output columns and ``b`` rows from a linear least
+    squares fit of the FRF over ``rigid_band_hz`` (after removing the kept resonances), using
+    the exact ZOH response ``T^2 (z + 1) / (2 (z - 1)^2)`` of ``1/s^2``.
+    """
+    notes = []
+    keep = []
+    for i in range(modal.n_modes):
+        kind, f, z = modal.kinds[i], modal.frequency_hz[i], modal.zeta[i]
+        if kind == "rigid" or (kind == "flexible" and 0 < z <= max_damping and 0 < f < 0.5 * fs):
+            keep.append(i)
+        else:
+            notes.append(f"dropped mode {modal.mode_names[i]} ({kind}, {f:.4g} Hz, zeta {z:.3g})")
+    start = modal.select(keep)
+    if np.any(start.D):
+        notes.append(f"feedthrough of the estimate (max |D| {np.max(np.abs(start.D)):.3g}) set to 0: a force-driven "
+                     "stage is strictly proper (fit it with StructureOptions(fit_feedthrough=True))")
+        start = dataclasses.replace(start, D=np.zeros_like(start.D))
+    l = start.n_outputs
+    rig = start.indices("rigid")
+    if rig.size != l:
+        flex = start.select(start.indices("flexible"))
+        f = np.asarray(frf.f_hz, float)
+        sel = (f >= rigid_band_hz[0]) & (f <= rigid_band_hz[1])
+        if not np.any(sel):
+            sel = np.argsort(f)[: max(3, min(10, f.size))]
+        f = f[sel]
+        G = np.asarray(frf.G)[sel]
+        if flex.n_modes:
+            G = G - flex.to_statespace().c2d(1 / fs).frequency_response(f)
+        T = 1 / fs
+        z = np.exp(2j * np.pi * f * T)
+        h = T**2 * (z + 1) / (2 * (z - 1) ** 2)
+        B = np.real(np.einsum("f,fij->ij", np.conj(h), G)) / np.sum(np.abs(h) ** 2)
+        names = list(start.output_names)
+        rigid = ModalModel(np.zeros(l), np.zeros(l), B, np.eye(l), np.zeros((l, l)), input_names=start.input_names,
+                           output_names=start.output_names, mode_names=names, kinds=["rigid"] * l)
+        flex_names = [n if n not in names else f"{n}_flex" for n in flex.mode_names]
+        start = ModalModel(
+            np.concatenate([rigid.omega, flex.omega]), np.concatenate([rigid.zeta, flex.zeta]),
+            np.vstack([rigid.b, flex.b]), np.hstack([rigid.c_q, flex.c_q]), np.hstack([rigid.c_v, flex.c_v]),
+            start.D, start.input_delay, ["rigid"] * l + list(flex.kinds), start.input_names, start.output_names,
+            names + flex_names)
+        notes.append(f"rigid modes: {rig.size} from the conversion, replaced by {l} with unit output columns and b "
+                     f"rows from the FRF over {rigid_band_hz[0]:g}-{rigid_band_hz[1]:g} Hz")
+    return start, notes
 
 
 def modal_std_arrays(result: FitResult) -> dict[str, np.ndarray]:
