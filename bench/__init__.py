@@ -1,0 +1,24 @@
+"""Benchmarks of the workbench against peer libraries.
+
+``python -m bench.run`` (``make bench``) runs the identification benchmark: the workbench's
+closed-loop ORT identification side by side with SIPPY (N4SID, MOESP, CVA, PARSIM-K) and
+nfoursid on the same datasets. Results go to ``bench/results/identification.json`` and the
+tables in ``docs/benchmarks.md`` are generated from that file.
+
+The peers are optional (the ``bench`` extra of ``pyproject.toml``) and are imported only here,
+never by ``workbench`` itself.
+
+Modules
+-------
+datasets
+    The benchmark datasets (simulated closed-loop stage experiments, the DaISy robot arm) and
+    the single records handed to the open-loop peers.
+methods
+    One adapter per identification method and the isolated worker that times it.
+metrics
+    Mode, frequency-response and simulation-fit errors of an identified model.
+identification
+    The benchmark itself: every method on every dataset, collected into one JSON document.
+report
+    Markdown tables from the JSON document.
+"""

@@ -1,0 +1,95 @@
+"""Entry point of the benchmarks: ``python -m bench.run`` (``make bench``).
+
+Runs the identification benchmark (:mod:`bench.identification`), writes the results
+atomically to ``bench/results/identification.json`` and regenerates ``docs/benchmarks.md``
+from them. ``--render`` only regenerates the Markdown from an existing JSON file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from workbench.io import atomic_write_text
+
+from .identification import BenchConfig, Budgets, benchmark, to_json
+from .methods import METHODS
+from .report import render_markdown
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_JSON = ROOT / "bench" / "results" / "identification.json"
+DEFAULT_MD = ROOT / "docs" / "benchmarks.md"
+DATASETS = ("default", "noisy", "white", "robot_arm")
+
+
+def _cap(text: str) -> int | None:
+    return None if text.lower() in ("none", "0") else int(text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--datasets", nargs="+", choices=DATASETS, default=list(DATASETS), help="datasets to run")
+    p.add_argument("--methods", nargs="+", choices=sorted(METHODS), default=list(METHODS), help="methods to run")
+    p.add_argument("--order", type=int, default=16, help="model order on the simulated data (default 16)")
+    p.add_argument("--horizon", type=int, default=20, help="past/future block rows of the peers (default 20)")
+    p.add_argument("--olsims-samples", type=_cap, default=Budgets.olsims,
+                   help="record cap of SIPPY N4SID/MOESP/CVA ('none': whole experiment)")
+    p.add_argument("--parsim-samples", type=_cap, default=Budgets.parsim, help="record cap of PARSIM-K")
+    p.add_argument("--nfoursid-samples", type=_cap, default=Budgets.nfoursid, help="record cap of nfoursid")
+    p.add_argument("--quick", action="store_true",
+                   help="short records for a fast check (caps 4000/2000/3000; not for reporting)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated experiments")
+    p.add_argument("--in-process", action="store_true",
+                   help="run fits in this process (tracemalloc memory; no isolation)")
+    p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per fit")
+    p.add_argument("--out", type=Path, default=DEFAULT_JSON, help="results JSON")
+    p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")
+    p.add_argument("--render", action="store_true", help="only regenerate the Markdown from --out")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.render:
+        doc = json.loads(args.out.read_text())
+        atomic_write_text(args.markdown, render_markdown(doc))
+        print(f"wrote {args.markdown}")
+        return 0
+    budgets = Budgets(olsims=args.olsims_samples, parsim=args.parsim_samples, nfoursid=args.nfoursid_samples)
+    if args.quick:
+        budgets = dataclasses.replace(budgets, olsims=4000, parsim=2000, nfoursid=3000)
+    cfg = BenchConfig(order=args.order, horizon=args.horizon, budgets=budgets, methods=tuple(args.methods),
+                      datasets=tuple(args.datasets), seed=args.seed, isolate=not args.in_process,
+                      timeout_s=args.timeout)
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None
+    bar = tqdm(total=None, unit="fit", file=sys.stderr) if tqdm else None
+
+    def progress(text: str) -> None:
+        if bar is not None:
+            bar.set_description(text)
+            bar.update(1)
+        else:
+            print(text, file=sys.stderr)
+
+    print("generating datasets and running fits (each fit in its own process)...", file=sys.stderr)
+    doc = benchmark(cfg, progress=progress)
+    if bar is not None:
+        bar.close()
+    atomic_write_text(args.out, to_json(doc) + "\n")
+    atomic_write_text(args.markdown, render_markdown(json.loads(to_json(doc))))
+    print(f"wrote {args.out} and {args.markdown}")
+    for name, t in doc["targets"].items():
+        print(f"{name}: ORT/best open-loop SIPPY FRF error {t['flex_frf_error_vs_best_open_loop_sippy']}, "
+              f"ORT/PARSIM-K {t['flex_frf_error_vs_parsim_k']}, PARSIM-K time / ORT time {t['parsim_k_time_over_ort']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
