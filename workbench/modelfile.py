@@ -1,0 +1,168 @@
+"""Model files, schema ``workbench.model/1`` (NPZ; described in ``docs/model.md``).
+
+A model file holds one :class:`~workbench.models.StateSpaceModel` (``A``, ``B``, ``C``,
+``D``, ``dt`` with ``0`` for continuous time, optional ``input_delay`` in seconds, signal
+names), optional extra named arrays (for example modal parameters and their standard
+deviations stored beside ``A, B, C, D``) and a JSON metadata string. Files are written
+atomically and read without pickles.
+
+Examples
+--------
+>>> import numpy as np, tempfile, os
+>>> m = StateSpaceModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])
+>>> path = os.path.join(tempfile.mkdtemp(), "m.npz")
+>>> _ = save_model(path, m, extras={"omega": np.zeros(1)}, metadata={"source": "doctest"})
+>>> model, extras, meta = load_model_file(path)
+>>> model.n_states, list(extras), meta["source"]
+(2, ['omega'], 'doctest')
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ModelError
+from .io import atomic_write
+from .models import StateSpaceModel
+
+__all__ = ["SCHEMA", "save_model", "load_model", "load_model_file"]
+
+SCHEMA = "workbench.model/1"
+_CORE = ("schema", "A", "B", "C", "D", "dt", "input_delay", "input_names", "output_names", "metadata")
+_EXTRA = "extra."
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def save_model(
+    path: str | os.PathLike,
+    model: StateSpaceModel,
+    extras: Mapping[str, Any] | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write ``model`` (plus optional extra arrays and JSON metadata) to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Output file (``.npz``).
+    model : StateSpaceModel
+        Continuous (``dt = 0``) or discrete model.
+    extras : mapping of str to array_like, optional
+        Extra named arrays (numeric, boolean or strings; no objects).
+    metadata : mapping, optional
+        JSON-serialisable information.
+
+    Returns
+    -------
+    Path
+    """
+    if not isinstance(model, StateSpaceModel):
+        raise ModelError(f"model: expected a StateSpaceModel, got {type(model).__name__}")
+    arrays: dict[str, np.ndarray] = {
+        "schema": np.array(SCHEMA),
+        "A": model.A, "B": model.B, "C": model.C, "D": model.D,
+        "dt": np.array(float(model.dt)),
+        "input_delay": np.asarray(model.input_delay, float),
+        "input_names": np.array(list(model.input_names), dtype=str),
+        "output_names": np.array(list(model.output_names), dtype=str),
+    }
+    for name, value in (extras or {}).items():
+        if not isinstance(name, str) or not name or "/" in name:
+            raise ModelError(f"extras: expected non-empty string names without '/', got {name!r}")
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biufcUS":
+            raise ModelError(f"extras[{name!r}]: expected a numeric, boolean or string array, got dtype {arr.dtype}")
+        arrays[_EXTRA + name] = arr
+    if metadata is not None and not isinstance(metadata, Mapping):
+        raise ModelError(f"metadata: expected a mapping (JSON object), got {type(metadata).__name__}")
+    try:
+        text = json.dumps(dict(metadata or {}), default=_json_default, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"metadata: expected JSON-serialisable values, {exc}") from exc
+    arrays["metadata"] = np.array(text)
+
+    def write(fh) -> None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        fh.write(buf.getvalue())
+
+    return atomic_write(path, write)
+
+
+def _get(raw, key: str, src: str) -> np.ndarray:
+    if key not in raw:
+        raise ModelError(f"{key}: missing from the model file {src} (schema {SCHEMA} needs it)")
+    return raw[key]
+
+
+def load_model_file(path: str | os.PathLike) -> tuple[StateSpaceModel, dict[str, np.ndarray], dict]:
+    """Read a ``workbench.model/1`` file: ``(model, extras, metadata)``.
+
+    Raises
+    ------
+    ModelError
+        Unreadable file, wrong or missing schema, a missing field or bad shapes (the message
+        names the field).
+    """
+    src = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            raw = {k: npz[k] for k in npz.files}
+    except FileNotFoundError:
+        raise ModelError(f"path: no model file at {src}") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ModelError(f"path: {src} is not a readable {SCHEMA} NPZ file ({exc})") from exc
+    schema = _get(raw, "schema", src)
+    if schema.shape != () or str(schema) != SCHEMA:
+        raise ModelError(f"schema: expected {SCHEMA!r}, got {str(schema) if schema.shape == () else schema.tolist()!r}")
+    mats = {k: _get(raw, k, src) for k in ("A", "B", "C", "D", "dt")}
+    dt = mats["dt"]
+    if dt.shape != () or dt.dtype.kind not in "iuf":
+        raise ModelError(f"dt: expected a scalar sample time in seconds (0 = continuous), got {dt.dtype} shape {dt.shape}")
+    for k in ("A", "B", "C", "D"):
+        if mats[k].dtype.kind not in "biuf":
+            raise ModelError(f"{k}: expected a real numeric matrix, got dtype {mats[k].dtype}")
+    delay = raw.get("input_delay")
+    names = {}
+    for k in ("input_names", "output_names"):
+        v = raw.get(k)
+        if v is not None and (v.ndim != 1 or v.dtype.kind not in "US"):
+            raise ModelError(f"{k}: expected a 1-D array of strings, got dtype {v.dtype} shape {v.shape}")
+        names[k] = None if v is None else [str(s) for s in v]
+    model = StateSpaceModel(mats["A"], mats["B"], mats["C"], mats["D"], float(dt), delay,
+                            names["input_names"], names["output_names"])
+    meta_raw = raw.get("metadata")
+    metadata: dict = {}
+    if meta_raw is not None:
+        try:
+            metadata = json.loads(str(meta_raw))
+        except json.JSONDecodeError as exc:
+            raise ModelError(f"metadata: expected a JSON object string, got invalid JSON ({exc})") from exc
+        if not isinstance(metadata, dict):
+            raise ModelError(f"metadata: expected a JSON object, got {type(metadata).__name__}")
+    extras = {k[len(_EXTRA):]: v for k, v in raw.items() if k.startswith(_EXTRA)}
+    unknown = [k for k in raw if k not in _CORE and not k.startswith(_EXTRA)]
+    if unknown:
+        raise ModelError(f"{unknown[0]}: unknown field in the model file {src} (extra arrays are stored as '{_EXTRA}NAME')")
+    return model, extras, metadata
+
+
+def load_model(path: str | os.PathLike) -> StateSpaceModel:
+    """Read the :class:`StateSpaceModel` of a ``workbench.model/1`` file (extras ignored)."""
+    return load_model_file(path)[0]
