@@ -38,6 +38,8 @@ __all__ = [
     "pole_damping",
     "loop_metrics",
     "frequency_grid",
+    "BandwidthSearch",
+    "search_bandwidth",
 ]
 
 
@@ -335,3 +337,59 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
         min_flexible_damping=float(dz.min()) if dz.size else float("nan"),
         flexible_mode_hz=modes, SG_peak_db=np.array(pk, float),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class BandwidthSearch:
+    """Result of :func:`search_bandwidth`: the highest passing parameter and its loop."""
+
+    parameter: float
+    metrics: LoopMetrics
+    tried: tuple[tuple[float, float, bool], ...]   # (parameter, S_peak_db, stable)
+
+    @property
+    def crossover_hz(self) -> float:
+        """The lowest per-axis crossover of the passing design."""
+        return float(np.nanmin(self.metrics.crossover_hz))
+
+
+def search_bandwidth(make, stage_or_model, fs: float, *, s_max_db: float = 6.0, lo: float = 10.0,
+                     hi: float = 400.0, step: float = 10.0, tol: float = 0.5, f_hz=None) -> BandwidthSearch:
+    """Highest bandwidth parameter whose loop is stable with ``||S||inf <= s_max_db``.
+
+    Scans ``make(bandwidth) -> LinearController`` upwards from ``lo`` in ``step`` until the
+    first failure, then bisects between the last pass and that failure down to ``tol``.
+    Raises :class:`ControllerError` if ``lo`` already fails.
+    """
+    if f_hz is None:
+        f_hz = frequency_grid(fs, n=1500, dense=_flexible_hz(stage_or_model))
+    tried = []
+
+    def ok(bw: float):
+        m = loop_metrics(stage_or_model, make(bw), fs, f_hz=f_hz)
+        good = bool(m.stable and m.S_peak_db <= s_max_db)
+        tried.append((float(bw), float(m.S_peak_db), bool(m.stable)))
+        return good, m
+
+    good, best = ok(lo)
+    if not good:
+        raise ControllerError(f"lo: expected a passing design at {lo:g}, got ||S||inf = {best.S_peak_db:.2f} dB "
+                              f"(stable: {best.stable})")
+    a, b = lo, None
+    x = lo + step
+    while x <= hi:
+        g, m = ok(x)
+        if not g:
+            b = x
+            break
+        a, best = x, m
+        x += step
+    if b is not None:
+        while b - a > tol:
+            mid = 0.5 * (a + b)
+            g, m = ok(mid)
+            if g:
+                a, best = mid, m
+            else:
+                b = mid
+    return BandwidthSearch(float(a), best, tuple(tried))

@@ -20,23 +20,39 @@ Observer
 A current estimator of the modal states ``x`` from the outputs,
 ``x(k|k) = x(k|k-1) + M (y_k - C x(k|k-1))``, ``x(k+1|k) = Ad x(k|k) + Bd u_a``, with the
 error poles ``eig(Ad - Ad M C)`` placed: rigid pairs at ``observer_ratio`` times the bandwidth
-and flexible pairs at their frequency with ``observer_damping``. ``u_a`` and ``xi`` are known
-to the controller and need no estimation. Separation: the nominal closed-loop poles are the
-feedback poles plus the observer poles (tested).
+(damping ``observer_rigid_damping``) and flexible pairs at their frequency with
+``observer_damping``. ``u_a`` and ``xi`` are known to the controller and need no estimation.
+Separation: the nominal closed-loop poles are the feedback poles plus the observer poles.
+
+How the poles are placed
+------------------------
+With 6 inputs the placement is not unique; the eigenvectors decide the loop's robustness.
+The design therefore fixes them physically and then solves exactly:
+
+1. every rigid axis is designed as a single-input chain ``[q, q', v_a, xi]`` in the
+   decoupled input ``v = B_r u`` (unique; the observer likewise per axis from
+   ``E y``);
+2. every flexible pair's closed-loop eigenvector is driven through the force pattern that
+   actuates the mode with the least rigid-body acceleration, ``g = (B_r^T B_r)^-1 b_i^T``
+   (for the observer: the mode's output shape ``c_q + j w c_v``);
+3. the parametric (Sylvester) method, ``A X - X Lam = B G``, ``F = G X^-1``, then gives the
+   exact requested poles with these directions and the decoupled rigid eigenvectors, which
+   removes the small couplings the steps above neglect (flexible motion seen by the
+   integrators, a fitted model's rigid velocity columns).
 
 Robustness to mode-frequency error
 ----------------------------------
-Damping a lightly damped mode through an observer is sensitive to the mode frequency.
-``frequency_spread`` (e.g. 0.03) makes each flexible mode's feedback and observer poles
-a *pair of pairs*: the design model then carries, for every flexible mode, two copies at
-``(1 -/+ spread)`` times the identified frequency (sharing the mode's input and output
-vectors, each with half the output weight), so the controller damps a band of frequencies
-rather than a single one. With ``frequency_spread=0`` the model is used as is.
+The flexible observer pairs are damped well beyond the feedback target (default 0.3 vs
+0.25 in the tuned design script), so the observer's modal filters are broad: a mode a few
+percent away from the design frequency is still estimated with the right phase and keeps
+being damped (checked on the stage with the flexible frequencies shifted by +/-3 %).
+Placement needs simple poles: repeated rigid targets are spread by 1 % per axis.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -63,7 +79,7 @@ class PolePlacementDesign:
     C: np.ndarray
     M: np.ndarray            # current-estimator gain
     observer_poles: np.ndarray   # requested poles of Ad - Ad M C
-    model: ModalModel        # the (possibly spread) design model
+    model: ModalModel        # the design model
 
 
 def _pair(f_hz: float, zeta: float, dt: float) -> list[complex]:
@@ -76,23 +92,18 @@ def _pair(f_hz: float, zeta: float, dt: float) -> list[complex]:
     return [z, np.conj(z)]
 
 
-def _spread(model: ModalModel, spread: float) -> ModalModel:
-    """Replace each flexible mode by two copies at (1 -/+ spread) times its frequency."""
-    if spread == 0:
-        return model
-    om, ze, b, cq, cv, kinds, names = [], [], [], [], [], [], []
-    for i, kind in enumerate(model.kinds):
-        copies = [(1.0, 1.0)] if kind != "flexible" else [(1 - spread, 0.5), (1 + spread, 0.5)]
-        for scale, weight in copies:
-            om.append(model.omega[i] * scale)
-            ze.append(model.zeta[i])
-            b.append(model.b[i])
-            cq.append(model.c_q[:, i] * weight)
-            cv.append(model.c_v[:, i] * weight)
-            kinds.append(kind)
-            names.append(model.mode_names[i] if len(copies) == 1 else f"{model.mode_names[i]}{'-+'[copies.index((scale, weight))]}")
-    return dataclasses.replace(model, omega=np.array(om), zeta=np.array(ze), b=np.array(b),
-                               c_q=np.array(cq).T, c_v=np.array(cv).T, kinds=kinds, mode_names=names)
+def _per_mode(value, n: int, name: str) -> np.ndarray:
+    v = np.asarray(value, float).reshape(-1)
+    v = np.full(n, v[0]) if v.size == 1 else v
+    if v.shape != (n,) or np.any(~np.isfinite(v)) or np.any((v <= 0) | (v >= 1)):
+        raise ControllerError(f"{name}: expected one damping ratio in (0, 1) or {n} (one per flexible mode), "
+                              f"got {np.asarray(value).tolist()}")
+    return v
+
+
+def _least_rigid(b_i: np.ndarray, Br: np.ndarray) -> np.ndarray:
+    """Force pattern with unit effect on a mode (``b_i g``) and the least rigid acceleration."""
+    return np.linalg.solve(Br.T @ Br, b_i)
 
 
 def _place_siso(A: np.ndarray, b: np.ndarray, poles, what: str) -> np.ndarray:
@@ -101,22 +112,6 @@ def _place_siso(A: np.ndarray, b: np.ndarray, poles, what: str) -> np.ndarray:
         return scipy.signal.place_poles(A, b.reshape(-1, 1), np.asarray(poles)).gain_matrix
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise ControllerError(f"{what}: pole placement failed ({exc})") from exc
-
-
-def _move_pair(A: np.ndarray, B: np.ndarray, current: complex, target: complex) -> np.ndarray:
-    """Minimum-norm gain ``F`` moving the conjugate pair ``current`` of ``A`` to ``target``.
-
-    With ``y`` the left eigenvector (``y^H A = current y^H``), ``F = g y^H + conj`` leaves every
-    other eigenvalue in place; ``g`` is the least-norm solution of ``y^H B g = current - target``.
-    """
-    w, vl = scipy.linalg.eig(A, left=True, right=False)
-    i = int(np.argmin(np.abs(w - current)))
-    y = vl[:, i]
-    Y = np.vstack([y.conj(), y])            # rows y^H and y^T (left eigvecs of the pair)
-    W = Y @ B                               # 2 x m
-    d = np.array([w[i] - target, np.conj(w[i] - target)])
-    G = np.linalg.pinv(W) @ np.diag(d)      # m x 2
-    return np.real(G @ Y)
 
 
 def _exact(A: np.ndarray, B: np.ndarray, F: np.ndarray, targets: np.ndarray, what: str,
@@ -185,13 +180,13 @@ def pole_placement_design(
     fs: float,
     *,
     bandwidth_hz: float,
-    flexible_damping: float = 0.15,
+    flexible_damping: float | Sequence[float] = 0.15,
     rigid_damping: float = 0.7,
     integral_ratio: float = 4.0,
     delay_pole_hz: float = 2000.0,
     observer_ratio: float = 3.0,
-    observer_damping: float | None = None,
-    frequency_spread: float = 0.0,
+    observer_damping: float | Sequence[float] | None = None,
+    observer_rigid_damping: float | None = None,
     axis_bandwidth_scale=None,
 ) -> PolePlacementDesign:
     """Design the modal controller and return it with its design pieces.
@@ -205,8 +200,8 @@ def pole_placement_design(
     bandwidth_hz : float
         Natural frequency of the placed rigid-body pairs (the loop crossover lands near
         ``1.3 - 1.5`` times this for ``rigid_damping = 0.7``).
-    flexible_damping : float
-        Damping of the placed flexible pairs (state feedback).
+    flexible_damping : float or sequence of float
+        Damping of the placed flexible pairs (state feedback), one value or one per flexible mode.
     rigid_damping : float
         Damping of the rigid-body pairs.
     integral_ratio : float
@@ -215,10 +210,11 @@ def pole_placement_design(
         Real pole for each delayed-input state (``s = -2 pi delay_pole_hz``).
     observer_ratio : float
         Rigid observer pairs at ``observer_ratio * bandwidth_hz``.
-    observer_damping : float, optional
-        Damping of the flexible observer pairs; default ``flexible_damping``.
-    frequency_spread : float
-        Relative frequency uncertainty covered per flexible mode (see the module docstring).
+    observer_damping : float or sequence of float, optional
+        Damping of the flexible observer pairs (one or one per flexible mode); default
+        ``flexible_damping``.
+    observer_rigid_damping : float, optional
+        Damping of the rigid observer pairs; default ``rigid_damping``.
     axis_bandwidth_scale : array_like, optional
         Per rigid axis factor on ``bandwidth_hz`` (default all ones).
     """
@@ -228,10 +224,6 @@ def pole_placement_design(
         raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
     if not 0 < bandwidth_hz < fs / 8:
         raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, got {bandwidth_hz}")
-    if not 0 < flexible_damping < 1:
-        raise ControllerError(f"flexible_damping: expected a damping ratio in (0, 1), got {flexible_damping}")
-    if not 0 <= frequency_spread < 0.2:
-        raise ControllerError(f"frequency_spread: expected 0 <= spread < 0.2, got {frequency_spread}")
     if np.any(model.input_delay):
         raise ControllerError("model: expected no input delay in the design model (the one-sample "
                               "computation delay is added by the design)")
@@ -241,12 +233,23 @@ def pole_placement_design(
     rigid = model.indices("rigid")
     if rigid.size == 0:
         raise ControllerError("model: expected rigid-body modes, found none")
-    obs_damp = flexible_damping if observer_damping is None else float(observer_damping)
+    n_flex = model.indices("flexible").size
+    fb_damp = _per_mode(flexible_damping, n_flex, "flexible_damping")
+    obs_damp = fb_damp if observer_damping is None else _per_mode(observer_damping, n_flex, "observer_damping")
+    obs_rigid = rigid_damping if observer_rigid_damping is None else float(observer_rigid_damping)
+    for name, val in dict(rigid_damping=rigid_damping, observer_rigid_damping=obs_rigid).items():
+        if not 0 < val <= 2:
+            raise ControllerError(f"{name}: expected a damping ratio in (0, 2], got {val}")
+    for name, val in dict(delay_pole_hz=delay_pole_hz, observer_ratio=observer_ratio).items():
+        if not val > 0:
+            raise ControllerError(f"{name}: expected a value > 0, got {val}")
+    if integral_ratio < 0:
+        raise ControllerError(f"integral_ratio: expected >= 0 (0: no integral action), got {integral_ratio}")
     scale = np.ones(rigid.size) if axis_bandwidth_scale is None else np.asarray(axis_bandwidth_scale, float)
     if scale.shape != (rigid.size,) or np.any(scale <= 0):
         raise ControllerError(f"axis_bandwidth_scale: expected {rigid.size} positive factors, got {scale.tolist()}")
 
-    dm = _spread(model, frequency_spread)
+    dm = model
     ss = dm.to_statespace().c2d(dt)
     Ad, Bd, C = ss.A, ss.B, ss.C
     n, m, l = Ad.shape[0], Bd.shape[1], C.shape[0]
@@ -286,27 +289,24 @@ def pole_placement_design(
         if ni:
             Fv[k, n + m + k] = f[3]
         fb += pk
-        po = _pair(observer_ratio * wb, rigid_damping, dt)
+        po = _pair(observer_ratio * wb, obs_rigid, dt)
         lo = _place_siso(np.array([[1.0, dt], [0.0, 1.0]]).T, np.array([1.0, 0.0]), po, "observer")[0]
         Lr[2 * i, k], Lr[2 * i + 1, k] = lo[0], lo[1]
         ob += po
     F = Br_inv @ Fv
     Lt = (Lr @ E).T  # dual gain: eig(Ad^T - C^T Lt) = eig(Ad - L C), L = Lt^T
-    # Then each flexible pair, with the mode's own input (output) vector as the direction of
-    # its closed-loop eigenvector's input (output injection), solved exactly with the rigid
-    # eigenvectors of the decoupled design (parametric Sylvester method).
+    # Then each flexible pair, with a chosen force (output-injection) direction for its
+    # closed-loop eigenvector, solved exactly together with the rigid eigenvectors of the
+    # decoupled design (parametric Sylvester method).
     dir_f, dir_o = {}, {}
-    for i in dm.indices("flexible"):
-        f_i, z_i = dm.frequency_hz[i], dm.zeta[i]
-        z_open = _pair(f_i, z_i, dt)[0]
-        tf, to = _pair(f_i, flexible_damping, dt), _pair(f_i, obs_damp, dt)
-        dir_f[len(fb)] = dm.b[i]
+    for j, i in enumerate(dm.indices("flexible")):
+        f_i = dm.frequency_hz[i]
+        tf, to = _pair(f_i, fb_damp[j], dt), _pair(f_i, obs_damp[j], dt)
+        dir_f[len(fb)] = _least_rigid(dm.b[i], Br)
         dir_o[len(ob)] = dm.c_q[:, i] + 1j * dm.omega[i] * dm.c_v[:, i]
         fb += tf
         ob += to
     fb, ob = np.array(fb), np.array(ob)
-    # Finally remove the small couplings (flexible output in the integrators, rigid velocity
-    # columns of a fitted model) with the exact (Sylvester) placement started from this design.
     F = _exact(A, B, F, fb, "state feedback", dir_f)
     Lt = _exact(Ad.T, C.T, Lt, ob, "observer", dir_o)
     M = np.linalg.solve(Ad, Lt.T)
@@ -339,7 +339,7 @@ def pole_placement_design(
     return PolePlacementDesign(K, A, B, F, fb, Ad, Bd, C, M, ob, dm)
 
 
-def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexible_damping: float = 0.15,
+def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexible_damping=0.15,
                    **options) -> LinearController:
     """Modal pole-placement controller (see :func:`pole_placement_design` for the options).
 
@@ -352,4 +352,5 @@ def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexibl
     """
     return pole_placement_design(model, fs, bandwidth_hz=bandwidth_hz, flexible_damping=flexible_damping,
                                  **options).controller
+
 

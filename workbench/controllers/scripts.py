@@ -1,0 +1,97 @@
+"""Design scripts (``designs/*.py``): loading them by path, their models and their command line.
+
+A design script is a plain Python file that defines ``design(model, **targets) ->
+LinearController`` and, when run, ``python designs/x.py --model MODEL.npz --out C.npz``.
+``workbench design SCRIPT`` loads it by path with :mod:`importlib` (no ``sys.path`` changes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError, ControllerError, ModelError
+from ..models import ModalModel, paper_model
+from .base import LinearController
+from .baseline import rigid_gain
+from .files import save_controller
+
+__all__ = ["load_design_model", "load_design_script", "parse_targets", "write_design", "script_main"]
+
+
+def load_design_model(spec: str | os.PathLike) -> ModalModel:
+    """The design model: ``"paper"`` for the paper's stage, else a fitted model file.
+
+    Fitted model files are ``workbench.model/1`` with the modal extras written by
+    ``workbench fit`` (:func:`workbench.fit.pipeline.load_fitted_model`).
+    """
+    if str(spec) == "paper":
+        return paper_model()
+    path = Path(spec)
+    if not path.is_file():
+        raise ModelError(f"--model: expected a fitted model file or 'paper', no such file {str(path)!r}")
+    from ..fit.pipeline import load_fitted_model
+
+    return load_fitted_model(path)
+
+
+def load_design_script(path: str | os.PathLike):
+    """Import a design script by its path; it must define ``design(model, **targets)``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"script: expected a design script (.py), no such file {str(path)!r}")
+    name = f"workbench_design_{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ConfigError(f"script: cannot import {str(path)!r} as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    if not callable(getattr(module, "design", None)):
+        raise ConfigError(f"script: {str(path)!r} must define design(model, **targets) -> LinearController")
+    return module
+
+
+def parse_targets(items) -> dict:
+    """``["bandwidth_hz=200", "flexible_damping=0.2"]`` -> ``{"bandwidth_hz": 200.0, ...}``."""
+    out: dict = {}
+    for item in items or ():
+        key, eq, val = str(item).partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(f"--target: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key.strip()] = val
+    return out
+
+
+def write_design(path, controller: LinearController, model: ModalModel, *, script: str = "", model_spec: str = "",
+                 targets: dict | None = None):
+    """Save a designed controller with what validation needs (the design model's rigid gain)."""
+    if not isinstance(controller, LinearController):
+        raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
+    meta = dict(script=str(script), model=str(model_spec), targets=targets or {},
+                rigid_gain=np.asarray(rigid_gain(model)).tolist())
+    return save_controller(path, controller, meta)
+
+
+def script_main(design: Callable[..., LinearController], description: str, argv=None) -> int:
+    """Command line of a design script: ``--model MODEL.npz --out C.npz [--target K=V ...]``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--model", default="paper", help="fitted model file (workbench fit) or 'paper' (default)")
+    p.add_argument("--out", required=True, help="controller file to write (.npz, workbench.controller/1)")
+    p.add_argument("--target", action="append", default=[], metavar="KEY=VALUE",
+                   help="design target passed to design() (repeatable), e.g. bandwidth_hz=200")
+    args = p.parse_args(argv)
+    model = load_design_model(args.model)
+    targets = parse_targets(args.target)
+    K = design(model, **targets)
+    write_design(args.out, K, model, script=description, model_spec=args.model, targets=targets)
+    print(f"{K.name}: {K.n_states} states; wrote {args.out}")
+    return 0

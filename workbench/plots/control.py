@@ -1,0 +1,190 @@
+"""Control figures: loop Bode (L, S, T per axis), singular values of S, closed-loop pole map,
+scan error with MA / MSD; and the demo report's control section.
+
+Functions take computed data (a :class:`~workbench.analysis.LoopResponse`, poles, a
+:class:`~workbench.servo.ScanResult`) and draw; they never design or simulate.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+__all__ = ["loop_bode", "sensitivity_sigma", "pole_map", "scan_error", "add_control_section"]
+
+
+def _db(x):
+    return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
+
+
+def _responses(resp):
+    return resp if isinstance(resp, (list, tuple)) else [resp]
+
+
+def loop_bode(resp, fig=None, *, labels=None):
+    """Per-axis magnitude of ``L_ii``, ``S_ii`` and ``T_ii`` (one panel per axis).
+
+    ``resp`` is one :class:`~workbench.analysis.LoopResponse` or a list of them (overlaid,
+    named by ``labels``).
+    """
+    rs = _responses(resp)
+    labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
+    l = rs[0].L.shape[1]
+    fig = fig or Figure(figsize=(11, 6.5))
+    fig.clear()
+    axes = fig.subplots(2, (l + 1) // 2, sharex=True, squeeze=False).ravel()
+    styles = ["-", "--", ":", "-."]
+    for k, (r, lab) in enumerate(zip(rs, labels)):
+        ls = styles[k % len(styles)]
+        for i in range(l):
+            ax = axes[i]
+            ax.semilogx(r.f_hz, _db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, _db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, _db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}" if i == 0 else None)
+    for i in range(l):
+        ax = axes[i]
+        name = rs[0].output_names[i] if rs[0].output_names else f"y{i + 1}"
+        ax.set_title(name)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.axhline(6, color="0.6", lw=0.5, ls="--")
+        ax.set_ylim(-60, 40)
+        ax.grid(True, which="both", lw=0.3)
+    for ax in axes[l:]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.supxlabel("frequency [Hz]")
+    fig.supylabel("magnitude [dB]")
+    fig.tight_layout()
+    return fig
+
+
+def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
+    """Singular values of ``S`` over frequency, with the ``limit_db`` line."""
+    rs = _responses(resp)
+    labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
+    if ax is None:
+        fig = Figure(figsize=(7, 4))
+        ax = fig.subplots()
+    else:
+        fig = ax.figure
+    for k, (r, lab) in enumerate(zip(rs, labels)):
+        sv = r.sigma_S
+        ax.semilogx(r.f_hz, _db(sv[:, 0]), color=f"C{k}", label=f"{lab} sigma_max")
+        ax.semilogx(r.f_hz, _db(sv[:, 1:]), color=f"C{k}", lw=0.5, alpha=0.6)
+    ax.axhline(limit_db, color="k", ls="--", lw=0.7, label=f"{limit_db:g} dB")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("singular values of S [dB]")
+    ax.set_ylim(-60, 20)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def pole_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=None, min_damping: float = 0.1):
+    """Closed-loop poles as natural frequency (Hz) vs damping, band and damping limit marked.
+
+    ``poles`` are z-plane poles (an array, or a list of arrays overlaid).
+    """
+    from ..analysis import pole_damping
+
+    sets = poles if isinstance(poles, (list, tuple)) else [poles]
+    labels = labels or [f"loop {i + 1}" for i in range(len(sets))]
+    if ax is None:
+        fig = Figure(figsize=(7, 4))
+        ax = fig.subplots()
+    else:
+        fig = ax.figure
+    for k, (z, lab) in enumerate(zip(sets, labels)):
+        z = np.asarray(z)
+        z = z[(z.imag >= 0) & (np.abs(z) > 1e-12)]
+        f, d = pole_damping(z, fs)
+        ax.semilogx(f, d, "x" if k == 0 else "+", color=f"C{k}", label=lab)
+    ax.axvspan(*band_hz, color="C1", alpha=0.12, label=f"{band_hz[0]:g}-{band_hz[1]:g} Hz")
+    ax.axhline(min_damping, color="k", ls="--", lw=0.7)
+    ax.set_xlabel("natural frequency [Hz]")
+    ax.set_ylabel("damping ratio")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def scan_error(scans, fig=None, *, labels=None):
+    """Scan-axis servo error over time with MA and MSD over the constant-velocity part."""
+    ss = scans if isinstance(scans, (list, tuple)) else [scans]
+    labels = labels or [s_.axis_name for s_ in ss]
+    fig = fig or Figure(figsize=(9, 6))
+    fig.clear()
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for k, (s_, lab) in enumerate(zip(ss, labels)):
+        ax1.plot(s_.t, s_.e[:, s_.axis], color=f"C{k}", lw=0.8, label=f"{lab} error")
+        t = s_.t[s_.index]
+        ax2.plot(t, s_.ma, color=f"C{k}", label=f"{lab} MA (max {s_.ma_max:.2g})")
+        ax2.plot(t, s_.msd, "--", color=f"C{k}", label=f"{lab} MSD (max {s_.msd_max:.2g})")
+    sp = ss[0].setpoint
+    cv = sp.t[sp.constant_velocity]
+    for ax in (ax1, ax2):
+        ax.axvspan(cv[0], cv[-1], color="0.9", zorder=0)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7)
+    ax1.set_ylabel(f"error {ss[0].axis_name} [stage units]")
+    ax2.set_ylabel("MA / MSD")
+    ax2.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None = None, stage=None,
+                        title: str = "Control", scans: dict | None = None):
+    """Add a section comparing controllers on the stage to a :class:`workbench.report.Report`.
+
+    Parameters
+    ----------
+    report : workbench.report.Report
+    designs : dict of name -> (LinearController, LoopResponse, LoopMetrics, z-poles)
+        Computed beforehand (e.g. with :func:`workbench.analysis.loop_response`,
+        :func:`~workbench.analysis.loop_metrics`, :func:`~workbench.analysis.closed_loop_poles`).
+    out_dir : path, optional
+        Where the figures go (default: the report's figure handling).
+    scans : dict of name -> ScanResult, optional
+        Scan results (MA / MSD) per controller.
+    """
+    names = list(designs)
+    rows = []
+    for name in names:
+        K, resp, m, _ = designs[name]
+        xo = m.crossover_hz
+        s = (scans or {}).get(name)
+        rows.append([name, f"{np.nanmin(xo[:3]):.0f}", f"{m.S_peak_db:.2f}", "yes" if m.stable else "NO",
+                     f"{m.min_flexible_damping:.3f}", ", ".join(f"{v:.1f}" for v in m.SG_peak_db),
+                     f"{s.msd_max:.3g}" if s is not None else "-", f"{s.ma_max:.3g}" if s is not None else "-"])
+    header = ["controller", "min crossover x,y,z [Hz]", "||S||inf [dB]", "stable", "damping 750-1250 Hz",
+              "S*G peaks [dB]", "scan MSD", "scan MA"]
+    figs = {
+        "control_loop_bode": loop_bode([designs[n][1] for n in names], labels=names),
+        "control_sigma_S": sensitivity_sigma([designs[n][1] for n in names], labels=names),
+        "control_poles": pole_map([designs[n][3] for n in names], fs or 1.0 / designs[names[0]][0].dt, labels=names),
+    }
+    if scans:
+        figs["control_scan"] = scan_error([scans[n] for n in names if n in scans],
+                                          labels=[n for n in names if n in scans])
+    text = ("Controllers closed on the simulated stage (ZOH, one sample of computation delay). "
+            "Crossover: first |L_ii| = 1; ||S||inf: largest singular value of S; damping: smallest "
+            "damping ratio of the closed-loop poles in 750-1250 Hz (observer poles included); "
+            "S*G: process sensitivity peaks at the flexible modes; MA / MSD: scan error on y over the "
+            "exposure window (docs/controller.md).")
+    figures = list(figs.values())
+    if out_dir is not None:  # write the PNGs now and hand the report their paths
+        from ..io import atomic_write
+
+        paths = []
+        for name, fig in figs.items():
+            p = Path(out_dir) / f"{name}.png"
+            atomic_write(p, lambda fh, f=fig: f.savefig(fh, format="png", dpi=110))
+            paths.append(p)
+        figures = paths
+    captions = ["|L|, |S|, |T| per axis", "singular values of S", "closed-loop poles: frequency vs damping",
+                "scan error, MA and MSD"][:len(figures)]
+    return report.add_section(title, text, table=[header] + rows, figures=figures, captions=captions)
