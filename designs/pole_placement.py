@@ -5,9 +5,10 @@
     python designs/pole_placement.py --model MODEL.npz --out pp.npz [--target bandwidth_hz=180]
 
 The numbers below were tuned once on the paper's stage (a local search over the pole
-pattern for the smallest ``||S||inf`` with crossovers >= 205 Hz on x, y, z, flexible damping
->= 0.16 and low process sensitivity at the modes); the design itself uses only ``model``, so
-the same targets apply to a fitted model. See ``docs/controller.md``.
+pattern, including per-axis factors, for the smallest ``||S||inf`` with crossovers >= 205 Hz
+on x, y, z, flexible damping >= 0.16 and low process sensitivity at the modes; thy, which
+sees the 1031 Hz mode most, ends up with a lower crossover). The design itself uses only
+``model``, so the same targets apply to a fitted model. See ``docs/controller.md``.
 """
 
 from __future__ import annotations
@@ -21,15 +22,15 @@ from workbench.models import ModalModel
 
 #: Pole pattern (see :func:`workbench.controllers.pole_placement.pole_placement_design`).
 TARGETS = dict(
-    bandwidth_hz=184.5,            # rigid pairs' natural frequency (crossover ~205-215 Hz)
-    rigid_damping=0.895,
-    integral_ratio=10.0,           # integrator pole at bandwidth / 10
-    delay_pole_hz=3545.0,          # pole of each delayed-input state
-    observer_ratio=3.64,           # rigid observer pairs at 3.64 x bandwidth
-    observer_rigid_damping=0.953,
-    flexible_damping=0.263,        # state feedback: 918 / 1031 Hz pairs to zeta 0.26
-    observer_damping=0.294,        # observer pairs at the modes, zeta 0.29 (robust to +/-3 %)
-    axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.0, 0.755, 1.04),  # per axis x, y, z, thx, thy, thz
+    bandwidth_hz=182.5,            # rigid pairs' natural frequency (crossover ~205-212 Hz on x, y, z)
+    rigid_damping=0.867,
+    integral_ratio=9.55,           # integrator pole at bandwidth / 9.55
+    delay_pole_hz=3905.0,          # pole of each delayed-input state
+    observer_ratio=3.644,          # rigid observer pairs at 3.644 x bandwidth
+    observer_rigid_damping=0.910,
+    flexible_damping=0.272,        # state feedback: 918 / 1031 Hz pairs to zeta 0.27
+    observer_damping=0.299,        # observer pairs at the modes, zeta 0.30 (robust to +/-3 %)
+    axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.052, 0.583, 1.100),  # x, y, z, thx, thy, thz
 )
 
 

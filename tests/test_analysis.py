@@ -1,0 +1,153 @@
+"""Loop analysis: discretization with delays, loop responses against the closed-loop simulation,
+pole damping, metrics, the bandwidth search and the scan setpoint."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.analysis import (closed_loop_matrix, discretize, frequency_grid, loop_metrics, loop_response,
+                                pole_damping, search_bandwidth)
+from workbench.controllers import baseline_controller
+from workbench.effects import InputDelay
+from workbench.errors import ConfigError, ControllerError
+from workbench.models import paper_model
+from workbench.servo import moving_average_std, scan_setpoint
+from workbench.simulate import closed_loop_response, simulate_closed_loop
+from workbench.stage import Stage
+
+FS = 1e4
+
+
+def test_discretize_without_delay_is_the_zoh():
+    lin = paper_model().to_statespace()
+    d = discretize(lin, 1 / FS)
+    f = [1.0, 918.4, 3000.0]
+    assert np.allclose(d.frequency_response(f), lin.c2d(1 / FS).frequency_response(f), rtol=1e-12)
+
+
+@pytest.mark.parametrize("tau", [2e-4, 1.5e-4, 0.3e-4])
+def test_discretize_with_delay_matches_the_stage_simulator(tau):
+    """Impulse response of the delay-augmented discrete model = the stage simulator's."""
+    stage = Stage(effects=(InputDelay(tau),))
+    d = discretize(stage.linear_model(), 1 / FS)
+    n = 40
+    sim = stage.simulator(FS, 1, 0)
+    x = np.zeros(d.n_states)
+    for k in range(n):
+        u = np.zeros(6)
+        if k == 0:
+            u[1] = 1.0
+        y_sim = sim.output()[0]
+        y_d = d.C @ x
+        assert np.allclose(y_d, y_sim, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(y_sim).max()))
+        sim.step(u[None])
+        x = d.A @ x + d.B @ u
+
+
+def test_integer_delay_is_a_pure_shift_in_frequency():
+    lin = paper_model().to_statespace()
+    d2 = discretize(Stage(effects=(InputDelay(2 / FS),)).linear_model(), 1 / FS)
+    f = np.array([5.0, 300.0, 1031.5])
+    z = np.exp(2j * np.pi * f / FS)[:, None, None]
+    assert np.allclose(d2.frequency_response(f), lin.c2d(1 / FS).frequency_response(f) / z**2, rtol=1e-9)
+
+
+def test_loop_response_agrees_with_the_simulation_module():
+    """Two implementations of the same loop: S G and T against simulate.closed_loop_response."""
+    K = baseline_controller(paper_model(), FS, 60.0)
+    f = np.array([3.0, 60.0, 400.0, 918.4, 1031.5])
+    r = loop_response(Stage(), K, FS, f)
+    c = closed_loop_response(Stage(), K, f)
+    assert np.allclose(r.SG, c.r1_y, rtol=1e-8, atol=1e-14)
+    assert np.allclose(r.T, c.r2_y, rtol=1e-8, atol=1e-12)
+
+
+def test_closed_loop_matrix_reproduces_the_time_simulation():
+    """Free response of the closed-loop state matrix = simulate_closed_loop with an r1 pulse."""
+    K = baseline_controller(paper_model(), FS, 60.0)
+    n = 300
+    r1 = np.zeros((1, n, 6))
+    r1[0, 0, 2] = 1e-3
+    res = simulate_closed_loop(Stage(), K, n, r1=r1)
+    Acl = closed_loop_matrix(Stage(), K, FS)
+    d = discretize(Stage().linear_model(), 1 / FS)
+    x = np.zeros(Acl.shape[0])
+    x[:d.n_states] = d.B @ r1[0, 0]   # the pulse acts over the first sample
+    y = [np.zeros(6)]
+    for _ in range(n - 1):
+        y.append(d.C @ x[:d.n_states])
+        x = Acl @ x
+    assert np.allclose(np.array(y), res.y[0], atol=1e-9 * np.abs(res.y).max())
+
+
+def test_pole_damping_recovers_a_continuous_pair():
+    f0, z0 = 918.4, 0.15
+    w = 2 * np.pi * f0
+    s = -z0 * w + 1j * w * np.sqrt(1 - z0**2)
+    f, zeta = pole_damping(np.exp(np.array([s, np.conj(s)]) / FS), FS)
+    assert np.allclose(f, f0) and np.allclose(zeta, z0)
+
+
+def test_metrics_of_the_baseline_on_the_stage():
+    """Crossover at the design bandwidth; T's -3 dB bandwidth above it; open-loop flexible
+    damping (the baseline does not act on the modes); S G peaks at the modes."""
+    m = loop_metrics(Stage(), baseline_controller(paper_model(), FS, 50.0), FS)
+    assert m.stable and m.spectral_radius < 1
+    assert np.allclose(m.crossover_hz, 50.0, rtol=0.03)
+    assert np.all(m.bandwidth_hz > 1.5 * m.crossover_hz)
+    assert m.sensitivity_bandwidth_hz < m.crossover_hz.min()
+    assert 0.005 < m.min_flexible_damping < 0.0096
+    assert np.allclose(m.flexible_mode_hz, [918.4, 1031.5])
+    assert np.all(m.SG_peak_db > 0)
+    d = m.to_dict()
+    assert set(d["crossover_hz"]) == {"x", "y", "z", "thx", "thy", "thz"} and d["stable"] is True
+
+
+def test_unstable_loop_is_reported():
+    m = loop_metrics(Stage(), baseline_controller(paper_model(), FS, 150.0), FS)
+    assert not m.stable and m.spectral_radius > 1
+
+
+def test_search_bandwidth_finds_the_edge():
+    pm = paper_model()
+    f = frequency_grid(FS, n=800, dense=[918.4, 1031.5])
+    res = search_bandwidth(lambda bw: baseline_controller(pm, FS, bw, lead_ratio=4.0, integral_ratio=10.0),
+                           Stage(), FS, lo=40.0, step=20.0, tol=1.0, f_hz=f)
+    assert res.metrics.stable and res.metrics.S_peak_db <= 6.0
+    above = loop_metrics(Stage(), baseline_controller(pm, FS, res.parameter + 1.0, lead_ratio=4.0,
+                                                      integral_ratio=10.0), FS, f_hz=f)
+    assert not (above.stable and above.S_peak_db <= 6.0)
+    with pytest.raises(ControllerError, match="lo"):
+        search_bandwidth(lambda bw: baseline_controller(pm, FS, bw), Stage(), FS, lo=150.0, f_hz=f)
+
+
+def test_scan_setpoint_respects_its_limits():
+    lim = dict(distance=0.05, velocity=0.25, acceleration=10.0, jerk=2000.0, snap=1e6)
+    sp = scan_setpoint(FS, **lim)
+    dt = 1 / FS
+    jerk = np.diff(sp.a) / dt
+    snap = np.diff(sp.a, 2) / dt**2
+    assert abs(sp.p[-1] - lim["distance"]) < 1e-12 and abs(sp.v[-1]) < 1e-12
+    assert sp.v.max() <= lim["velocity"] * (1 + 1e-9)
+    assert np.abs(sp.a).max() <= lim["acceleration"] * (1 + 1e-9)
+    assert np.abs(jerk).max() <= lim["jerk"] * (1 + 1e-6)
+    assert np.abs(snap).max() <= lim["snap"] * (1 + 1e-6)
+    cv = sp.v[sp.constant_velocity]
+    assert np.allclose(cv, cv[0]) and cv[0] > 0.99 * lim["velocity"]
+    # exact ZOH integration: the position is the double sum of the held acceleration
+    v = np.concatenate([[0.0], np.cumsum(sp.a) * dt])[:-1]
+    assert np.allclose(np.diff(sp.p), v[:-1] * dt + sp.a[:-1] * dt * dt / 2, atol=1e-15)
+    with pytest.raises(ConfigError, match="distance"):
+        scan_setpoint(FS, distance=1e-3)
+    with pytest.raises(ConfigError, match="velocity"):
+        scan_setpoint(FS, velocity=-1.0)
+
+
+def test_moving_average_and_std_of_a_sine():
+    """Over whole periods a sine's moving average is 0 and its moving std amplitude/sqrt(2)."""
+    n, period = 2000, 50
+    e = 3.0 + 2.0 * np.sin(2 * np.pi * np.arange(n) / period)
+    idx, ma, msd = moving_average_std(e, 100, slice(200, 1800))
+    assert idx[0] == 250 and idx[-1] == 1750
+    assert np.allclose(ma, 3.0) and np.allclose(msd, 2.0 / np.sqrt(2))
