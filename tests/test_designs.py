@@ -1,0 +1,140 @@
+"""Regression tests of the design scripts on the simulated stage.
+
+Each script designs from the model fitted to a simulated closed-loop experiment (the
+structured CasADi fit on the measured FRF, started from a perturbed paper model) and must
+meet its bandwidth and margin targets on the stage (ZOH, one sample of computation delay).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.analysis import loop_metrics, search_bandwidth
+from workbench.effects import ModeShift
+from workbench.models import paper_model
+from workbench.servo import simulate_scan
+from workbench.stage import Stage
+
+FS = 1e4
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name):
+    spec = importlib.util.spec_from_file_location(f"design_{name}", ROOT / "designs" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """Fitted model from a simulated experiment, and its model file."""
+    from workbench.experiment import run_experiment
+    from workbench.fit import fit_to_frf
+    from workbench.fit.pipeline import save_fitted_model
+    from workbench.frf import estimate_frf
+
+    frf = estimate_frf(run_experiment(rng=0))
+    pm = paper_model()
+    rng = np.random.default_rng(3)
+    fl = pm.indices("flexible")
+    om, ze = pm.omega.copy(), pm.zeta.copy()
+    om[fl] *= 1 + 0.004 * rng.choice([-1, 1], fl.size)
+    ze[fl] *= 1.15
+    start = dataclasses.replace(pm, omega=om, zeta=ze, b=pm.b * (1 + 0.03 * rng.standard_normal(pm.b.shape)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fit_to_frf(start, frf)
+    path = tmp_path_factory.mktemp("fit") / "model.npz"
+    save_fitted_model(path, res)
+    return res.model, path
+
+
+@pytest.fixture(scope="module")
+def baseline_edge(fitted):
+    """The baseline's highest passing bandwidth (||S||inf <= 6 dB, stable) on the stage."""
+    bl = _script("baseline")
+    return search_bandwidth(lambda bw: bl.design(fitted[0], bandwidth_hz=bw), Stage(), FS, lo=40.0, step=10.0,
+                            tol=1.0)
+
+
+@pytest.fixture(scope="module")
+def pp(fitted):
+    return _script("pole_placement").design(fitted[0])
+
+
+def test_fit_recovered_the_stage(fitted):
+    model = fitted[0]
+    fl = model.indices("flexible")
+    assert np.allclose(model.frequency_hz[fl], [918.4, 1031.5], rtol=2e-3)
+
+
+def test_baseline_script_meets_its_targets(fitted, baseline_edge):
+    bl = _script("baseline")
+    m = loop_metrics(Stage(), bl.design(fitted[0]), FS)
+    assert m.stable and m.S_peak_db <= 6.0
+    assert np.all(m.crossover_hz >= 0.97 * 80.0)
+    # the edge: limited by the flexible modes near 90 Hz
+    assert 70.0 <= baseline_edge.crossover_hz <= 110.0
+
+
+def test_pole_placement_meets_bandwidth_and_margins(fitted, pp, baseline_edge):
+    m = loop_metrics(Stage(), pp, FS)
+    assert m.stable
+    xo = m.crossover_hz[:3]                   # x, y, z
+    assert np.all(xo >= 200.0)
+    assert np.all(xo >= 2.0 * baseline_edge.crossover_hz)
+    assert m.S_peak_db <= 6.0
+    assert m.flexible_frequency_hz.size >= 4  # plant and observer pairs in 750-1250 Hz
+    assert m.min_flexible_damping >= 0.1
+    sg_baseline = baseline_edge.metrics.SG_peak_db
+    assert np.all(m.SG_peak_db <= sg_baseline - 20.0)
+
+
+@pytest.mark.parametrize("scale", [0.97, 1.03])
+def test_pole_placement_is_robust_to_shifted_modes(pp, scale):
+    stage = Stage(effects=(ModeShift("m1", scale), ModeShift("m2", scale)))
+    m = loop_metrics(stage, pp, FS)
+    assert m.stable and m.S_peak_db <= 7.5
+
+
+def test_pole_placement_scans_better_than_the_baseline(fitted, pp):
+    bl = _script("baseline").design(fitted[0])
+    s_pp = simulate_scan(Stage(), pp, fitted[0])
+    s_bl = simulate_scan(Stage(), bl, fitted[0])
+    assert s_pp.msd_max < s_bl.msd_max
+    assert s_pp.ma_max < s_bl.ma_max
+
+
+def test_scripts_and_cli_run(fitted, tmp_path):
+    """Run one design script as a script, the other through `workbench design`, then validate."""
+    model_file = str(fitted[1])
+    out_pp = tmp_path / "pp.npz"
+    subprocess.run([sys.executable, str(ROOT / "designs" / "pole_placement.py"), "--model", model_file,
+                    "--out", str(out_pp)], check=True, capture_output=True)
+    out_bl = tmp_path / "bl.npz"
+    from workbench.cli import main
+
+    assert main(["design", str(ROOT / "designs" / "baseline.py"), "--model", model_file, "--out", str(out_bl),
+                 "--target", "bandwidth_hz=60"]) == 0
+    r = subprocess.run([sys.executable, "-m", "workbench", "validate", str(out_pp), "--json"], check=True,
+                       capture_output=True, text=True)
+    d = json.loads(r.stdout)
+    for key in ("crossover_hz", "bandwidth_hz", "S_peak_db", "stable", "flexible_damping", "SG_peak_db", "ma", "msd"):
+        assert key in d
+    assert d["stable"] and d["flexible_damping"] >= 0.1 and min(list(d["crossover_hz"].values())[:3]) >= 200
+    assert main(["validate", str(out_bl), "--plots", str(tmp_path / "plots"), "--effect",
+                 "mode_shift:mode=m1,frequency_scale=0.97"]) == 0
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+        "loop_bode.png", "pole_map.png", "scan_error.png", "sensitivity_sigma.png"]
+    assert main(["design", str(ROOT / "designs" / "baseline.py"), "--model", str(tmp_path / "nope.npz"),
+                 "--out", str(out_bl)]) == 2
