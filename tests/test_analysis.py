@@ -151,3 +151,24 @@ def test_moving_average_and_std_of_a_sine():
     idx, ma, msd = moving_average_std(e, 100, slice(200, 1800))
     assert idx[0] == 250 and idx[-1] == 1750
     assert np.allclose(ma, 3.0) and np.allclose(msd, 2.0 / np.sqrt(2))
+
+
+def test_control_report_section(tmp_path):
+    """The demo report's control section: a table row per controller and four figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from workbench.analysis import compare_controllers
+    from workbench.plots.control import add_control_section
+    from workbench.report import Report
+
+    pm = paper_model()
+    ctrl = {"baseline 40 Hz": baseline_controller(pm, FS, 40.0), "baseline 60 Hz": baseline_controller(pm, FS, 60.0)}
+    designs, scans = compare_controllers(Stage(), ctrl, FS, scan_model=pm)
+    rep = Report("t")
+    sec = add_control_section(rep, designs, scans=scans)
+    assert len(sec.rows) == 2 and len(sec.figures) == 4
+    rep.write(tmp_path)
+    assert len(list(tmp_path.glob("*.png"))) == 4
+    md = (tmp_path / "index.md").read_text()
+    assert "baseline 60 Hz" in md and "S peak [dB]" in md

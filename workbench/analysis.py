@@ -40,6 +40,7 @@ __all__ = [
     "frequency_grid",
     "BandwidthSearch",
     "search_bandwidth",
+    "compare_controllers",
 ]
 
 
@@ -393,3 +394,23 @@ def search_bandwidth(make, stage_or_model, fs: float, *, s_max_db: float = 6.0, 
             else:
                 b = mid
     return BandwidthSearch(float(a), best, tuple(tried))
+
+
+def compare_controllers(stage_or_model, controllers: dict, fs: float, *, scan_model=None, rng=0):
+    """Loop response, metrics and closed-loop poles of several controllers on one plant.
+
+    Returns ``(designs, scans)``: ``designs[name] = (controller, LoopResponse, LoopMetrics,
+    z-poles)`` and, when ``scan_model`` (the feedforward's design model) is given and the
+    plant is a stage, ``scans[name] = ScanResult`` for every stable loop: the inputs of
+    :func:`workbench.plots.control.add_control_section`.
+    """
+    designs, scans = {}, {}
+    for name, K in controllers.items():
+        resp = loop_response(stage_or_model, K, fs)
+        m = loop_metrics(stage_or_model, K, fs, response=resp)
+        designs[name] = (K, resp, m, closed_loop_poles(stage_or_model, K, fs))
+        if scan_model is not None and m.stable and hasattr(stage_or_model, "simulator"):
+            from .servo import simulate_scan
+
+            scans[name] = simulate_scan(stage_or_model, K, scan_model, rng=rng)
+    return designs, scans

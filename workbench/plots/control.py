@@ -160,7 +160,7 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
         rows.append([name, f"{np.nanmin(xo[:3]):.0f}", f"{m.S_peak_db:.2f}", "yes" if m.stable else "NO",
                      f"{m.min_flexible_damping:.3f}", ", ".join(f"{v:.1f}" for v in m.SG_peak_db),
                      f"{s.msd_max:.3g}" if s is not None else "-", f"{s.ma_max:.3g}" if s is not None else "-"])
-    header = ["controller", "min crossover x,y,z [Hz]", "||S||inf [dB]", "stable", "damping 750-1250 Hz",
+    header = ["controller", "min crossover x,y,z [Hz]", "S peak [dB]", "stable", "damping 750-1250 Hz",
               "S*G peaks [dB]", "scan MSD", "scan MA"]
     figs = {
         "control_loop_bode": loop_bode([designs[n][1] for n in names], labels=names),
@@ -171,7 +171,7 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
         figs["control_scan"] = scan_error([scans[n] for n in names if n in scans],
                                           labels=[n for n in names if n in scans])
     text = ("Controllers closed on the simulated stage (ZOH, one sample of computation delay). "
-            "Crossover: first |L_ii| = 1; ||S||inf: largest singular value of S; damping: smallest "
+            "Crossover: first `|L_ii| = 1`; S peak: `||S||inf`, the largest singular value of S; damping: smallest "
             "damping ratio of the closed-loop poles in 750-1250 Hz (observer poles included); "
             "S*G: process sensitivity peaks at the flexible modes; MA / MSD: scan error on y over the "
             "exposure window (docs/controller.md).")
