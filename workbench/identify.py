@@ -158,7 +158,7 @@ def _read(data, need_r: bool = True):
         raise IdentificationError(f"fs: expected a sample rate > 0 Hz, got {fs}")
     u = _signal(data, "u")
     y = _signal(data, "y")
-    r = _signal(data, "r", required=need_r)
+    r = _signal(data, "r", required=False)
     if need_r and r is None:
         raise IdentificationError("r: the orthogonal-decomposition method needs the exogenous excitation r")
     shapes = {"u": u.shape, "y": y.shape, **({"r": r.shape} if r is not None else {})}
@@ -581,7 +581,7 @@ def identify_ort(
     data,
     order: int | None = None,
     *,
-    weighting: Weighting = "n4sid",
+    weighting: Weighting = "moesp",
     horizon: int | None = None,
     method: Method = "auto",
     transient_periods: int | None = None,
@@ -600,8 +600,11 @@ def identify_ort(
         ``output_names`` (a :class:`workbench.data.Dataset`).
     order : int, optional
         Model order; default: automatic (:func:`select_order`).
-    weighting : {"n4sid", "moesp", "cva"}
-        Subspace weighting (the paper's Table 2).
+    weighting : {"moesp", "n4sid", "cva"}
+        Subspace weighting (the paper's Table 2). MOESP is the default: it uses ``L32``
+        directly, while N4SID's oblique projection needs ``L22^-1`` (truncated at the noise
+        level here) and CVA's canonical correlations of the band-limited residual noise are
+        close to one; both are more sensitive to the coloured noise left after projection.
     horizon : int, optional
         Block rows ``i`` of past and future; default ``max(8, ceil(96 / l))`` (16 for six
         outputs, so ``l i = 96`` is several times the expected order).
@@ -709,7 +712,7 @@ def identify_open_loop(
     data,
     order: int | None = None,
     *,
-    weighting: Weighting = "n4sid",
+    weighting: Weighting = "moesp",
     horizon: int | None = None,
     experiments: Sequence[int] | None = None,
     max_order: int | None = None,

@@ -21,8 +21,8 @@ def register(subparsers) -> None:
     p.add_argument("data", metavar="DATA", help="dataset file (workbench.dataset/1: .npz, .mat or .csv)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
     p.add_argument("--order", type=int, default=None, metavar="N", help="model order (default: automatic)")
-    p.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default="n4sid",
-                   help="subspace weighting (default n4sid)")
+    p.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default="moesp",
+                   help="subspace weighting (default moesp)")
     p.add_argument("--horizon", type=int, default=None, metavar="I", help="block rows of past and future")
     p.add_argument("--method", choices=("auto", "periodic", "projection"), default="auto",
                    help="projection onto r (default auto: periodic when r is periodic)")

@@ -1,0 +1,189 @@
+"""Closed-loop ORT identification: physics checks on simulated closed-loop data."""
+
+from __future__ import annotations
+
+import io
+import json
+from contextlib import redirect_stdout
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from workbench.controllers import baseline_controller
+from workbench.data import Dataset, save_dataset
+from workbench.effects import ForceDisturbance, MeasurementNoise
+from workbench.errors import IdentificationError
+from workbench.experiment import ExperimentConfig, run_experiment
+from workbench.identify import identify_open_loop, identify_ort, modes_from_poles
+from workbench.models import paper_model
+from workbench.simulate import simulate_closed_loop
+from workbench.stage import Stage
+
+TRUE_F = np.array([918.4, 1031.5])
+TRUE_Z = np.array([0.0091, 0.0095])
+
+
+def flexible(model_or_result, above_hz=500.0):
+    modes = model_or_result.modes() if hasattr(model_or_result, "modes") else modes_from_poles(model_or_result)
+    fl = [m for m in modes if m["kind"] == "flexible" and m["frequency_hz"] > above_hz]
+    return np.array([m["frequency_hz"] for m in fl]), np.array([m["damping_ratio"] for m in fl])
+
+
+def assert_paper_modes(result, f_tol=2e-4, z_tol=0.05):
+    f, z = flexible(result)
+    assert f.size == 2, f"expected the two flexible modes, got {f}"
+    np.testing.assert_allclose(f, TRUE_F, rtol=f_tol)
+    np.testing.assert_allclose(z, TRUE_Z, rtol=z_tol)
+
+
+@pytest.fixture(scope="module")
+def default_data():
+    return run_experiment(rng=0)
+
+
+@pytest.fixture(scope="module")
+def noisy_data():
+    # measurement noise a sixth of the output rms plus a low-frequency force disturbance
+    stage = Stage(effects=(ForceDisturbance(1e-4, 10.0),))
+    return run_experiment(stage, ExperimentConfig(noise=1 / 6), rng=1)
+
+
+@pytest.fixture(scope="module")
+def default_result(default_data):
+    return identify_ort(default_data)
+
+
+def test_default_experiment_gives_order_16_and_the_flexible_modes(default_result):
+    res = default_result
+    assert res.order == 16 and res.order_auto == 16 and res.method == "periodic"
+    assert res.model.dt == pytest.approx(1e-4) and res.model.n_states == 16
+    assert res.model.input_names == paper_model().input_names
+    assert_paper_modes(res)
+    # 12 poles near z = 1 (the six double integrators), all inside |z - 1| < 0.01
+    z = res.model.poles()
+    assert np.sum(np.abs(z - 1) < 1e-2) == 12
+    # the deterministic part is reproduced
+    assert np.all(res.fit_percent > 90)
+
+
+def test_exact_d2c_of_the_estimate_keeps_the_modes(default_result):
+    cont = default_result.model.d2c()
+    f, z = flexible(cont)
+    np.testing.assert_allclose(f, TRUE_F, rtol=2e-4)
+    np.testing.assert_allclose(z, TRUE_Z, rtol=0.05)
+
+
+@pytest.mark.slow
+def test_noisy_closed_loop_data_still_give_16_and_the_modes(noisy_data):
+    res = identify_ort(noisy_data)
+    assert res.order == 16
+    assert_paper_modes(res)
+
+
+@pytest.mark.slow
+def test_raw_closed_loop_record_biases_an_open_loop_method(noisy_data):
+    # same N4SID subspace step with and without the projection onto r (measured: raw N4SID
+    # on one record gives zeta ~0.026 at ~925 Hz; the raw MOESP step happens to be nearly
+    # unbiased at 918 Hz on these data)
+    ort = identify_ort(noisy_data, 16, weighting="n4sid")
+    raw = identify_open_loop(noisy_data, 16, experiments=[0], weighting="n4sid")
+    f_o, z_o = flexible(ort)
+    err_ort = abs(z_o[0] - TRUE_Z[0]) / TRUE_Z[0]
+    f_r, z_r = flexible(raw)
+    near = np.argmin(np.abs(f_r - TRUE_F[0])) if f_r.size else None
+    err_raw = np.inf if near is None else abs(z_r[near] - TRUE_Z[0]) / TRUE_Z[0]
+    assert err_ort < 0.05
+    assert err_raw > 0.15 and err_raw > 4 * err_ort
+
+
+@pytest.mark.slow
+def test_all_three_weightings_agree_on_the_flexible_modes(default_data, default_result):
+    ref_f, ref_z = flexible(default_result)
+    for w in ("n4sid", "cva"):
+        res = identify_ort(default_data, 16, weighting=w)
+        f, z = flexible(res)
+        np.testing.assert_allclose(f, ref_f, rtol=2e-4, err_msg=w)
+        np.testing.assert_allclose(z, ref_z, rtol=0.05, err_msg=w)
+    assert identify_ort(default_data, weighting="cva").order == 16
+
+
+def test_projection_path_on_white_reference_excitation_at_5_khz():
+    # far from the defaults: 5 kHz, 50 Hz loop, white non-periodic r at the setpoint
+    fs, n, n_exp = 5000.0, 20000, 2
+    rng = np.random.default_rng(3)
+    stage = Stage(effects=(MeasurementNoise(2e-6),))
+    controller = baseline_controller(stage.model, fs, 50.0)
+    r2 = 1e-3 * rng.standard_normal((n_exp, n, 6))
+    sim = simulate_closed_loop(stage, controller, n, r2=r2, fs=fs, rng=rng)
+    data = Dataset(fs=fs, r=r2, u=sim.u, y=sim.y, period=0, r_entry="reference")
+    res = identify_ort(data)
+    assert res.method == "projection" and res.order == 16
+    assert res.diagnostics["fir_tail"] < 1e-3
+    assert res.model.dt == pytest.approx(1 / fs)
+    assert_paper_modes(res, f_tol=1e-3, z_tol=0.1)
+
+
+def test_modes_from_poles_classifies_the_paper_stage():
+    disc = paper_model().to_statespace().c2d(1e-4)
+    modes = modes_from_poles(disc)
+    assert [m["kind"] for m in modes] == ["rigid"] * 6 + ["flexible"] * 2
+    f = [m["frequency_hz"] for m in modes if m["kind"] == "flexible"]
+    np.testing.assert_allclose(f, TRUE_F, rtol=1e-9)
+
+
+def test_cli_identify_json(tmp_path, default_data):
+    from workbench.cli import main
+    from workbench.modelfile import load_model_file
+
+    path = tmp_path / "data.npz"
+    save_dataset(path, default_data)
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(["identify", str(path), "--out", str(tmp_path / "m.npz"), "--json",
+                     "--plots", str(tmp_path / "figs")]) == 0
+    out = json.loads(buf.getvalue())
+    assert out["order"] == 16 and len(out["singular_values"]) >= 16 and out["seconds"] > 0
+    fl = [m for m in out["modes"] if m["kind"] == "flexible" and m["frequency_hz"] > 500]
+    np.testing.assert_allclose([m["frequency_hz"] for m in fl], TRUE_F, rtol=2e-4)
+    model, extras, meta = load_model_file(tmp_path / "m.npz")
+    assert model.dt == pytest.approx(1e-4) and meta["order"] == 16 and "singular_values" in extras
+    assert (tmp_path / "figs" / "singular_values.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["identify", str(path), "--out", str(tmp_path / "x.npz"), "--order", "500"]) == 2
+
+
+# -- clear errors ------------------------------------------------------------------------------
+def small(r=None, n=4000, period=0, y=None):
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((2, n, 6))
+    y = rng.standard_normal((2, n, 6)) if y is None else y
+    return SimpleNamespace(fs=1000.0, r=u.copy() if r is None else r, u=u, y=y, period=period)
+
+
+def test_errors_for_missing_or_non_exciting_r():
+    d = small()
+    with pytest.raises(IdentificationError, match="r: the orthogonal"):
+        identify_ort(SimpleNamespace(fs=1000.0, r=None, u=d.u, y=d.y, period=0))
+    with pytest.raises(IdentificationError, match="identically zero"):
+        identify_ort(small(r=np.zeros((2, 4000, 6))))
+    with pytest.raises(IdentificationError, match="constant"):
+        identify_ort(small(r=np.ones((2, 4000, 6))))
+    one = np.random.default_rng(1).standard_normal((2, 4000, 1))
+    with pytest.raises(IdentificationError, match=r"spans only 1 independent direction"):
+        identify_ort(small(r=np.repeat(one, 6, axis=2)))
+
+
+def test_errors_for_nan_short_data_and_too_high_order():
+    d = small()
+    y = d.y.copy()
+    y[0, 10, 2] = np.nan
+    with pytest.raises(IdentificationError, match="y: expected finite values"):
+        identify_ort(small(y=y))
+    with pytest.raises(IdentificationError, match="too short for horizon"):
+        identify_ort(small(n=300), horizon=16)
+    with pytest.raises(IdentificationError, match="order: expected at most"):
+        identify_ort(small(), 200, horizon=10)
+    with pytest.raises(IdentificationError, match="weighting: expected one of"):
+        identify_ort(small(), weighting="pem")
+    with pytest.raises(IdentificationError, match="method: 'periodic' needs"):
+        identify_ort(small(), method="periodic")
