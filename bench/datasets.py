@@ -199,15 +199,16 @@ def simulated_datasets(
     n_experiments: int = 6,
     noise_ratio: float = 1 / 6,
     disturbance_cutoff_hz: float = 10.0,
-    disturbance_ratio: float = 0.3,
+    disturbance_std: float = 1e-4,
     names: tuple[str, ...] = ("default", "noisy", "white"),
     use_workbench: bool = True,
 ) -> list[BenchDataset]:
     """The simulated benchmark datasets (see the module docstring), reproducible by ``rng``.
 
-    ``noise_ratio`` sets the measurement noise std as a fraction of each output's rms in the
-    noise-free default experiment; the force disturbance is 2nd-order low-pass white noise
-    (``disturbance_cutoff_hz``) with std ``disturbance_ratio`` times the excitation rms.
+    ``noise_ratio`` sets the measurement noise std as a fraction of each output's rms; the
+    force disturbance at the plant input is low-pass filtered white noise
+    (``disturbance_cutoff_hz``) with std ``disturbance_std`` (input units; the excitation's
+    rms is 1). The defaults are the noisy experiment of the identification tests.
     ``use_workbench=False`` forces the stand-in generator.
     """
     stage = Stage()
@@ -221,7 +222,7 @@ def simulated_datasets(
     if exp_mod is not None:
         return workbench_datasets(exp_mod, rng, truth=truth, names=names, noise_ratio=noise_ratio,
                                   disturbance_cutoff_hz=disturbance_cutoff_hz,
-                                  disturbance_ratio=disturbance_ratio)
+                                  disturbance_std=disturbance_std)
     gen = np.random.default_rng(rng)
     m = len(stage.input_names)
     r_per = multisine(n_experiments, period, m, fs, (1.0, 4000.0), gen)
@@ -237,13 +238,13 @@ def simulated_datasets(
     if "noisy" in names:
         ss = y0[:, period:].reshape(-1, y0.shape[2])
         noise = noise_ratio * np.sqrt(np.mean(ss**2, axis=0))
-        force = _lowpass_noise(r.shape, fs, disturbance_cutoff_hz, disturbance_ratio * r.std(), gen)
+        force = _lowpass_noise(r.shape, fs, disturbance_cutoff_hz, disturbance_std, gen)
         u1, y1 = closed_loop_experiment(r, fs, stage=stage, noise_std=noise, force=force, rng=gen)
         out.append(BenchDataset("noisy", fs, r, u1, y1, period,
                                 f"default plus measurement noise ({noise_ratio:.3g} x output rms) and a "
-                                f"{disturbance_cutoff_hz:g} Hz low-pass force disturbance",
+                                f"{disturbance_cutoff_hz:g} Hz low-pass force disturbance (std {disturbance_std:g})",
                                 truth, source=src,
-                                metadata=dict(noise_std=noise.tolist(), disturbance_std=disturbance_ratio * float(r.std()))))
+                                metadata=dict(noise_std=noise.tolist(), disturbance_std=disturbance_std)))
     if "white" in names:
         rw = gen.standard_normal((n_experiments, period * n_periods, m))
         u2, y2 = closed_loop_experiment(rw, fs, stage=stage, rng=gen)

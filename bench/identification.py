@@ -126,7 +126,8 @@ def score_robot_arm(res: dict, ds: BenchDataset) -> dict:
     A, B, C, D = res["A"], res["B"], res["C"], res["D"]
     vaf, _ = simulation_vaf(A, B, C, D, ds.u[0], ds.y[0])
     modes = continuous_modes(A, 1.0 / ds.fs)
-    return dict(order=int(A.shape[0]), vaf_percent=vaf if np.isfinite(vaf) else None,
+    stable = bool(np.max(np.abs(np.linalg.eigvals(A))) < 1.0)
+    return dict(order=int(A.shape[0]), vaf_percent=vaf if np.isfinite(vaf) and vaf > -1e3 else None, stable=stable,
                 resonances=[dict(frequency=round(m["frequency_hz"], 6), damping_ratio=round(m["damping_ratio"], 6))
                             for m in modes if m["damping_ratio"] < 0.5])
 

@@ -25,17 +25,17 @@ def _bench(ds, name: str, description: str, truth, source: str, **meta) -> Bench
 
 
 def workbench_datasets(exp_mod, rng: int, *, truth, names, noise_ratio: float, disturbance_cutoff_hz: float,
-                       disturbance_ratio: float) -> list[BenchDataset]:
+                       disturbance_std: float) -> list[BenchDataset]:
     """Default, noisy and white-noise closed-loop datasets from ``workbench.experiment``."""
     from workbench.effects import ForceDisturbance, MeasurementNoise
     from workbench.simulate import simulate_closed_loop
 
     cfg0 = exp_mod.ExperimentConfig()
-    seeds = np.random.SeedSequence(rng).spawn(3)
+    seeds = [rng, rng + 1, rng + 2]
     src = "workbench.experiment.run_experiment"
     out = []
     if "default" in names:
-        ds = exp_mod.run_experiment(Stage(), cfg0, np.random.default_rng(seeds[0]))
+        ds = exp_mod.run_experiment(Stage(), cfg0, seeds[0])
         out.append(_bench(ds, "default",
                           f"default experiment: {cfg0.n_periods} periods of {cfg0.period} ({cfg0.n_transient} "
                           f"transient) x {ds.u.shape[0]} experiments at {cfg0.fs:g} Hz, random-odd multisine "
@@ -43,12 +43,13 @@ def workbench_datasets(exp_mod, rng: int, *, truth, names, noise_ratio: float, d
                           f"baseline loop, noise {cfg0.noise:g} x output rms", truth, src))
     if "noisy" in names:
         cfg = exp_mod.ExperimentConfig(noise=noise_ratio)
-        dist = ForceDisturbance(disturbance_ratio * cfg.amplitude, disturbance_cutoff_hz)
-        ds = exp_mod.run_experiment(Stage(effects=(dist,)), cfg, np.random.default_rng(seeds[1]))
+        dist = ForceDisturbance(disturbance_std, disturbance_cutoff_hz)
+        ds = exp_mod.run_experiment(Stage(effects=(dist,)), cfg, seeds[1])
         out.append(_bench(ds, "noisy",
                           f"default plus measurement noise {noise_ratio:.3g} x output rms and a low-pass force "
-                          f"disturbance (std {disturbance_ratio:g} x excitation rms, {disturbance_cutoff_hz:g} Hz)",
-                          truth, src, disturbance_std=disturbance_ratio * cfg.amplitude,
+                          f"disturbance (std {disturbance_std:g} input units, {disturbance_cutoff_hz:g} Hz; "
+                          f"excitation rms {cfg.amplitude:g})",
+                          truth, src, disturbance_std=disturbance_std,
                           disturbance_cutoff_hz=disturbance_cutoff_hz))
     if "white" in names:
         g = np.random.default_rng(seeds[2])
