@@ -136,3 +136,14 @@ def test_benchmark_document_round_trips_to_markdown():
         assert r["record"]["samples"] == 300 and "peak_alloc_mb" in r
     t = targets(doc2)
     assert "tiny" in t and t["tiny"]["ort_flex_frf_error"] is None  # ORT not run here
+
+
+def test_run_render_writes_markdown_from_json(tmp_path):
+    from bench.run import main
+
+    ds = _small_dataset()
+    doc = benchmark(BenchConfig(methods=(), isolate=False), datasets=[ds])
+    js, md = tmp_path / "r.json", tmp_path / "b.md"
+    js.write_text(to_json(doc))
+    assert main(["--render", "--out", str(js), "--markdown", str(md)]) == 0
+    assert md.read_text() == render_markdown(json.loads(js.read_text()))
