@@ -63,6 +63,11 @@ Method = Literal["auto", "periodic", "projection"]
 
 #: Continuous-time poles with ``|s| < 2 pi RIGID_TOLERANCE_HZ`` are classified as rigid-body.
 RIGID_TOLERANCE_HZ = 0.5
+#: An identified model's rigid-body tolerance is at least this many times the lowest excited
+#: frequency: a double integrator estimated from data that starts at f_lo scatters into pole
+#: pairs of a few f_lo (the square-root sensitivity of a Jordan block), which the data cannot
+#: tell apart from s = 0.
+RIGID_TOLERANCE_LINES = 5.0
 
 _WEIGHTINGS = ("n4sid", "moesp", "cva")
 N4SID_TRUNCATION = 3.0
@@ -112,9 +117,18 @@ class Identified:
     seconds: float
     diagnostics: dict = field(default_factory=dict)
 
-    def modes(self, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:
-        """Mode summary of the identified model (see :func:`modes_from_poles`)."""
-        return modes_from_poles(self.model, rigid_tol_hz)
+    @property
+    def rigid_tol_hz(self) -> float:
+        """Rigid-body pole tolerance for this estimate (Hz): the larger of
+        :data:`RIGID_TOLERANCE_HZ` and :data:`RIGID_TOLERANCE_LINES` times the lowest excited
+        frequency of the data (``diagnostics["lowest_excited_hz"]``)."""
+        f_lo = float(self.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
+        return max(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_LINES * f_lo)
+
+    def modes(self, rigid_tol_hz: float | None = None) -> list[dict]:
+        """Mode summary of the identified model (see :func:`modes_from_poles`); the rigid
+        tolerance defaults to :attr:`rigid_tol_hz`."""
+        return modes_from_poles(self.model, self.rigid_tol_hz if rigid_tol_hz is None else rigid_tol_hz)
 
     def plot(self, ax=None):
         """Singular-value plot (``workbench.plots.identify.singular_values``)."""
@@ -250,7 +264,7 @@ def _project_periodic(r, u, y, period, transient_periods):
     ud = np.fft.irfft(np.fft.rfft(ub, axis=1) * mask[None, :, None], n=period, axis=1)
     yd = np.fft.irfft(np.fft.rfft(yb, axis=1) * mask[None, :, None], n=period, axis=1)
     info = {"periods_averaged": n_per - transient_periods, "transient_periods": transient_periods,
-            "n_lines": int(lines.size), "period": period}
+            "n_lines": int(lines.size), "period": period, "lowest_excited_line": int(lines[0])}
     return ud, yd, lines, Uk, Yk, info
 
 
@@ -676,6 +690,7 @@ def identify_ort(
                 transient_periods = int(tp)
         ud, yd, lines, Uk, Yk, info = _project_periodic(r, u, y, period, transient_periods)
         diag.update(info)
+        diag["lowest_excited_hz"] = lines[0] * fs / period
 
         def freq(su, sy):
             return lambda: _freq_blocks(None, None, lines, Uk / su, Yk / sy, period)
@@ -697,6 +712,7 @@ def identify_ort(
         rc = r - r.mean(axis=1, keepdims=True)
         zh, info = project_onto_excitation(rc, np.concatenate([u, y], axis=2), p)
         diag.update(info)
+        diag["lowest_excited_hz"] = fs / n_samp  # resolution of one record
         ud, yd = zh[:, p:, :m], zh[:, p:, m:]
 
         def freq(su, sy):

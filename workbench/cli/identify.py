@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     meta = {
         "kind": "identified (ORT)", "dataset": str(args.data), "order": res.order, "order_auto": res.order_auto,
         "horizon": res.horizon, "weighting": res.weighting, "method": res.method, "seconds": res.seconds,
-        "fit_percent": res.fit_percent.tolist(), "modes": modes,
+        "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
     save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta)
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             atomic_write(out / name, lambda fh, f=fig: f.savefig(fh, format="png", dpi=110))
     if args.json:
         print(json.dumps({"order": res.order, "singular_values": res.singular_values.tolist(),
-                          "seconds": res.seconds, "modes": modes}))
+                          "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "modes": modes}))
     else:
         flex = [m for m in modes if m["kind"] == "flexible"]
         print(f"order {res.order} ({res.weighting}, {res.method}), {res.seconds:.2f} s -> {args.out}", file=sys.stderr)

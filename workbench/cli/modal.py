@@ -7,29 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import ModelError
-
 
 def _load(path: str):
-    try:
-        from ..modelfile import load_model
-    except ImportError:  # model files not available: read the plain A, B, C, D (, dt) arrays
-        load_model = None
-    if load_model is not None:
-        return load_model(path)
-    from ..models import StateSpaceModel
+    """The model and the rigid tolerance its producer recorded (``workbench identify``)."""
+    from ..modelfile import load_model_file
 
-    p = Path(path)
-    if not p.is_file():
-        raise ModelError(f"MODEL: no such file: {path}")
-    with np.load(p, allow_pickle=False) as z:
-        missing = [k for k in "ABCD" if k not in z.files]
-        if missing:
-            raise ModelError(f"MODEL: expected arrays A, B, C, D in {path}, missing {missing}")
-        dt = float(z["dt"]) if "dt" in z.files else 0.0
-        return StateSpaceModel(z["A"], z["B"], z["C"], z["D"], dt=dt)
+    model, _, metadata = load_model_file(path)
+    tol = (metadata or {}).get("rigid_tol_hz")
+    return model, (float(tol) if isinstance(tol, (int, float)) else None)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,10 +22,11 @@ def run(args: argparse.Namespace) -> int:
 
     from ..modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
 
-    model = _load(args.model)
+    model, recorded_tol = _load(args.model)
+    tol = args.rigid_tol_hz if args.rigid_tol_hz is not None else recorded_tol
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModalWarning)  # reported below instead
-        conv = to_modal(model, rigid_tol_hz=args.rigid_tol_hz)
+        conv = to_modal(model, rigid_tol_hz=tol)
     crit = modal_criteria(conv.modal)
     if args.json:
         print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
@@ -81,5 +67,6 @@ def register(subparsers) -> None:
     p.add_argument("--plots", metavar="DIR", help="write modal_superposition.png and modal_poles.png to DIR")
     p.add_argument("--output", default="y", help="DOF of the mode-superposition figure (default y)")
     p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz",
-                   help="poles below this |s|/2pi (Hz) are rigid (default 1e-3 x largest pole)")
+                   help="poles below this |s|/2pi (Hz) are rigid (default: the tolerance recorded by "
+                        "'workbench identify' in the model file, else 1e-3 x the largest pole)")
     p.set_defaults(func=run)

@@ -81,7 +81,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         identified = identify_ort(dataset, order) if order is not None else identify_ort(dataset)
         tick("identify", t0)
         t0 = time.perf_counter()
-        conversion = to_modal(identified.model)
+        conversion = to_modal(identified.model, rigid_tol_hz=identified.rigid_tol_hz, warn=False)
         tick("modal", t0)
         t0 = time.perf_counter()
         start, notes = starting_model(conversion.modal, frf, dataset.fs)
