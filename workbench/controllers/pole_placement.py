@@ -42,10 +42,10 @@ The design therefore fixes them physically and then solves exactly:
 
 Robustness to mode-frequency error
 ----------------------------------
-The flexible observer pairs are damped well beyond the feedback target (default 0.3 vs
-0.25 in the tuned design script), so the observer's modal filters are broad: a mode a few
-percent away from the design frequency is still estimated with the right phase and keeps
-being damped (checked on the stage with the flexible frequencies shifted by +/-3 %).
+The flexible observer pairs are damped at least as much as the feedback target (0.30 and
+0.27 in ``designs/pole_placement.py``), so the observer's modal filters are broad: a mode a
+few percent away from the design frequency is still estimated with about the right phase and
+stays damped (checked on the stage with the flexible frequencies shifted by +/-3 %).
 Placement needs simple poles: repeated rigid targets are spread by 1 % per axis.
 """
 
@@ -102,7 +102,8 @@ def _per_mode(value, n: int, name: str) -> np.ndarray:
 
 
 def _least_rigid(b_i: np.ndarray, Br: np.ndarray) -> np.ndarray:
-    """Force pattern with unit effect on a mode (``b_i g``) and the least rigid acceleration."""
+    """Force pattern ``g`` that drives a mode (``b_i g = const``) with the least rigid-body
+    acceleration ``|B_r g|``: ``g ~ (B_r^T B_r)^-1 b_i^T``."""
     return np.linalg.solve(Br.T @ Br, b_i)
 
 
