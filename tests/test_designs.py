@@ -1,13 +1,12 @@
 """Regression tests of the design scripts on the simulated stage.
 
-Each script designs from the model fitted to a simulated closed-loop experiment (the
-structured CasADi fit on the measured FRF, started from a perturbed paper model) and must
-meet its bandwidth and margin targets on the stage (ZOH, one sample of computation delay).
+Each script designs from the model fitted to a simulated closed-loop experiment (the whole
+``workbench fit`` pipeline) and must meet its bandwidth and margin targets on the stage
+(ZOH, one sample of computation delay).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import json
 import subprocess
@@ -20,7 +19,6 @@ import pytest
 
 from workbench.analysis import loop_metrics, search_bandwidth
 from workbench.effects import ModeShift
-from workbench.models import paper_model
 from workbench.servo import simulate_scan
 from workbench.stage import Stage
 
@@ -37,23 +35,14 @@ def _script(name):
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
-    """Fitted model from a simulated experiment, and its model file."""
+    """Model fitted to a simulated closed-loop experiment (the ``workbench fit`` pipeline:
+    ORT identification, modal conversion, CasADi fits), and its model file."""
     from workbench.experiment import run_experiment
-    from workbench.fit import fit_to_frf
-    from workbench.fit.pipeline import save_fitted_model
-    from workbench.frf import estimate_frf
+    from workbench.fit.pipeline import fit_dataset, save_fitted_model
 
-    frf = estimate_frf(run_experiment(rng=0))
-    pm = paper_model()
-    rng = np.random.default_rng(3)
-    fl = pm.indices("flexible")
-    om, ze = pm.omega.copy(), pm.zeta.copy()
-    om[fl] *= 1 + 0.004 * rng.choice([-1, 1], fl.size)
-    ze[fl] *= 1.15
-    start = dataclasses.replace(pm, omega=om, zeta=ze, b=pm.b * (1 + 0.03 * rng.standard_normal(pm.b.shape)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = fit_to_frf(start, frf)
+        res = fit_dataset(run_experiment(rng=0)).result
     path = tmp_path_factory.mktemp("fit") / "model.npz"
     save_fitted_model(path, res)
     return res.model, path
@@ -74,6 +63,7 @@ def pp(fitted):
 
 def test_fit_recovered_the_stage(fitted):
     model = fitted[0]
+    assert model.indices("rigid").size == 6
     fl = model.indices("flexible")
     assert np.allclose(model.frequency_hz[fl], [918.4, 1031.5], rtol=2e-3)
 
