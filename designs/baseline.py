@@ -29,4 +29,4 @@ def design(model: ModalModel, *, fs: float = 10_000.0, bandwidth_hz: float = 80.
 
 
 if __name__ == "__main__":
-    sys.exit(script_main(design, "baseline (decoupling + PID-lead + low-pass)"))
+    sys.exit(script_main(design, "baseline (decoupling + PID-lead + low-pass)", script=__file__))

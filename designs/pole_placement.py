@@ -40,4 +40,4 @@ def design(model: ModalModel, *, fs: float = 10_000.0, **targets) -> LinearContr
 
 
 if __name__ == "__main__":
-    sys.exit(script_main(design, "pole placement (modal state feedback + observer)"))
+    sys.exit(script_main(design, "pole placement (modal state feedback + observer)", script=__file__))

@@ -160,3 +160,13 @@ def test_linear_controller_step_matches_frequency_response():
     pred = np.real(H[None, :] * np.exp(2j * np.pi * f0 * k / FS)[:, None])
     assert np.abs(u[-500:] - pred[-500:]).max() < 1e-6 * np.abs(pred).max()
     assert isinstance(K, LinearController)
+
+
+def test_docstring_examples_run():
+    import doctest
+    import importlib
+
+    for name in ("workbench.controllers.files", "workbench.controllers.pole_placement", "workbench.servo"):
+        mod = importlib.import_module(name)
+        res = doctest.testmod(mod)
+        assert res.failed == 0 and res.attempted > 0, mod.__name__

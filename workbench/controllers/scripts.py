@@ -81,8 +81,11 @@ def write_design(path, controller: LinearController, model: ModalModel, *, scrip
     return save_controller(path, controller, meta)
 
 
-def script_main(design: Callable[..., LinearController], description: str, argv=None) -> int:
-    """Command line of a design script: ``--model MODEL.npz --out C.npz [--target K=V ...]``."""
+def script_main(design: Callable[..., LinearController], description: str, argv=None, *, script: str = "") -> int:
+    """Command line of a design script: ``--model MODEL.npz --out C.npz [--target K=V ...]``.
+
+    ``script`` (the script's ``__file__``) is recorded in the controller file's metadata.
+    """
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--model", default="paper", help="fitted model file (workbench fit) or 'paper' (default)")
     p.add_argument("--out", required=True, help="controller file to write (.npz, workbench.controller/1)")
@@ -92,6 +95,6 @@ def script_main(design: Callable[..., LinearController], description: str, argv=
     model = load_design_model(args.model)
     targets = parse_targets(args.target)
     K = design(model, **targets)
-    write_design(args.out, K, model, script=description, model_spec=args.model, targets=targets)
+    write_design(args.out, K, model, script=script or description, model_spec=args.model, targets=targets)
     print(f"{K.name}: {K.n_states} states; wrote {args.out}")
     return 0
