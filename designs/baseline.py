@@ -3,6 +3,7 @@
 ``design(model, **targets)`` returns the controller; run as a script::
 
     python designs/baseline.py --model MODEL.npz --out baseline.npz [--target bandwidth_hz=80]
+    python designs/baseline.py --model MODEL.npz --search     # highest bandwidth, as JSON
 
 The default bandwidth (80 Hz) sits just below the highest crossover at which this loop shape
 keeps ``||S||inf <= 6 dB`` on the simulated stage (about 88 Hz with one sample of computation
@@ -28,5 +29,32 @@ def design(model: ModalModel, *, fs: float = 10_000.0, bandwidth_hz: float = 80.
     return baseline_controller(model, fs, bandwidth_hz, **{**SHAPE, **shape})
 
 
+def search(model: ModalModel, *, fs: float = 10_000.0, s_max_db: float = 6.0) -> dict:
+    """Highest bandwidth of this loop shape with ``||S||inf <= s_max_db`` on the simulated stage."""
+    from workbench.analysis import search_bandwidth
+    from workbench.stage import Stage
+
+    res = search_bandwidth(lambda bw: design(model, fs=fs, bandwidth_hz=bw), Stage(), fs, s_max_db=s_max_db,
+                           lo=40.0, step=10.0, tol=0.25)
+    return dict(bandwidth_hz=res.parameter, crossover_hz=res.metrics.to_dict()["crossover_hz"],
+                S_peak_db=res.metrics.S_peak_db, SG_peak_db=res.metrics.to_dict()["SG_peak_db"])
+
+
+def main(argv=None) -> int:
+    """``--search`` prints the bandwidth search as JSON; otherwise design and save."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--search" in argv:
+        import json
+
+        from workbench.controllers.scripts import load_design_model
+
+        argv.remove("--search")
+        spec = argv[argv.index("--model") + 1] if "--model" in argv else "paper"
+        print(json.dumps(search(load_design_model(spec)), indent=2))
+        return 0
+    return script_main(design, "baseline (decoupling + PID-lead + low-pass); --search: highest bandwidth "
+                       "with ||S||inf <= 6 dB on the stage", argv, script=__file__)
+
+
 if __name__ == "__main__":
-    sys.exit(script_main(design, "baseline (decoupling + PID-lead + low-pass)", script=__file__))
+    sys.exit(main())

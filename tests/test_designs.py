@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workbench.analysis import loop_metrics, search_bandwidth
+from workbench.analysis import loop_metrics
 from workbench.effects import ModeShift
 from workbench.servo import simulate_scan
 from workbench.stage import Stage
@@ -51,9 +51,7 @@ def fitted(tmp_path_factory):
 @pytest.fixture(scope="module")
 def baseline_edge(fitted):
     """The baseline's highest passing bandwidth (||S||inf <= 6 dB, stable) on the stage."""
-    bl = _script("baseline")
-    return search_bandwidth(lambda bw: bl.design(fitted[0], bandwidth_hz=bw), Stage(), FS, lo=40.0, step=10.0,
-                            tol=1.0)
+    return _script("baseline").search(fitted[0])
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +72,10 @@ def test_baseline_script_meets_its_targets(fitted, baseline_edge):
     assert m.stable and m.S_peak_db <= 6.0
     assert np.all(m.crossover_hz >= 0.97 * 80.0)
     # the edge: limited by the flexible modes near 90 Hz
-    assert 70.0 <= baseline_edge.crossover_hz <= 110.0
+    assert baseline_edge["S_peak_db"] <= 6.0
+    assert 70.0 <= min(baseline_edge["crossover_hz"].values()) <= 110.0
+    above = loop_metrics(Stage(), bl.design(fitted[0], bandwidth_hz=baseline_edge["bandwidth_hz"] + 1.0), FS)
+    assert not (above.stable and above.S_peak_db <= 6.0)
 
 
 def test_pole_placement_meets_bandwidth_and_margins(fitted, pp, baseline_edge):
@@ -82,11 +83,11 @@ def test_pole_placement_meets_bandwidth_and_margins(fitted, pp, baseline_edge):
     assert m.stable
     xo = m.crossover_hz[:3]                   # x, y, z
     assert np.all(xo >= 200.0)
-    assert np.all(xo >= 2.0 * baseline_edge.crossover_hz)
+    assert np.all(xo >= 2.0 * min(baseline_edge["crossover_hz"].values()))
     assert m.S_peak_db <= 6.0
     assert m.flexible_frequency_hz.size >= 4  # plant and observer pairs in 750-1250 Hz
     assert m.min_flexible_damping >= 0.1
-    sg_baseline = baseline_edge.metrics.SG_peak_db
+    sg_baseline = np.array(list(baseline_edge["SG_peak_db"].values()))
     assert np.all(m.SG_peak_db <= sg_baseline - 20.0)
 
 
