@@ -53,21 +53,34 @@ def test_help(command, capsys):
 def test_demo_command_writes_report(tmp_path):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--quiet"]) == 0
-    for name in ("dataset.npz", "index.md", "index.html"):
+    for name in ("dataset.npz", "identified_model.npz", "fitted_model.npz", "index.md", "index.html"):
         assert (out / name).is_file()
     md = (out / "index.md").read_text()
-    assert "## Closed-loop experiment" in md and "## Nonparametric FRF" in md
+    for section in ("Closed-loop experiment", "Nonparametric FRF", "Closed-loop subspace identification (ORT)",
+                    "Modal analysis of the identified model", "Structured modal fit", "Fitted model against the stage"):
+        assert f"## {section}\n" in md, section
     figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert len(figs) == 2
+    assert len(figs) >= 8
     for f in figs:
         data = (out / f).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     html = (out / "index.html").read_text()
-    assert html.count("<img ") == 2 and "<table>" in html
-    # the report's own numbers: the default experiment meets the FRF targets
+    assert html.count("<img ") == len(figs) and "<table>" in html
+    # the report's own numbers: the default experiment meets the FRF targets, the automatic
+    # order is the stage's 16, both verdicts appear and the paper's criteria agree with PBH
     frac = float(re.search(r"lines within 1 % \(2 Hz - 3 kHz\) \| ([0-9.]+)%", md).group(1))
     assert frac >= 90.0
+    assert "Automatic order **16**" in md
+    assert "Paper criteria (Lemmas 1, 2): controllable yes, observable yes" in md
+    assert "Exact PBH test: controllable yes, observable yes" in md
+    assert "Paper criteria and exact PBH rank tests agree" in md
     assert load_dataset(out / "dataset.npz").n_experiments == 6
+    # the fitted model file round-trips into a modal model with the stage's flexible modes
+    from workbench.fit.pipeline import load_fitted_model
+
+    fitted = load_fitted_model(out / "fitted_model.npz")
+    f = np.sort(fitted.frequency_hz[fitted.indices("flexible")])
+    np.testing.assert_allclose(f, [918.4, 1031.5], rtol=1e-4)
 
 
 def test_report_renders_text_tables_and_figures(tmp_path):

@@ -22,8 +22,8 @@ from .experiment import ExperimentConfig, run_experiment
 from .report import Report
 from .stage import Stage
 
-__all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_frf", "step_write_report",
-           "frf_quality"]
+__all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_frf", "step_identify", "step_modal",
+           "step_fit", "step_write_report", "frf_quality"]
 
 
 @dataclass
@@ -119,12 +119,119 @@ def step_frf(state: DemoState) -> None:
     )
 
 
+def _truth_rows(model, reference) -> dict:
+    """Flexible modes of ``model`` next to those of ``reference`` (matched by frequency)."""
+    rows = {"mode": [], "f [Hz]": [], "f true [Hz]": [], "f error": [], "zeta": [], "zeta true": [], "zeta error": []}
+    fr, zr = reference.frequency_hz[reference.indices("flexible")], reference.zeta[reference.indices("flexible")]
+    for i in model.indices("flexible"):
+        j = int(np.argmin(np.abs(fr - model.frequency_hz[i])))
+        rows["mode"].append(model.mode_names[i])
+        rows["f [Hz]"].append(f"{model.frequency_hz[i]:.4f}")
+        rows["f true [Hz]"].append(f"{fr[j]:.4f}")
+        rows["f error"].append(f"{model.frequency_hz[i] / fr[j] - 1:+.2e}")
+        rows["zeta"].append(f"{model.zeta[i]:.5f}")
+        rows["zeta true"].append(f"{zr[j]:.5f}")
+        rows["zeta error"].append(f"{model.zeta[i] / zr[j] - 1:+.2%}")
+    return rows
+
+
+def step_identify(state: DemoState) -> None:
+    """Closed-loop subspace identification (ORT) of the experiment; singular-value plot."""
+    from .identify import identify_ort
+    from .modelfile import save_model
+    from .plots.identify import singular_values
+
+    ds = state.results["experiment"]["dataset"]
+    res = identify_ort(ds)
+    path = save_model(state.out_dir / "identified_model.npz", res.model,
+                      extras={"singular_values": res.singular_values},
+                      metadata={"kind": "identified (ORT)", "order": res.order, "weighting": res.weighting,
+                                "rigid_tol_hz": res.rigid_tol_hz})
+    state.results["identify"] = {"identified": res, "path": path}
+    modes = res.modes()
+    flex = [m for m in modes if m["kind"] == "flexible" and m["frequency_hz"] > 100]
+    n_rigid = sum(m["kind"] == "rigid" for m in modes)
+    state.report.add_section(
+        "Closed-loop subspace identification (ORT)",
+        f"u and y projected onto the excitation (period average over the steady-state periods), then "
+        f"deterministic subspace identification with {res.weighting.upper()} weighting, horizon "
+        f"{res.horizon}. Automatic order **{res.order_auto}** (used: {res.order}); {res.seconds:.2f} s. "
+        f"{n_rigid} pole pairs lie within the rigid tolerance of {res.rigid_tol_hz:g} Hz "
+        f"({2 * n_rigid} of the {res.order} poles). Model: `{path.name}`.",
+        table={"mode": [f"flexible {k + 1}" for k in range(len(flex))],
+               "frequency [Hz]": [f"{m['frequency_hz']:.3f}" for m in flex],
+               "damping ratio": [f"{m['damping_ratio']:.5f}" for m in flex]},
+        figures=[singular_values(res)], captions=["Singular values of the weighted projection"],
+    )
+
+
+def step_modal(state: DemoState) -> None:
+    """The identified model in the paper's modal form; per-mode criteria and PBH tests."""
+    import warnings
+
+    from .modal import ModalWarning, add_modal_section, modal_criteria, to_modal
+
+    res = state.results["identify"]["identified"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModalWarning)  # listed in the report instead
+        conv = to_modal(res.model, rigid_tol_hz=res.rigid_tol_hz)
+    crit = modal_criteria(conv.modal)
+    agree = (crit.paper_verdict["controllable"] == crit.controllable
+             and crit.paper_verdict["observable"] == crit.observable)
+    state.results["modal"] = {"conversion": conv, "criteria": crit, "criteria_agree_with_pbh": agree}
+    add_modal_section(state.report, conv, crit, frf=state.results["frf"]["frf"], out_dir=state.out_dir,
+                      title="Modal analysis of the identified model")
+    state.report.add_section(
+        "Modal analysis: identified flexible modes against the stage",
+        f"Paper criteria and exact PBH rank tests {'agree' if agree else 'DISAGREE'} on this model.",
+        table=_truth_rows(conv.modal, state.stage.model),
+    )
+
+
+def step_fit(state: DemoState) -> None:
+    """Structured CasADi fit: to the subspace estimate, then refined on the measured FRF."""
+    from .fit import fit_modal
+    from .fit.pipeline import frf_errors, save_fitted_model, starting_model
+    from .fit.report import add_fit_section
+
+    ds = state.results["experiment"]["dataset"]
+    frf = state.results["frf"]["frf"]
+    res = state.results["identify"]["identified"]
+    conv = state.results["modal"]["conversion"]
+    start, notes = starting_model(conv.modal, frf, ds.fs)
+    result = fit_modal(res, frf, start=start, fs=ds.fs)
+    path = save_fitted_model(state.out_dir / "fitted_model.npz", result, metadata={"dataset": "dataset.npz"})
+    truth = state.stage.model
+    G_true = state.stage.linear_model().c2d(1.0 / ds.fs).frequency_response(frf.f_hz)
+    rig = result.model.indices("rigid")
+    b_err = np.linalg.norm(result.model.b[rig] - truth.b[truth.indices("rigid")], axis=1) / np.linalg.norm(
+        truth.b[truth.indices("rigid")], axis=1)
+    state.results["fit"] = {"result": result, "path": path, "notes": notes,
+                            "errors_vs_truth": frf_errors(result.model, frf, ds.fs, G_ref=G_true),
+                            "rigid_b_error": b_err}
+    add_fit_section(state.report, result, frf, state.out_dir, start=start)
+    e = state.results["fit"]["errors_vs_truth"]
+    text = (f"Fitted model: `{path.name}` (continuous time, modal parameters and standard deviations "
+            f"stored beside A, B, C, D). Against the true stage (ZOH): median relative FRF error "
+            f"{e['rigid_1_20hz']:.2e} in 1-20 Hz and {e['band_20hz_3khz']:.2e} in 20 Hz-3 kHz; rigid b rows "
+            f"within {b_err.max():.2e} (worst row) of eq. (24).")
+    if notes:
+        text += "\n\n" + "\n".join(f"- start: {n}" for n in notes)
+    table = _truth_rows(result.model, truth)
+    fl = result.model.indices("flexible")
+    table["f std [Hz]"] = [f"{result.frequency_hz_std[i]:.2e}" for i in fl]
+    table["zeta std"] = [f"{result.damping_ratio_std[i]:.2e}" for i in fl]
+    state.report.add_section("Fitted model against the stage", text, table=table)
+
+
+
 def step_write_report(state: DemoState) -> None:
     """Write ``index.md`` / ``index.html`` and the figures to the output directory."""
     state.results["report"] = {"path": state.report.write(state.out_dir)}
 
 
-DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (step_experiment, step_frf, step_write_report)
+DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (
+    step_experiment, step_frf, step_identify, step_modal, step_fit, step_write_report)
 
 
 def run_demo(out_dir="out/demo", rng: np.random.Generator | int | None = 0, progress: bool = True,

@@ -363,7 +363,7 @@ def _as_discrete(identified) -> StateSpaceModel:
 
 def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | None = None,
                  options: StructureOptions | None = None, settings: FitSettings | None = None,
-                 f_hz=None) -> FitResult:
+                 f_hz=None, f_min: float | None = None) -> FitResult:
     """Fit the modal structure to an identified model's frequency response.
 
     Parameters
@@ -375,15 +375,21 @@ def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | Non
     fs : float, optional
         Sample rate of the data; default ``1/model.dt``.
     f_hz : array_like, optional
-        Grid; default :func:`stage1_grid`.
+        Grid; default :func:`stage1_grid` from ``f_min``.
+    f_min : float, optional
+        Lowest frequency of the default grid (Hz). Default: the estimate's rigid tolerance
+        (``Identified.rigid_tol_hz``) when known, else 1 Hz: below it the subspace estimate's
+        scattered rigid poles are not a double integrator and would pull the fit off.
     """
     settings = settings or FitSettings()
+    if f_min is None:
+        f_min = float(getattr(identified, "rigid_tol_hz", 1.0))
     model = _as_discrete(identified)
     fs = _fs(fs, model, None)
     if start is None:
         start = _convert(model)
     structure = ModalStructure.from_model(start, options, dt=1.0 / fs)
-    f = stage1_grid(start, fs, settings.n_grid) if f_hz is None else as_real_array(f_hz, "f_hz", 1, FitError)
+    f = stage1_grid(start, fs, settings.n_grid, f_min) if f_hz is None else as_real_array(f_hz, "f_hz", 1, FitError)
     target = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
     norm = np.linalg.norm(target, axis=(1, 2))
     weight = 1.0 / np.maximum(norm, 1e-300)[:, None, None] / np.sqrt(target[0].size)
@@ -512,7 +518,7 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
     settings = settings or FitSettings()
     model = _as_discrete(identified)
     fs = _fs(fs, model if model.is_discrete else None, frf)
-    first = fit_to_model(model, start, fs=fs, options=options, settings=settings)
+    first = fit_to_model(identified, start, fs=fs, options=options, settings=settings)
     return fit_to_frf(first, frf, fs=fs, options=options, settings=refine_settings or settings)
 
 

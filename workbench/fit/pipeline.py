@@ -172,12 +172,13 @@ def modal_std_arrays(result: FitResult) -> dict[str, np.ndarray]:
     return out
 
 
-def frf_errors(model: ModalModel, frf, fs: float | None = None) -> dict[str, float]:
-    """Relative error ``||G_model - G_frf||_F / ||G_frf||_F`` per line against a measured FRF:
-    median over the rigid band (1-20 Hz) and over 20 Hz - 3 kHz."""
+def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None) -> dict[str, float]:
+    """Relative error ``||G_model - G_ref||_F / ||G_ref||_F`` per line at the FRF's lines:
+    median over the rigid band (1-20 Hz) and over 20 Hz - 3 kHz. ``G_ref`` defaults to the
+    measured ``frf.G`` (pass a true model's response at ``frf.f_hz`` to compare with it)."""
     fs = fs or frf.fs
     f = np.asarray(frf.f_hz, float)
-    e = relative_frf_error(model, np.asarray(frf.G), f, fs)
+    e = relative_frf_error(model, np.asarray(frf.G if G_ref is None else G_ref), f, fs)
     out = {}
     for key, (lo, hi) in (("rigid_1_20hz", (1.0, 20.0)), ("band_20hz_3khz", (20.0, 3000.0))):
         sel = (f >= lo) & (f <= hi)
