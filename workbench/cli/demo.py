@@ -1,4 +1,4 @@
-"""``workbench demo [--out DIR]``: the demo pipeline (experiment, FRF, report)."""
+"""``workbench demo [--out DIR]``: the whole pipeline on the paper's stage, with its report."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ def register(subparsers) -> None:
         "demo",
         help="run the demo pipeline and write its report",
         description=(
-            "Run the default closed-loop experiment on the paper's wafer stage, estimate the "
-            "nonparametric FRF, compare it with the model and write dataset.npz, index.md, "
-            "index.html and the figures to DIR."
+            "The main job on the embedded default, the paper's wafer stage: closed-loop "
+            "experiment, nonparametric FRF, ORT subspace identification, modal analysis, "
+            "structured CasADi fit, controller designs validated on the simulated stage. Writes "
+            "the dataset, the model and controller files, index.md, index.html and the figures "
+            "to DIR."
         ),
     )
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")

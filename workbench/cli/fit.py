@@ -31,7 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-iter", type=int, default=100, help="iteration limit of each fit (default 100)")
     p.add_argument("--rigid-outputs", choices=("unit", "fixed", "free"), default="unit",
                    help="rigid output columns: unit vectors (default), as converted, or fitted")
-    p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar")
     p.set_defaults(func=run)
 
 
