@@ -24,7 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from .controllers.base import LinearController
-from .errors import ControllerError, ModelError
+from .errors import ControllerError, ModelError, WorkbenchError
 from .models import ModalModel, StateSpaceModel
 
 __all__ = [
@@ -66,6 +66,8 @@ def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
     tau = np.asarray(model.input_delay, float)
     if not np.any(tau > 0):
         return model.c2d(dt)
+    if np.any(model.D):
+        raise ModelError("model: expected D = 0 with input delays (a delayed feedthrough is not represented)")
     n, m = model.n_states, model.n_inputs
     N = np.floor(tau / dt + 1e-9).astype(int)
     theta = np.clip(tau - N * dt, 0.0, None)
@@ -233,7 +235,7 @@ def _flexible_hz(plant) -> list[float]:
     if hasattr(plant, "linear_modal"):
         try:
             model = plant.linear_modal()
-        except Exception:  # effects that leave the modal class (e.g. a low-pass)
+        except WorkbenchError:  # effects that leave the modal class (e.g. a low-pass)
             model = getattr(plant, "model", None)
     elif hasattr(plant, "model"):
         model = plant.model
