@@ -65,7 +65,7 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     rs = _responses(resp)
     labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
     if ax is None:
-        fig = Figure(figsize=(7, 4))
+        fig = Figure(figsize=(7, 4), layout="constrained")
         ax = fig.subplots()
     else:
         fig = ax.figure
@@ -92,7 +92,7 @@ def pole_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=None,
     sets = poles if isinstance(poles, (list, tuple)) else [poles]
     labels = labels or [f"loop {i + 1}" for i in range(len(sets))]
     if ax is None:
-        fig = Figure(figsize=(7, 4))
+        fig = Figure(figsize=(7, 4), layout="constrained")
         ax = fig.subplots()
     else:
         fig = ax.figure
