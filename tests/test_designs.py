@@ -129,3 +129,12 @@ def test_scripts_and_cli_run(fitted, tmp_path):
         "loop_bode.png", "pole_map.png", "scan_error.png", "sensitivity_sigma.png"]
     assert main(["design", str(ROOT / "designs" / "baseline.py"), "--model", str(tmp_path / "nope.npz"),
                  "--out", str(out_bl)]) == 2
+
+
+def test_script_reports_bad_targets(tmp_path):
+    pp = _script("pole_placement")
+    from workbench.controllers.scripts import script_main
+
+    assert script_main(pp.design, "pp", ["--model", "paper", "--out", str(tmp_path / "k.npz"),
+                                         "--target", "nonsense=3"]) == 2
+    assert not (tmp_path / "k.npz").exists()

@@ -11,12 +11,13 @@ import argparse
 import importlib.util
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from ..errors import ConfigError, ControllerError, ModelError
+from ..errors import ConfigError, ControllerError, ModelError, WorkbenchError
 from ..models import ModalModel, paper_model
 from .base import LinearController
 from .baseline import rigid_gain
@@ -92,9 +93,16 @@ def script_main(design: Callable[..., LinearController], description: str, argv=
     p.add_argument("--target", action="append", default=[], metavar="KEY=VALUE",
                    help="design target passed to design() (repeatable), e.g. bandwidth_hz=200")
     args = p.parse_args(argv)
-    model = load_design_model(args.model)
-    targets = parse_targets(args.target)
-    K = design(model, **targets)
-    write_design(args.out, K, model, script=script or description, model_spec=args.model, targets=targets)
+    try:
+        model = load_design_model(args.model)
+        targets = parse_targets(args.target)
+        try:
+            K = design(model, **targets)
+        except TypeError as exc:
+            raise ControllerError(f"--target: design() rejected the targets {sorted(targets)} ({exc})") from exc
+        write_design(args.out, K, model, script=script or description, model_spec=args.model, targets=targets)
+    except WorkbenchError as exc:
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
     print(f"{K.name}: {K.n_states} states; wrote {args.out}")
     return 0
