@@ -41,6 +41,9 @@ SCHEMA = "workbench.bench.identification/1"
 #: Frequency bands (Hz) of the FRF error and the grid step in each.
 BANDS = {"rigid_1_20hz": (1.0, 20.0, 0.25), "flex_20_3000hz": (20.0, 3000.0, 0.5)}
 
+#: Sub-bands (Hz) of the 20 Hz-3 kHz error reported as a breakdown.
+SUBBANDS = ((20.0, 100.0), (100.0, 800.0), (800.0, 1200.0), (1200.0, 3000.0))
+
 #: Open-loop SIPPY methods compared against ORT's FRF error (the "best open-loop SIPPY method").
 OPEN_LOOP_SIPPY = ("sippy-n4sid", "sippy-moesp", "sippy-cva")
 
@@ -73,6 +76,7 @@ class BenchConfig:
     seed: int = 0
     isolate: bool = True
     timeout_s: float = 1800.0
+    repeats: int = 3
     robot_orders: tuple[int, int] = (1, 20)
     robot_ort_past: int = 128
 
@@ -116,7 +120,12 @@ def score_closed_loop(res: dict, ds: BenchDataset, true_hz, true_zeta) -> dict:
     out["max_damping_error"] = max(de) if found else None
     for band, f in _grids().items():
         G = frf_discrete(A, B, C, D, dt, f)
-        out[f"frf_error_{band}"] = frf_error(G, truth.frequency_response(f)) if np.all(np.isfinite(G)) else None
+        G0 = truth.frequency_response(f)
+        ok = bool(np.all(np.isfinite(G)))
+        out[f"frf_error_{band}"] = frf_error(G, G0) if ok else None
+        if band == "flex_20_3000hz" and ok:
+            out["frf_error_subbands"] = {f"{lo:g}-{hi:g}": frf_error(G[(f >= lo) & (f <= hi)], G0[(f >= lo) & (f <= hi)])
+                                         for lo, hi in SUBBANDS}
     out["stable"] = bool(np.max(np.abs(np.linalg.eigvals(A))) < 1.0 + 1e-9)
     return out
 
@@ -130,6 +139,12 @@ def score_robot_arm(res: dict, ds: BenchDataset) -> dict:
     return dict(order=int(A.shape[0]), vaf_percent=vaf if np.isfinite(vaf) and vaf > -1e3 else None, stable=stable,
                 resonances=[dict(frequency=round(m["frequency_hz"], 6), damping_ratio=round(m["damping_ratio"], 6))
                             for m in modes if m["damping_ratio"] < 0.5])
+
+
+def _keep(models: dict | None, ds_name: str, method: str, res: dict) -> None:
+    if models is not None:
+        for k in "ABCD":
+            models[f"{ds_name}/{method}/{k}"] = np.asarray(res[k], float)
 
 
 def _strip(res: dict) -> dict:
@@ -157,18 +172,20 @@ def _options(name: str, ds: BenchDataset, cfg: BenchConfig) -> dict:
 
 def _run(name: str, ds: BenchDataset, order: int | None, cfg: BenchConfig) -> dict:
     pay, info = payload_for(name, ds, cfg.budgets)
-    res = run_method(name, pay, order, _options(name, ds, cfg), isolate=cfg.isolate, timeout=cfg.timeout_s)
+    res = run_method(name, pay, order, _options(name, ds, cfg), isolate=cfg.isolate, timeout=cfg.timeout_s,
+                     repeats=cfg.repeats)
     res["record"] = info
     res["label"] = METHODS[name].label
     return res
 
 
 def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDataset] | None = None,
-              progress: Callable[[str], None] | None = None) -> dict:
+              progress: Callable[[str], None] | None = None, models: dict | None = None) -> dict:
     """Run every available method of ``cfg.methods`` on every dataset; return the results.
 
     ``datasets`` overrides the generated ones (the smoke tests pass small ones).
-    ``progress(text)`` is called before each fit.
+    ``progress(text)`` is called before each fit. If ``models`` is a dict, the identified
+    matrices are stored in it as ``"<dataset>/<method>/A"`` (and ``B``, ``C``, ``D``).
     """
     from workbench.models import paper_model
 
@@ -202,6 +219,7 @@ def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDatas
                 res = _run(name, ds, cfg.order, cfg)
                 if res.get("error") is None:
                     res.update(score_closed_loop(res, ds, true_hz, true_zeta))
+                    _keep(models, ds.name, name, res)
                 entry["results"][name] = _strip(res)
         else:
             chosen = None
@@ -222,6 +240,7 @@ def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDatas
                 res = _run(name, ds, order, cfg)
                 if res.get("error") is None:
                     res.update(score_robot_arm(res, ds))
+                    _keep(models, ds.name, name, res)
                     if name == "ort":
                         chosen = res["order"]
                 entry["results"][name] = _strip(res)

@@ -10,7 +10,8 @@ Peers are imported inside their adapters only, so this module imports without th
 
 Worker protocol: ``python -m bench.methods IN.npz OUT.json`` where ``IN.npz`` holds
 ``method``, ``order`` (``-1``: the method's own choice), ``options`` (JSON) and the payload
-arrays; ``OUT.json`` gets the matrices, ``seconds`` (the fit alone), ``peak_rss_mb`` (the
+arrays; ``OUT.json`` gets the matrices, ``seconds`` (the fit alone, fastest of ``repeats``
+fits while one takes under a minute), ``peak_rss_mb`` (the
 process's high-water mark), ``base_rss_mb`` (the mark before the fit, after loading the data
 and importing the method's package) and ``error`` if the fit raised.
 """
@@ -182,33 +183,48 @@ def _import_package(name: str) -> None:
         import sippy_unipi.Parsim_methods  # noqa: F401
 
 
-def _timed(name: str, payload: dict, order: int | None, options: dict, memory: str) -> dict:
+def _timed(name: str, payload: dict, order: int | None, options: dict, memory: str, repeats: int = 1,
+           repeat_below_s: float = 60.0) -> dict:
+    """Fit, timed; repeated up to ``repeats`` times while a fit takes under ``repeat_below_s``.
+
+    ``seconds`` is the fastest repetition (the least disturbed by other load on the
+    machine), ``all_seconds`` every one. Memory is the high-water mark over all of them,
+    which the first run sets.
+    """
     _import_package(name)
     base = _rss_mb()
     if memory == "tracemalloc":
         tracemalloc.start()
-    t0 = time.perf_counter()
-    try:
-        res = fit(name, payload, order, options)
-        res["error"] = None
-    except Exception as exc:  # a peer failing is a result, not a crash of the benchmark
-        res = dict(error=f"{type(exc).__name__}: {exc}")
-    res["seconds"] = time.perf_counter() - t0
-    if memory == "tracemalloc":
-        res["peak_alloc_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
-        tracemalloc.stop()
-    else:
+    times: list[float] = []
+    res: dict = {}
+    for _ in range(max(1, int(repeats))):
+        t0 = time.perf_counter()
+        try:
+            res = fit(name, payload, order, options)
+            res["error"] = None
+        except Exception as exc:  # a peer failing is a result, not a crash of the benchmark
+            res = dict(error=f"{type(exc).__name__}: {exc}")
+        times.append(time.perf_counter() - t0)
+        if memory == "tracemalloc":
+            res["peak_alloc_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+            break  # tracing slows the fit: time it once
+        if res["error"] is not None or times[-1] >= repeat_below_s:
+            break
+    res["seconds"], res["all_seconds"] = min(times), times
+    if memory != "tracemalloc":
         res["base_rss_mb"], res["peak_rss_mb"] = base, _rss_mb()
     return res
 
 
 def run_method(name: str, payload: dict, order: int | None, options: dict | None = None, *,
-               isolate: bool = True, timeout: float = 1800.0) -> dict:
+               isolate: bool = True, timeout: float = 1800.0, repeats: int = 1) -> dict:
     """Fit ``name`` on ``payload`` and measure it (see the module docstring).
 
     Returns a dict with ``A, B, C, D`` (numpy arrays, absent on failure), ``order``,
-    ``extra``, ``seconds``, memory figures, ``isolated`` and ``error`` (``None`` on success;
-    a message if the method raised or timed out).
+    ``extra``, ``seconds`` (fastest of up to ``repeats`` runs in the same process, see
+    :func:`_timed`), ``all_seconds``, memory figures, ``isolated`` and ``error`` (``None`` on
+    success; a message if the method raised or timed out).
     """
     options = dict(options or {})
     if name not in METHODS:
@@ -220,6 +236,7 @@ def run_method(name: str, payload: dict, order: int | None, options: dict | None
             inp, outp = Path(tmp) / "in.npz", Path(tmp) / "out.json"
             arrays = {k: np.asarray(v) for k, v in payload.items()}
             np.savez(inp, method=name, order=-1 if order is None else int(order), options=json.dumps(options),
+                     repeats=int(repeats),
                      **{f"p_{k}": v for k, v in arrays.items()})
             env = dict(os.environ)
             env.setdefault("MPLBACKEND", "Agg")
@@ -246,9 +263,10 @@ def _worker(inp: str, outp: str) -> int:
         name = str(z["method"])
         order = int(z["order"])
         options = json.loads(str(z["options"]))
+        repeats = int(z["repeats"]) if "repeats" in z.files else 1
         payload = {k[2:]: z[k] for k in z.files if k.startswith("p_")}
     payload = {k: (v.item() if v.ndim == 0 else v) for k, v in payload.items()}
-    res = _timed(name, payload, None if order < 0 else order, options, "rss")
+    res = _timed(name, payload, None if order < 0 else order, options, "rss", repeats)
     Path(outp).write_text(json.dumps(_jsonable(res)))
     return 0
 

@@ -1,8 +1,9 @@
 """Entry point of the benchmarks: ``python -m bench.run`` (``make bench``).
 
 Runs the identification benchmark (:mod:`bench.identification`), writes the results
-atomically to ``bench/results/identification.json`` and regenerates ``docs/benchmarks.md``
-from them. ``--render`` only regenerates the Markdown from an existing JSON file.
+atomically to ``bench/results/identification.json`` (the identified matrices beside it in
+``identification_models.npz``, keys ``"<dataset>/<method>/A"`` ...) and regenerates
+``docs/benchmarks.md`` from them. ``--render`` only regenerates the Markdown from an existing JSON file.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-from workbench.io import atomic_write_text
+import numpy as np
+
+from workbench.io import atomic_write, atomic_write_text
 
 from .identification import BenchConfig, Budgets, benchmark, to_json
 from .methods import METHODS
@@ -46,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-process", action="store_true",
                    help="run fits in this process (tracemalloc memory; no isolation)")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per fit")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="time each fit up to this many times (while one takes under a minute); report the fastest")
     p.add_argument("--out", type=Path, default=DEFAULT_JSON, help="results JSON")
     p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")
     p.add_argument("--render", action="store_true", help="only regenerate the Markdown from --out")
@@ -64,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         budgets = dataclasses.replace(budgets, olsims=4000, parsim=2000, nfoursid=3000)
     cfg = BenchConfig(order=args.order, horizon=args.horizon, budgets=budgets, methods=tuple(args.methods),
                       datasets=tuple(args.datasets), seed=args.seed, isolate=not args.in_process,
-                      timeout_s=args.timeout)
+                      timeout_s=args.timeout, repeats=args.repeats)
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
@@ -79,12 +84,15 @@ def main(argv: list[str] | None = None) -> int:
             print(text, file=sys.stderr)
 
     print("generating datasets and running fits (each fit in its own process)...", file=sys.stderr)
-    doc = benchmark(cfg, progress=progress)
+    models: dict = {}
+    doc = benchmark(cfg, progress=progress, models=models)
     if bar is not None:
         bar.close()
     atomic_write_text(args.out, to_json(doc) + "\n")
+    models_path = args.out.with_name(args.out.stem + "_models.npz")
+    atomic_write(models_path, lambda fh: np.savez_compressed(fh, **models))
     atomic_write_text(args.markdown, render_markdown(json.loads(to_json(doc))))
-    print(f"wrote {args.out} and {args.markdown}")
+    print(f"wrote {args.out}, {models_path} and {args.markdown}")
     for name, t in doc["targets"].items():
         print(f"{name}: ORT/best open-loop SIPPY FRF error {t['flex_frf_error_vs_best_open_loop_sippy']}, "
               f"ORT/PARSIM-K {t['flex_frf_error_vs_parsim_k']}, PARSIM-K time / ORT time {t['parsim_k_time_over_ort']}")
