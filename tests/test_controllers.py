@@ -170,3 +170,27 @@ def test_docstring_examples_run():
         mod = importlib.import_module(name)
         res = doctest.testmod(mod)
         assert res.failed == 0 and res.attempted > 0, mod.__name__
+
+
+def test_design_with_a_model_input_delay():
+    """A 1.5-sample input delay in the design model: past inputs become known states; the
+    placement stays exact, separation holds, and the loop on a stage with that delay is stable."""
+    import dataclasses
+
+    from workbench.analysis import loop_metrics
+    from workbench.effects import InputDelay
+    from workbench.stage import Stage
+
+    tau = 1.5 / FS
+    pm = dataclasses.replace(paper_model(), input_delay=tau)
+    d = pole_placement_design(pm, FS, **OPTS)
+    n_past = 2 * 6                                   # u[k-2], u[k-3] (1.5 samples after u_a)
+    assert d.A.shape[0] == 16 + n_past + 6 + 6
+    got = np.linalg.eigvals(d.A - d.B @ d.F)
+    assert _match_error(got, d.feedback_poles) < 1e-6
+    z = closed_loop_poles(pm, d.controller, FS)
+    expected = np.concatenate([d.feedback_poles, d.observer_poles, np.zeros(z.size - d.feedback_poles.size
+                                                                              - d.observer_poles.size)])
+    assert _match_error(z, expected) < 1e-5
+    m = loop_metrics(Stage(effects=(InputDelay(tau),)), d.controller, FS)
+    assert m.stable and m.min_flexible_damping >= 0.2

@@ -72,7 +72,7 @@ def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
     N = np.floor(tau / dt + 1e-9).astype(int)
     theta = np.clip(tau - N * dt, 0.0, None)
     theta[np.isclose(theta, dt)] = 0.0
-    depth = int(N.max()) + 1  # past inputs u[k-1] .. u[k-depth]
+    depth = int(np.max(N + (theta > 0)))  # past inputs u[k-1] .. u[k-depth]
 
     def zoh(h: float) -> tuple[np.ndarray, np.ndarray]:
         M = np.zeros((n + m, n + m))
@@ -91,6 +91,8 @@ def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
         b_late = G_late[:, j]
         b_early = Phi_late @ G_early[:, j]
         for lag, col in ((N[j], b_late), (N[j] + 1, b_early)):
+            if lag > depth or not np.any(col):
+                continue
             if lag == 0:
                 B[:n, j] += col
             else:

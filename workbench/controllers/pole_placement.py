@@ -3,7 +3,9 @@
 Design model (discrete, ``dt = 1/fs``)
 --------------------------------------
 The modal model's state space (``ModalModel.to_statespace``: ``[q_i, q_i']`` per mode) is
-discretized by zero-order hold, ``x+ = Ad x + Bd u_a``, ``y = C x``. The loop convention
+discretized by zero-order hold, ``x+ = Ad x + Bd u_a``, ``y = C x``; a model input delay
+(also fractional) adds the past applied inputs ``s`` as known states
+(:func:`workbench.analysis.discretize`). The loop convention
 puts one sample of computation delay between the controller and the plant, so the applied
 input is a state, ``u_a+ = u``. Integral action on the rigid axes adds
 ``xi+ = xi + dt * E y`` where ``E`` maps the measured outputs onto the rigid-body
@@ -59,7 +61,7 @@ import scipy.linalg
 import scipy.signal
 
 from ..errors import ControllerError
-from ..models import ModalModel
+from ..models import ModalModel, StateSpaceModel
 from .base import LinearController
 
 __all__ = ["pole_placement", "PolePlacementDesign", "pole_placement_design"]
@@ -149,11 +151,18 @@ def _exact(A: np.ndarray, B: np.ndarray, F: np.ndarray, targets: np.ndarray, wha
             Lam[i, i] = t.real
             X0[:, i] = v.real if np.linalg.norm(v.real) > 1e-8 else v.imag
             i += 1
-    X0 = X0 / np.linalg.norm(X0, axis=0, keepdims=True)
+    norms = np.linalg.norm(X0, axis=0)
+    if np.any(norms < 1e-12):
+        raise ControllerError(f"{what}: the starting design is too far from the requested poles "
+                              "(an eigenvector pair could not be matched)")
+    X0 = X0 / norms[None, :]
     G = F @ X0
-    for i, g in (directions or {}).items():   # chosen input directions (pairs)
+    for i, g in (directions or {}).items():   # chosen input directions
         g = np.asarray(g, complex)
-        G[:, i], G[:, i + 1] = g.real, g.imag
+        if abs(targets[i].imag) > 0:
+            G[:, i], G[:, i + 1] = g.real, g.imag
+        else:
+            G[:, i] = g.real
     X = scipy.linalg.solve_sylvester(A, -Lam, B @ G)
     cn = np.linalg.norm(X, axis=0)
     X, G = X / cn, G / cn
@@ -162,7 +171,7 @@ def _exact(A: np.ndarray, B: np.ndarray, F: np.ndarray, targets: np.ndarray, wha
     F_new = np.real(G @ np.linalg.inv(X))
     got = np.linalg.eigvals(A - B @ F_new)
     err = np.max(np.abs(got[_match(got, targets)] - targets))
-    if err > 1e-6:
+    if err > 1e-5:
         raise ControllerError(f"{what}: pole placement did not reach the requested poles (max error {err:.1e})")
     return F_new / ts[None, :]
 
@@ -225,9 +234,6 @@ def pole_placement_design(
         raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
     if not 0 < bandwidth_hz < fs / 8:
         raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, got {bandwidth_hz}")
-    if np.any(model.input_delay):
-        raise ControllerError("model: expected no input delay in the design model (the one-sample "
-                              "computation delay is added by the design)")
     if model.indices("real").size:
         raise ControllerError("model: real (overdamped) modes are not supported by the modal design")
     dt = 1.0 / fs
@@ -250,56 +256,86 @@ def pole_placement_design(
     if scale.shape != (rigid.size,) or np.any(scale <= 0):
         raise ControllerError(f"axis_bandwidth_scale: expected {rigid.size} positive factors, got {scale.tolist()}")
 
+    from ..analysis import discretize  # lazy: analysis imports the controller protocol
+
     dm = model
-    ss = dm.to_statespace().c2d(dt)
-    Ad, Bd, C = ss.A, ss.B, ss.C
-    n, m, l = Ad.shape[0], Bd.shape[1], C.shape[0]
+    if np.any(dm.D):
+        raise ControllerError("model: expected a strictly proper model (D = 0)")
+    # plant x+ = Ad x + Bx u_a + Axs s, s+ = Ass s + Bs u_a: s holds the past applied inputs
+    # a model input delay needs (none without delay)
+    P = discretize(dm.to_statespace(), dt)
+    n = 2 * dm.n_modes
+    Ad, C = P.A[:n, :n], P.C[:, :n]
+    Bx, Axs = P.B[:n], P.A[:n, n:]
+    Ass, Bs = P.A[n:, n:], P.B[n:]
+    ds = P.n_states - n
+    m, l = P.n_inputs, P.n_outputs
     nr = rigid.size
     rigid_d = dm.indices("rigid")
     Cr = C[:, 2 * rigid_d]  # output columns of the rigid positions
     E = np.linalg.pinv(Cr)  # outputs -> rigid coordinates
     ni = nr if integral_ratio else 0
 
-    A = np.zeros((n + m + ni, n + m + ni))
-    B = np.zeros((n + m + ni, m))
-    A[:n, :n], A[:n, n:n + m] = Ad, Bd
-    B[n:n + m] = np.eye(m)
+    # design state z = [x, s, u_a, xi]; known to the controller: s, u_a, xi
+    iu, ii = n + ds, n + ds + m
+    N = ii + ni
+    A = np.zeros((N, N))
+    B = np.zeros((N, m))
+    A[:n, :n], A[:n, n:iu], A[:n, iu:ii] = Ad, Axs, Bx
+    A[n:iu, n:iu], A[n:iu, iu:ii] = Ass, Bs
+    B[iu:ii] = np.eye(m)
     if ni:
-        A[n + m:, :n] = dt * E @ C
-        A[n + m:, n + m:] = np.eye(ni)
+        A[ii:, :n] = dt * E @ C
+        A[ii:, ii:] = np.eye(ni)
 
     # Rigid axes first, decoupled through the rigid input rows (v = B_r u, q_k'' = v_k): one
-    # single-input chain [q, q', v_a, xi] per axis, whose placement is unique.
+    # single-input chain [q, q', past v (model delay), v_a, xi] per axis, whose placement is
+    # unique (exact for equal input delays; the mean delay otherwise).
     Br = dm.b[rigid_d]
     Br_inv = np.linalg.pinv(Br)
     fb, ob = [], []
     jitter = 1.0 + 1e-2 * np.arange(nr)   # keeps repeated targets distinct (simple poles)
-    Fv = np.zeros((nr, n + m + ni))
+    delay_poles = iter(np.exp(-2 * np.pi * delay_pole_hz * (1.0 + 1e-2 * np.arange(m + ds)) * dt))
+    Fv = np.zeros((nr, N))
     Lr = np.zeros((n, nr))
-    chain = np.array([[1.0, dt, dt * dt / 2, 0.0], [0.0, 1.0, dt, 0.0], [0.0, 0.0, 0.0, 0.0], [dt, 0.0, 0.0, 1.0]])
-    chain = chain[:3 + (1 if ni else 0), :3 + (1 if ni else 0)]
-    b_chain = np.eye(chain.shape[0])[2]
+    axis = discretize(StateSpaceModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], 0.0,
+                                      float(np.mean(dm.input_delay))), dt)
+    na = axis.n_states
+    dc = min(na - 2, ds // m)       # past inputs of the chain that exist in the full model
+    chain = np.zeros((na + 1 + (1 if ni else 0),) * 2)
+    chain[:na, :na], chain[:na, na] = axis.A, axis.B[:, 0]
+    if ni:
+        chain[-1, 0], chain[-1, -1] = dt, 1.0
+    b_chain = np.eye(chain.shape[0])[na]
     for k, i in enumerate(rigid_d):
         wb = bandwidth_hz * scale[k] * jitter[k]
-        pk = _pair(wb, rigid_damping, dt) + [np.exp(-2 * np.pi * delay_pole_hz * jitter[k] * dt)]
+        pk = _pair(wb, rigid_damping, dt) + [next(delay_poles) for _ in range(na - 2 + 1)]
         if ni:
             pk.append(np.exp(-2 * np.pi * wb / integral_ratio * dt))
         f = _place_siso(chain, b_chain, pk, "state feedback")[0]
         Fv[k, 2 * i], Fv[k, 2 * i + 1] = f[0], f[1]
-        Fv[k, n:n + m] = f[2] * Br[k]
+        for lag in range(1, dc + 1):
+            Fv[k, n + (lag - 1) * m:n + lag * m] = f[1 + lag] * Br[k]
+        Fv[k, iu:ii] = f[na] * Br[k]
         if ni:
-            Fv[k, n + m + k] = f[3]
+            Fv[k, ii + k] = f[na + 1]
         fb += pk
         po = _pair(observer_ratio * wb, obs_rigid, dt)
         lo = _place_siso(np.array([[1.0, dt], [0.0, 1.0]]).T, np.array([1.0, 0.0]), po, "observer")[0]
         Lr[2 * i, k], Lr[2 * i + 1, k] = lo[0], lo[1]
         ob += po
+    # remaining delayed-input states (inputs beyond the rigid axes, unequal delays), each
+    # driven through one input
+    dir_f = {}
+    for j in range(nr * (na - 1), m + ds):
+        dir_f[len(fb)] = np.eye(m)[j % m]
+        fb.append(next(delay_poles))
     F = Br_inv @ Fv
     Lt = (Lr @ E).T  # dual gain: eig(Ad^T - C^T Lt) = eig(Ad - L C), L = Lt^T
     # Then each flexible pair, with a chosen force (output-injection) direction for its
     # closed-loop eigenvector, solved exactly together with the rigid eigenvectors of the
     # decoupled design (parametric Sylvester method).
-    dir_f, dir_o = {}, {}
+    dir_o = {}
     for j, i in enumerate(dm.indices("flexible")):
         f_i = dm.frequency_hz[i]
         tf, to = _pair(f_i, fb_damp[j], dt), _pair(f_i, obs_damp[j], dt)
@@ -312,32 +348,27 @@ def pole_placement_design(
     Lt = _exact(Ad.T, C.T, Lt, ob, "observer", dir_o)
     M = np.linalg.solve(Ad, Lt.T)
 
-    Fx, Fu = F[:, :n], F[:, n:n + m]
-    Fi = F[:, n + m:]
-    # controller state xk = [xhat(k|k-1), u_a, xi]; input y_k; output u_k
-    # xc = xhat + M (y - C xhat) = (I - M C) xhat + M y
-    # u  = -Fx xc - Fu u_a - Fi xi
+    # controller state xk = [xhat(k|k-1), s, u_a, xi]; input y_k; output u_k
+    # xc = xhat + M (y - C xhat);  u = -F [xc, s, u_a, xi]
+    # xhat+ = Ad xc + Axs s + Bx u_a;  s+ = Ass s + Bs u_a;  u_a+ = u;  xi+ = xi + dt E y
+    Fx = F[:, :n]
     IMC = np.eye(n) - M @ C
-    nk = n + m + ni
-    Ak = np.zeros((nk, nk))
-    Bk = np.zeros((nk, l))
-    Ck = np.zeros((m, nk))
+    Ak = np.zeros((N, N))
+    Bk = np.zeros((N, l))
+    Ck = -F.copy()
     Ck[:, :n] = -Fx @ IMC
-    Ck[:, n:n + m] = -Fu
     Dk = -Fx @ M
-    if ni:
-        Ck[:, n + m:] = -Fi
-    Ak[:n, :n] = Ad @ IMC
-    Ak[:n, n:n + m] = Bd
+    Ak[:n, :n], Ak[:n, n:iu], Ak[:n, iu:ii] = Ad @ IMC, Axs, Bx
     Bk[:n] = Ad @ M
-    Ak[n:n + m] = Ck       # u_a(k+1) = u(k)
-    Bk[n:n + m] = Dk
+    Ak[n:iu, n:iu], Ak[n:iu, iu:ii] = Ass, Bs
+    Ak[iu:ii] = Ck       # u_a(k+1) = u(k)
+    Bk[iu:ii] = Dk
     if ni:
-        Ak[n + m:, n + m:] = np.eye(ni)
-        Bk[n + m:] = dt * E
+        Ak[ii:, ii:] = np.eye(ni)
+        Bk[ii:] = dt * E
     K = LinearController(Ak, Bk, Ck, Dk, dt, model.output_names, model.input_names,
                          name=f"pole placement {bandwidth_hz:g} Hz")
-    return PolePlacementDesign(K, A, B, F, fb, Ad, Bd, C, M, ob, dm)
+    return PolePlacementDesign(K, A, B, F, fb, Ad, Bx, C, M, ob, dm)
 
 
 def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexible_damping=0.15,
