@@ -57,7 +57,8 @@ def test_demo_command_writes_report(tmp_path):
         assert (out / name).is_file()
     md = (out / "index.md").read_text()
     for section in ("Closed-loop experiment", "Nonparametric FRF", "Closed-loop subspace identification (ORT)",
-                    "Modal analysis of the identified model", "Structured modal fit", "Fitted model against the stage"):
+                    "Modal analysis of the identified model", "Structured modal fit", "Fitted model against the stage",
+                    "Controllers designed on the fitted model, closed on the simulated stage"):
         assert f"## {section}\n" in md, section
     figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert len(figs) >= 8
@@ -75,6 +76,12 @@ def test_demo_command_writes_report(tmp_path):
     assert "Exact PBH test: controllable yes, observable yes" in md
     assert "Paper criteria and exact PBH rank tests agree" in md
     assert load_dataset(out / "dataset.npz").n_experiments == 6
+    # the controllers, designed on the fitted model, meet every control target on the stage
+    targets = md[md.index("## Control targets on the simulated stage"):]
+    met = re.findall(r"\| (yes|NO) \|", targets)
+    assert len(met) == 7 and "NO" not in met, met
+    for name in ("controller_baseline.npz", "controller_pole_placement.npz"):
+        assert (out / name).is_file()
     # the fitted model file round-trips into a modal model with the stage's flexible modes
     from workbench.fit.pipeline import load_fitted_model
 

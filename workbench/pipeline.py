@@ -23,7 +23,7 @@ from .report import Report
 from .stage import Stage
 
 __all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_frf", "step_identify", "step_modal",
-           "step_fit", "step_write_report", "frf_quality"]
+           "step_fit", "step_control", "step_write_report", "frf_quality"]
 
 
 @dataclass
@@ -38,6 +38,7 @@ class DemoState:
     report: Report = field(default_factory=lambda: Report("Workbench demo: 6-DOF wafer stage"))
     results: dict[str, Any] = field(default_factory=dict)   # step name -> its outputs
     timings: dict[str, float] = field(default_factory=dict)
+    designs_dir: Path | None = None   # design scripts (default: designs/ here or beside the package)
 
 
 def frf_quality(frf, G_model: np.ndarray, band: tuple[float, float] = (2.0, 3000.0)) -> dict[str, float]:
@@ -225,13 +226,103 @@ def step_fit(state: DemoState) -> None:
 
 
 
+def _designs_dir(state: DemoState) -> Path:
+    """The design scripts: ``state.designs_dir``, else ``designs/`` here or beside the package."""
+    from .errors import ConfigError
+
+    candidates = [state.designs_dir] if state.designs_dir is not None else [
+        Path("designs"), Path(__file__).resolve().parent.parent / "designs"]
+    for c in candidates:
+        if (Path(c) / "baseline.py").is_file() and (Path(c) / "pole_placement.py").is_file():
+            return Path(c)
+    raise ConfigError(f"designs: expected a folder with baseline.py and pole_placement.py, "
+                      f"looked in {[str(c) for c in candidates]}")
+
+
+def step_control(state: DemoState) -> None:
+    """Design the baseline and the pole-placement controller on the fitted model (with the
+    design scripts) and validate both on the simulated stage: loop metrics, +/-3 % mode
+    shifts, scan servo error."""
+    from .analysis import compare_controllers, loop_metrics, search_bandwidth
+    from .controllers.scripts import load_design_script, write_design
+    from .effects import ModeShift
+    from .plots.control import add_control_section
+
+    ds = state.results["experiment"]["dataset"]
+    fs = ds.fs
+    model = state.results["fit"]["result"].model
+    folder = _designs_dir(state)
+    base_script = load_design_script(folder / "baseline.py")
+    pp_script = load_design_script(folder / "pole_placement.py")
+    # the baseline at its edge: highest bandwidth with ||S||inf <= 6 dB on the stage
+    edge = search_bandwidth(lambda bw: base_script.design(model, fs=fs, bandwidth_hz=bw), state.stage, fs,
+                            s_max_db=6.0, lo=40.0, step=10.0, tol=0.25)
+    controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
+                   "pole placement": pp_script.design(model, fs=fs)}
+    paths = {}
+    for (name, K), script in zip(controllers.items(), (base_script, pp_script)):
+        paths[name] = write_design(state.out_dir / f"controller_{name.replace(' ', '_')}.npz", K, model,
+                                   script=Path(script.__file__).name, model_spec="fitted_model.npz")
+    designs, scans = compare_controllers(state.stage, controllers, fs, scan_model=model, rng=state.rng)
+    shifted = {}
+    for scale in (0.97, 1.03):
+        st = state.stage.with_effects(*(ModeShift(i, frequency_scale=scale)
+                                        for i in range(state.stage.model.indices("flexible").size)))
+        shifted[scale] = loop_metrics(st, controllers["pole placement"], fs)
+    state.results["control"] = {"controllers": controllers, "designs": designs, "scans": scans,
+                                "baseline_edge": edge, "shifted": shifted, "paths": paths}
+    add_control_section(state.report, designs, scans=scans,
+                        title="Controllers designed on the fitted model, closed on the simulated stage")
+    mb, mp = designs["baseline"][2], designs["pole placement"][2]
+    xo_b = float(np.min(mb.crossover_hz[:3]))
+    xo_p = float(np.min(mp.crossover_hz[:3]))
+    sg = mb.SG_peak_db - mp.SG_peak_db
+    rows = {
+        "target": ["baseline: highest crossover with ||S||inf <= 6 dB (x, y, z)",
+                   "pole placement: crossover on x, y, z >= max(200 Hz, 2x baseline)",
+                   "pole placement: ||S||inf <= 6 dB",
+                   "pole placement: damping of every closed-loop pole in 750-1250 Hz >= 0.1",
+                   "pole placement: S*G peaks at the modes >= 20 dB below the baseline's",
+                   "pole placement: flexible frequencies -3 %: stable, ||S||inf <= 7.5 dB",
+                   "pole placement: flexible frequencies +3 %: stable, ||S||inf <= 7.5 dB",
+                   "pole placement: scan MSD below the baseline's"],
+        "measured": [f"{xo_b:.1f} Hz (bandwidth {edge.parameter:.2f} Hz, ||S||inf {mb.S_peak_db:.2f} dB)",
+                     f"{xo_p:.1f} Hz (2x baseline = {2 * xo_b:.1f} Hz)",
+                     f"{mp.S_peak_db:.2f} dB",
+                     f"{mp.min_flexible_damping:.3f}",
+                     ", ".join(f"{d:.1f} dB at {f:.0f} Hz" for d, f in zip(sg, mp.flexible_mode_hz)),
+                     f"stable {shifted[0.97].stable}, {shifted[0.97].S_peak_db:.2f} dB",
+                     f"stable {shifted[1.03].stable}, {shifted[1.03].S_peak_db:.2f} dB",
+                     (f"{scans['pole placement'].msd_max:.3g} vs {scans['baseline'].msd_max:.3g} (max MSD)"
+                      if {"baseline", "pole placement"} <= set(scans) else "n/a")],
+        "met": ["-", _yes(xo_p >= max(200.0, 2 * xo_b)), _yes(mp.S_peak_db <= 6.0),
+                _yes(mp.min_flexible_damping >= 0.1), _yes(bool(np.all(sg >= 20.0))),
+                _yes(shifted[0.97].stable and shifted[0.97].S_peak_db <= 7.5),
+                _yes(shifted[1.03].stable and shifted[1.03].S_peak_db <= 7.5),
+                _yes({"baseline", "pole placement"} <= set(scans)
+                     and scans["pole placement"].msd_max < scans["baseline"].msd_max)],
+    }
+    state.report.add_section(
+        "Control targets on the simulated stage",
+        "Both controllers are designed from the fitted model only (design scripts "
+        f"`{folder / 'baseline.py'}`, `{folder / 'pole_placement.py'}`) and evaluated on the stage "
+        "with one sample of computation delay. Controller files: "
+        + ", ".join(f"`{p.name}`" for p in paths.values()) + ".",
+        table=rows,
+    )
+
+
+def _yes(ok: bool) -> str:
+    return "yes" if ok else "NO"
+
+
 def step_write_report(state: DemoState) -> None:
     """Write ``index.md`` / ``index.html`` and the figures to the output directory."""
     state.results["report"] = {"path": state.report.write(state.out_dir)}
 
 
 DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (
-    step_experiment, step_frf, step_identify, step_modal, step_fit, step_write_report)
+    step_experiment, step_frf, step_identify, step_modal, step_fit, step_control, step_write_report)
 
 
 def run_demo(out_dir="out/demo", rng: np.random.Generator | int | None = 0, progress: bool = True,
