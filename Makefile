@@ -3,6 +3,11 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
+# The workbench runs many small dense factorizations; on small machines a multi-threaded BLAS
+# spends more time synchronizing its threads than computing. Override on the command line.
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+
 .PHONY: demo test quick bench clean
 
 $(STAMP): pyproject.toml
