@@ -13,6 +13,8 @@ Modules
 datasets
     The benchmark datasets (simulated closed-loop stage experiments, the DaISy robot arm) and
     the single records handed to the open-loop peers.
+workbench_experiments
+    The same datasets made with ``workbench.experiment`` (used whenever it is importable).
 methods
     One adapter per identification method and the isolated worker that times it.
 metrics

@@ -183,13 +183,6 @@ def _experiment_module():
     return experiment
 
 
-def _from_workbench_dataset(ds, name: str, description: str, truth, source: str) -> BenchDataset:
-    return BenchDataset(name=name, fs=float(ds.fs), r=np.asarray(ds.r), u=np.asarray(ds.u),
-                        y=np.asarray(ds.y), period=int(ds.period), description=description,
-                        truth=truth, closed_loop=True, source=source,
-                        metadata=dict(getattr(ds, "metadata", {}) or {}))
-
-
 def simulated_datasets(
     rng: int = 0,
     *,

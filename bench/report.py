@@ -119,7 +119,9 @@ def render_markdown(doc: dict) -> str:
         "relative FRF error, the mean over the band of ||G_id - G_true||_F / ||G_true||_F "
         f"(1-20 Hz every {s['bands']['rigid_1_20hz'][2]:g} Hz, 20 Hz-3 kHz every "
         f"{s['bands']['flex_20_3000hz'][2]:g} Hz). Each fit runs in a fresh Python process: time is the "
-        "fit alone, memory the process's peak resident set (in brackets: the growth during the fit).",
+        f"fit alone, the fastest of up to {s.get('repeats', 1)} fits in that process (repeated while one "
+        "takes under a minute, to damp other load on the machine), memory the process's peak resident "
+        "set (in brackets: the growth during the fit, after imports and data loading).",
         "",
         "ORT is given every experiment and period and the excitation r. The open-loop peers take a "
         f"single contiguous record (they accept one record; concatenating experiments would put state "
