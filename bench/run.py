@@ -2,8 +2,11 @@
 
 Runs the identification benchmark (:mod:`bench.identification`), writes the results
 atomically to ``bench/results/identification.json`` (the identified matrices beside it in
-``identification_models.npz``, keys ``"<dataset>/<method>/A"`` ...) and regenerates
-``docs/benchmarks.md`` from them. ``--render`` only regenerates the Markdown from an existing JSON file.
+``identification_models.npz``, keys ``"<dataset>/<method>/A"`` ...), then the structured-fit
+benchmark (:mod:`bench.fit`, in-process, peers read from the identification results) to
+``bench/results/fit.json``, and regenerates ``docs/benchmarks.md`` from both. ``--only fit``
+(or ``--only identification``) runs one part and regenerates the Markdown from both files;
+``--render`` only regenerates the Markdown from existing JSON files.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import numpy as np
 
 from workbench.io import atomic_write, atomic_write_text
 
+from .fit import FitBenchConfig, fit_benchmark, render_fit_markdown
 from .identification import BenchConfig, Budgets, benchmark, to_json
 from .methods import METHODS
 from .report import render_markdown
@@ -53,15 +57,47 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time each fit up to this many times (while one takes under a minute); report the fastest")
     p.add_argument("--out", type=Path, default=DEFAULT_JSON, help="results JSON")
     p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")
-    p.add_argument("--render", action="store_true", help="only regenerate the Markdown from --out")
+    p.add_argument("--fit-out", type=Path, default=None,
+                   help="results JSON of the fit benchmark (default: fit.json beside --out)")
+    p.add_argument("--only", choices=("identification", "fit"), default=None,
+                   help="run only this benchmark (the Markdown is regenerated from both results files)")
+    p.add_argument("--render", action="store_true", help="only regenerate the Markdown from --out (and --fit-out)")
     return p
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def compose_markdown(identification_doc: dict | None, fit_doc: dict | None) -> str:
+    """``docs/benchmarks.md``: the identification tables, then the fit section (each if present)."""
+    text = render_markdown(identification_doc) if identification_doc else "# Benchmarks\n"
+    if fit_doc:
+        text += "\n" + render_fit_markdown(fit_doc)
+    return text
+
+
+def run_fit(args, progress=None) -> dict:
+    """The fit benchmark on the in-scope datasets of ``args``; writes ``args.fit_out``."""
+    names = tuple(n for n in args.datasets if n in ("default", "noisy"))
+    doc = fit_benchmark(FitBenchConfig(order=args.order, datasets=names, seed=args.seed),
+                        identification_doc=_load(args.out), progress=progress)
+    atomic_write_text(args.fit_out, to_json(doc) + "\n")
+    print(f"wrote {args.fit_out}")
+    for d in doc["datasets"]:
+        r = d["rows"]
+        print(f"{d['name']}: 20 Hz-3 kHz FRF error ORT {r['ort']['frf_error_flex_20_3000hz']:.3g}, refined fit "
+              f"{r['fit_2']['frf_error_flex_20_3000hz']:.3g}; rigid b error (worst row) {r['fit_2']['rigid_b_error']:.3g}")
+    return doc
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.fit_out is None:
+        args.fit_out = args.out.with_name("fit.json")
     if args.render:
         doc = json.loads(args.out.read_text())
-        atomic_write_text(args.markdown, render_markdown(doc))
+        atomic_write_text(args.markdown, compose_markdown(doc, _load(args.fit_out)))
         print(f"wrote {args.markdown}")
         return 0
     budgets = Budgets(olsims=args.olsims_samples, parsim=args.parsim_samples, nfoursid=args.nfoursid_samples)
@@ -83,19 +119,25 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(text, file=sys.stderr)
 
-    print("generating datasets and running fits (each fit in its own process)...", file=sys.stderr)
-    models: dict = {}
-    doc = benchmark(cfg, progress=progress, models=models)
+    if args.only != "fit":
+        print("generating datasets and running fits (each fit in its own process)...", file=sys.stderr)
+        models: dict = {}
+        doc = benchmark(cfg, progress=progress, models=models)
+        atomic_write_text(args.out, to_json(doc) + "\n")
+        models_path = args.out.with_name(args.out.stem + "_models.npz")
+        atomic_write(models_path, lambda fh: np.savez_compressed(fh, **models))
+        print(f"wrote {args.out} and {models_path}")
+        for name, t in doc["targets"].items():
+            print(f"{name}: ORT/best open-loop SIPPY FRF error {t['flex_frf_error_vs_best_open_loop_sippy']}, "
+                  f"ORT/PARSIM-K {t['flex_frf_error_vs_parsim_k']}, PARSIM-K time / ORT time "
+                  f"{t['parsim_k_time_over_ort']}")
+    if args.only != "identification":
+        print("structured-fit benchmark (in-process)...", file=sys.stderr)
+        run_fit(args, progress=progress)
     if bar is not None:
         bar.close()
-    atomic_write_text(args.out, to_json(doc) + "\n")
-    models_path = args.out.with_name(args.out.stem + "_models.npz")
-    atomic_write(models_path, lambda fh: np.savez_compressed(fh, **models))
-    atomic_write_text(args.markdown, render_markdown(json.loads(to_json(doc))))
-    print(f"wrote {args.out}, {models_path} and {args.markdown}")
-    for name, t in doc["targets"].items():
-        print(f"{name}: ORT/best open-loop SIPPY FRF error {t['flex_frf_error_vs_best_open_loop_sippy']}, "
-              f"ORT/PARSIM-K {t['flex_frf_error_vs_parsim_k']}, PARSIM-K time / ORT time {t['parsim_k_time_over_ort']}")
+    atomic_write_text(args.markdown, compose_markdown(_load(args.out), _load(args.fit_out)))
+    print(f"wrote {args.markdown}")
     return 0
 
 
