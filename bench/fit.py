@@ -205,8 +205,10 @@ def _peer_meta(identification_doc: dict | None, ds: BenchDataset) -> dict:
         if d.get("name") == ds.name:
             same = (d.get("n_samples") == ds.n_samples and d.get("n_experiments") == ds.n_experiments
                     and d.get("period") == ds.period and d.get("description") == ds.description)
+            ort = d["results"].get("ort") or {}
             return dict(source="bench/results/identification.json", created=identification_doc.get("created"),
-                        same_dataset=bool(same))
+                        same_dataset=bool(same), ort_frf_error_rigid_1_20hz=ort.get("frf_error_rigid_1_20hz"),
+                        ort_frf_error_flex_20_3000hz=ort.get("frf_error_flex_20_3000hz"))
     return dict(source=None)
 
 
@@ -270,7 +272,9 @@ def _dataset_table(d: dict) -> list[str]:
            "FRF err 1-20 Hz %", "FRF err 20 Hz-3 kHz %", "time s"]
     lines = [_row(hdr), _row(["---"] * len(hdr))]
     for key, r in d["rows"].items():
-        lines.append(_row([f"**{r['label']}**", *_mode_cells(r), _pct(r.get("rigid_b_error")),
+        label = f"**{r['label']}**" + (" (unstable)" if r.get("stable") is False else "")
+        rb = "no rigid modes" if r.get("n_rigid") == 0 else _pct(r.get("rigid_b_error")) if key != "ort" else "n/a"
+        lines.append(_row([label, *_mode_cells(r), rb,
                            _pct(r.get("frf_error_rigid_1_20hz")), _pct(r.get("frf_error_flex_20_3000hz")),
                            _num(r.get("seconds"))]))
     for name, r in d.get("peers", {}).items():
@@ -344,7 +348,9 @@ def render_fit_markdown(doc: dict) -> str:
         pf = d.get("peers_from", {})
         if pf.get("source"):
             out += ["", f"Peers from the identification run of {pf.get('created')}"
-                    + ("" if pf.get("same_dataset") else " (WARNING: that run's dataset summary differs)") + "."]
+                    + ("" if pf.get("same_dataset") else " (WARNING: that run's dataset summary differs)")
+                    + f"; ORT in that run: FRF err {_pct(pf.get('ort_frf_error_rigid_1_20hz'))} % (1-20 Hz), "
+                    f"{_pct(pf.get('ort_frf_error_flex_20_3000hz'))} % (20 Hz-3 kHz)."]
         if d.get("start_notes"):
             out += ["", "Starting model: " + "; ".join(d["start_notes"]) + "."]
         out.append("")
