@@ -80,6 +80,10 @@ def compose_markdown(identification_doc: dict | None, fit_doc: dict | None) -> s
 def run_fit(args, progress=None) -> dict:
     """The fit benchmark on the in-scope datasets of ``args``; writes ``args.fit_out``."""
     names = tuple(n for n in args.datasets if n in ("default", "noisy"))
+    if not names:
+        print("fit benchmark: no periodic dataset among --datasets (it runs on default and noisy); skipped",
+              file=sys.stderr)
+        return {}
     doc = fit_benchmark(FitBenchConfig(order=args.order, datasets=names, seed=args.seed),
                         identification_doc=_load(args.out), progress=progress)
     atomic_write_text(args.fit_out, to_json(doc) + "\n")
