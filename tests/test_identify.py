@@ -187,3 +187,39 @@ def test_errors_for_nan_short_data_and_too_high_order():
         identify_ort(small(), weighting="pem")
     with pytest.raises(IdentificationError, match="method: 'periodic' needs"):
         identify_ort(small(), method="periodic")
+
+
+# -- white (non-periodic) excitation at the plant input: the projection path -------------------
+def frf_rel_error(model, f_hz):
+    """Mean relative FRF error against the zero-order-hold discretization of the true stage."""
+    true = Stage().linear_model().c2d(model.dt)
+    G, Gt = model.frequency_response(f_hz), true.frequency_response(f_hz)
+    return float(np.mean(np.linalg.norm(G - Gt, axis=(1, 2)) / np.linalg.norm(Gt, axis=(1, 2))))
+
+
+@pytest.fixture(scope="module")
+def white_data():
+    # white Gaussian r at the plant input, 30 Hz baseline loop, noise 1 % of the output rms
+    fs, n, n_exp = 10_000.0, 20_000, 6
+    rng = np.random.default_rng(7)
+    stage = Stage()
+    ctrl = baseline_controller(stage.model, fs, 30.0)
+    r1 = rng.standard_normal((n_exp, n, 6))
+    clean = simulate_closed_loop(stage, ctrl, n, r1=r1, fs=fs, rng=rng)
+    std = 0.01 * np.sqrt(np.mean(clean.y**2, axis=(0, 1)))
+    sim = simulate_closed_loop(stage.with_effects(MeasurementNoise(std)), ctrl, n, r1=r1, fs=fs, rng=rng)
+    return Dataset(fs=fs, r=r1, u=sim.u, y=sim.y, period=0, r_entry="input")
+
+
+def test_white_excitation_frf_above_the_rigid_band(white_data):
+    # The FIR window must cover the slow closed-loop poles (~3.5 Hz) and the B, D least
+    # squares must weight the lines relative to the output: with a 0.1 s window and
+    # unweighted lines the 20 Hz-3 kHz error was above 1000 % (a large spurious D).
+    res = identify_ort(white_data, 16)
+    assert res.method == "projection" and res.diagnostics["fir_tail"] < 1e-4
+    f = np.arange(20.0, 3000.0, 0.5)
+    assert frf_rel_error(res.model, f) < 0.08
+    # the same data with the old 0.1 s window: the truncated closed-loop tail shows
+    short = identify_ort(white_data, 16, past=1000)
+    assert frf_rel_error(short.model, f) > 2 * frf_rel_error(res.model, f)
+    assert_paper_modes(res, f_tol=1e-3, z_tol=0.1)

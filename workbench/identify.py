@@ -72,6 +72,13 @@ RIGID_TOLERANCE_LINES = 5.0
 _WEIGHTINGS = ("n4sid", "moesp", "cva")
 N4SID_TRUNCATION = 3.0
 _METHODS = ("auto", "periodic", "projection")
+#: FIR projections with at most this many parameters per signal (``past * n_r``) solve the
+#: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
+DIRECT_FIR_PARAMETERS = 3072
+#: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
+PAST_SECONDS = 0.4
+CG_TOLERANCE = 1e-9
+CG_MAX_ITERATIONS = 500
 
 
 # ---------------------------------------------------------------------------------------------
@@ -307,6 +314,22 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
     c = scipy.fft.irfft(np.einsum("efi,efj->fij", Rf, Rf.conj()), nfft, axis=0)[:p]
     # cross terms cz(a)[i, j] = sum_t r_i(t - a) z_j(t)
     cz = scipy.fft.irfft(np.einsum("efj,efi->fij", Zf, Rf.conj()), nfft, axis=0)[:p]
+    if p * nr <= DIRECT_FIR_PARAMETERS:
+        h = _fir_direct(r, c, cz, ridge)
+        iters = 0
+    else:
+        h, iters = _fir_cg(Rf, c[0], cz, n, nfft)
+    Hf = scipy.fft.rfft(h, nfft, axis=0)
+    zh = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)[:, :n]
+    energy = np.sum(h**2, axis=(1, 2))
+    tail_frac = float(energy[int(0.9 * p):].sum() / max(energy.sum(), 1e-300))
+    return zh, {"past": p, "fir_tail": tail_frac, "cg_iterations": iters}
+
+
+def _fir_direct(r, c, cz, ridge):
+    """FIR normal equations formed exactly (pre-windowed Toeplitz blocks) and solved by Cholesky."""
+    E, n, nr = r.shape
+    p, nz = cz.shape[0], cz.shape[2]
     G = np.zeros((p, nr, p, nr))
     for d in range(p):
         a = np.arange(p - d)
@@ -329,12 +352,62 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
         raise IdentificationError(
             "r: the past-window Gram matrix of r is singular; r does not excite enough directions for this window"
         ) from None
-    h = scipy.linalg.cho_solve(cf, cz.reshape(p * nr, nz), check_finite=False).reshape(p, nr, nz)
-    Hf = scipy.fft.rfft(h, nfft, axis=0)
-    zh = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)[:, :n]
-    energy = np.sum(h**2, axis=(1, 2))
-    tail_frac = float(energy[int(0.9 * p):].sum() / max(energy.sum(), 1e-300))
-    return zh, {"past": p, "fir_tail": tail_frac}
+    return scipy.linalg.cho_solve(cf, cz.reshape(p * nr, nz), check_finite=False).reshape(p, nr, nz)
+
+
+def _fir_cg(Rf, c0, cz, n, nfft, tol=CG_TOLERANCE, max_iter=CG_MAX_ITERATIONS):
+    """FIR normal equations ``R^T R h = R^T z`` by preconditioned conjugate gradients.
+
+    ``R`` (the pre-windowed block-Toeplitz matrix of ``r``) is never formed: ``R h`` is a
+    causal convolution and ``R^T v`` a correlation, both by FFT, so memory and time per
+    iteration grow like ``N log N`` and not with ``p^2``. The preconditioner is the inverse of
+    the Gram's diagonal block (the lag-0 covariance of ``r``), which whitens the channels; for
+    an excitation whose spectrum is roughly flat the Gram is then close to a multiple of the
+    identity and a few tens of iterations suffice. One independent recursion per column of
+    ``z`` (vectorised).
+    """
+    p, nr, nz = cz.shape
+    try:
+        Pc = np.linalg.inv(np.linalg.cholesky(c0))
+    except np.linalg.LinAlgError:
+        raise IdentificationError(
+            "r: the lag-0 covariance of r is singular; r does not excite enough directions"
+        ) from None
+    Pinv = Pc.T @ Pc  # c0^-1
+    Rfc = Rf.conj()
+
+    def gram(H):
+        Hf = scipy.fft.rfft(H, nfft, axis=0)
+        V = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)
+        V[:, n:] = 0.0
+        Vf = scipy.fft.rfft(V, nfft, axis=1)
+        return scipy.fft.irfft(np.einsum("efj,efi->fij", Vf, Rfc), nfft, axis=0)[:p]
+
+    def prec(X):
+        return np.einsum("ik,akj->aij", Pinv, X)
+
+    b = cz
+    bn = np.sqrt(np.sum(b * b, axis=(0, 1)))
+    bn = np.where(bn > 0, bn, 1.0)
+    H = np.zeros_like(b)
+    res = b.copy()
+    zr = prec(res)
+    d = zr.copy()
+    rz = np.sum(res * zr, axis=(0, 1))
+    for it in range(1, max_iter + 1):
+        q = gram(d)
+        dq = np.sum(d * q, axis=(0, 1))
+        alpha = np.where(dq > 0, rz / np.where(dq > 0, dq, 1.0), 0.0)
+        H += alpha * d
+        res -= alpha * q
+        if np.max(np.sqrt(np.sum(res * res, axis=(0, 1))) / bn) < tol:
+            return H, it
+        zr = prec(res)
+        rz_new = np.sum(res * zr, axis=(0, 1))
+        beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+        d = zr + beta * d
+        rz = rz_new
+    return H, max_iter
 
 
 # ---------------------------------------------------------------------------------------------
@@ -475,29 +548,57 @@ def _ac_from_gamma(Gam: np.ndarray, l: int):
     return A, C
 
 
-def _bd_least_squares(A, C, blocks, n_exp_transient: int, feedthrough: bool):
+def _line_weights(z: np.ndarray, Y: np.ndarray, rel_band: float = 0.05) -> np.ndarray:
+    """Per-line weights ``1 / rms |Y|`` with the rms smoothed over a relative band.
+
+    The frequency-domain least squares of ``B``, ``D`` then minimises the *relative* output
+    error, line by line. Unweighted, a double-integrator plant's output is dominated by its
+    lowest lines (``|G| ~ 1/f^2``): small low-frequency mismatches (the finite projection
+    window, the rigid-pole scatter) then buy a large feedthrough ``D`` that swamps the
+    high-frequency response. The rms is over experiments and outputs, averaged over the lines
+    within ``+-rel_band`` of each line's frequency (so an unexcited or noisy line does not get
+    an extreme weight).
+    """
+    f = np.abs(np.angle(z))
+    pw = np.mean(np.abs(Y) ** 2, axis=(0, 2))
+    order = np.argsort(f)
+    fs_, ps = f[order], pw[order]
+    cs = np.concatenate([[0.0], np.cumsum(ps)])
+    lo = np.searchsorted(fs_, fs_ * (1 - rel_band), side="left")
+    hi = np.searchsorted(fs_, fs_ * (1 + rel_band), side="right")
+    hi = np.maximum(hi, lo + 1)
+    sm = np.empty_like(pw)
+    sm[order] = (cs[hi] - cs[lo]) / (hi - lo)
+    sm = np.maximum(sm, 1e-30 * max(sm.max(), 1e-300))
+    return 1.0 / np.sqrt(sm)
+
+
+def _bd_least_squares(A, C, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 48):
     """Solve ``Y = (C (zI-A)^-1 B + D) U + C (zI-A)^-1 z x_e`` for B, D (and x_e).
 
-    ``blocks`` yields ``(z, U, Y, e_index)`` with z (K,), U (E, K, m), Y (E, K, l); ``e_index``
-    is None for periodic data (no transient term). Accumulated by incremental QR.
+    ``z`` (K,), ``U`` (E, K, m), ``Y`` (E, K, l), ``w`` (K,) line weights. With
+    ``n_exp_transient`` one transient state per experiment is estimated as well. Accumulated by
+    incremental QR over chunks of lines.
     """
     n, l = A.shape[0], C.shape[0]
     Rfac = None
-    m = None
-    for z, U, Y in blocks:
-        E, K, m = U.shape
-        Mk = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (K, n, n)))
-        Mk = C[None] @ Mk  # (K, l, n)
-        cols = [np.einsum("kos,ekj->ekosj", Mk, U).reshape(E, K, l, n * m)]
+    E, _, m = U.shape
+    for k0 in range(0, z.size, chunk):
+        zk, Uc, Yc, wk = z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk], w[k0 : k0 + chunk]
+        K = zk.size
+        Mk = C[None] @ np.linalg.solve(zk[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (K, n, n)))
+        Mk = Mk * wk[:, None, None]  # (K, l, n)
+        Uw = Uc * wk[None, :, None]
+        cols = [np.einsum("kos,ekj->ekosj", Mk, Uc).reshape(E, K, l, n * m)]
         if feedthrough:
-            cols.append(np.einsum("op,ekj->ekopj", np.eye(l), U).reshape(E, K, l, l * m))
+            cols.append(np.einsum("op,ekj->ekopj", np.eye(l), Uw).reshape(E, K, l, l * m))
         if n_exp_transient:
             Xt = np.zeros((E, K, l, E, n), complex)
             for e in range(E):
-                Xt[e, :, :, e, :] = Mk * z[:, None, None]
+                Xt[e, :, :, e, :] = Mk * zk[:, None, None]
             cols.append(Xt.reshape(E, K, l, E * n))
         Phi = np.concatenate(cols, axis=3).reshape(E * K * l, -1)
-        rhs = Y.reshape(E * K * l, 1)
+        rhs = (Yc * wk[None, :, None]).reshape(E * K * l, 1)
         M = np.hstack([Phi, rhs])
         M = np.vstack([M.real, M.imag])
         if Rfac is not None:
@@ -511,34 +612,35 @@ def _bd_least_squares(A, C, blocks, n_exp_transient: int, feedthrough: bool):
     return B, D, X
 
 
-def _freq_blocks(ud, yd, periodic_lines=None, Uk=None, Yk=None, period=None, chunk=48):
-    """Frequency-domain data for the B, D least squares (in chunks of lines)."""
+def _freq_data(ud, yd, periodic_lines=None, Uk=None, Yk=None, period=None):
+    """Frequency-domain data ``(z, U, Y)`` for the B, D least squares.
+
+    Periodic data: the excited lines. Otherwise every DFT line of the records except DC
+    (``z = 1``, where the rigid-body poles make the transient term unbounded and the
+    mean-free excitation carries nothing).
+    """
     if periodic_lines is not None:
-        z = np.exp(2j * np.pi * periodic_lines / period)
-        for k0 in range(0, z.size, chunk):
-            yield z[k0 : k0 + chunk], Uk[:, k0 : k0 + chunk], Yk[:, k0 : k0 + chunk]
-        return
+        return np.exp(2j * np.pi * periodic_lines / period), Uk, Yk
     n = ud.shape[1]
-    U = np.fft.rfft(ud, axis=1)
-    Y = np.fft.rfft(yd, axis=1)
-    k = np.arange(U.shape[1])
-    z = np.exp(2j * np.pi * k / n)
-    for k0 in range(0, z.size, chunk):
-        yield z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk]
+    U = np.fft.rfft(ud, axis=1)[:, 1:]
+    Y = np.fft.rfft(yd, axis=1)[:, 1:]
+    k = np.arange(1, U.shape[1] + 1)
+    return np.exp(2j * np.pi * k / n), U, Y
 
 
-def _fit_percent(A, B, C, D, X, blocks) -> np.ndarray:
+def _fit_percent(A, B, C, D, X, z, U, Y, chunk: int = 256) -> np.ndarray:
     n = A.shape[0]
     num = 0.0
     den = 0.0
-    for z, U, Y in blocks:
-        Mk = C[None] @ np.linalg.solve(z[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (z.size, n, n)))
+    for k0 in range(0, z.size, chunk):
+        zk, Uc, Yc = z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk]
+        Mk = C[None] @ np.linalg.solve(zk[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (zk.size, n, n)))
         G = Mk @ B[None] + D[None]
-        Yh = np.einsum("kij,ekj->eki", G, U)
+        Yh = np.einsum("kij,ekj->eki", G, Uc)
         if X is not None:
-            Yh = Yh + np.einsum("kis,es->eki", Mk * z[:, None, None], X)
-        num = num + np.sum(np.abs(Y - Yh) ** 2, axis=(0, 1))
-        den = den + np.sum(np.abs(Y) ** 2, axis=(0, 1))
+            Yh = Yh + np.einsum("kis,es->eki", Mk * zk[:, None, None], X)
+        num = num + np.sum(np.abs(Yc - Yh) ** 2, axis=(0, 1))
+        den = den + np.sum(np.abs(Yc) ** 2, axis=(0, 1))
     return 100.0 * (1.0 - np.sqrt(num / np.maximum(den, 1e-300)))
 
 
@@ -576,9 +678,10 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
     # B, D by least squares in the frequency domain on the scaled data
-    fb = freq(su, sy)
-    B, D, X = _bd_least_squares(A, Cs, fb(), 0 if circulant else E, feedthrough)
-    fit = _fit_percent(A, B, Cs, D, X, fb())
+    z, Uf, Yf = freq(su, sy)
+    w = _line_weights(z, Yf)
+    B, D, X = _bd_least_squares(A, Cs, z, Uf, Yf, w, 0 if circulant else E, feedthrough)
+    fit = _fit_percent(A, B, Cs, D, X, z, Uf, Yf)
     model = StateSpaceModel(A, B / su[None, :], Cs * sy[:, None], sy[:, None] * D / su[None, :], 1.0 / fs,
                             input_names=names[0], output_names=names[1])
     return model, s, n, n_auto, fit
@@ -629,11 +732,16 @@ def identify_ort(
         Leading periods discarded by the periodic method (default: the dataset's
         ``metadata["transient_periods"]`` if present, else 1).
     past : int, optional
-        FIR length of the projection method in samples. Default ``round(0.1 s * fs)``, at
-        most an eighth of the record: 0.1 s is five time constants ``1 / (zeta omega)`` of a
-        900 Hz mode with 0.9 % damping (``zeta omega = 52 1/s``, truncation error
-        ``exp(-5) < 1 %``) and about 2.4 time constants of a 4 Hz closed-loop integrator
-        pole. ``diagnostics["fir_tail"]`` reports whether the taps have decayed.
+        FIR length of the projection method in samples. Default ``round(PAST_SECONDS * fs)``
+        (0.4 s), at most an eighth of the record. The window must cover the slowest
+        closed-loop dynamics, not only the lightly damped modes: the 30 Hz baseline loop has
+        poles near 3.5 Hz (``|z| = 0.9978`` at 10 kHz, time constant 45 ms), whose tail a
+        0.1 s window truncates at 10 % of its amplitude; the double integrators then turn
+        that mismatch between the projected ``u`` and ``y`` into FRF errors at every
+        frequency. 0.4 s is 9 such time constants (``exp(-9) ~ 1e-4``) and 20 of a 900 Hz
+        mode with 0.9 % damping. ``diagnostics["fir_tail"]`` reports whether the taps have
+        decayed. Long windows are solved by conjugate gradients with FFT products (no
+        ``p n_r``-square matrix is formed).
     max_order : int, optional
         Upper bound for the automatic order.
     feedthrough : bool
@@ -693,13 +801,13 @@ def identify_ort(
         diag["lowest_excited_hz"] = lines[0] * fs / period
 
         def freq(su, sy):
-            return lambda: _freq_blocks(None, None, lines, Uk / su, Yk / sy, period)
+            return _freq_data(None, None, lines, Uk / su, Yk / sy, period)
 
         model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, True, freq,
                                              feedthrough, progress, (in_names, out_names))
         used = "periodic"
     else:
-        p = int(round(0.1 * fs)) if past is None else past
+        p = int(round(PAST_SECONDS * fs)) if past is None else past
         p = max(1, min(p, n_samp // 8)) if past is None else p
         if 2 * p >= n_samp:
             raise IdentificationError(f"past: expected fewer than half the {n_samp} samples per experiment, got {p}")
@@ -716,7 +824,7 @@ def identify_ort(
         ud, yd = zh[:, p:, :m], zh[:, p:, m:]
 
         def freq(su, sy):
-            return lambda: _freq_blocks(ud / su, yd / sy)
+            return _freq_data(ud / su, yd / sy)
 
         model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, False, freq,
                                              feedthrough, progress, (in_names, out_names))
@@ -770,7 +878,7 @@ def identify_open_loop(
     yd = y - y.mean(axis=1, keepdims=True)
 
     def freq(su, sy):
-        return lambda: _freq_blocks(ud / su, yd / sy)
+        return _freq_data(ud / su, yd / sy)
 
     model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, False, freq,
                                          feedthrough, False, (in_names, out_names))
