@@ -573,42 +573,66 @@ def _line_weights(z: np.ndarray, Y: np.ndarray, rel_band: float = 0.05) -> np.nd
     return 1.0 / np.sqrt(sm)
 
 
-def _bd_least_squares(A, C, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 48):
+def _bd_least_squares(A, C, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 512):
     """Solve ``Y = (C (zI-A)^-1 B + D) U + C (zI-A)^-1 z x_e`` for B, D (and x_e).
 
-    ``z`` (K,), ``U`` (E, K, m), ``Y`` (E, K, l), ``w`` (K,) line weights. With
-    ``n_exp_transient`` one transient state per experiment is estimated as well. Accumulated by
-    incremental QR over chunks of lines.
+    ``z`` (K,), ``U`` (E, K, m), ``Y`` (E, K, l), ``w`` (K,) line weights; with
+    ``n_exp_transient`` one transient state per experiment is estimated as well. The normal
+    equations are accumulated from their Kronecker structure, one matrix product per block
+    of lines: with ``M_k = w_k C (z_k I - A)^-1`` and the input cross-spectrum
+    ``S_k = sum_e conj(U_ek) U_ek^T``, the ``B``-``B`` block is ``sum_k S_k (x) M_k^H M_k``
+    and so on, so the cost per line is ``m^2 n^2`` rather than ``E l (n m + l m + E n)^2``
+    for a QR of the stacked rows. The equilibrated system is solved by Cholesky
+    (least squares if it is singular).
     """
     n, l = A.shape[0], C.shape[0]
-    Rfac = None
     E, _, m = U.shape
+    nb, nd = n * m, (l * m if feedthrough else 0)
+    nx = E * n if n_exp_transient else 0
+    N = np.zeros((nb + nd + nx, nb + nd + nx))
+    b = np.zeros(nb + nd + nx)
+    I = np.eye(n)
     for k0 in range(0, z.size, chunk):
-        zk, Uc, Yc, wk = z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk], w[k0 : k0 + chunk]
+        zk, wk = z[k0 : k0 + chunk], w[k0 : k0 + chunk]
+        Uc, Yw = U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk] * wk[None, :, None]
         K = zk.size
-        Mk = C[None] @ np.linalg.solve(zk[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (K, n, n)))
-        Mk = Mk * wk[:, None, None]  # (K, l, n)
-        Uw = Uc * wk[None, :, None]
-        cols = [np.einsum("kos,ekj->ekosj", Mk, Uc).reshape(E, K, l, n * m)]
+        Mw = C[None] @ np.linalg.solve(zk[:, None, None] * I[None] - A[None], np.broadcast_to(I, (K, n, n)))
+        Mw *= wk[:, None, None]  # (K, l, n)
+        Mh = Mw.conj()
+        MhM = np.einsum("koi,koj->kij", Mh, Mw).reshape(K, n * n)
+        Uh = Uc.conj()
+        S = np.einsum("eka,ekb->kab", Uh, Uc).reshape(K, m * m)
+        # B-B: [(a,i),(b,j)] = sum_k S_ab M^H M_ij
+        N[:nb, :nb] += (S.T @ MhM).real.reshape(m, m, n, n).transpose(0, 2, 1, 3).reshape(nb, nb)
+        b[:nb] += np.einsum("eka,koi,eko->ai", Uh, Mh, Yw).real.reshape(nb)
         if feedthrough:
-            cols.append(np.einsum("op,ekj->ekopj", np.eye(l), Uw).reshape(E, K, l, l * m))
-        if n_exp_transient:
-            Xt = np.zeros((E, K, l, E, n), complex)
+            # B-D: [(a,i),(b,o)] = sum_k S_ab w conj(M_oi);  D-D: sum_k S_ab w^2 delta_op
+            BD = (S.T @ (Mh * wk[:, None, None]).reshape(K, l * n)).real.reshape(m, m, l, n)
+            N[:nb, nb : nb + nd] += BD.transpose(0, 3, 1, 2).reshape(nb, nd)
+            DD = (S.T @ wk**2).real.reshape(m, m)
+            N[nb : nb + nd, nb : nb + nd] += np.kron(DD, np.eye(l))
+            b[nb : nb + nd] += np.einsum("eka,k,eko->ao", Uh, wk, Yw).real.reshape(nd)
+        if nx:
+            o = nb + nd
+            XX = MhM.sum(axis=0).real.reshape(n, n)  # |z| = 1
             for e in range(E):
-                Xt[e, :, :, e, :] = Mk * zk[:, None, None]
-            cols.append(Xt.reshape(E, K, l, E * n))
-        Phi = np.concatenate(cols, axis=3).reshape(E * K * l, -1)
-        rhs = (Yc * wk[None, :, None]).reshape(E * K * l, 1)
-        M = np.hstack([Phi, rhs])
-        M = np.vstack([M.real, M.imag])
-        if Rfac is not None:
-            M = np.vstack([Rfac, M])
-        Rfac = np.linalg.qr(M, mode="r")[: M.shape[1]]
-    p = Rfac.shape[1] - 1
-    theta = scipy.linalg.lstsq(Rfac[:p, :p], Rfac[:p, p])[0]
-    B = theta[: n * m].reshape(n, m)
-    D = theta[n * m : n * m + l * m].reshape(l, m) if feedthrough else np.zeros((l, m))
-    X = theta[n * m + (l * m if feedthrough else 0):].reshape(-1, n) if n_exp_transient else None
+                sl = slice(o + e * n, o + (e + 1) * n)
+                Uz = Uh[e] * zk[:, None]  # (K, m)
+                N[:nb, sl] += (Uz.T @ MhM).real.reshape(m, n, n).reshape(nb, n)
+                if feedthrough:
+                    N[nb : nb + nd, sl] += ((Uz * wk[:, None]).T @ Mw.reshape(K, l * n)).real.reshape(nd, n)
+                N[sl, sl] += XX
+            b[o:] += np.einsum("k,koj,eko->ej", zk.conj(), Mh, Yw).real.reshape(nx)
+    N = np.triu(N) + np.triu(N, 1).T
+    d = np.sqrt(np.maximum(np.diag(N), 1e-300))
+    Ns = N / d[:, None] / d[None, :]
+    try:
+        theta = scipy.linalg.cho_solve(scipy.linalg.cho_factor(Ns, check_finite=False), b / d, check_finite=False) / d
+    except np.linalg.LinAlgError:
+        theta = scipy.linalg.lstsq(Ns, b / d)[0] / d
+    B = theta[:nb].reshape(m, n).T
+    D = theta[nb : nb + nd].reshape(m, l).T if feedthrough else np.zeros((l, m))
+    X = theta[nb + nd :].reshape(E, n) if nx else None
     return B, D, X
 
 
