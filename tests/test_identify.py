@@ -67,6 +67,13 @@ def test_default_experiment_gives_order_16_and_the_flexible_modes(default_result
     assert np.all(res.fit_percent > 90)
 
 
+def test_default_experiment_frf_above_the_rigid_band(default_result):
+    # B, D weighted by the residual level per band: the 20 Hz-3 kHz response within 0.1 %
+    # of the true stage (unweighted: 0.26 %; PARSIM-K on one raw record: 0.08 %)
+    f = np.arange(20.0, 3000.0, 0.5)
+    assert frf_rel_error(default_result.model, f) < 1e-3
+
+
 def test_exact_d2c_of_the_estimate_keeps_the_modes(default_result):
     cont = default_result.model.d2c()
     f, z = flexible(cont)
@@ -213,12 +220,13 @@ def white_data():
 
 def test_white_excitation_frf_above_the_rigid_band(white_data):
     # The FIR window must cover the slow closed-loop poles (~3.5 Hz) and the B, D least
-    # squares must weight the lines relative to the output: with a 0.1 s window and
-    # unweighted lines the 20 Hz-3 kHz error was above 1000 % (a large spurious D).
+    # squares must weight the lines (relative to the output, then by the residual level):
+    # with a 0.1 s window and unweighted lines the 20 Hz-3 kHz error was above 1000 % (a
+    # large spurious D). Open-loop N4SID on one raw 20000-sample record of such data: ~6 %.
     res = identify_ort(white_data, 16)
     assert res.method == "projection" and res.diagnostics["fir_tail"] < 1e-4
     f = np.arange(20.0, 3000.0, 0.5)
-    assert frf_rel_error(res.model, f) < 0.08
+    assert frf_rel_error(res.model, f) < 0.06
     # the same data with the old 0.1 s window: the truncated closed-loop tail shows
     short = identify_ort(white_data, 16, past=1000)
     assert frf_rel_error(short.model, f) > 2 * frf_rel_error(res.model, f)

@@ -13,7 +13,9 @@ The method of Katayama et al. (the paper's Appendix A) in two steps:
      per experiment.
    * ``"projection"`` (any exogenous ``r``): least-squares projection of ``u`` and ``y`` onto
      the row space of the block-Hankel matrix of the *past* of ``r`` (a long FIR from ``r`` to
-     ``[u, y]``), see :func:`project_onto_excitation`.
+     ``[u, y]``), see :func:`project_onto_excitation`. The window must cover the slowest
+     closed-loop poles (0.4 s by default); long windows are solved by conjugate gradients
+     with FFT products.
 
 2. **Deterministic subspace step** on the projected data: LQ factorisation (a QR of the
    transposed, stacked block-Hankel matrix ``[U_f; U_p; Y_p; Y_f]``), the oblique projection
@@ -22,7 +24,12 @@ The method of Katayama et al. (the paper's Appendix A) in two steps:
    observability matrix, ``B`` and ``D`` (and, for non-periodic data, one transient state per
    experiment) by linear least squares on the data in the frequency domain, where
    ``Y(z_k) = [C (z_k I - A)^-1 B + D] U(z_k) + C (z_k I - A)^-1 z_k (x(0) - x(N))`` holds
-   exactly for a finite record (and without the last term for periodic data).
+   exactly for a finite record (and without the last term for periodic data). The lines are
+   weighted: first by the inverse output rms in a +-5 % band around each line (relative
+   errors, so the large low-frequency output of the double integrators does not buy a
+   spurious feedthrough that swamps the high-frequency response), then, in a second pass, by
+   the inverse rms of the first pass's residual in that band (the noise and model mismatch
+   actually left on each line, approximately the best linear unbiased weighting).
 
 For periodic data the block-Hankel matrices are built with wrap-around (circulant) columns of
 the averaged period, so there is no transient to handle. Several experiments are stacked by
@@ -75,6 +82,9 @@ _METHODS = ("auto", "periodic", "projection")
 #: FIR projections with at most this many parameters per signal (``past * n_r``) solve the
 #: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
 DIRECT_FIR_PARAMETERS = 3072
+#: Passes of the B, D least squares re-weighted by the inverse residual rms per band (after
+#: the first pass weighted by the inverse output rms); see ``_subspace``.
+BD_REWEIGHTING_PASSES = 1
 #: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
 PAST_SECONDS = 0.4
 CG_TOLERANCE = 1e-9
@@ -281,9 +291,12 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
     Finds the FIR ``h_0..h_{p-1}`` minimising ``sum_t |z(t) - sum_a h_a r(t-a)|^2`` over all
     experiments (one common filter; ``r`` before the record start taken as zero), i.e. the
     projection of ``z`` onto the row space of the block-Hankel matrix of the past ``p`` samples
-    of ``r``. The normal equations are formed exactly (block-Toeplitz correlations from FFTs
-    with the end-of-record corrections) and solved by Cholesky; the Gram matrix of an exciting
-    ``r`` is well conditioned, and its size is ``p n_r``, never ``N``.
+    of ``r``. Up to :data:`DIRECT_FIR_PARAMETERS` parameters (``p n_r``) the normal equations
+    are formed exactly (block-Toeplitz correlations from FFTs with the end-of-record
+    corrections) and solved by Cholesky; longer windows are solved by preconditioned
+    conjugate gradients whose products with the Gram matrix are FFT convolutions (memory and
+    time per iteration ``O(N log N)``, independent of ``p^2``; the iteration count is in
+    ``info["cg_iterations"]``). The Gram matrix of an exciting ``r`` is well conditioned.
 
     Parameters
     ----------
@@ -301,8 +314,9 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
     z_hat : ndarray, shape (n_exp, n_samples, n_z)
         The projection ``sum_a h_a r(t-a)``.
     info : dict
-        ``past`` and ``fir_tail`` (energy fraction of the last 10 % of the taps; a value that
-        is not small means ``past`` is too short for the slowest dynamics).
+        ``past``, ``fir_tail`` (energy fraction of the last 10 % of the taps; a value that
+        is not small means ``past`` is too short for the slowest dynamics) and
+        ``cg_iterations`` (0 for the direct solve).
     """
     E, n, nr = r.shape
     nz = z.shape[2]
@@ -548,7 +562,7 @@ def _ac_from_gamma(Gam: np.ndarray, l: int):
     return A, C
 
 
-def _line_weights(z: np.ndarray, Y: np.ndarray, rel_band: float = 0.05) -> np.ndarray:
+def _line_weights(z: np.ndarray, Y: np.ndarray | None, rel_band: float = 0.05, power=None) -> np.ndarray:
     """Per-line weights ``1 / rms |Y|`` with the rms smoothed over a relative band.
 
     The frequency-domain least squares of ``B``, ``D`` then minimises the *relative* output
@@ -560,7 +574,7 @@ def _line_weights(z: np.ndarray, Y: np.ndarray, rel_band: float = 0.05) -> np.nd
     an extreme weight).
     """
     f = np.abs(np.angle(z))
-    pw = np.mean(np.abs(Y) ** 2, axis=(0, 2))
+    pw = np.mean(np.abs(Y) ** 2, axis=(0, 2)) if power is None else power
     order = np.argsort(f)
     fs_, ps = f[order], pw[order]
     cs = np.concatenate([[0.0], np.cumsum(ps)])
@@ -652,10 +666,12 @@ def _freq_data(ud, yd, periodic_lines=None, Uk=None, Yk=None, period=None):
     return np.exp(2j * np.pi * k / n), U, Y
 
 
-def _fit_percent(A, B, C, D, X, z, U, Y, chunk: int = 256) -> np.ndarray:
+def _residuals(A, B, C, D, X, z, U, Y, chunk: int = 256):
+    """Per-line residual power ``mean_{e,o} |Y - Y_model|^2`` (K,) and the fit per output (%)."""
     n = A.shape[0]
     num = 0.0
     den = 0.0
+    pw = np.empty(z.size)
     for k0 in range(0, z.size, chunk):
         zk, Uc, Yc = z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk]
         Mk = C[None] @ np.linalg.solve(zk[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (zk.size, n, n)))
@@ -663,9 +679,11 @@ def _fit_percent(A, B, C, D, X, z, U, Y, chunk: int = 256) -> np.ndarray:
         Yh = np.einsum("kij,ekj->eki", G, Uc)
         if X is not None:
             Yh = Yh + np.einsum("kis,es->eki", Mk * zk[:, None, None], X)
-        num = num + np.sum(np.abs(Yc - Yh) ** 2, axis=(0, 1))
+        r2 = np.abs(Yc - Yh) ** 2
+        pw[k0 : k0 + chunk] = r2.mean(axis=(0, 2))
+        num = num + np.sum(r2, axis=(0, 1))
         den = den + np.sum(np.abs(Yc) ** 2, axis=(0, 1))
-    return 100.0 * (1.0 - np.sqrt(num / np.maximum(den, 1e-300)))
+    return pw, 100.0 * (1.0 - np.sqrt(num / np.maximum(den, 1e-300)))
 
 
 def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedthrough, progress, names):
@@ -705,7 +723,11 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
     z, Uf, Yf = freq(su, sy)
     w = _line_weights(z, Yf)
     B, D, X = _bd_least_squares(A, Cs, z, Uf, Yf, w, 0 if circulant else E, feedthrough)
-    fit = _fit_percent(A, B, Cs, D, X, z, Uf, Yf)
+    pw, fit = _residuals(A, B, Cs, D, X, z, Uf, Yf)
+    for _ in range(BD_REWEIGHTING_PASSES):
+        w = _line_weights(z, None, power=pw)
+        B, D, X = _bd_least_squares(A, Cs, z, Uf, Yf, w, 0 if circulant else E, feedthrough)
+        pw, fit = _residuals(A, B, Cs, D, X, z, Uf, Yf)
     model = StateSpaceModel(A, B / su[None, :], Cs * sy[:, None], sy[:, None] * D / su[None, :], 1.0 / fs,
                             input_names=names[0], output_names=names[1])
     return model, s, n, n_auto, fit
