@@ -1,0 +1,201 @@
+"""Step 1 of the ORT method: projection of ``u``, ``y`` onto the exogenous excitation ``r``."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft
+import scipy.linalg
+
+from ..errors import IdentificationError
+
+#: FIR projections with at most this many parameters per signal (``past * n_r``) solve the
+#: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
+DIRECT_FIR_PARAMETERS = 3072
+#: Relative residual at which the conjugate-gradient FIR solve stops, and its iteration cap.
+CG_TOLERANCE = 1e-9
+CG_MAX_ITERATIONS = 500
+
+
+# ---------------------------------------------------------------------------------------------
+# step 1: projection onto r
+# ---------------------------------------------------------------------------------------------
+def _is_periodic(r: np.ndarray, period: int) -> bool:
+    n = r.shape[1]
+    if period <= 0 or n < 2 * period:
+        return False
+    k = n // period
+    blocks = r[:, : k * period].reshape(r.shape[0], k, period, r.shape[2])
+    scale = max(np.max(np.abs(r)), 1e-300)
+    return bool(np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale)
+
+
+def _project_periodic(r, u, y, period, transient_periods):
+    """Period average over the steady-state periods, keeping only the excited DFT lines."""
+    E, n, _ = r.shape
+    n_per = n // period
+    if transient_periods is None:
+        transient_periods = 1
+    if n_per - transient_periods < 1:
+        raise IdentificationError(
+            f"transient_periods: expected fewer than the {n_per} complete period(s) in the data, got {transient_periods}"
+        )
+    sl = slice(transient_periods * period, n_per * period)
+
+    def avg(x):
+        return x[:, sl].reshape(E, n_per - transient_periods, period, x.shape[2]).mean(axis=1)
+
+    rb, ub, yb = avg(r), avg(u), avg(y)
+    Rk = np.fft.rfft(rb, axis=1)
+    power = np.sum(np.abs(Rk) ** 2, axis=(0, 2))
+    power[0] = 0.0  # a constant r cannot be told apart from offsets
+    lines = np.flatnonzero(power > 1e-12 * power.max()) if power.max() > 0 else np.zeros(0, int)
+    if lines.size == 0:
+        raise IdentificationError("r: no DFT line of the period is excited (r is zero or constant)")
+    Uk = np.fft.rfft(ub, axis=1)[:, lines]
+    Yk = np.fft.rfft(yb, axis=1)[:, lines]
+    mask = np.zeros(period // 2 + 1, bool)
+    mask[lines] = True
+    ud = np.fft.irfft(np.fft.rfft(ub, axis=1) * mask[None, :, None], n=period, axis=1)
+    yd = np.fft.irfft(np.fft.rfft(yb, axis=1) * mask[None, :, None], n=period, axis=1)
+    info = {"periods_averaged": n_per - transient_periods, "transient_periods": transient_periods,
+            "n_lines": int(lines.size), "period": period, "lowest_excited_line": int(lines[0])}
+    return ud, yd, lines, Uk, Yk, info
+
+
+def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[np.ndarray, dict]:
+    """Least-squares projection of signals ``z`` onto the past of the excitation ``r``.
+
+    Finds the FIR ``h_0..h_{p-1}`` minimising ``sum_t |z(t) - sum_a h_a r(t-a)|^2`` over all
+    experiments (one common filter; ``r`` before the record start taken as zero), i.e. the
+    projection of ``z`` onto the row space of the block-Hankel matrix of the past ``p`` samples
+    of ``r``. Up to :data:`DIRECT_FIR_PARAMETERS` parameters (``p n_r``) the normal equations
+    are formed exactly (block-Toeplitz correlations from FFTs with the end-of-record
+    corrections) and solved by Cholesky; longer windows are solved by preconditioned
+    conjugate gradients whose products with the Gram matrix are FFT convolutions (memory and
+    time per iteration ``O(N log N)``, independent of ``p^2``; the iteration count is in
+    ``info["cg_iterations"]``). The Gram matrix of an exciting ``r`` is well conditioned.
+
+    Parameters
+    ----------
+    r : ndarray, shape (n_exp, n_samples, n_r)
+        Exogenous excitation (mean removed by the caller).
+    z : ndarray, shape (n_exp, n_samples, n_z)
+        Signals to project (e.g. ``[u, y]``).
+    past : int
+        FIR length ``p`` in samples.
+    ridge : float
+        Relative Tikhonov term added to the Gram diagonal (numerical safeguard only).
+
+    Returns
+    -------
+    z_hat : ndarray, shape (n_exp, n_samples, n_z)
+        The projection ``sum_a h_a r(t-a)``.
+    info : dict
+        ``past``, ``fir_tail`` (energy fraction of the last 10 % of the taps; a value that
+        is not small means ``past`` is too short for the slowest dynamics) and
+        ``cg_iterations`` (0 for the direct solve).
+    """
+    E, n, nr = r.shape
+    nz = z.shape[2]
+    p = int(past)
+    nfft = scipy.fft.next_fast_len(n + p)
+    Rf = scipy.fft.rfft(r, nfft, axis=1)
+    Zf = scipy.fft.rfft(z, nfft, axis=1)
+    # c(d)[i, j] = sum_t r_i(t) r_j(t - d), summed over experiments, d = 0..p-1
+    c = scipy.fft.irfft(np.einsum("efi,efj->fij", Rf, Rf.conj()), nfft, axis=0)[:p]
+    # cross terms cz(a)[i, j] = sum_t r_i(t - a) z_j(t)
+    cz = scipy.fft.irfft(np.einsum("efj,efi->fij", Zf, Rf.conj()), nfft, axis=0)[:p]
+    if p * nr <= DIRECT_FIR_PARAMETERS:
+        h = _fir_direct(r, c, cz, ridge)
+        iters = 0
+    else:
+        h, iters = _fir_cg(Rf, c[0], cz, n, nfft)
+    Hf = scipy.fft.rfft(h, nfft, axis=0)
+    zh = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)[:, :n]
+    energy = np.sum(h**2, axis=(1, 2))
+    tail_frac = float(energy[int(0.9 * p):].sum() / max(energy.sum(), 1e-300))
+    return zh, {"past": p, "fir_tail": tail_frac, "cg_iterations": iters}
+
+
+def _fir_direct(r, c, cz, ridge):
+    """FIR normal equations formed exactly (pre-windowed Toeplitz blocks) and solved by Cholesky."""
+    E, n, nr = r.shape
+    p, nz = cz.shape[0], cz.shape[2]
+    G = np.zeros((p, nr, p, nr))
+    for d in range(p):
+        a = np.arange(p - d)
+        # Block(a, a + d) = c(d) - sum_{k=1..a} r(N-k) r(N-k-d)^T  (pre-windowed sums)
+        if p - d > 1:
+            idx = n - 1 - np.arange(p - d - 1)
+            tail = np.einsum("eki,ekj->kij", r[:, idx], r[:, idx - d])
+            cum = np.concatenate([np.zeros((1, nr, nr)), np.cumsum(tail, axis=0)])
+        else:
+            cum = np.zeros((1, nr, nr))
+        blocks = c[d][None] - cum
+        G[a, :, a + d, :] = blocks
+        if d:
+            G[a + d, :, a, :] = blocks.transpose(0, 2, 1)
+    G = G.reshape(p * nr, p * nr)
+    G[np.diag_indices_from(G)] += ridge * np.trace(G) / G.shape[0]
+    try:
+        cf = scipy.linalg.cho_factor(G, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        raise IdentificationError(
+            "r: the past-window Gram matrix of r is singular; r does not excite enough directions for this window"
+        ) from None
+    return scipy.linalg.cho_solve(cf, cz.reshape(p * nr, nz), check_finite=False).reshape(p, nr, nz)
+
+
+def _fir_cg(Rf, c0, cz, n, nfft, tol=CG_TOLERANCE, max_iter=CG_MAX_ITERATIONS):
+    """FIR normal equations ``R^T R h = R^T z`` by preconditioned conjugate gradients.
+
+    ``R`` (the pre-windowed block-Toeplitz matrix of ``r``) is never formed: ``R h`` is a
+    causal convolution and ``R^T v`` a correlation, both by FFT, so memory and time per
+    iteration grow like ``N log N`` and not with ``p^2``. The preconditioner is the inverse of
+    the Gram's diagonal block (the lag-0 covariance of ``r``), which whitens the channels; for
+    an excitation whose spectrum is roughly flat the Gram is then close to a multiple of the
+    identity and a few tens of iterations suffice. One independent recursion per column of
+    ``z`` (vectorised).
+    """
+    p, nr, nz = cz.shape
+    try:
+        Pc = np.linalg.inv(np.linalg.cholesky(c0))
+    except np.linalg.LinAlgError:
+        raise IdentificationError(
+            "r: the lag-0 covariance of r is singular; r does not excite enough directions"
+        ) from None
+    Pinv = Pc.T @ Pc  # c0^-1
+    Rfc = Rf.conj()
+
+    def gram(H):
+        Hf = scipy.fft.rfft(H, nfft, axis=0)
+        V = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)
+        V[:, n:] = 0.0
+        Vf = scipy.fft.rfft(V, nfft, axis=1)
+        return scipy.fft.irfft(np.einsum("efj,efi->fij", Vf, Rfc), nfft, axis=0)[:p]
+
+    def prec(X):
+        return np.einsum("ik,akj->aij", Pinv, X)
+
+    b = cz
+    bn = np.sqrt(np.sum(b * b, axis=(0, 1)))
+    bn = np.where(bn > 0, bn, 1.0)
+    H = np.zeros_like(b)
+    res = b.copy()
+    zr = prec(res)
+    d = zr.copy()
+    rz = np.sum(res * zr, axis=(0, 1))
+    for it in range(1, max_iter + 1):
+        q = gram(d)
+        dq = np.sum(d * q, axis=(0, 1))
+        alpha = np.where(dq > 0, rz / np.where(dq > 0, dq, 1.0), 0.0)
+        H += alpha * d
+        res -= alpha * q
+        if np.max(np.sqrt(np.sum(res * res, axis=(0, 1))) / bn) < tol:
+            return H, it
+        zr = prec(res)
+        rz_new = np.sum(res * zr, axis=(0, 1))
+        beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+        d = zr + beta * d
+        rz = rz_new
+    return H, max_iter
