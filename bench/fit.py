@@ -169,6 +169,10 @@ def score_chain(chain: dict, ds: BenchDataset) -> dict:
     rows = {"ort": score_closed_loop(dict(A=est.A, B=est.B, C=est.C, D=est.D), ds, true_hz, true_zeta)}
     rows["ort"]["rigid_b_error"] = None
     rows["ort"]["order"] = int(est.A.shape[0])
+    z = np.linalg.eigvals(est.A).astype(complex)
+    bad = z[np.abs(z) > 1.0 + 1e-9]
+    rows["ort"]["unstable_poles_hz"] = sorted(float(f) for f in np.abs(np.log(bad)) * ds.fs / (2 * np.pi))
+    rows["ort"]["rigid_tol_hz"] = float(chain["identified"].rigid_tol_hz)
     rows["modal"] = score_modal(chain["conversion"].modal, ds, truth, true_hz, true_zeta)
     rows["fit_1"] = score_modal(res.history[0], ds, truth, true_hz, true_zeta)
     rows["fit_2"] = score_modal(res.model, ds, truth, true_hz, true_zeta)
@@ -345,6 +349,12 @@ def render_fit_markdown(doc: dict) -> str:
     for d in doc["datasets"]:
         out += [f"### Dataset `{d['name']}` (fit)", ""]
         out += _dataset_table(d)
+        ort = d["rows"]["ort"]
+        if ort.get("unstable_poles_hz"):
+            f_un = ort["unstable_poles_hz"]
+            out += ["", f"(unstable): a pole outside the unit circle. ORT's {len(f_un)} unstable poles lie at "
+                    f"{min(f_un):.3g}-{max(f_un):.3g} Hz (the estimate's rigid-body tolerance is "
+                    f"{ort['rigid_tol_hz']:.3g} Hz: the conversion takes poles within it as rigid modes)."]
         pf = d.get("peers_from", {})
         if pf.get("source"):
             out += ["", f"Peers from the identification run of {pf.get('created')}"
