@@ -343,6 +343,11 @@ def _finish(structure, problem, target, weight, p0, settings, stage, start, prev
     return FitResult(model, std, p, cov, structure, reports, start, converged, tuple(history) + (model,))
 
 
+#: The fit to the subspace estimate starts at this many times the estimate's rigid tolerance
+#: (see :func:`fit_to_model`).
+SUBSPACE_FIT_FACTOR = 10.0
+
+
 def stage1_grid(model: ModalModel, fs: float, n_grid: int = 400, f_min: float = 1.0) -> np.ndarray:
     """Log-spaced lines from ``f_min`` to 0.45 fs plus 41 lines over +-6 half-power bandwidths
     of every flexible mode of ``model``."""
@@ -377,18 +382,25 @@ def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | Non
     f_hz : array_like, optional
         Grid; default :func:`stage1_grid` from ``f_min``.
     f_min : float, optional
-        Lowest frequency of the default grid (Hz). Default: the estimate's rigid tolerance
-        (``Identified.rigid_tol_hz``) when known, else 1 Hz: below it the subspace estimate's
-        scattered rigid poles are not a double integrator and would pull the fit off.
+        Lowest frequency of the default grid (Hz). Default: :data:`SUBSPACE_FIT_FACTOR` times
+        the estimate's rigid tolerance (``Identified.rigid_tol_hz``) when known, else 1 Hz, and
+        at most half the lowest flexible frequency of ``start``. The subspace estimate's rigid
+        poles scatter up to about that tolerance; a pole pair at ``p`` Hz departs from a double
+        integrator by about ``(p / f)^2`` at ``f``, so from ``10 p`` on the estimate is a double
+        integrator to about 1 % and does not pull the structured fit off.
     """
     settings = settings or FitSettings()
-    if f_min is None:
-        f_min = float(getattr(identified, "rigid_tol_hz", 1.0))
     model = _as_discrete(identified)
     fs = _fs(fs, model, None)
     if start is None:
         start = _convert(model)
     structure = ModalStructure.from_model(start, options, dt=1.0 / fs)
+    if f_min is None:
+        tol = getattr(identified, "rigid_tol_hz", None)
+        f_min = 1.0 if tol is None else SUBSPACE_FIT_FACTOR * float(tol)
+        flex = start.frequency_hz[start.indices("flexible")]
+        if flex.size:
+            f_min = min(f_min, 0.5 * float(flex.min()))
     f = stage1_grid(start, fs, settings.n_grid, f_min) if f_hz is None else as_real_array(f_hz, "f_hz", 1, FitError)
     target = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
     norm = np.linalg.norm(target, axis=(1, 2))
