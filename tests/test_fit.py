@@ -370,3 +370,20 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
     assert len(flex) == 2 and abs(flex[0]["frequency_hz"] / 918.4 - 1) < 1e-4 and flex[0]["frequency_hz_std"] > 0
     assert np.shape(summary["rigid_b"]) == (6, 6) and summary["converged"]
     assert len(list((tmp_path / "plots").glob("*.png"))) == 2
+
+
+@pytest.mark.parametrize("settings", [
+    dict(fs=5000.0, band=(1.0, 2000.0)),   # another sample rate
+    dict(entry="reference"),               # excitation at the setpoint (r2)
+    dict(bandwidth_hz=60.0),               # another experiment controller
+], ids=["fs5k", "reference", "controller60"])
+def test_whole_pipeline_on_other_experiment_settings(settings):
+    """identify -> modal conversion -> both fits, with nothing borrowed from the truth."""
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.fit.pipeline import fit_dataset
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fit_dataset(run_experiment(config=ExperimentConfig(**settings), rng=2)).result
+    ef, ez, eb = _errors(res.model)
+    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb)
