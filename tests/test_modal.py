@@ -386,3 +386,75 @@ def test_superposition_figure_and_report_section(tmp_path):
     rep.write(tmp_path / "report")
     md = (tmp_path / "report" / "index.md").read_text()
     assert "PBH" in md and "918.4" in md and "7.713e+05" in md
+
+
+# -- discrete models with poles near z = 0 (input delay, fast dynamics) --------------------------
+def zoh_with_fractional_delay(modal: ModalModel, dt: float, tau: float) -> StateSpaceModel:
+    """Exact ZOH of ``modal`` with a common input delay ``0 < tau < dt``: state augmented by u[k-1]."""
+    import scipy.linalg
+
+    ss = modal.to_statespace()
+    n, m = ss.n_states, ss.n_inputs
+
+    def phi_gamma(h):
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = ss.A, ss.B
+        E = scipy.linalg.expm(M * h)
+        return E[:n, :n], E[:n, n:]
+
+    P0, G0 = phi_gamma(dt - tau)  # u[k] acts over the last dt - tau of the sample
+    Pt, Gt = phi_gamma(tau)  # u[k-1] over the first tau
+    A = np.block([[P0 @ Pt, P0 @ Gt], [np.zeros((m, n + m))]])
+    B = np.vstack([G0, np.eye(m)])
+    C = np.hstack([ss.C, np.zeros((ss.n_outputs, m))])
+    return StateSpaceModel(A, B, C, ss.D, dt)
+
+
+def test_fast_pole_pair_split_off_and_folded_into_d():
+    rng = np.random.default_rng(4)
+    truth = paper_model()
+    zoh = truth.to_statespace().c2d(1e-4)
+    n, m, l = zoh.n_states, zoh.n_inputs, zoh.n_outputs
+    Af = np.diag([-0.01, 0.02])
+    Bf, Cf = 1e-6 * rng.standard_normal((2, m)), rng.standard_normal((l, 2))
+    A = np.block([[zoh.A, np.zeros((n, 2))], [np.zeros((2, n)), Af]])
+    T = random_transform(n + 2, rng, 0.5)
+    ss = StateSpaceModel(A, np.vstack([zoh.B, Bf]), np.hstack([zoh.C, Cf]), zoh.D, 1e-4).transform(T)
+    with pytest.raises(ModelError, match="negative real axis"):
+        ss.d2c()
+    with pytest.warns(ModalWarning, match=r"2 poles with \|z\| < 0.05 .* folded into D"):
+        conv = to_modal(ss)
+    np.testing.assert_allclose(np.sort(conv.fast_poles.real), [-0.01, 0.02], atol=1e-9)
+    check_recovered(conv, truth, 1e-6)
+    # D is the fast pair's DC value (to the rounding of the split, relative to the whole model)
+    assert rel(conv.modal.D, Cf @ np.linalg.solve(np.eye(2) - Af, Bf)) < 1e-3
+    # the error is measured against the discrete model itself and is what the fold lost
+    g = conv.f_hz
+    direct = frf_rel_error(conv.modal.to_statespace().c2d(1e-4).frequency_response(g), ss.frequency_response(g))
+    assert conv.conversion_error == pytest.approx(direct, rel=1e-6)
+    assert conv.conversion_error > 1e-3  # the fast pair is not a constant: not hidden
+    with pytest.raises(ModalError, match="2 poles with .* fast_poles='fold'"):
+        to_modal(ss, fast_poles="raise", warn=False)
+    with pytest.raises(ModalError, match="raise fast_pole_tol"):
+        to_modal(ss, fast_pole_tol=0.005, warn=False)
+    with pytest.raises(ModalError, match="fast_pole_tol: expected"):
+        to_modal(ss, fast_pole_tol=1.5)
+
+
+def test_fractional_input_delay_zoh_converts():
+    truth = paper_model()
+    dt = 1e-4
+    ss = zoh_with_fractional_delay(truth, dt, 0.5 * dt).transform(random_transform(22, np.random.default_rng(5), 0.3))
+    conv = to_modal(ss, warn=False)
+    assert conv.fast_poles.size == 6 and np.all(np.abs(conv.fast_poles) < 1e-6)
+    assert any("6 poles with |z| < 0.05" in w for w in conv.warnings)
+    m = conv.modal
+    flex, flex_t = m.indices("flexible"), truth.indices("flexible")
+    np.testing.assert_allclose(m.omega[flex], truth.omega[flex_t], rtol=1e-6)
+    np.testing.assert_allclose(m.zeta[flex], truth.zeta[flex_t], rtol=1e-6)
+    for i, j in zip(m.indices("rigid"), truth.indices("rigid")):
+        np.testing.assert_allclose(m.c_q[:, i], truth.c_q[:, j], atol=1e-9)
+        assert rel(m.b[i], truth.b[j]) < 1e-3
+    # the same model without the delay converts exactly: the delay is what the error reports
+    assert to_modal(truth.to_statespace().c2d(dt), warn=False).conversion_error < 1e-8
+    assert conv.conversion_error > 1e-3

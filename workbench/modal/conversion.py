@@ -3,6 +3,14 @@
 The algorithm, for a continuous model (a discrete one is first taken through the exact
 inverse zero-order hold :meth:`StateSpaceModel.d2c`):
 
+0. **Fast poles of a discrete model** (``|z| < fast_pole_tol``, e.g. the states a fractional
+   input delay or a fast actuator adds; often on the negative real axis, where no ZOH
+   continuous-time equivalent exists) are split off by an ordered real Schur form plus a
+   Sylvester equation, ``G(z) = G_slow(z) + C_f (zI - A_f)^-1 B_f``, and represented by their
+   DC value ``C_f (I - A_f)^-1 B_f``, folded into ``D``. Only the slow part goes through
+   ``d2c``. What this loses at higher frequencies is in ``conversion_error``, which for a
+   discrete input is measured against the discrete model's own response.
+
 1. **Split off the rigid-body cluster** (poles with ``|s| <= rigid_tol``, i.e. ``z`` near 1 for a
    discrete input) by an ordered real Schur form plus a Sylvester equation. This is
    well-conditioned even though the cluster is a set of defective (Jordan) double integrators,
@@ -44,7 +52,7 @@ import numpy as np
 import scipy.linalg
 
 from .._checks import as_real_array
-from ..errors import ModalError
+from ..errors import ModalError, ModelError
 from ..models import ModalModel, StateSpaceModel
 
 __all__ = ["ModalConversion", "ModalWarning", "to_modal", "default_grid"]
@@ -71,7 +79,9 @@ class ModalConversion:
         approximation error is ``rigid_error``).
     conversion_error : float
         ``max_f ||G_modal(f) - G(f)||_F / ||G(f)||_F`` over ``f_hz`` against the continuous-time
-        model that was converted (``model.d2c()`` for a discrete input).
+        model that was converted; for a discrete input the larger of that and the same measure
+        of the modal model re-discretised (ZOH at the input's ``dt``) against the discrete
+        input model itself, which includes what folding fast poles into ``D`` lost.
     rigid_error : float
         The same measure for the rigid cluster alone (its projection on exact double integrators).
     f_hz : ndarray
@@ -85,6 +95,9 @@ class ModalConversion:
     warnings : tuple of str
         Everything the conversion had to approximate or found unusual (also issued as
         :class:`ModalWarning`).
+    fast_poles : ndarray of complex
+        The z-plane poles of a discrete input with ``|z| < fast_pole_tol`` that were folded into
+        ``D`` (empty for a continuous input or when there were none).
     """
 
     modal: ModalModel
@@ -96,6 +109,7 @@ class ModalConversion:
     source_dt: float
     rigid_tol_hz: float
     warnings: tuple[str, ...] = ()
+    fast_poles: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, complex))
 
     @property
     def exact(self) -> bool:
@@ -113,6 +127,7 @@ class ModalConversion:
             "complexity": [float(c) for c in self.complexity],
             "f_hz_range": [float(self.f_hz.min()), float(self.f_hz.max())] if self.f_hz.size else [],
             "warnings": list(self.warnings),
+            "fast_poles": [[float(z.real), float(z.imag)] for z in np.asarray(self.fast_poles)],
         }
 
 
@@ -153,10 +168,14 @@ def _rel_error(G: np.ndarray, G_ref: np.ndarray) -> float:
     return float(np.max(num / np.maximum(den, 1e-300 + 1e-14 * scale)))
 
 
-def _split_rigid(A: np.ndarray, tol: float):
-    """Ordered real Schur + Sylvester: ``V^-1 A V = blockdiag(A_r, A_f)``; returns (V, Vinv, nr)."""
+def _split_rigid(A: np.ndarray, tol: float, first=None):
+    """Ordered real Schur + Sylvester: ``V^-1 A V = blockdiag(A_r, A_f)``; returns (V, Vinv, T, nr).
+
+    The leading block holds the poles with ``|p| <= tol`` (or those ``first(re, im)`` selects).
+    """
     n = A.shape[0]
-    T, Z, nr = scipy.linalg.schur(A, output="real", sort=lambda re, im: np.hypot(re, im) <= tol)
+    sel = first if first is not None else (lambda re, im: np.hypot(re, im) <= tol)
+    T, Z, nr = scipy.linalg.schur(A, output="real", sort=sel)
     nr = int(nr)
     if nr in (0, n):
         return Z, Z.T, T, nr
@@ -168,6 +187,24 @@ def _split_rigid(A: np.ndarray, tol: float):
     Tb = T.copy()
     Tb[:nr, nr:] = 0.0
     return Z @ E, Einv @ Z.T, Tb, nr
+
+
+def _fold_fast(model: StateSpaceModel, fast_pole_tol: float):
+    """Split a discrete model's poles with ``|z| < fast_pole_tol`` off and fold their DC value into D.
+
+    Returns ``(slow_model, fast_poles)``; ``slow_model`` is ``model`` itself when there are none.
+    """
+    z = model.poles()
+    fast = np.abs(z) < fast_pole_tol
+    if not np.any(fast):
+        return model, np.zeros(0, complex)
+    V, Vinv, T, ns = _split_rigid(model.A, 0.0, first=lambda re, im: np.hypot(re, im) >= fast_pole_tol)
+    Bt, Ct = Vinv @ model.B, model.C @ V
+    Af, Bf, Cf = T[ns:, ns:], Bt[ns:], Ct[:, ns:]
+    D_fast = Cf @ np.linalg.solve(np.eye(Af.shape[0]) - Af, Bf)
+    slow = dataclasses.replace(model, A=T[:ns, :ns], B=Bt[:ns], C=Ct[:, :ns], D=model.D + D_fast)
+    zf = np.linalg.eigvals(Af)
+    return slow, zf[np.lexsort((zf.imag, zf.real))]
 
 
 def _rigid_modes(Ar, Br, Cr, rank_tol, w_ref):
@@ -242,6 +279,8 @@ def to_modal(
     normalize: Normalization = "output",
     f_hz=None,
     warn: bool = True,
+    fast_pole_tol: float = 0.05,
+    fast_poles: Literal["fold", "raise"] = "fold",
 ) -> ModalConversion:
     """Convert a state-space model to the paper's modal model (eqs. (7), (14)-(15)).
 
@@ -267,6 +306,14 @@ def to_modal(
         Grid (Hz) for the error measures; default :func:`default_grid`.
     warn : bool
         Issue each entry of ``warnings`` as a :class:`ModalWarning`.
+    fast_pole_tol : float
+        Discrete input only: poles with ``|z| <`` this (default 0.05, i.e. decaying faster than
+        ``-ln(0.05) / (2 pi dt)``, about ``0.48 fs``, in Hz) are "fast": beyond the data's band,
+        e.g. the states of a fractional input delay. They are split off and their DC value is
+        folded into ``D`` (see the module docstring); 0 disables this.
+    fast_poles : {"fold", "raise"}
+        What to do with fast poles: fold them into ``D`` (named in ``warnings``) or raise a
+        :class:`ModalError`.
 
     Returns
     -------
@@ -293,11 +340,33 @@ def to_modal(
     if model.n_inputs == 0 or model.n_outputs == 0:
         raise ModalError(f"model: expected at least one input and one output, got "
                          f"{model.n_inputs} inputs and {model.n_outputs} outputs")
+    if not (np.isfinite(fast_pole_tol) and 0 <= fast_pole_tol < 1):
+        raise ModalError(f"fast_pole_tol: expected a |z| threshold in [0, 1), got {fast_pole_tol}")
+    if fast_poles not in ("fold", "raise"):
+        raise ModalError(f"fast_poles: expected 'fold' or 'raise', got {fast_poles!r}")
     source_dt = model.dt
-    cont = model.d2c() if model.is_discrete else model
+    notes: list[str] = []
+    z_fast = np.zeros(0, complex)
+    slow = model
+    if model.is_discrete:
+        slow, z_fast = _fold_fast(model, fast_pole_tol)
+        f_fast = -np.log(fast_pole_tol) / (2 * np.pi * model.dt) if fast_pole_tol > 0 else np.inf
+        shown = np.round(z_fast, 4).tolist()
+        if z_fast.size and fast_poles == "raise":
+            raise ModalError(f"model: {z_fast.size} poles with |z| < fast_pole_tol = {fast_pole_tol:g} "
+                             f"(faster than {f_fast:.4g} Hz, e.g. an input delay): {shown}; "
+                             f"fast_poles='fold' folds them into D")
+        fold_note = (f"{z_fast.size} poles with |z| < {fast_pole_tol:g} (faster than {f_fast:.4g} Hz, "
+                     f"e.g. an input delay) folded into D: {shown}") if z_fast.size else ""
+        try:
+            cont = slow.d2c()
+        except ModelError as exc:
+            raise ModalError(f"model: {exc}; only poles with |z| < fast_pole_tol = {fast_pole_tol:g} are "
+                             f"folded into D (raise fast_pole_tol to include these)") from exc
+    else:
+        cont = model
     A, B, C, D = cont.A, cont.B, cont.C, cont.D
     n, m, l = cont.n_states, cont.n_inputs, cont.n_outputs
-    notes: list[str] = []
 
     poles = np.linalg.eigvals(A) if n else np.zeros(0, complex)
     a_bal = 0.0
@@ -440,6 +509,16 @@ def to_modal(
                              f"values (min {grid.min() if grid.size else 'n/a'})")
     G_ref = cont.frequency_response(grid)
     conversion_error = _rel_error(modal.frequency_response(grid), G_ref)
+    if source_dt > 0:  # against the discrete input's own response (includes the folded poles)
+        G_in = model.frequency_response(grid)
+        G_d = modal.to_statespace().c2d(source_dt).frequency_response(grid)
+        conversion_error = max(conversion_error, _rel_error(G_d, G_in))
+        if z_fast.size:
+            e_f = np.linalg.norm(slow.frequency_response(grid) - G_in, axis=(1, 2)) / np.maximum(
+                np.linalg.norm(G_in, axis=(1, 2)), 1e-300)
+            k = int(np.argmax(e_f))
+            notes.insert(0, f"{fold_note}; relative FRF error of the fold up to {e_f[k]:.3g} "
+                            f"(at {grid[k]:.4g} Hz)")
     if nr:
         rig_ref = StateSpaceModel(Ar, Br, Cr, np.zeros((l, m))).frequency_response(grid)
         rig = modal.select(modal.indices("rigid")).mode_contributions(grid).sum(axis=0) if n_r else 0 * rig_ref
@@ -461,5 +540,5 @@ def to_modal(
     return ModalConversion(
         modal=modal, complexity=complexity, conversion_error=conversion_error, rigid_error=rigid_error,
         f_hz=grid, continuous=cont, source_dt=float(source_dt), rigid_tol_hz=tol / (2 * np.pi),
-        warnings=tuple(notes),
+        warnings=tuple(notes), fast_poles=z_fast,
     )
