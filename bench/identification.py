@@ -179,6 +179,15 @@ def _run(name: str, ds: BenchDataset, order: int | None, cfg: BenchConfig) -> di
     return res
 
 
+def _needs_period(name: str, ds, entry: dict) -> bool:
+    """Record (and report) that a method on period-averaged data cannot run on ``ds``."""
+    if METHODS[name].data == "projected" and not ds.period:
+        entry["results"][name] = dict(label=METHODS[name].label, error=None,
+                                      skipped="needs periodic data (period averaging)")
+        return True
+    return False
+
+
 def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDataset] | None = None,
               progress: Callable[[str], None] | None = None, models: dict | None = None) -> dict:
     """Run every available method of ``cfg.methods`` on every dataset; return the results.
@@ -210,9 +219,7 @@ def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDatas
             for name in methods:
                 if not available(name):
                     continue
-                if METHODS[name].data == "projected" and not ds.period:
-                    entry["results"][name] = dict(label=METHODS[name].label, error=None,
-                                                  skipped="needs periodic data (period averaging)")
+                if _needs_period(name, ds, entry):
                     continue
                 if progress:
                     progress(f"{ds.name}: {name}")
@@ -226,9 +233,7 @@ def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDatas
             for name in sorted(methods, key=lambda n: n == "nfoursid"):  # nfoursid last: takes ORT's order
                 if not available(name):
                     continue
-                if METHODS[name].data == "projected" and not ds.period:
-                    entry["results"][name] = dict(label=METHODS[name].label, error=None,
-                                                  skipped="needs periodic data (period averaging)")
+                if _needs_period(name, ds, entry):
                     continue
                 order = None
                 if name == "nfoursid":

@@ -19,6 +19,14 @@ def _db(x):
     return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
 
 
+def _figure_axes(ax, figsize=(7, 4)):
+    """``(figure, axes)``: the given axes and their figure, or a new single-axes figure."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots()
+
+
 def _responses(resp):
     return resp if isinstance(resp, (list, tuple)) else [resp]
 
@@ -64,11 +72,7 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     """Singular values of ``S`` over frequency, with the ``limit_db`` line."""
     rs = _responses(resp)
     labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
-    if ax is None:
-        fig = Figure(figsize=(7, 4), layout="constrained")
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_axes(ax)
     for k, (r, lab) in enumerate(zip(rs, labels)):
         sv = r.sigma_S
         ax.semilogx(r.f_hz, _db(sv[:, 0]), color=f"C{k}", label=f"{lab} sigma_max")
@@ -91,11 +95,7 @@ def pole_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=None,
 
     sets = poles if isinstance(poles, (list, tuple)) else [poles]
     labels = labels or [f"loop {i + 1}" for i in range(len(sets))]
-    if ax is None:
-        fig = Figure(figsize=(7, 4), layout="constrained")
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_axes(ax)
     for k, (z, lab) in enumerate(zip(sets, labels)):
         z = np.asarray(z)
         z = z[(z.imag >= 0) & (np.abs(z) > 1e-12)]
