@@ -15,10 +15,14 @@ The method of Katayama et al. (the paper's Appendix A) in two steps:
      the row space of the block-Hankel matrix of the *past* of ``r`` (a long FIR from ``r`` to
      ``[u, y]``), see :func:`project_onto_excitation`. The window must cover the slowest
      closed-loop poles (0.4 s by default); long windows are solved by conjugate gradients
-     with FFT products.
+     whose products are FFT convolutions of twice the window length (the record length
+     enters only once, in the correlations), with a block-circulant preconditioner.
 
-2. **Deterministic subspace step** on the projected data: LQ factorisation (a QR of the
-   transposed, stacked block-Hankel matrix ``[U_f; U_p; Y_p; Y_f]``), the oblique projection
+2. **Deterministic subspace step** on the projected data: LQ factorisation of the stacked
+   block-Hankel matrix ``[U_f; U_p; Y_p; Y_f]`` (the Cholesky factor of its Gram matrix,
+   which is assembled from ``2 i`` lag correlations of the data plus the edge terms, so the
+   cost grows with the number of samples, not with samples times rows squared; a QR of the
+   formed Hankel matrices when the data are close to noise-free), the oblique projection
    with the N4SID, MOESP or CVA weighting (the paper's Table 2), order from the singular
    values (:func:`select_order`), ``A`` and ``C`` from the shift invariance of the extended
    observability matrix, ``B`` and ``D`` (and, for non-periodic data, one transient state per
@@ -33,8 +37,8 @@ The method of Katayama et al. (the paper's Appendix A) in two steps:
 
 For periodic data the block-Hankel matrices are built with wrap-around (circulant) columns of
 the averaged period, so there is no transient to handle. Several experiments are stacked by
-concatenating their Hankel columns; the LQ factor is accumulated one experiment at a time, so
-no matrix with all columns is ever formed and nothing with ``N`` columns is pseudo-inverted.
+concatenating their Hankel columns; the Gram matrix is accumulated one experiment at a time,
+so no matrix with all columns is ever formed and nothing with ``N`` columns is pseudo-inverted.
 
 The result is a discrete-time :class:`~workbench.models.StateSpaceModel` with ``dt = 1/fs``;
 :meth:`StateSpaceModel.d2c` gives the continuous-time model and :func:`modes_from_poles` a mode

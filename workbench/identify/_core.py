@@ -288,10 +288,10 @@ def identify_ort(
         diag.update(info)
         diag["lowest_excited_hz"] = lines[0] * fs / period
 
-        def freq(su, sy):
+        def freq(su, sy, w):
             return _freq_data(None, None, lines, Uk / su, Yk / sy, period)
 
-        model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, True, freq,
+        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, True, freq,
                                              feedthrough, progress, (in_names, out_names))
         used = "periodic"
     else:
@@ -311,10 +311,10 @@ def identify_ort(
         diag["lowest_excited_hz"] = fs / n_samp  # resolution of one record
         ud, yd = zh[:, p:, :m], zh[:, p:, m:]
 
-        def freq(su, sy):
-            return _freq_data(ud / su, yd / sy)
+        def freq(su, sy, w):
+            return _freq_data(w, m)
 
-        model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, False, freq,
+        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq,
                                              feedthrough, progress, (in_names, out_names))
         used = "projection"
     return Identified(model, s, n, i, weighting, used, n_auto, fit, time.perf_counter() - t0, diag)
@@ -365,10 +365,10 @@ def identify_open_loop(
     ud = u - u.mean(axis=1, keepdims=True)
     yd = y - y.mean(axis=1, keepdims=True)
 
-    def freq(su, sy):
-        return _freq_data(ud / su, yd / sy)
+    def freq(su, sy, w):
+        return _freq_data(w, m)
 
-    model, s, n, n_auto, fit = _subspace(list(ud), list(yd), fs, i, order, max_order, weighting, False, freq,
+    model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq,
                                          feedthrough, False, (in_names, out_names))
     return Identified(model, s, n, i, weighting, "raw", n_auto, fit, time.perf_counter() - t0, {"n_experiments": E})
 

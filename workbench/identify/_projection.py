@@ -12,7 +12,9 @@ from ..errors import IdentificationError
 #: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
 DIRECT_FIR_PARAMETERS = 3072
 #: Relative residual at which the conjugate-gradient FIR solve stops, and its iteration cap.
-CG_TOLERANCE = 1e-9
+#: At 1e-7 the taps are within about 1e-7 (relative) of the exact least-squares solution, far
+#: below the effect of the measurement noise on them.
+CG_TOLERANCE = 1e-7
 CG_MAX_ITERATIONS = 500
 
 
@@ -71,9 +73,10 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
     of ``r``. Up to :data:`DIRECT_FIR_PARAMETERS` parameters (``p n_r``) the normal equations
     are formed exactly (block-Toeplitz correlations from FFTs with the end-of-record
     corrections) and solved by Cholesky; longer windows are solved by preconditioned
-    conjugate gradients whose products with the Gram matrix are FFT convolutions (memory and
-    time per iteration ``O(N log N)``, independent of ``p^2``; the iteration count is in
-    ``info["cg_iterations"]``). The Gram matrix of an exciting ``r`` is well conditioned.
+    conjugate gradients whose products with the Gram matrix are FFT convolutions of length
+    ``2 p`` (memory and time per iteration ``O(n_exp p log p)``, independent of the record
+    length and of ``p^2``; the iteration count is in ``info["cg_iterations"]``). The Gram
+    matrix of an exciting ``r`` is well conditioned.
 
     Parameters
     ----------
@@ -102,16 +105,17 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
     Rf = scipy.fft.rfft(r, nfft, axis=1)
     Zf = scipy.fft.rfft(z, nfft, axis=1)
     # c(d)[i, j] = sum_t r_i(t) r_j(t - d), summed over experiments, d = 0..p-1
-    c = scipy.fft.irfft(np.einsum("efi,efj->fij", Rf, Rf.conj()), nfft, axis=0)[:p]
+    Rft = Rf.transpose(1, 2, 0)  # (f, n_r, E)
+    c = scipy.fft.irfft(Rft @ Rf.conj().transpose(1, 0, 2), nfft, axis=0)[:p]
     # cross terms cz(a)[i, j] = sum_t r_i(t - a) z_j(t)
-    cz = scipy.fft.irfft(np.einsum("efj,efi->fij", Zf, Rf.conj()), nfft, axis=0)[:p]
+    cz = scipy.fft.irfft(Rft.conj() @ Zf.transpose(1, 0, 2), nfft, axis=0)[:p]
     if p * nr <= DIRECT_FIR_PARAMETERS:
         h = _fir_direct(r, c, cz, ridge)
         iters = 0
     else:
-        h, iters = _fir_cg(Rf, c[0], cz, n, nfft)
+        h, iters = _fir_cg(r, c, cz, n)
     Hf = scipy.fft.rfft(h, nfft, axis=0)
-    zh = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)[:, :n]
+    zh = scipy.fft.irfft(np.matmul(Rf.transpose(1, 0, 2), Hf), nfft, axis=0)[:n].transpose(1, 0, 2)
     energy = np.sum(h**2, axis=(1, 2))
     tail_frac = float(energy[int(0.9 * p):].sum() / max(energy.sum(), 1e-300))
     return zh, {"past": p, "fir_tail": tail_frac, "cg_iterations": iters}
@@ -146,36 +150,61 @@ def _fir_direct(r, c, cz, ridge):
     return scipy.linalg.cho_solve(cf, cz.reshape(p * nr, nz), check_finite=False).reshape(p, nr, nz)
 
 
-def _fir_cg(Rf, c0, cz, n, nfft, tol=CG_TOLERANCE, max_iter=CG_MAX_ITERATIONS):
+def _fir_cg(r, c, cz, n, tol=None, max_iter=None):
     """FIR normal equations ``R^T R h = R^T z`` by preconditioned conjugate gradients.
 
-    ``R`` (the pre-windowed block-Toeplitz matrix of ``r``) is never formed: ``R h`` is a
-    causal convolution and ``R^T v`` a correlation, both by FFT, so memory and time per
-    iteration grow like ``N log N`` and not with ``p^2``. The preconditioner is the inverse of
-    the Gram's diagonal block (the lag-0 covariance of ``r``), which whitens the channels; for
-    an excitation whose spectrum is roughly flat the Gram is then close to a multiple of the
-    identity and a few tens of iterations suffice. One independent recursion per column of
-    ``z`` (vectorised).
+    ``R`` (the pre-windowed block-Toeplitz matrix of ``r``) is never formed. Its Gram is the
+    block-Toeplitz matrix ``T`` of the lag correlations ``c(0..p-1)`` minus, per experiment,
+    ``W^T W``, where ``W`` holds the ``p - 1`` rows the pre-windowing cuts off after the
+    record's end (they involve only its last ``p - 1`` samples). ``T h`` and ``W h`` are
+    convolutions of length ``2 p`` by FFT, so an iteration costs ``O(E p log p)``, independent
+    of the record length ``N``, and memory is ``O(E p)``. The preconditioner is T. Chan's
+    optimal block-circulant approximation of ``T`` (inverted per DFT line), which captures the
+    spectrum of ``r`` at the window's resolution; the iteration count is then set by the
+    spectral fluctuations and the end-of-record term, about ten for white ``r``. One
+    independent recursion per column of ``z`` (vectorised). Stops at a relative residual of
+    ``tol`` (default :data:`CG_TOLERANCE`).
     """
+    tol = CG_TOLERANCE if tol is None else tol
+    max_iter = CG_MAX_ITERATIONS if max_iter is None else max_iter
     p, nr, nz = cz.shape
     try:
-        Pc = np.linalg.inv(np.linalg.cholesky(c0))
+        np.linalg.cholesky(c[0])
     except np.linalg.LinAlgError:
         raise IdentificationError(
             "r: the lag-0 covariance of r is singular; r does not excite enough directions"
         ) from None
-    Pinv = Pc.T @ Pc  # c0^-1
-    Rfc = Rf.conj()
+    m2 = scipy.fft.next_fast_len(2 * p)
+    # (T H)[a] = sum_b g[a - b] H[b] with g[d] = c(d)^T, g[-d] = c(d): a circular convolution
+    g = np.zeros((m2, nr, nr))
+    g[:p] = c.transpose(0, 2, 1)
+    g[m2 - p + 1 :] = c[1:][::-1]
+    Gf = scipy.fft.rfft(g, axis=0)  # (f, nr, nr)
+    # W H = (rho * H)[p-1 : 2p-2], rho the last p-1 samples of each record
+    Tf = scipy.fft.rfft(r[:, n - p + 1 :], m2, axis=1).transpose(1, 0, 2)  # (f, E, nr)
+    Tfh = Tf.conj().transpose(0, 2, 1)  # (f, nr, E)
 
     def gram(H):
-        Hf = scipy.fft.rfft(H, nfft, axis=0)
-        V = scipy.fft.irfft(np.einsum("efi,fij->efj", Rf, Hf), nfft, axis=1)
-        V[:, n:] = 0.0
-        Vf = scipy.fft.rfft(V, nfft, axis=1)
-        return scipy.fft.irfft(np.einsum("efj,efi->fij", Vf, Rfc), nfft, axis=0)[:p]
+        Hf = scipy.fft.rfft(H, m2, axis=0).reshape(-1, nr, nz)
+        V = scipy.fft.irfft(np.matmul(Tf, Hf), m2, axis=0)  # (m2, E, nz)
+        V[: p - 1] = 0.0
+        V[2 * p - 2 :] = 0.0
+        Vf = scipy.fft.rfft(V, axis=0)
+        return scipy.fft.irfft(Gf @ Hf - Tfh @ Vf, m2, axis=0)[:p]
+
+    # T. Chan's circulant: s[d] = ((p - d) g[d] + d g[d - p]) / p, d = 0..p-1
+    dd = np.arange(p)[:, None, None]
+    s = (p - dd) * g[:p]
+    s[1:] += dd[1:] * g[m2 - p + 1 :]
+    try:
+        Sinv = np.linalg.inv(scipy.fft.rfft(s / p, axis=0))
+    except np.linalg.LinAlgError:
+        raise IdentificationError(
+            "r: its spectrum is singular at some frequency; r does not excite enough directions"
+        ) from None
 
     def prec(X):
-        return np.einsum("ik,akj->aij", Pinv, X)
+        return scipy.fft.irfft(Sinv @ scipy.fft.rfft(X, axis=0), p, axis=0)
 
     b = cz
     bn = np.sqrt(np.sum(b * b, axis=(0, 1)))

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+import scipy.fft
 import scipy.linalg
 
 from ..errors import IdentificationError
@@ -15,6 +16,8 @@ N4SID_TRUNCATION = 3.0
 #: Passes of the B, D least squares re-weighted by the inverse residual rms per band (after
 #: the first pass weighted by the inverse output rms); see ``_subspace``.
 BD_REWEIGHTING_PASSES = 1
+#: Lines used by the weighting passes (all lines in the final pass).
+BD_WEIGHT_LINES = 4096
 
 
 # ---------------------------------------------------------------------------------------------
@@ -28,47 +31,113 @@ def _block_hankel(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
     return np.ascontiguousarray(w.transpose(2, 1, 0).reshape(rows * x.shape[1], -1))
 
 
-def _lq(ud: Sequence[np.ndarray], yd: Sequence[np.ndarray], i: int, circulant: bool, progress: bool) -> np.ndarray:
+#: The LQ factor comes from the Cholesky factor of the Hankel Gram matrix (formed from FFT
+#: correlations, cost independent of the number of columns) while that factor's diagonal stays
+#: above this fraction of its largest entry; closer to rank deficiency (noise-free data) the
+#: Gram's squared condition number would cost accuracy, and the Hankel matrix itself is
+#: factored (CholeskyQR2, then Householder QR).
+GRAM_MIN_DIAGONAL_RATIO = 1e-6
+
+
+def _hankel_gram(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
+    """``H H^T`` of the block-Hankel matrix of :func:`_block_hankel`, without forming ``H``.
+
+    ``x`` is ``(T, c)``; the result is ``(rows c, rows c)`` in ``(block, channel)`` order.
+    Block ``(a, b)`` is ``sum_t x(t+a) x(t+b)^T`` over the Hankel columns ``t``: a circular
+    correlation at lag ``b - a`` for the circulant matrix; otherwise the full linear
+    correlation minus the at most ``rows - 1`` products before column 0 and after the last
+    column. The ``rows`` lag correlations cost ``O(T rows c^2)``, a factor ``rows`` less than
+    forming ``H H^T`` (``O(T rows^2 c^2)``).
+    """
+    T, c = x.shape
+    # F[d][i, j] = sum_s x_i(s) x_j(s + d) for d = 0 .. rows-1 (circularly for the circulant
+    # matrix): one product of contiguous row blocks per lag
+    xp = np.concatenate([x, x[: rows - 1]], axis=0) if circulant else x
+    F = np.empty((rows, c, c))
+    for lag in range(rows):
+        F[lag] = x[: T - lag].T @ xp[lag:T] if not circulant else x.T @ xp[lag : lag + T]
+    a = np.arange(rows)
+    d = a[None, :] - a[:, None]  # b - a
+    G = np.where((d >= 0)[:, :, None, None], F[np.abs(d)], F[np.abs(d)].transpose(0, 1, 3, 2))
+    G = G.transpose(0, 2, 1, 3).reshape(rows * c, rows * c)
+    if not circulant:
+        # the products before column 0, sum_{k=1..min(a,b)} x(a-k) x(b-k)^T, and after the
+        # last one, sum_{j <= rows-2-max(a,b)} x(K+j+a) x(K+j+b)^T, as L L^T with L built from
+        # the first and the last rows - 1 samples
+        K = T - rows + 1
+        k = np.arange(rows - 1)
+        for idx, valid, seg in (
+            (a[:, None] - 1 - k[None, :], None, x[: rows - 1]),
+            (a[:, None] + k[None, :], None, x[K:]),
+        ):
+            ok = (idx >= 0) & (idx <= rows - 2)
+            Lc = np.where(ok[:, :, None], seg[np.clip(idx, 0, rows - 2)], 0.0)  # (rows, rows-1, c)
+            Lc = Lc.transpose(0, 2, 1).reshape(rows * c, rows - 1)
+            G -= Lc @ Lc.T
+    return G
+
+
+def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool) -> np.ndarray:
     """Lower-triangular L of ``[U_f; U_p; Y_p; Y_f] = L Q^T``, experiments' columns stacked.
 
-    Computed by CholeskyQR2 (two Cholesky-QR passes over the Hankel blocks, as accurate as a
-    Householder QR while the matrix condition number is below ~1e7, and BLAS-3 fast), with a
-    fall-back to an incremental Householder QR when the Hankel matrix is closer to rank
-    deficient (noise-free data).
+    ``w`` is ``(n_exp, n_samples, m + l)``: the inputs in the first ``m`` columns, then the
+    outputs.
+
+    ``L`` is the Cholesky factor of the Hankel Gram matrix ``H H^T`` (:func:`_hankel_gram`,
+    summed over experiments) when that factor is far enough from singular
+    (:data:`GRAM_MIN_DIAGONAL_RATIO`). Otherwise the Hankel matrices are formed, one
+    experiment at a time: a second Cholesky-QR pass on ``H R^-1`` (CholeskyQR2, as accurate
+    as a Householder QR while the condition number is below ~1e7), or for a Hankel matrix
+    closer to rank deficient (noise-free data) an incremental Householder QR.
     """
-    it = range(len(ud))
+    E, _, c = w.shape
+    l = c - m
+    rows = 2 * i * c
+    perm = np.concatenate([
+        (np.arange(i, 2 * i)[:, None] * c + np.arange(m)).ravel(),
+        (np.arange(i)[:, None] * c + np.arange(m)).ravel(),
+        (np.arange(i)[:, None] * c + m + np.arange(l)).ravel(),
+        (np.arange(i, 2 * i)[:, None] * c + m + np.arange(l)).ravel(),
+    ])
+    it = range(E)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc="identify: LQ", unit="exp", leave=False)
+    G = np.zeros((rows, rows))
+    for e in it:
+        G += _hankel_gram(w[e], 2 * i, circulant)
+    G = G[np.ix_(perm, perm)]
+    G = 0.5 * (G + G.T)
+    R = None
+    try:
+        R = scipy.linalg.cholesky(G, lower=False, check_finite=False)
+        d = np.abs(np.diag(R))
+        if d.min() >= GRAM_MIN_DIAGONAL_RATIO * d.max():
+            return R.T
+        if d.min() < 1e-7 * d.max():
+            R = None
+    except np.linalg.LinAlgError:
+        R = None
 
     def hankel(e):
-        Hu = _block_hankel(ud[e], 2 * i, circulant)
-        Hy = _block_hankel(yd[e], 2 * i, circulant)
+        Hu = _block_hankel(w[e, :, :m], 2 * i, circulant)
+        Hy = _block_hankel(w[e, :, m:], 2 * i, circulant)
         mi, li = Hu.shape[0] // 2, Hy.shape[0] // 2
         return np.vstack([Hu[mi:], Hu[:mi], Hy[:li], Hy[li:]])
 
-    # one experiment's Hankel matrix at a time (rebuilt on the second pass): memory is that of
-    # a single experiment, not of all columns
-    rows = 2 * i * (ud[0].shape[1] + yd[0].shape[1])
-    try:
-        R = None
-        for _pass in range(2):
-            G = np.zeros((rows, rows))
-            for e in it if _pass == 0 else range(len(ud)):
-                H = hankel(e)
-                Q = H if R is None else scipy.linalg.solve_triangular(R, H, trans="T", check_finite=False)
-                G += Q @ Q.T
-            Rk = scipy.linalg.cholesky(G, lower=False, check_finite=False)
-            d = np.abs(np.diag(Rk))
-            if R is None and d.min() < 1e-7 * d.max():
-                raise np.linalg.LinAlgError("Hankel matrix too ill-conditioned for Cholesky-QR")
-            R = Rk if R is None else Rk @ R
-        return R.T
-    except np.linalg.LinAlgError:
-        pass
+    if R is not None:
+        # second Cholesky-QR pass, one experiment's Hankel matrix at a time
+        try:
+            G2 = np.zeros((rows, rows))
+            for e in range(E):
+                Q = scipy.linalg.solve_triangular(R, hankel(e), trans="T", check_finite=False)
+                G2 += Q @ Q.T
+            return (scipy.linalg.cholesky(G2, lower=False, check_finite=False) @ R).T
+        except np.linalg.LinAlgError:
+            pass
     Rfac = None
-    for e in range(len(ud)):
+    for e in range(E):
         H = hankel(e)
         chunk = max(1000, 2 * rows)
         for j0 in range(0, H.shape[1], chunk):
@@ -185,56 +254,92 @@ def _line_weights(z: np.ndarray, Y: np.ndarray | None, rel_band: float = 0.05, p
     return 1.0 / np.sqrt(sm)
 
 
-def _bd_least_squares(A, C, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 512):
+#: The resolvent uses the eigendecomposition of ``A`` while its eigenvector matrix has a
+#: condition number below this (error ~ eps times it); otherwise one LU solve per line.
+RESOLVENT_EIG_MAX_CONDITION = 1e8
+
+
+def _resolvent_rows(A: np.ndarray, C: np.ndarray, z: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """``C (z_k I - A)^-1`` for every line, ``(K, l, n)``.
+
+    By the eigendecomposition ``A = V diag(lam) V^-1``, ``C V diag(1 / (z_k - lam)) V^-1``
+    (one matrix product for all lines), when ``V`` is well conditioned; else one batched
+    solve with ``l`` right-hand sides per line.
+    """
+    n, l = A.shape[0], C.shape[0]
+    out = np.empty((z.size, l, n), complex)
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < RESOLVENT_EIG_MAX_CONDITION:
+        CV, Vinv = C @ V, np.linalg.inv(V)
+        for k0 in range(0, z.size, chunk):
+            zk = z[k0 : k0 + chunk]
+            T = CV[None] / (zk[:, None] - lam[None, :])[:, None, :]  # (K, l, n)
+            out[k0 : k0 + chunk] = (T.reshape(-1, n) @ Vinv).reshape(zk.size, l, n)
+        return out
+    At, Ct = A.T[None], C.T[None]
+    I = np.eye(n)[None]
+    for k0 in range(0, z.size, chunk):
+        zk = z[k0 : k0 + chunk, None, None]
+        out[k0 : k0 + chunk] = np.linalg.solve(zk * I - At, np.broadcast_to(Ct, (zk.shape[0], n, l))).transpose(0, 2, 1)
+    return out
+
+
+def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 2048):
     """Solve ``Y = (C (zI-A)^-1 B + D) U + C (zI-A)^-1 z x_e`` for B, D (and x_e).
 
-    ``z`` (K,), ``U`` (E, K, m), ``Y`` (E, K, l), ``w`` (K,) line weights; with
-    ``n_exp_transient`` one transient state per experiment is estimated as well. The normal
-    equations are accumulated from their Kronecker structure, one matrix product per block
-    of lines: with ``M_k = w_k C (z_k I - A)^-1`` and the input cross-spectrum
+    ``M`` (K, l, n) is ``C (z_k I - A)^-1`` (:func:`_resolvent_rows`), ``z`` (K,),
+    ``U`` (E, K, m), ``Y`` (E, K, l), ``w`` (K,) line weights; with ``n_exp_transient`` one
+    transient state per experiment is estimated as well. The normal equations are
+    accumulated from their Kronecker structure, one matrix product per block of lines: with
+    ``M_k = w_k C (z_k I - A)^-1`` and the input cross-spectrum
     ``S_k = sum_e conj(U_ek) U_ek^T``, the ``B``-``B`` block is ``sum_k S_k (x) M_k^H M_k``
     and so on, so the cost per line is ``m^2 n^2`` rather than ``E l (n m + l m + E n)^2``
     for a QR of the stacked rows. The equilibrated system is solved by Cholesky
     (least squares if it is singular).
     """
-    n, l = A.shape[0], C.shape[0]
+    _, l, n = M.shape
     E, _, m = U.shape
     nb, nd = n * m, (l * m if feedthrough else 0)
     nx = E * n if n_exp_transient else 0
     N = np.zeros((nb + nd + nx, nb + nd + nx))
     b = np.zeros(nb + nd + nx)
-    I = np.eye(n)
+
+    def re_dot(X, Y):  # Re(X^T Y) by two real products (half the work of a complex one)
+        return X.real.T @ Y.real - X.imag.T @ Y.imag
+
     for k0 in range(0, z.size, chunk):
         zk, wk = z[k0 : k0 + chunk], w[k0 : k0 + chunk]
-        Uc, Yw = U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk] * wk[None, :, None]
         K = zk.size
-        Mw = C[None] @ np.linalg.solve(zk[:, None, None] * I[None] - A[None], np.broadcast_to(I, (K, n, n)))
-        Mw *= wk[:, None, None]  # (K, l, n)
-        Mh = Mw.conj()
-        MhM = np.einsum("koi,koj->kij", Mh, Mw).reshape(K, n * n)
-        Uh = Uc.conj()
-        S = np.einsum("eka,ekb->kab", Uh, Uc).reshape(K, m * m)
+        Ut = U[:, k0 : k0 + chunk].transpose(1, 0, 2)  # (K, E, m)
+        Yw = Y[:, k0 : k0 + chunk].transpose(1, 2, 0) * wk[:, None, None]  # (K, l, E)
+        Mw = M[k0 : k0 + chunk] * wk[:, None, None]  # (K, l, n)
+        MwH = Mw.conj().transpose(0, 2, 1)  # (K, n, l)
+        MhM = (MwH @ Mw).reshape(K, n * n)
+        UtH = Ut.conj().transpose(0, 2, 1)  # (K, m, E)
+        S = (UtH @ Ut).reshape(K, m * m)
+        Q = MwH @ Yw  # (K, n, E): sum_o conj(M_oi) Y_eo
         # B-B: [(a,i),(b,j)] = sum_k S_ab M^H M_ij
-        N[:nb, :nb] += (S.T @ MhM).real.reshape(m, m, n, n).transpose(0, 2, 1, 3).reshape(nb, nb)
-        b[:nb] += np.einsum("eka,koi,eko->ai", Uh, Mh, Yw).real.reshape(nb)
+        N[:nb, :nb] += re_dot(S, MhM).reshape(m, m, n, n).transpose(0, 2, 1, 3).reshape(nb, nb)
+        b[:nb] += np.tensordot(UtH, Q, axes=([0, 2], [0, 2])).real.reshape(nb)
         if feedthrough:
             # B-D: [(a,i),(b,o)] = sum_k S_ab w conj(M_oi);  D-D: sum_k S_ab w^2 delta_op
-            BD = (S.T @ (Mh * wk[:, None, None]).reshape(K, l * n)).real.reshape(m, m, l, n)
+            BD = re_dot(S, (MwH * wk[:, None, None]).transpose(0, 2, 1).reshape(K, l * n)).reshape(m, m, l, n)
             N[:nb, nb : nb + nd] += BD.transpose(0, 3, 1, 2).reshape(nb, nd)
             DD = (S.T @ wk**2).real.reshape(m, m)
             N[nb : nb + nd, nb : nb + nd] += np.kron(DD, np.eye(l))
-            b[nb : nb + nd] += np.einsum("eka,k,eko->ao", Uh, wk, Yw).real.reshape(nd)
+            b[nb : nb + nd] += np.tensordot(UtH * wk[:, None, None], Yw, axes=([0, 2], [0, 2])).real.reshape(nd)
         if nx:
             o = nb + nd
             XX = MhM.sum(axis=0).real.reshape(n, n)  # |z| = 1
+            Uz = (UtH * zk[:, None, None]).transpose(0, 2, 1).reshape(K, E * m)  # (K, (e, a))
+            XB = re_dot(Uz, MhM).reshape(E, m, n, n).transpose(1, 2, 0, 3).reshape(nb, nx)
+            N[:nb, o:] += XB
+            if feedthrough:
+                XD = re_dot(Uz * wk[:, None], Mw.reshape(K, l * n)).reshape(E, m, l, n)
+                N[nb : nb + nd, o:] += XD.transpose(1, 2, 0, 3).reshape(nd, nx)
             for e in range(E):
-                sl = slice(o + e * n, o + (e + 1) * n)
-                Uz = Uh[e] * zk[:, None]  # (K, m)
-                N[:nb, sl] += (Uz.T @ MhM).real.reshape(m, n, n).reshape(nb, n)
-                if feedthrough:
-                    N[nb : nb + nd, sl] += ((Uz * wk[:, None]).T @ Mw.reshape(K, l * n)).real.reshape(nd, n)
-                N[sl, sl] += XX
-            b[o:] += np.einsum("k,koj,eko->ej", zk.conj(), Mh, Yw).real.reshape(nx)
+                N[o + e * n : o + (e + 1) * n, o + e * n : o + (e + 1) * n] += XX
+            b[o:] += (zk.conj() @ Q.reshape(K, n * E)).real.reshape(n, E).T.reshape(nx)
     N = np.triu(N) + np.triu(N, 1).T
     d = np.sqrt(np.maximum(np.diag(N), 1e-300))
     Ns = N / d[:, None] / d[None, :]
@@ -248,55 +353,63 @@ def _bd_least_squares(A, C, z, U, Y, w, n_exp_transient: int, feedthrough: bool,
     return B, D, X
 
 
-def _freq_data(ud, yd, periodic_lines=None, Uk=None, Yk=None, period=None):
+def _freq_data(w=None, m=None, periodic_lines=None, Uk=None, Yk=None, period=None):
     """Frequency-domain data ``(z, U, Y)`` for the B, D least squares.
 
-    Periodic data: the excited lines. Otherwise every DFT line of the records except DC
-    (``z = 1``, where the rigid-body poles make the transient term unbounded and the
-    mean-free excitation carries nothing).
+    Periodic data: the excited lines. Otherwise every DFT line of the records ``w``
+    (``(n_exp, n_samples, m + l)``, inputs first) except DC (``z = 1``, where the rigid-body
+    poles make the transient term unbounded and the mean-free excitation carries nothing).
     """
     if periodic_lines is not None:
         return np.exp(2j * np.pi * periodic_lines / period), Uk, Yk
-    n = ud.shape[1]
-    U = np.fft.rfft(ud, axis=1)[:, 1:]
-    Y = np.fft.rfft(yd, axis=1)[:, 1:]
-    k = np.arange(1, U.shape[1] + 1)
-    return np.exp(2j * np.pi * k / n), U, Y
+    n = w.shape[1]
+    Wf = scipy.fft.rfft(w, axis=1)[:, 1:]
+    k = np.arange(1, Wf.shape[1] + 1)
+    return np.exp(2j * np.pi * k / n), Wf[..., :m], Wf[..., m:]
 
 
-def _residuals(A, B, C, D, X, z, U, Y, chunk: int = 256):
-    """Per-line residual power ``mean_{e,o} |Y - Y_model|^2`` (K,) and the fit per output (%)."""
-    n = A.shape[0]
+def _residuals(M, B, D, X, z, U, Y, chunk: int = 4096):
+    """Per-line residual power ``mean_{e,o} |Y - Y_model|^2`` (K,) and the fit per output (%).
+
+    ``M`` is ``C (z_k I - A)^-1`` per line (:func:`_resolvent_rows`).
+    """
     num = 0.0
     den = 0.0
     pw = np.empty(z.size)
     for k0 in range(0, z.size, chunk):
-        zk, Uc, Yc = z[k0 : k0 + chunk], U[:, k0 : k0 + chunk], Y[:, k0 : k0 + chunk]
-        Mk = C[None] @ np.linalg.solve(zk[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(np.eye(n), (zk.size, n, n)))
-        G = Mk @ B[None] + D[None]
-        Yh = np.einsum("kij,ekj->eki", G, Uc)
+        zk, Mk = z[k0 : k0 + chunk], M[k0 : k0 + chunk]
+        Ut, Yt = U[:, k0 : k0 + chunk].transpose(1, 0, 2), Y[:, k0 : k0 + chunk].transpose(1, 0, 2)  # (K, E, .)
+        G = Mk @ B + D  # (K, l, m)
+        Yh = Ut @ G.transpose(0, 2, 1)  # (K, E, l)
         if X is not None:
-            Yh = Yh + np.einsum("kis,es->eki", Mk * zk[:, None, None], X)
-        r2 = np.abs(Yc - Yh) ** 2
-        pw[k0 : k0 + chunk] = r2.mean(axis=(0, 2))
+            Yh = Yh + X @ (Mk * zk[:, None, None]).transpose(0, 2, 1)
+        r2 = np.abs(Yt - Yh) ** 2
+        pw[k0 : k0 + chunk] = r2.mean(axis=(1, 2))
         num = num + np.sum(r2, axis=(0, 1))
-        den = den + np.sum(np.abs(Yc) ** 2, axis=(0, 1))
+        den = den + np.sum(np.abs(Yt) ** 2, axis=(0, 1))
     return pw, 100.0 * (1.0 - np.sqrt(num / np.maximum(den, 1e-300)))
 
 
+
 def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedthrough, progress, names):
-    """Deterministic subspace step on (scaled) data; returns the model and diagnostics."""
-    E = len(ud)
-    m, l = ud[0].shape[1], yd[0].shape[1]
-    su = np.sqrt(np.mean([np.mean(x**2, axis=0) for x in ud], axis=0))
-    sy = np.sqrt(np.mean([np.mean(x**2, axis=0) for x in yd], axis=0))
+    """Deterministic subspace step on (scaled) data; returns the model and diagnostics.
+
+    ``ud`` ``(n_exp, n_samples, m)`` and ``yd`` ``(n_exp, n_samples, l)`` are the
+    deterministic signals; ``freq(su, sy, w)`` gives the frequency-domain data of the
+    channel-scaled signals ``w = [ud / su, yd / sy]``.
+    """
+    E, T, m = ud.shape
+    l = yd.shape[2]
+    su = np.sqrt(np.einsum("etc,etc->c", ud, ud) / (E * T))
+    sy = np.sqrt(np.einsum("etc,etc->c", yd, yd) / (E * T))
     for nm, s, lab in ((names[0], su, "u"), (names[1], sy, "y")):
         dead = [nm[j] for j in np.flatnonzero(s <= 0)]
         if dead:
             raise IdentificationError(f"{lab}: the deterministic part of channel(s) {dead} is zero; r does not reach them")
-    uds = [x / su for x in ud]
-    yds = [x / sy for x in yd]
-    L = _lq(uds, yds, i, circulant, progress)
+    w = np.empty((E, T, m + l))
+    np.divide(ud, su, out=w[..., :m])
+    np.divide(yd, sy, out=w[..., m:])
+    L = _lq(w, m, i, circulant, progress)
     Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
     # CVA values are canonical correlations (<= 1); rank them by the signal-to-noise ratio
     # rho / sqrt(1 - rho^2) of the canonical variates, where a gap is visible.
@@ -318,14 +431,19 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
     # B, D by least squares in the frequency domain on the scaled data
-    z, Uf, Yf = freq(su, sy)
+    z, Uf, Yf = freq(su, sy, w)
     w = _line_weights(z, Yf)
-    B, D, X = _bd_least_squares(A, Cs, z, Uf, Yf, w, 0 if circulant else E, feedthrough)
-    pw, fit = _residuals(A, B, Cs, D, X, z, Uf, Yf)
-    for _ in range(BD_REWEIGHTING_PASSES):
-        w = _line_weights(z, None, power=pw)
-        B, D, X = _bd_least_squares(A, Cs, z, Uf, Yf, w, 0 if circulant else E, feedthrough)
-        pw, fit = _residuals(A, B, Cs, D, X, z, Uf, Yf)
+    M = _resolvent_rows(A, Cs, z)
+    n_tr = 0 if circulant else E
+    # passes before the last only set the weights (residual power smoothed over a relative
+    # band), so they use at most BD_WEIGHT_LINES evenly spread lines
+    for k in range(BD_REWEIGHTING_PASSES + 1):
+        last = k == BD_REWEIGHTING_PASSES
+        sl = slice(None) if last or z.size <= BD_WEIGHT_LINES else slice(None, None, -(-z.size // BD_WEIGHT_LINES))
+        B, D, X = _bd_least_squares(M[sl], z[sl], Uf[:, sl], Yf[:, sl], w[sl], n_tr, feedthrough)
+        pw, fit = _residuals(M, B, D, X, z, Uf, Yf)
+        if not last:
+            w = _line_weights(z, None, power=pw)
     model = StateSpaceModel(A, B / su[None, :], Cs * sy[:, None], sy[:, None] * D / su[None, :], 1.0 / fs,
                             input_names=names[0], output_names=names[1])
     return model, s, n, n_auto, fit
