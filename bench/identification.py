@@ -78,7 +78,6 @@ class BenchConfig:
     timeout_s: float = 1800.0
     repeats: int = 3
     robot_orders: tuple[int, int] = (1, 20)
-    robot_ort_past: int = 128
 
 
 def payload_for(name: str, ds: BenchDataset, budgets: Budgets) -> tuple[dict, dict]:
@@ -163,7 +162,7 @@ def _versions() -> dict:
 
 def _options(name: str, ds: BenchDataset, cfg: BenchConfig) -> dict:
     if name == "ort":
-        return dict(past=cfg.robot_ort_past, horizon=cfg.horizon) if ds.name == "robot_arm" else {}
+        return dict(horizon=cfg.horizon) if ds.name == "robot_arm" else {}
     opts = dict(horizon=cfg.horizon)
     if ds.name == "robot_arm":
         opts["orders"] = list(cfg.robot_orders)

@@ -142,8 +142,9 @@ def render_markdown(doc: dict) -> str:
         out.append("")
         if not d.get("closed_loop"):
             out += ["VAF is of the free-run simulation on the identification record (the least-squares initial "
-                    "state, the same for every method). ORT chooses its order by its singular-value rule (its "
-                    f"projection path with an FIR of {s['robot_ort_past']} samples, r = u for open-loop data), SIPPY "
+                    "state, the same for every method). ORT, given r = u, finds the data open loop and runs its "
+                    "subspace step on the raw record (no projection; method `raw`), with the order from its "
+                    "singular-value rule; SIPPY "
                     f"by AIC over orders {s['robot_orders'][0]}-{s['robot_orders'][1]}; nfoursid, which has no "
                     "rule, uses ORT's order. Resonances are the lightly damped (zeta < 0.5) pole pairs.", ""]
     if doc.get("targets"):

@@ -131,6 +131,42 @@ def test_projection_path_on_white_reference_excitation_at_5_khz():
     assert_paper_modes(res, f_tol=1e-3, z_tol=0.1)
 
 
+def test_open_loop_data_skip_the_projection():
+    """r = u (open loop): "auto" runs the subspace step on the raw data; a short FIR window
+    would truncate the memory of a lightly damped plant (time constant 300 samples here)."""
+    rng = np.random.default_rng(11)
+    n = 4000
+    poles = []
+    for f, zeta in ((0.06, 0.01), (0.13, 0.02)):
+        s = 2 * np.pi * f * (-zeta + 1j * np.sqrt(1 - zeta**2))
+        poles += [np.exp(s), np.exp(s.conjugate())]
+    A = np.zeros((4, 4))
+    for k in (0, 2):
+        p = poles[k]
+        A[k : k + 2, k : k + 2] = [[p.real, p.imag], [-p.imag, p.real]]
+    B, C = np.array([[1.0], [0.0], [1.0], [0.5]]), np.array([[0.3, 1.0, -0.4, 0.7]])
+    u = rng.standard_normal((1, n, 1))
+    x = np.zeros(4)
+    y = np.empty((1, n, 1))
+    for t in range(n):
+        y[0, t] = C @ x
+        x = A @ x + B[:, 0] * u[0, t, 0]
+    y += 0.01 * np.std(y) * rng.standard_normal(y.shape)
+    data = Dataset(fs=1.0, r=u, u=u, y=y, period=0)
+    res = identify_ort(data, horizon=20)
+    assert res.method == "raw" and res.diagnostics["open_loop"] and res.order == 4
+    f, z = flexible(res, above_hz=0.0)
+    np.testing.assert_allclose(f, [0.06, 0.13], rtol=1e-3)
+    np.testing.assert_allclose(z, [0.01, 0.02], rtol=0.1)
+    # the projection onto the past of u with a 128-sample window loses the slow tail
+    proj = identify_ort(data, 4, horizon=20, method="projection", past=128)
+    assert proj.method == "projection"
+    fp, zp = flexible(proj, above_hz=0.0)
+    assert fp.size < 2 or np.max(np.abs(zp / [0.01, 0.02] - 1)) > np.max(np.abs(z / [0.01, 0.02] - 1))
+    # a closed-loop record (r is not u) keeps the projection
+    assert identify_ort(Dataset(fs=1.0, r=u, u=u + 0.1 * y, y=y, period=0), 4, horizon=20).method == "projection"
+
+
 def test_modes_from_poles_classifies_the_paper_stage():
     disc = paper_model().to_statespace().c2d(1e-4)
     modes = modes_from_poles(disc)

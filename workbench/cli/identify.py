@@ -24,8 +24,9 @@ def register(subparsers) -> None:
     p.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default="moesp",
                    help="subspace weighting (default moesp)")
     p.add_argument("--horizon", type=int, default=None, metavar="I", help="block rows of past and future")
-    p.add_argument("--method", choices=("auto", "periodic", "projection"), default="auto",
-                   help="projection onto r (default auto: periodic when r is periodic)")
+    p.add_argument("--method", choices=("auto", "periodic", "projection", "raw"), default="auto",
+                   help="projection onto r (default auto: periodic when r is periodic, raw when r is u, "
+                        "i.e. open-loop data, else projection)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object: order, singular_values, seconds, modes")
     p.add_argument("--plots", metavar="DIR", default=None, help="write singular_values.png and poles.png to DIR")

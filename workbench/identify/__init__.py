@@ -17,6 +17,9 @@ The method of Katayama et al. (the paper's Appendix A) in two steps:
      closed-loop poles (0.4 s by default); long windows are solved by conjugate gradients
      whose products are FFT convolutions of twice the window length (the record length
      enters only once, in the correlations), with a block-circulant preconditioner.
+   * ``"raw"``: no projection. Chosen automatically for open-loop data (``r`` is the plant
+     input itself), where projecting ``u`` onto ``r`` returns ``u`` and a finite FIR window
+     could only truncate the plant's memory.
 
 2. **Deterministic subspace step** on the projected data: LQ factorisation of the stacked
    block-Hankel matrix ``[U_f; U_p; Y_p; Y_f]`` (the Cholesky factor of its Gram matrix,
@@ -47,6 +50,7 @@ summary.
 
 from ._core import (
     PAST_SECONDS,
+    RIGID_TOLERANCE_FS_FRACTION,
     RIGID_TOLERANCE_HZ,
     RIGID_TOLERANCE_LINES,
     Identified,

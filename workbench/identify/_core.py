@@ -15,10 +15,13 @@ from ._projection import _is_periodic, _project_periodic, project_onto_excitatio
 from ._subspace import _default_horizon, _freq_data, _subspace
 
 Weighting = Literal["n4sid", "moesp", "cva"]
-Method = Literal["auto", "periodic", "projection"]
+Method = Literal["auto", "periodic", "projection", "raw"]
 
 #: Continuous-time poles with ``|s| < 2 pi RIGID_TOLERANCE_HZ`` are classified as rigid-body.
 RIGID_TOLERANCE_HZ = 0.5
+#: ... at most this fraction of the sample rate (0.5 Hz at 10 kHz; 5e-5 cycles/sample for
+#: data in normalised frequency, ``fs = 1``).
+RIGID_TOLERANCE_FS_FRACTION = 5e-5
 #: An identified model's rigid-body tolerance is at least this many times the lowest excited
 #: frequency: a double integrator estimated from data that starts at f_lo scatters into pole
 #: pairs of a few f_lo (the square-root sensitivity of a Jordan block), which the data cannot
@@ -28,7 +31,7 @@ RIGID_TOLERANCE_LINES = 5.0
 PAST_SECONDS = 0.4
 
 _WEIGHTINGS = ("n4sid", "moesp", "cva")
-_METHODS = ("auto", "periodic", "projection")
+_METHODS = ("auto", "periodic", "projection", "raw")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -77,10 +80,12 @@ class Identified:
     @property
     def rigid_tol_hz(self) -> float:
         """Rigid-body pole tolerance for this estimate (Hz): the larger of
-        :data:`RIGID_TOLERANCE_HZ` and :data:`RIGID_TOLERANCE_LINES` times the lowest excited
-        frequency of the data (``diagnostics["lowest_excited_hz"]``)."""
+        :data:`RIGID_TOLERANCE_LINES` times the lowest excited frequency of the data
+        (``diagnostics["lowest_excited_hz"]``) and a floor, :data:`RIGID_TOLERANCE_HZ` or
+        :data:`RIGID_TOLERANCE_FS_FRACTION` times the sample rate if that is less."""
         f_lo = float(self.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
-        return max(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_LINES * f_lo)
+        fs = float(self.diagnostics.get("fs", 0.0) or 0.0) or 1.0 / self.model.dt
+        return max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
 
     def modes(self, rigid_tol_hz: float | None = None) -> list[dict]:
         """Mode summary of the identified model (see :func:`modes_from_poles`); the rigid
@@ -213,9 +218,13 @@ def identify_ort(
     horizon : int, optional
         Block rows ``i`` of past and future; default ``max(8, ceil(96 / l))`` (16 for six
         outputs, so ``l i = 96`` is several times the expected order).
-    method : {"auto", "periodic", "projection"}
-        ``"periodic"`` needs an exactly periodic ``r`` with at least two periods;
-        ``"auto"`` uses it when possible and ``"projection"`` otherwise.
+    method : {"auto", "periodic", "projection", "raw"}
+        ``"periodic"`` needs an exactly periodic ``r`` with at least two periods.
+        ``"raw"`` skips the projection (the subspace step on the mean-free ``u``, ``y``, as
+        :func:`identify_open_loop`). ``"auto"`` uses ``"periodic"`` when possible, else
+        ``"raw"`` when ``r`` is the plant input itself (open-loop data: the projection of
+        ``u`` onto ``r`` is ``u``, and a finite FIR window could only truncate the plant's
+        memory; ``diagnostics["open_loop"]`` says so), else ``"projection"``.
     transient_periods : int, optional
         Leading periods discarded by the periodic method (default: the dataset's
         ``metadata["transient_periods"]`` if present, else 1).
@@ -268,8 +277,14 @@ def identify_ort(
             + ("" if period <= 0 or n_samp < 2 * period else " (r differs between periods)")
         )
     use_periodic = method == "periodic" or (method == "auto" and periodic)
-    diag: dict[str, Any] = {"n_experiments": E, "fs": fs}
-    if use_periodic:
+    open_loop = _is_open_loop(r, u)
+    diag: dict[str, Any] = {"n_experiments": E, "fs": fs, "open_loop": open_loop}
+    if method == "raw" or (method == "auto" and not use_periodic and open_loop):
+        model, s, n, n_auto, fit = _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progress,
+                                                 (in_names, out_names))
+        diag["lowest_excited_hz"] = fs / n_samp
+        used = "raw"
+    elif use_periodic:
         if period < 2 * (2 * i):
             raise IdentificationError(
                 f"horizon: a period of {period} samples is too short for horizon {i} (needs period >= {4 * i})"
@@ -356,21 +371,38 @@ def identify_open_loop(
         if idx.size == 0 or np.any(idx < 0) or np.any(idx >= u.shape[0]):
             raise IdentificationError(f"experiments: expected indices in 0..{u.shape[0] - 1}, got {idx.tolist()}")
         u, y = u[idx], y[idx]
+    i = _default_horizon(y.shape[2]) if horizon is None else horizon
+    model, s, n, n_auto, fit = _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, False,
+                                             (in_names, out_names))
+    return Identified(model, s, n, i, weighting, "raw", n_auto, fit, time.perf_counter() - t0,
+                      {"n_experiments": u.shape[0], "fs": fs, "lowest_excited_hz": fs / u.shape[1]})
+
+
+def _is_open_loop(r: np.ndarray, u: np.ndarray) -> bool:
+    """Whether the excitation is the plant input itself (same shape, equal up to rounding)."""
+    if r.shape != u.shape:
+        return False
+    scale = max(float(np.max(np.abs(u))), 1e-300)
+    return bool(np.max(np.abs(r - u)) <= 1e-12 * scale)
+
+
+def _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progress, names):
+    """The deterministic subspace step on the mean-free raw signals (no projection)."""
     E, n_samp, m = u.shape
     l = y.shape[2]
-    i = _default_horizon(l) if horizon is None else horizon
     cols = n_samp - 2 * i + 1
     if cols < 1 or E * cols < 2 * 2 * i * (m + l):
-        raise IdentificationError(f"horizon: {E} record(s) of {n_samp} samples are too short for horizon {i}")
+        raise IdentificationError(
+            f"horizon: {E} record(s) of {n_samp} samples are too short for horizon {i}: need at least "
+            f"{2 * 2 * i * (m + l)} Hankel columns, got {max(E * cols, 0)}"
+        )
     ud = u - u.mean(axis=1, keepdims=True)
     yd = y - y.mean(axis=1, keepdims=True)
 
     def freq(su, sy, w):
         return _freq_data(w, m)
 
-    model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq,
-                                         feedthrough, False, (in_names, out_names))
-    return Identified(model, s, n, i, weighting, "raw", n_auto, fit, time.perf_counter() - t0, {"n_experiments": E})
+    return _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq, feedthrough, progress, names)
 
 
 def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:
