@@ -76,7 +76,7 @@ class BenchConfig:
     seed: int = 0
     isolate: bool = True
     timeout_s: float = 1800.0
-    repeats: int = 3
+    repeats: int = 5
     robot_orders: tuple[int, int] = (1, 20)
 
 

@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-process", action="store_true",
                    help="run fits in this process (tracemalloc memory; no isolation)")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per fit")
-    p.add_argument("--repeats", type=int, default=3,
+    p.add_argument("--repeats", type=int, default=5,
                    help="time each fit up to this many times (while one takes under a minute); report the fastest")
     p.add_argument("--out", type=Path, default=DEFAULT_JSON, help="results JSON")
     p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")

@@ -35,6 +35,17 @@ def test_hankel_gram_equals_explicit_product(circulant, rows, c):
     np.testing.assert_allclose(G, H @ H.T, rtol=0, atol=1e-12 * np.abs(H @ H.T).max())
 
 
+@pytest.mark.parametrize("T", [256, 257])
+def test_hankel_gram_from_spectra_equals_explicit_products(T):
+    """Odd and even record lengths (the Nyquist line counts once for even T)."""
+    w = np.random.default_rng(T).standard_normal((3, T, 4)) + 2.0
+    rows = 7
+    Wf = np.fft.rfft(w, axis=1)
+    G = _subspace._hankel_gram_from_spectra(w, Wf, rows)
+    ref = sum(_subspace._block_hankel(x, rows, False) @ _subspace._block_hankel(x, rows, False).T for x in w)
+    np.testing.assert_allclose(G, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("circulant", [False, True])
 def test_lq_gram_path_and_explicit_hankel_path_agree(monkeypatch, circulant):
     rng = np.random.default_rng(3)

@@ -303,7 +303,7 @@ def identify_ort(
         diag.update(info)
         diag["lowest_excited_hz"] = lines[0] * fs / period
 
-        def freq(su, sy, w):
+        def freq(su, sy, w, spectra):
             return _freq_data(None, None, lines, Uk / su, Yk / sy, period)
 
         model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, True, freq,
@@ -326,8 +326,8 @@ def identify_ort(
         diag["lowest_excited_hz"] = fs / n_samp  # resolution of one record
         ud, yd = zh[:, p:, :m], zh[:, p:, m:]
 
-        def freq(su, sy, w):
-            return _freq_data(w, m)
+        def freq(su, sy, w, spectra):
+            return _freq_data(w, m, spectra=spectra)
 
         model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq,
                                              feedthrough, progress, (in_names, out_names))
@@ -399,8 +399,8 @@ def _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progres
     ud = u - u.mean(axis=1, keepdims=True)
     yd = y - y.mean(axis=1, keepdims=True)
 
-    def freq(su, sy, w):
-        return _freq_data(w, m)
+    def freq(su, sy, w, spectra):
+        return _freq_data(w, m, spectra=spectra)
 
     return _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq, feedthrough, progress, names)
 

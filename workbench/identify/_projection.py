@@ -12,9 +12,9 @@ from ..errors import IdentificationError
 #: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
 DIRECT_FIR_PARAMETERS = 3072
 #: Relative residual at which the conjugate-gradient FIR solve stops, and its iteration cap.
-#: At 1e-7 the taps are within about 1e-7 (relative) of the exact least-squares solution, far
+#: At 1e-6 the taps are within about 1e-6 (relative) of the exact least-squares solution, far
 #: below the effect of the measurement noise on them.
-CG_TOLERANCE = 1e-7
+CG_TOLERANCE = 1e-6
 CG_MAX_ITERATIONS = 500
 
 

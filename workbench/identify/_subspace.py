@@ -46,8 +46,9 @@ def _hankel_gram(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
     Block ``(a, b)`` is ``sum_t x(t+a) x(t+b)^T`` over the Hankel columns ``t``: a circular
     correlation at lag ``b - a`` for the circulant matrix; otherwise the full linear
     correlation minus the at most ``rows - 1`` products before column 0 and after the last
-    column. The ``rows`` lag correlations cost ``O(T rows c^2)``, a factor ``rows`` less than
-    forming ``H H^T`` (``O(T rows^2 c^2)``).
+    column (:func:`_hankel_edge_terms`). The ``rows`` lag correlations cost
+    ``O(T rows c^2)``, a factor ``rows`` less than forming ``H H^T`` (``O(T rows^2 c^2)``);
+    :func:`_hankel_gram_from_spectra` gets them from the records' DFTs instead.
     """
     T, c = x.shape
     # F[d][i, j] = sum_s x_i(s) x_j(s + d) for d = 0 .. rows-1 (circularly for the circulant
@@ -56,32 +57,73 @@ def _hankel_gram(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
     F = np.empty((rows, c, c))
     for lag in range(rows):
         F[lag] = x[: T - lag].T @ xp[lag:T] if not circulant else x.T @ xp[lag : lag + T]
+    G = _toeplitz_blocks(F)
+    return G if circulant else G - _hankel_edge_terms(x, rows)
+
+
+def _hankel_gram_from_spectra(w: np.ndarray, Wf: np.ndarray, rows: int) -> np.ndarray:
+    """``sum_e H_e H_e^T`` of the (non-circulant) block-Hankel matrices of the records ``w``
+    ``(E, T, c)``, from their DFTs ``Wf = rfft(w, axis=1)``.
+
+    The lag correlations come from the experiment-summed cross-spectra through an inverse DFT
+    evaluated at the ``rows`` lags only (one matrix product), as circular correlations; the
+    wrap-around products (at most ``rows - 1`` per lag) and the edge terms are subtracted per
+    experiment. The records are read once, not once per lag.
+    """
+    E, T, c = w.shape
+    K = Wf.shape[1]
+    P = np.matmul(Wf.transpose(1, 2, 0).conj(), Wf.transpose(1, 0, 2)).reshape(K, c * c)  # (K, c c)
+    # half-spectrum weights: DC (and Nyquist for even T) once, the other lines twice
+    wk = np.full(K, 2.0 / T)
+    wk[0] = 1.0 / T
+    if T % 2 == 0:
+        wk[-1] = 1.0 / T
+    lags = np.arange(rows)
+    Ek = np.exp(2j * np.pi * np.outer(np.arange(K), lags) / T) * wk[:, None]  # (K, rows)
+    F = np.ascontiguousarray((P.T @ Ek).real.T).reshape(rows, c, c)  # circular, summed over e
+    G = np.zeros((rows * c, rows * c))
+    for e in range(E):
+        x = w[e]
+        for lag in range(1, rows):
+            F[lag] -= x[T - lag :].T @ x[:lag]  # products that wrapped around the record end
+        G -= _hankel_edge_terms(x, rows)
+    return G + _toeplitz_blocks(F)
+
+
+def _toeplitz_blocks(F: np.ndarray) -> np.ndarray:
+    """Block ``(a, b)`` = ``F[b - a]`` for ``b >= a`` and ``F[a - b]^T`` below, flattened."""
+    rows, c = F.shape[0], F.shape[1]
     a = np.arange(rows)
     d = a[None, :] - a[:, None]  # b - a
     G = np.where((d >= 0)[:, :, None, None], F[np.abs(d)], F[np.abs(d)].transpose(0, 1, 3, 2))
-    G = G.transpose(0, 2, 1, 3).reshape(rows * c, rows * c)
-    if not circulant:
-        # the products before column 0, sum_{k=1..min(a,b)} x(a-k) x(b-k)^T, and after the
-        # last one, sum_{j <= rows-2-max(a,b)} x(K+j+a) x(K+j+b)^T, as L L^T with L built from
-        # the first and the last rows - 1 samples
-        K = T - rows + 1
-        k = np.arange(rows - 1)
-        for idx, valid, seg in (
-            (a[:, None] - 1 - k[None, :], None, x[: rows - 1]),
-            (a[:, None] + k[None, :], None, x[K:]),
-        ):
-            ok = (idx >= 0) & (idx <= rows - 2)
-            Lc = np.where(ok[:, :, None], seg[np.clip(idx, 0, rows - 2)], 0.0)  # (rows, rows-1, c)
-            Lc = Lc.transpose(0, 2, 1).reshape(rows * c, rows - 1)
-            G -= Lc @ Lc.T
-    return G
+    return G.transpose(0, 2, 1, 3).reshape(rows * c, rows * c)
 
 
-def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool) -> np.ndarray:
+def _hankel_edge_terms(x: np.ndarray, rows: int) -> np.ndarray:
+    """What the linear lag correlations of ``x`` hold beyond the Hankel columns.
+
+    The products before column 0, ``sum_{k=1..min(a,b)} x(a-k) x(b-k)^T``, and after the
+    last one, ``sum_{j <= rows-2-max(a,b)} x(K+j+a) x(K+j+b)^T``, as ``L L^T`` with ``L``
+    built from the first and the last ``rows - 1`` samples.
+    """
+    T, c = x.shape
+    K = T - rows + 1
+    a, k = np.arange(rows), np.arange(rows - 1)
+    out = np.zeros((rows * c, rows * c))
+    for idx, seg in ((a[:, None] - 1 - k[None, :], x[: rows - 1]), (a[:, None] + k[None, :], x[K:])):
+        ok = (idx >= 0) & (idx <= rows - 2)
+        Lc = np.where(ok[:, :, None], seg[np.clip(idx, 0, rows - 2)], 0.0)  # (rows, rows-1, c)
+        Lc = Lc.transpose(0, 2, 1).reshape(rows * c, rows - 1)
+        out += Lc @ Lc.T
+    return out
+
+
+def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool, spectra: np.ndarray | None = None) -> np.ndarray:
     """Lower-triangular L of ``[U_f; U_p; Y_p; Y_f] = L Q^T``, experiments' columns stacked.
 
     ``w`` is ``(n_exp, n_samples, m + l)``: the inputs in the first ``m`` columns, then the
-    outputs.
+    outputs; ``spectra``, if given, its DFT along the samples (``rfft``), from which the
+    Gram matrix of non-circulant data is assembled (:func:`_hankel_gram_from_spectra`).
 
     ``L`` is the Cholesky factor of the Hankel Gram matrix ``H H^T`` (:func:`_hankel_gram`,
     summed over experiments) when that factor is far enough from singular
@@ -104,9 +146,12 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool) -> np.nd
         from tqdm import tqdm
 
         it = tqdm(it, desc="identify: LQ", unit="exp", leave=False)
-    G = np.zeros((rows, rows))
-    for e in it:
-        G += _hankel_gram(w[e], 2 * i, circulant)
+    if spectra is not None and not circulant:
+        G = _hankel_gram_from_spectra(w, spectra, 2 * i)
+    else:
+        G = np.zeros((rows, rows))
+        for e in it:
+            G += _hankel_gram(w[e], 2 * i, circulant)
     G = G[np.ix_(perm, perm)]
     G = 0.5 * (G + G.T)
     R = None
@@ -284,7 +329,22 @@ def _resolvent_rows(A: np.ndarray, C: np.ndarray, z: np.ndarray, chunk: int = 40
     return out
 
 
-def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 2048):
+def _triangle_maps(q: int):
+    """Index maps of a ``q x q`` matrix onto its packed triangles: ``sym[a, b]`` the position
+    of ``(min, max)`` in ``triu_indices(q)``, ``anti[a, b]`` that in ``triu_indices(q, 1)``
+    (0 on the diagonal) and ``sign[a, b]`` = +1 above, -1 below, 0 on the diagonal."""
+    iu, ju = np.triu_indices(q), np.triu_indices(q, 1)
+    sym = np.zeros((q, q), int)
+    sym[iu] = np.arange(iu[0].size)
+    sym = np.maximum(sym, sym.T)
+    anti = np.zeros((q, q), int)
+    anti[ju] = np.arange(ju[0].size)
+    anti = anti + anti.T
+    sign = np.sign(np.arange(q)[None, :] - np.arange(q)[:, None])
+    return sym, anti, sign
+
+
+def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, chunk: int = 256):
     """Solve ``Y = (C (zI-A)^-1 B + D) U + C (zI-A)^-1 z x_e`` for B, D (and x_e).
 
     ``M`` (K, l, n) is ``C (z_k I - A)^-1`` (:func:`_resolvent_rows`), ``z`` (K,),
@@ -303,10 +363,14 @@ def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, ch
     nx = E * n if n_exp_transient else 0
     N = np.zeros((nb + nd + nx, nb + nd + nx))
     b = np.zeros(nb + nd + nx)
-
-    def re_dot(X, Y):  # Re(X^T Y) by two real products (half the work of a complex one)
-        return X.real.T @ Y.real - X.imag.T @ Y.imag
-
+    # S_k and P_k = M_k^H M_k are Hermitian: Re(S_ab P_ij) = Re S_ab Re P_ij - Im S_ab Im P_ij
+    # needs only the upper triangles of the real parts and the strict upper triangles of the
+    # imaginary parts (accumulated here, expanded once after the loop)
+    iu_m, iu_n, ju_m, ju_n = np.triu_indices(m), np.triu_indices(n), np.triu_indices(m, 1), np.triu_indices(n, 1)
+    A1, A2 = np.zeros((iu_m[0].size, iu_n[0].size)), np.zeros((ju_m[0].size, ju_n[0].size))
+    D1, D2 = np.zeros((iu_m[0].size, l * n)), np.zeros((ju_m[0].size, l * n))
+    T1, T2 = np.zeros((E * m, iu_n[0].size)), np.zeros((E * m, ju_n[0].size))
+    DD, XD, XX = np.zeros((m, m)), np.zeros((E * m, l * n)), np.zeros((n, n))
     for k0 in range(0, z.size, chunk):
         zk, wk = z[k0 : k0 + chunk], w[k0 : k0 + chunk]
         K = zk.size
@@ -314,32 +378,51 @@ def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, ch
         Yw = Y[:, k0 : k0 + chunk].transpose(1, 2, 0) * wk[:, None, None]  # (K, l, E)
         Mw = M[k0 : k0 + chunk] * wk[:, None, None]  # (K, l, n)
         MwH = Mw.conj().transpose(0, 2, 1)  # (K, n, l)
-        MhM = (MwH @ Mw).reshape(K, n * n)
+        P = MwH @ Mw  # (K, n, n)
         UtH = Ut.conj().transpose(0, 2, 1)  # (K, m, E)
-        S = (UtH @ Ut).reshape(K, m * m)
+        S = UtH @ Ut  # (K, m, m)
         Q = MwH @ Yw  # (K, n, E): sum_o conj(M_oi) Y_eo
+        Pr, Pi = P.real[:, iu_n[0], iu_n[1]], P.imag[:, ju_n[0], ju_n[1]]
+        Sr, Si = S.real[:, iu_m[0], iu_m[1]], S.imag[:, ju_m[0], ju_m[1]]
         # B-B: [(a,i),(b,j)] = sum_k S_ab M^H M_ij
-        N[:nb, :nb] += re_dot(S, MhM).reshape(m, m, n, n).transpose(0, 2, 1, 3).reshape(nb, nb)
+        A1 += Sr.T @ Pr
+        A2 += Si.T @ Pi
         b[:nb] += np.tensordot(UtH, Q, axes=([0, 2], [0, 2])).real.reshape(nb)
         if feedthrough:
             # B-D: [(a,i),(b,o)] = sum_k S_ab w conj(M_oi);  D-D: sum_k S_ab w^2 delta_op
-            BD = re_dot(S, (MwH * wk[:, None, None]).transpose(0, 2, 1).reshape(K, l * n)).reshape(m, m, l, n)
-            N[:nb, nb : nb + nd] += BD.transpose(0, 3, 1, 2).reshape(nb, nd)
-            DD = (S.T @ wk**2).real.reshape(m, m)
-            N[nb : nb + nd, nb : nb + nd] += np.kron(DD, np.eye(l))
+            X = (Mw.conj() * wk[:, None, None]).reshape(K, l * n)
+            D1 += Sr.T @ np.ascontiguousarray(X.real)
+            D2 += Si.T @ np.ascontiguousarray(X.imag)
+            DD += (S.reshape(K, m * m).T @ wk**2).real.reshape(m, m)
             b[nb : nb + nd] += np.tensordot(UtH * wk[:, None, None], Yw, axes=([0, 2], [0, 2])).real.reshape(nd)
         if nx:
-            o = nb + nd
-            XX = MhM.sum(axis=0).real.reshape(n, n)  # |z| = 1
+            XX += P.sum(axis=0).real  # |z| = 1
             Uz = (UtH * zk[:, None, None]).transpose(0, 2, 1).reshape(K, E * m)  # (K, (e, a))
-            XB = re_dot(Uz, MhM).reshape(E, m, n, n).transpose(1, 2, 0, 3).reshape(nb, nx)
-            N[:nb, o:] += XB
+            Uzr, Uzi = np.ascontiguousarray(Uz.real), np.ascontiguousarray(Uz.imag)
+            T1 += Uzr.T @ Pr
+            T2 += Uzi.T @ Pi
             if feedthrough:
-                XD = re_dot(Uz * wk[:, None], Mw.reshape(K, l * n)).reshape(E, m, l, n)
-                N[nb : nb + nd, o:] += XD.transpose(1, 2, 0, 3).reshape(nd, nx)
-            for e in range(E):
-                N[o + e * n : o + (e + 1) * n, o + e * n : o + (e + 1) * n] += XX
-            b[o:] += (zk.conj() @ Q.reshape(K, n * E)).real.reshape(n, E).T.reshape(nx)
+                Mf = Mw.reshape(K, l * n)
+                XD += (Uzr * wk[:, None]).T @ np.ascontiguousarray(Mf.real) - (Uzi * wk[:, None]).T @ np.ascontiguousarray(Mf.imag)
+            b[nb + nd :] += (zk.conj() @ Q.reshape(K, n * E)).real.reshape(n, E).T.reshape(nx)
+    sym_m, anti_m, sgn_m = _triangle_maps(m)
+    sym_n, anti_n, sgn_n = _triangle_maps(n)
+    BB = A1[sym_m[:, :, None, None], sym_n[None, None]]
+    if A2.size:
+        BB = BB - sgn_m[:, :, None, None] * sgn_n[None, None] * A2[anti_m[:, :, None, None], anti_n[None, None]]
+    N[:nb, :nb] = BB.transpose(0, 2, 1, 3).reshape(nb, nb)
+    if feedthrough:
+        BD = D1[sym_m] - (sgn_m[:, :, None] * D2[anti_m] if D2.size else 0.0)  # (m, m, l n)
+        N[:nb, nb : nb + nd] = BD.reshape(m, m, l, n).transpose(0, 3, 1, 2).reshape(nb, nd)
+        N[nb : nb + nd, nb : nb + nd] = np.kron(DD, np.eye(l))
+    if nx:
+        o = nb + nd
+        XB = T1[:, sym_n] - (sgn_n * T2[:, anti_n] if T2.size else 0.0)  # (E m, n, n)
+        N[:nb, o:] = XB.reshape(E, m, n, n).transpose(1, 2, 0, 3).reshape(nb, nx)
+        if feedthrough:
+            N[nb : nb + nd, o:] = XD.reshape(E, m, l, n).transpose(1, 2, 0, 3).reshape(nd, nx)
+        for e in range(E):
+            N[o + e * n : o + (e + 1) * n, o + e * n : o + (e + 1) * n] = XX
     N = np.triu(N) + np.triu(N, 1).T
     d = np.sqrt(np.maximum(np.diag(N), 1e-300))
     Ns = N / d[:, None] / d[None, :]
@@ -353,7 +436,7 @@ def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, ch
     return B, D, X
 
 
-def _freq_data(w=None, m=None, periodic_lines=None, Uk=None, Yk=None, period=None):
+def _freq_data(w=None, m=None, periodic_lines=None, Uk=None, Yk=None, period=None, spectra=None):
     """Frequency-domain data ``(z, U, Y)`` for the B, D least squares.
 
     Periodic data: the excited lines. Otherwise every DFT line of the records ``w``
@@ -363,12 +446,12 @@ def _freq_data(w=None, m=None, periodic_lines=None, Uk=None, Yk=None, period=Non
     if periodic_lines is not None:
         return np.exp(2j * np.pi * periodic_lines / period), Uk, Yk
     n = w.shape[1]
-    Wf = scipy.fft.rfft(w, axis=1)[:, 1:]
+    Wf = (scipy.fft.rfft(w, axis=1) if spectra is None else spectra)[:, 1:]
     k = np.arange(1, Wf.shape[1] + 1)
     return np.exp(2j * np.pi * k / n), Wf[..., :m], Wf[..., m:]
 
 
-def _residuals(M, B, D, X, z, U, Y, chunk: int = 4096):
+def _residuals(M, B, D, X, z, U, Y, chunk: int = 256):
     """Per-line residual power ``mean_{e,o} |Y - Y_model|^2`` (K,) and the fit per output (%).
 
     ``M`` is ``C (z_k I - A)^-1`` per line (:func:`_resolvent_rows`).
@@ -395,8 +478,9 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
     """Deterministic subspace step on (scaled) data; returns the model and diagnostics.
 
     ``ud`` ``(n_exp, n_samples, m)`` and ``yd`` ``(n_exp, n_samples, l)`` are the
-    deterministic signals; ``freq(su, sy, w)`` gives the frequency-domain data of the
-    channel-scaled signals ``w = [ud / su, yd / sy]``.
+    deterministic signals; ``freq(su, sy, w, spectra)`` gives the frequency-domain data of
+    the channel-scaled signals ``w = [ud / su, yd / sy]`` (``spectra``: their ``rfft`` for
+    non-circulant data, else None).
     """
     E, T, m = ud.shape
     l = yd.shape[2]
@@ -409,7 +493,8 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
     w = np.empty((E, T, m + l))
     np.divide(ud, su, out=w[..., :m])
     np.divide(yd, sy, out=w[..., m:])
-    L = _lq(w, m, i, circulant, progress)
+    spectra = None if circulant else scipy.fft.rfft(w, axis=1)
+    L = _lq(w, m, i, circulant, progress, spectra)
     Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
     # CVA values are canonical correlations (<= 1); rank them by the signal-to-noise ratio
     # rho / sqrt(1 - rho^2) of the canonical variates, where a gap is visible.
@@ -431,7 +516,7 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
     # B, D by least squares in the frequency domain on the scaled data
-    z, Uf, Yf = freq(su, sy, w)
+    z, Uf, Yf = freq(su, sy, w, spectra)
     w = _line_weights(z, Yf)
     M = _resolvent_rows(A, Cs, z)
     n_tr = 0 if circulant else E
