@@ -26,20 +26,19 @@ def _stacked_hankel(w, m, i, circulant):
     return np.hstack(blocks)
 
 
-@pytest.mark.parametrize("circulant", [False, True])
 @pytest.mark.parametrize("rows,c", [(2, 1), (6, 3), (10, 5)])
-def test_hankel_gram_equals_explicit_product(circulant, rows, c):
-    x = np.random.default_rng(rows * 10 + c).standard_normal((257, c)) + 3.0  # offset: edge terms matter
-    H = _subspace._block_hankel(x, rows, circulant)
-    G = _subspace._hankel_gram(x, rows, circulant)
+def test_circulant_hankel_gram_equals_explicit_product(rows, c):
+    x = np.random.default_rng(rows * 10 + c).standard_normal((257, c)) + 3.0
+    H = _subspace._block_hankel(x, rows, True)
+    G = _subspace._circulant_hankel_gram(x, rows)
     np.testing.assert_allclose(G, H @ H.T, rtol=0, atol=1e-12 * np.abs(H @ H.T).max())
 
 
-@pytest.mark.parametrize("T", [256, 257])
-def test_hankel_gram_from_spectra_equals_explicit_products(T):
-    """Odd and even record lengths (the Nyquist line counts once for even T)."""
-    w = np.random.default_rng(T).standard_normal((3, T, 4)) + 2.0
-    rows = 7
+@pytest.mark.parametrize("T,rows", [(256, 7), (257, 7), (40, 2), (41, 12)])
+def test_hankel_gram_from_spectra_equals_explicit_products(T, rows):
+    """Odd and even record lengths (the Nyquist line counts once for even T); an offset so
+    that the wrap-around and edge terms matter."""
+    w = np.random.default_rng(T + rows).standard_normal((3, T, 4)) + 2.0
     Wf = np.fft.rfft(w, axis=1)
     G = _subspace._hankel_gram_from_spectra(w, Wf, rows)
     ref = sum(_subspace._block_hankel(x, rows, False) @ _subspace._block_hankel(x, rows, False).T for x in w)

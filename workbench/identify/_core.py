@@ -303,7 +303,7 @@ def identify_ort(
         diag.update(info)
         diag["lowest_excited_hz"] = lines[0] * fs / period
 
-        def freq(su, sy, w, spectra):
+        def freq(su, sy):
             return _freq_data(None, None, lines, Uk / su, Yk / sy, period)
 
         model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, True, freq,
@@ -325,11 +325,7 @@ def identify_ort(
         diag.update(info)
         diag["lowest_excited_hz"] = fs / n_samp  # resolution of one record
         ud, yd = zh[:, p:, :m], zh[:, p:, m:]
-
-        def freq(su, sy, w, spectra):
-            return _freq_data(w, m, spectra=spectra)
-
-        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq,
+        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, None,
                                              feedthrough, progress, (in_names, out_names))
         used = "projection"
     return Identified(model, s, n, i, weighting, used, n_auto, fit, time.perf_counter() - t0, diag)
@@ -398,11 +394,7 @@ def _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progres
         )
     ud = u - u.mean(axis=1, keepdims=True)
     yd = y - y.mean(axis=1, keepdims=True)
-
-    def freq(su, sy, w, spectra):
-        return _freq_data(w, m, spectra=spectra)
-
-    return _subspace(ud, yd, fs, i, order, max_order, weighting, False, freq, feedthrough, progress, names)
+    return _subspace(ud, yd, fs, i, order, max_order, weighting, False, None, feedthrough, progress, names)
 
 
 def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:

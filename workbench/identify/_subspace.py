@@ -3,8 +3,6 @@ shift invariance, B and D by weighted least squares in the frequency domain)."""
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 import scipy.fft
 import scipy.linalg
@@ -31,34 +29,29 @@ def _block_hankel(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
     return np.ascontiguousarray(w.transpose(2, 1, 0).reshape(rows * x.shape[1], -1))
 
 
-#: The LQ factor comes from the Cholesky factor of the Hankel Gram matrix (formed from FFT
-#: correlations, cost independent of the number of columns) while that factor's diagonal stays
-#: above this fraction of its largest entry; closer to rank deficiency (noise-free data) the
-#: Gram's squared condition number would cost accuracy, and the Hankel matrix itself is
-#: factored (CholeskyQR2, then Householder QR).
+#: The LQ factor is the Cholesky factor of the Hankel Gram matrix (assembled from lag
+#: correlations, without forming the Hankel matrix) while that factor's diagonal stays above
+#: this fraction of its largest entry; closer to rank deficiency (noise-free data) the Gram's
+#: squared condition number would cost accuracy, and the Hankel matrix itself is factored
+#: (CholeskyQR2, then Householder QR).
 GRAM_MIN_DIAGONAL_RATIO = 1e-6
 
 
-def _hankel_gram(x: np.ndarray, rows: int, circulant: bool) -> np.ndarray:
-    """``H H^T`` of the block-Hankel matrix of :func:`_block_hankel`, without forming ``H``.
+def _circulant_hankel_gram(x: np.ndarray, rows: int) -> np.ndarray:
+    """``H H^T`` of the circulant block-Hankel matrix of :func:`_block_hankel`, without
+    forming ``H``.
 
-    ``x`` is ``(T, c)``; the result is ``(rows c, rows c)`` in ``(block, channel)`` order.
-    Block ``(a, b)`` is ``sum_t x(t+a) x(t+b)^T`` over the Hankel columns ``t``: a circular
-    correlation at lag ``b - a`` for the circulant matrix; otherwise the full linear
-    correlation minus the at most ``rows - 1`` products before column 0 and after the last
-    column (:func:`_hankel_edge_terms`). The ``rows`` lag correlations cost
-    ``O(T rows c^2)``, a factor ``rows`` less than forming ``H H^T`` (``O(T rows^2 c^2)``);
-    :func:`_hankel_gram_from_spectra` gets them from the records' DFTs instead.
+    ``x`` is one period ``(T, c)``; the result is ``(rows c, rows c)`` in ``(block, channel)``
+    order. Block ``(a, b)`` is the circular correlation of ``x`` at lag ``b - a``: ``rows``
+    products of ``x`` with its shifted copies, ``O(T rows c^2)`` instead of the
+    ``O(T rows^2 c^2)`` of forming ``H H^T``.
     """
     T, c = x.shape
-    # F[d][i, j] = sum_s x_i(s) x_j(s + d) for d = 0 .. rows-1 (circularly for the circulant
-    # matrix): one product of contiguous row blocks per lag
-    xp = np.concatenate([x, x[: rows - 1]], axis=0) if circulant else x
+    xp = np.concatenate([x, x[: rows - 1]], axis=0)
     F = np.empty((rows, c, c))
     for lag in range(rows):
-        F[lag] = x[: T - lag].T @ xp[lag:T] if not circulant else x.T @ xp[lag : lag + T]
-    G = _toeplitz_blocks(F)
-    return G if circulant else G - _hankel_edge_terms(x, rows)
+        F[lag] = x.T @ xp[lag : lag + T]  # sum_s x(s) x((s + lag) mod T)^T
+    return _toeplitz_blocks(F)
 
 
 def _hankel_gram_from_spectra(w: np.ndarray, Wf: np.ndarray, rows: int) -> np.ndarray:
@@ -68,7 +61,8 @@ def _hankel_gram_from_spectra(w: np.ndarray, Wf: np.ndarray, rows: int) -> np.nd
     The lag correlations come from the experiment-summed cross-spectra through an inverse DFT
     evaluated at the ``rows`` lags only (one matrix product), as circular correlations; the
     wrap-around products (at most ``rows - 1`` per lag) and the edge terms are subtracted per
-    experiment. The records are read once, not once per lag.
+    experiment. The records are read once, not once per lag, and the cost is
+    ``O(E T c^2 + T rows c^2)`` instead of the ``O(E T rows^2 c^2)`` of forming ``H H^T``.
     """
     E, T, c = w.shape
     K = Wf.shape[1]
@@ -122,11 +116,12 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool, spectra:
     """Lower-triangular L of ``[U_f; U_p; Y_p; Y_f] = L Q^T``, experiments' columns stacked.
 
     ``w`` is ``(n_exp, n_samples, m + l)``: the inputs in the first ``m`` columns, then the
-    outputs; ``spectra``, if given, its DFT along the samples (``rfft``), from which the
-    Gram matrix of non-circulant data is assembled (:func:`_hankel_gram_from_spectra`).
+    outputs; ``spectra`` its DFT along the samples (``rfft``; computed if not given), from
+    which the Gram matrix of non-circulant data is assembled.
 
-    ``L`` is the Cholesky factor of the Hankel Gram matrix ``H H^T`` (:func:`_hankel_gram`,
-    summed over experiments) when that factor is far enough from singular
+    ``L`` is the Cholesky factor of the Hankel Gram matrix ``H H^T``
+    (:func:`_hankel_gram_from_spectra`, or :func:`_circulant_hankel_gram` summed over
+    experiments for periodic data) when that factor is far enough from singular
     (:data:`GRAM_MIN_DIAGONAL_RATIO`). Otherwise the Hankel matrices are formed, one
     experiment at a time: a second Cholesky-QR pass on ``H R^-1`` (CholeskyQR2, as accurate
     as a Householder QR while the condition number is below ~1e7), or for a Hankel matrix
@@ -146,12 +141,12 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool, spectra:
         from tqdm import tqdm
 
         it = tqdm(it, desc="identify: LQ", unit="exp", leave=False)
-    if spectra is not None and not circulant:
-        G = _hankel_gram_from_spectra(w, spectra, 2 * i)
-    else:
+    if circulant:
         G = np.zeros((rows, rows))
         for e in it:
-            G += _hankel_gram(w[e], 2 * i, circulant)
+            G += _circulant_hankel_gram(w[e], 2 * i)
+    else:
+        G = _hankel_gram_from_spectra(w, scipy.fft.rfft(w, axis=1) if spectra is None else spectra, 2 * i)
     G = G[np.ix_(perm, perm)]
     G = 0.5 * (G + G.T)
     R = None
@@ -478,9 +473,9 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
     """Deterministic subspace step on (scaled) data; returns the model and diagnostics.
 
     ``ud`` ``(n_exp, n_samples, m)`` and ``yd`` ``(n_exp, n_samples, l)`` are the
-    deterministic signals; ``freq(su, sy, w, spectra)`` gives the frequency-domain data of
-    the channel-scaled signals ``w = [ud / su, yd / sy]`` (``spectra``: their ``rfft`` for
-    non-circulant data, else None).
+    deterministic signals, scaled per channel to ``w = [ud / su, yd / sy]``. ``freq(su, sy)``
+    gives the frequency-domain data of the scaled signals for B and D (periodic data: the
+    excited lines); ``None`` uses every DFT line of ``w``.
     """
     E, T, m = ud.shape
     l = yd.shape[2]
@@ -516,7 +511,7 @@ def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedt
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
     # B, D by least squares in the frequency domain on the scaled data
-    z, Uf, Yf = freq(su, sy, w, spectra)
+    z, Uf, Yf = _freq_data(w, m, spectra=spectra) if freq is None else freq(su, sy)
     w = _line_weights(z, Yf)
     M = _resolvent_rows(A, Cs, z)
     n_tr = 0 if circulant else E
