@@ -65,23 +65,21 @@ def _label(value, name: str) -> str | int:
 
 def resolve_rigid_axis(model: ModalModel, axis: str | int, name: str) -> int:
     """Index (into the model's modes) of the rigid-body mode ``axis`` (name or 0-based rigid index)."""
-    rigid = [int(i) for i in model.indices("rigid")]
-    names = [model.mode_names[i] for i in rigid]
-    if isinstance(axis, int):
-        if 0 <= axis < len(rigid):
-            return rigid[axis]
-    elif axis in names:
-        return rigid[names.index(axis)]
-    raise ConfigError(f"{name}: expected a rigid-body mode, one of {names} or 0..{len(rigid) - 1}, got {axis!r}")
+    return _resolve_mode(model, "rigid", "rigid-body", axis, name)
 
 
 def resolve_flexible_mode(model: ModalModel, mode: str | int, name: str) -> int:
     """Index (into the model's modes) of flexible mode ``mode`` (name or 0-based flexible index)."""
-    flex = [int(i) for i in model.indices("flexible")]
-    names = [model.mode_names[i] for i in flex]
-    if isinstance(mode, int):
-        if 0 <= mode < len(flex):
-            return flex[mode]
-    elif mode in names:
-        return flex[names.index(mode)]
-    raise ConfigError(f"{name}: expected a flexible mode, one of {names} or 0..{len(flex) - 1}, got {mode!r}")
+    return _resolve_mode(model, "flexible", "flexible", mode, name)
+
+
+def _resolve_mode(model: ModalModel, kind: str, label: str, key: str | int, name: str) -> int:
+    """Index of the mode of ``kind`` given by name or by 0-based index among that kind."""
+    idx = [int(i) for i in model.indices(kind)]
+    names = [model.mode_names[i] for i in idx]
+    if isinstance(key, int):
+        if 0 <= key < len(idx):
+            return idx[key]
+    elif key in names:
+        return idx[names.index(key)]
+    raise ConfigError(f"{name}: expected a {label} mode, one of {names} or 0..{len(idx) - 1}, got {key!r}")
