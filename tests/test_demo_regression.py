@@ -1,0 +1,77 @@
+"""The demo's numbers are pinned: a change in structure must not change what the demo prints.
+
+The pinned values (``tests/data/demo_numbers.json``) are the demo's own output at seed 0:
+the identified and fitted modes with their standard deviations, each controller's crossovers,
+``||S||inf``, closed-loop damping and the +/-3 % mode-shift checks. Regenerate them only for a
+change that is meant to alter the demo's results::
+
+    python tests/test_demo_regression.py  # rewrites tests/data/demo_numbers.json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+PINNED = Path(__file__).with_name("data") / "demo_numbers.json"
+RTOL = 1e-6
+
+
+def demo_numbers(state) -> dict[str, list[float]]:
+    """The numbers the demo report prints, flattened to named lists of floats."""
+    out: dict[str, list[float]] = {}
+    ident = state.results["identify"]["identified"].model
+    out["identified_poles_abs"] = sorted(np.abs(ident.poles()).tolist())
+    fit = state.results["fit"]["result"]
+    fl = fit.model.indices("flexible")
+    out["fit_frequency_hz"] = fit.model.frequency_hz[fl].tolist()
+    out["fit_damping"] = fit.model.zeta[fl].tolist()
+    out["fit_frequency_hz_std"] = fit.frequency_hz_std[fl].tolist()
+    out["fit_damping_std"] = fit.damping_ratio_std[fl].tolist()
+    out["fit_rigid_b"] = fit.model.b[fit.model.indices("rigid")].ravel().tolist()
+    control = state.results["control"]
+    for name, design in control["designs"].items():
+        metrics = design[2]
+        key = name.replace(" ", "_")
+        out[f"{key}_crossover_hz"] = [float(v) for v in metrics.crossover_hz]
+        out[f"{key}_S_peak_db"] = [float(metrics.S_peak_db)]
+        out[f"{key}_min_flexible_damping"] = [float(metrics.min_flexible_damping)]
+        out[f"{key}_SG_peak_db"] = [float(v) for v in metrics.SG_peak_db]
+    for scale, metrics in control["shifted"].items():
+        out[f"shift_{scale}_S_peak_db"] = [float(metrics.S_peak_db)]
+    out["baseline_edge_bandwidth_hz"] = [float(control["baseline_edge"].parameter)]
+    for name, scan in control["scans"].items():
+        out[f"{name.replace(' ', '_')}_scan_msd_ma"] = [float(scan.msd_max), float(scan.ma_max)]
+    return out
+
+
+def run(out_dir) -> dict[str, list[float]]:
+    from workbench.pipeline import run_demo
+
+    return demo_numbers(run_demo(out_dir, rng=0, progress=False))
+
+
+@pytest.fixture(scope="module")
+def numbers(tmp_path_factory):
+    return run(tmp_path_factory.mktemp("demo"))
+
+
+def test_demo_numbers_unchanged(numbers):
+    pinned = json.loads(PINNED.read_text())
+    assert sorted(numbers) == sorted(pinned)
+    for key, want in pinned.items():
+        got = numbers[key]
+        assert len(got) == len(want), key
+        np.testing.assert_allclose(got, want, rtol=RTOL, atol=0, err_msg=key)
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        PINNED.write_text(json.dumps(run(tmp), indent=1) + "\n")
+    print(f"wrote {PINNED}", file=sys.stderr)
