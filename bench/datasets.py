@@ -11,7 +11,10 @@ Four datasets, all held as :class:`BenchDataset` (plain arrays, shapes as in the
 ``white``
     Non-periodic excitation: white Gaussian ``r`` at the plant input (``period = 0``).
 ``robot_arm``
-    The DaISy flexible robot arm (open loop, SISO, 1024 samples, sample time 1).
+    The DaISy flexible robot arm (open loop, SISO, 1024 samples, sample time 1), read from
+    ``../shared/data/daisy_robot_arm.csv`` beside the project root (the folder holding
+    ``pyproject.toml``) or from the file named by the environment variable
+    ``WORKBENCH_ROBOT_ARM_CSV`` (:func:`robot_arm_csv`).
 
 The simulated datasets come from ``workbench.experiment.run_experiment`` when that module is
 importable, otherwise from :func:`closed_loop_experiment`, a small stand-in built on
@@ -28,6 +31,7 @@ periodic data onto ``r``), repeated into a contiguous record.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,10 +51,32 @@ __all__ = [
     "raw_record",
     "projected_record",
     "transient_samples",
-    "ROBOT_ARM_CSV",
+    "project_root",
+    "robot_arm_csv",
+    "ROBOT_ARM_ENV",
 ]
 
-ROBOT_ARM_CSV = Path("/work/shared/data/daisy_robot_arm.csv")
+ROBOT_ARM_ENV = "WORKBENCH_ROBOT_ARM_CSV"
+_ROBOT_ARM_RELATIVE = Path("..", "shared", "data", "daisy_robot_arm.csv")
+
+
+def project_root() -> Path:
+    """The project root: the nearest folder above this file that holds ``pyproject.toml``."""
+    here = Path(__file__).resolve().parent
+    for folder in (here, *here.parents):
+        if (folder / "pyproject.toml").is_file():
+            return folder
+    raise FileNotFoundError(f"no pyproject.toml in {here} or any folder above it (not inside the project)")
+
+
+def robot_arm_csv() -> Path:
+    """Where the DaISy robot-arm CSV is expected (it may not exist; :func:`robot_arm` checks).
+
+    ``$WORKBENCH_ROBOT_ARM_CSV`` if set and not empty, else
+    ``<project root>/../shared/data/daisy_robot_arm.csv``.
+    """
+    env = os.environ.get(ROBOT_ARM_ENV, "").strip()
+    return Path(env).expanduser() if env else (project_root() / _ROBOT_ARM_RELATIVE).resolve()
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,11 +273,24 @@ def simulated_datasets(
     return out
 
 
-def robot_arm(path: str | Path = ROBOT_ARM_CSV) -> BenchDataset:
+def robot_arm(path: str | Path | None = None) -> BenchDataset:
     """The DaISy flexible robot arm (96-009): open loop, SISO, 1024 samples, sample time 1.
 
-    ``r`` is the measured input itself (open loop: the excitation is the input).
+    ``r`` is the measured input itself (open loop: the excitation is the input). ``path``
+    defaults to :func:`robot_arm_csv`.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file is absent; the message says where it was looked for and how to point
+        ``WORKBENCH_ROBOT_ARM_CSV`` at it.
     """
+    path = robot_arm_csv() if path is None else Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"robot_arm: expected the DaISy robot-arm CSV (columns u,y) at {path}, not found; put it at "
+            f"../shared/data/daisy_robot_arm.csv beside the project root or set {ROBOT_ARM_ENV}=/path/to/file.csv"
+        )
     d = np.loadtxt(path, delimiter=",", skiprows=1)
     u, y = d[None, :, :1], d[None, :, 1:2]
     return BenchDataset("robot_arm", 1.0, u.copy(), u, y, 0,

@@ -29,8 +29,8 @@ import datetime as _dt
 import platform
 import time
 import warnings
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Callable, Iterable
 
 import numpy as np
 
@@ -80,8 +80,7 @@ def run_chain(ds: BenchDataset, order: int | None = 16) -> dict:
     ``fit_wall``: ``fit_modal`` as a whole, including building the CasADi problems, and ``start``:
     :func:`starting_model`).
     """
-    from workbench.fit import fit_modal
-    from workbench.fit.pipeline import starting_model
+    from workbench.fit import fit_modal, starting_model
     from workbench.frf import estimate_frf
     from workbench.identify import identify_ort
     from workbench.modal import to_modal
@@ -229,7 +228,7 @@ def fit_benchmark(cfg: FitBenchConfig = FitBenchConfig(), *, datasets: Iterable[
     if datasets is None:
         names = tuple(n for n in cfg.datasets if n in IN_SCOPE)
         datasets = simulated_datasets(cfg.seed, names=names) if names else []
-    doc = dict(schema=FIT_SCHEMA, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    doc = dict(schema=FIT_SCHEMA, created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                machine=dict(platform=platform.platform(), python=platform.python_version(), versions=_versions()),
                settings=dict(order=cfg.order, seed=cfg.seed, bands={k: list(v) for k, v in BANDS.items()},
                              steps=list(STEPS)),

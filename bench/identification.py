@@ -23,9 +23,10 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import platform
+import sys
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as _md
-from typing import Callable, Iterable
 
 import numpy as np
 
@@ -123,8 +124,9 @@ def score_closed_loop(res: dict, ds: BenchDataset, true_hz, true_zeta) -> dict:
         ok = bool(np.all(np.isfinite(G)))
         out[f"frf_error_{band}"] = frf_error(G, G0) if ok else None
         if band == "flex_20_3000hz" and ok:
-            out["frf_error_subbands"] = {f"{lo:g}-{hi:g}": frf_error(G[(f >= lo) & (f <= hi)], G0[(f >= lo) & (f <= hi)])
-                                         for lo, hi in SUBBANDS}
+            out["frf_error_subbands"] = {
+                f"{lo:g}-{hi:g}": frf_error(G[(f >= lo) & (f <= hi)], G0[(f >= lo) & (f <= hi)]) for lo, hi in SUBBANDS
+            }
     out["stable"] = bool(np.max(np.abs(np.linalg.eigvals(A))) < 1.0 + 1e-9)
     return out
 
@@ -204,9 +206,12 @@ def benchmark(cfg: BenchConfig = BenchConfig(), *, datasets: Iterable[BenchDatas
         sims = [n for n in cfg.datasets if n != "robot_arm"]
         datasets = list(simulated_datasets(cfg.seed, names=tuple(sims))) if sims else []
         if "robot_arm" in cfg.datasets:
-            datasets.append(robot_arm())
+            try:
+                datasets.append(robot_arm())
+            except FileNotFoundError as exc:  # measured reference data, not shipped with the project
+                print(f"robot_arm dataset skipped: {exc}", file=sys.stderr)
     methods = [m for m in cfg.methods if m in METHODS]
-    doc = dict(schema=SCHEMA, created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    doc = dict(schema=SCHEMA, created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                machine=dict(platform=platform.platform(), python=platform.python_version(),
                             processor=platform.processor() or platform.machine(), versions=_versions()),
                settings=dict(asdict(cfg), bands=BANDS, true_modes=dict(frequency_hz=true_hz.tolist(),

@@ -76,8 +76,9 @@ def _robot_table(d: dict) -> list[str]:
 
 
 def _targets_table(t: dict) -> list[str]:
-    hdr = ["dataset", "ORT FRF err 20 Hz-3 kHz %", "best open-loop SIPPY (err %)", "ORT / best open-loop (target <= 0.5)",
-           "PARSIM-K err %", "ORT / PARSIM-K (target <= 1)", "PARSIM-K time / ORT time (target >= 10)"]
+    hdr = ["dataset", "ORT FRF err 20 Hz-3 kHz %", "best open-loop SIPPY (err %)",
+           "ORT / best open-loop (target <= 0.5)", "PARSIM-K err %", "ORT / PARSIM-K (target <= 1)",
+           "PARSIM-K time / ORT time (target >= 10)"]
     lines = [_row(hdr), _row(["---"] * len(hdr))]
 
     def flag(v, ok):

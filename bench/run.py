@@ -91,7 +91,8 @@ def run_fit(args, progress=None) -> dict:
     for d in doc["datasets"]:
         r = d["rows"]
         print(f"{d['name']}: 20 Hz-3 kHz FRF error ORT {r['ort']['frf_error_flex_20_3000hz']:.3g}, refined fit "
-              f"{r['fit_2']['frf_error_flex_20_3000hz']:.3g}; rigid b error (worst row) {r['fit_2']['rigid_b_error']:.3g}")
+              f"{r['fit_2']['frf_error_flex_20_3000hz']:.3g}; rigid b error (worst row) "
+              f"{r['fit_2']['rigid_b_error']:.3g}")
     return doc
 
 

@@ -1,15 +1,15 @@
 """Baseline design: rigid-body decoupling, per-axis PID-lead and a low-pass, one bandwidth.
 
-``design(model, **targets)`` returns the controller; run as a script::
+An example design script: the package ships this design as ``workbench.designs.baseline``
+(``wb.design("baseline", model)``); this file writes it out to copy and change. It defines
+``design(model, **targets) -> LinearController`` and runs as a script::
 
     python designs/baseline.py --model MODEL.npz --out baseline.npz [--target bandwidth_hz=80]
     python designs/baseline.py --model MODEL.npz --search     # highest bandwidth, as JSON
 
-The default bandwidth (80 Hz) sits just below the highest crossover at which this loop shape
-keeps ``||S||inf <= 6 dB`` on the simulated stage (about 88 Hz with one sample of computation
-delay, found by :func:`workbench.analysis.search_bandwidth`; see ``docs/controller.md``):
-above it the lightly damped 918 / 1031 Hz modes, which this controller does not see, push
-the sensitivity peak up and finally destabilise the loop.
+or through ``workbench design designs/baseline.py --model MODEL.npz --out baseline.npz``. The
+loop shape (``SHAPE``) and the 80 Hz default are the package's; see
+:mod:`workbench.designs.baseline` for how they were chosen.
 """
 
 from __future__ import annotations
@@ -17,11 +17,10 @@ from __future__ import annotations
 import sys
 
 from workbench.controllers import LinearController, baseline_controller
-from workbench.controllers.scripts import script_main
+from workbench.designs import baseline as shipped
 from workbench.models import ModalModel
 
-#: Loop shape tuned once on the paper's stage (lead 4, integrator at wc/10, low-pass at 6 wc).
-SHAPE = dict(lead_ratio=4.0, integral_ratio=10.0, lowpass_ratio=6.0, lowpass_damping=0.7)
+SHAPE = dict(shipped.SHAPE)   # lead 4, integrator at wc/10, low-pass at 6 wc
 
 
 def design(model: ModalModel, *, fs: float = 10_000.0, bandwidth_hz: float = 80.0, **shape) -> LinearController:
@@ -31,29 +30,12 @@ def design(model: ModalModel, *, fs: float = 10_000.0, bandwidth_hz: float = 80.
 
 def search(model: ModalModel, *, fs: float = 10_000.0, s_max_db: float = 6.0) -> dict:
     """Highest bandwidth of this loop shape with ``||S||inf <= s_max_db`` on the simulated stage."""
-    from workbench.analysis import search_bandwidth
-    from workbench.stage import Stage
-
-    res = search_bandwidth(lambda bw: design(model, fs=fs, bandwidth_hz=bw), Stage(), fs, s_max_db=s_max_db,
-                           lo=40.0, step=10.0, tol=0.25)
-    return dict(bandwidth_hz=res.parameter, crossover_hz=res.metrics.to_dict()["crossover_hz"],
-                S_peak_db=res.metrics.S_peak_db, SG_peak_db=res.metrics.to_dict()["SG_peak_db"])
+    return shipped.search(model, fs=fs, s_max_db=s_max_db, design=design)
 
 
 def main(argv=None) -> int:
     """``--search`` prints the bandwidth search as JSON; otherwise design and save."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--search" in argv:
-        import json
-
-        from workbench.controllers.scripts import load_design_model
-
-        argv.remove("--search")
-        spec = argv[argv.index("--model") + 1] if "--model" in argv else "paper"
-        print(json.dumps(search(load_design_model(spec)), indent=2))
-        return 0
-    return script_main(design, "baseline (decoupling + PID-lead + low-pass); --search: highest bandwidth "
-                       "with ||S||inf <= 6 dB on the stage", argv, script=__file__)
+    return shipped.main(argv, design=design, script=__file__)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,15 @@
 """Pole-placement modal controller: rigid poles for the bandwidth, damped flexible modes.
 
-``design(model, **targets)`` returns the controller; run as a script::
+An example design script: the package ships this design as
+``workbench.designs.pole_placement`` (``wb.design("pole_placement", model)``); this file writes
+it out to copy and change. It defines ``design(model, **targets) -> LinearController`` and
+runs as a script::
 
     python designs/pole_placement.py --model MODEL.npz --out pp.npz [--target bandwidth_hz=180]
 
-The numbers below were tuned once on the paper's stage (a local search over the pole
-pattern, including per-axis factors, for the smallest ``||S||inf`` with crossovers >= 205 Hz
-on x, y, z, flexible damping >= 0.16 and low process sensitivity at the modes; thy, which
-sees the 1031 Hz mode most, ends up with a lower crossover). The design itself uses only
-``model``, so the same targets apply to a fitted model. See ``docs/controller.md``.
+or through ``workbench design designs/pole_placement.py --model MODEL.npz --out pp.npz``. The
+pole pattern (``TARGETS``) is the package's, tuned once on the paper's stage; see
+:mod:`workbench.designs.pole_placement` and ``docs/controller.md``.
 """
 
 from __future__ import annotations
@@ -18,20 +19,10 @@ import sys
 from workbench.controllers import LinearController
 from workbench.controllers.pole_placement import pole_placement
 from workbench.controllers.scripts import script_main
+from workbench.designs import pole_placement as shipped
 from workbench.models import ModalModel
 
-#: Pole pattern (see :func:`workbench.controllers.pole_placement.pole_placement_design`).
-TARGETS = dict(
-    bandwidth_hz=182.5,            # rigid pairs' natural frequency (crossover ~205-212 Hz on x, y, z)
-    rigid_damping=0.867,
-    integral_ratio=9.55,           # integrator pole at bandwidth / 9.55
-    delay_pole_hz=3905.0,          # pole of each delayed-input state
-    observer_ratio=3.644,          # rigid observer pairs at 3.644 x bandwidth
-    observer_rigid_damping=0.910,
-    flexible_damping=0.272,        # state feedback: 918 / 1031 Hz pairs to zeta 0.27
-    observer_damping=0.299,        # observer pairs at the modes, zeta 0.30 (robust to +/-3 %)
-    axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.052, 0.583, 1.100),  # x, y, z, thx, thy, thz
-)
+TARGETS = dict(shipped.TARGETS)   # e.g. bandwidth_hz=182.5, flexible_damping=0.272, ...
 
 
 def design(model: ModalModel, *, fs: float = 10_000.0, **targets) -> LinearController:

@@ -1,4 +1,4 @@
-"""Loop analysis: discretization with delays, loop responses against the closed-loop simulation,
+"""Loop analysis: exact ZOH with delays, loop responses against the closed-loop simulation,
 pole damping, metrics, the bandwidth search and the scan setpoint."""
 
 from __future__ import annotations
@@ -6,12 +6,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.analysis import (closed_loop_matrix, discretize, frequency_grid, loop_metrics, loop_response,
-                                pole_damping, search_bandwidth)
+from workbench.analysis import (
+    closed_loop_matrix,
+    frequency_grid,
+    loop_metrics,
+    loop_response,
+    pole_damping,
+    search_bandwidth,
+)
 from workbench.controllers import baseline_controller
 from workbench.effects import InputDelay
 from workbench.errors import ConfigError, ControllerError
-from workbench.models import paper_model
+from workbench.models import paper_model, zoh
 from workbench.servo import moving_average_std, scan_setpoint
 from workbench.simulate import closed_loop_response, simulate_closed_loop
 from workbench.stage import Stage
@@ -19,18 +25,18 @@ from workbench.stage import Stage
 FS = 1e4
 
 
-def test_discretize_without_delay_is_the_zoh():
+def test_c2d_without_delay_is_the_zoh():
     lin = paper_model().to_statespace()
-    d = discretize(lin, 1 / FS)
-    f = [1.0, 918.4, 3000.0]
-    assert np.allclose(d.frequency_response(f), lin.c2d(1 / FS).frequency_response(f), rtol=1e-12)
+    d = lin.c2d(1 / FS)
+    Ad, Bd = zoh(lin.A, lin.B, 1 / FS)
+    assert np.array_equal(d.A, Ad) and np.array_equal(d.B, Bd) and d.n_states == lin.n_states
 
 
 @pytest.mark.parametrize("tau", [2e-4, 1.5e-4, 0.3e-4])
 def test_discretize_with_delay_matches_the_stage_simulator(tau):
     """Impulse response of the delay-augmented discrete model = the stage simulator's."""
     stage = Stage(effects=(InputDelay(tau),))
-    d = discretize(stage.linear_model(), 1 / FS)
+    d = stage.linear_model().c2d(1 / FS)
     n = 40
     sim = stage.simulator(FS, 1, 0)
     x = np.zeros(d.n_states)
@@ -47,20 +53,26 @@ def test_discretize_with_delay_matches_the_stage_simulator(tau):
 
 def test_integer_delay_is_a_pure_shift_in_frequency():
     lin = paper_model().to_statespace()
-    d2 = discretize(Stage(effects=(InputDelay(2 / FS),)).linear_model(), 1 / FS)
+    d2 = Stage(effects=(InputDelay(2 / FS),)).linear_model().c2d(1 / FS)
     f = np.array([5.0, 300.0, 1031.5])
     z = np.exp(2j * np.pi * f / FS)[:, None, None]
     assert np.allclose(d2.frequency_response(f), lin.c2d(1 / FS).frequency_response(f) / z**2, rtol=1e-9)
 
 
-def test_loop_response_agrees_with_the_simulation_module():
-    """Two implementations of the same loop: S G and T against simulate.closed_loop_response."""
+def test_loop_response_is_the_simulation_modules_loop():
+    """One evaluation of the loop: loop_response is simulate.closed_loop_response at fs, and
+    its r1/r2 views are the simulator's formulas y = (I - z^-1 G K)^-1 (G r1 - z^-1 G K r2)."""
     K = baseline_controller(paper_model(), FS, 60.0)
     f = np.array([3.0, 60.0, 400.0, 918.4, 1031.5])
     r = loop_response(Stage(), K, FS, f)
     c = closed_loop_response(Stage(), K, f)
-    assert np.allclose(r.SG, c.r1_y, rtol=1e-8, atol=1e-14)
-    assert np.allclose(r.T, c.r2_y, rtol=1e-8, atol=1e-12)
+    for key in ("G", "K", "L", "S", "T", "SG"):
+        assert np.array_equal(getattr(r, key), getattr(c, key)), key
+    So = np.linalg.inv(np.eye(6)[None] - c.G @ c.K)
+    assert np.allclose(c.r1_y, So @ c.G, rtol=1e-8, atol=1e-14)
+    assert np.allclose(c.r2_y, -So @ c.G @ c.K, rtol=1e-8, atol=1e-12)
+    with pytest.raises(ControllerError, match="dt"):
+        loop_response(Stage(), K, 2 * FS, f)
 
 
 def test_closed_loop_matrix_reproduces_the_time_simulation():
@@ -71,7 +83,7 @@ def test_closed_loop_matrix_reproduces_the_time_simulation():
     r1[0, 0, 2] = 1e-3
     res = simulate_closed_loop(Stage(), K, n, r1=r1)
     Acl = closed_loop_matrix(Stage(), K, FS)
-    d = discretize(Stage().linear_model(), 1 / FS)
+    d = Stage().linear_model().c2d(1 / FS)
     x = np.zeros(Acl.shape[0])
     x[:d.n_states] = d.B @ r1[0, 0]   # the pulse acts over the first sample
     y = [np.zeros(6)]
@@ -172,3 +184,35 @@ def test_control_report_section(tmp_path):
     assert len(list(tmp_path.glob("*.png"))) == 4
     md = (tmp_path / "index.md").read_text()
     assert "baseline 60 Hz" in md and "S peak [dB]" in md
+
+
+def test_simulation_accepts_any_controller_protocol():
+    """A controller that only implements reset/step (here: a saturated wrapper) closes the
+    same loop; with a limit that is never reached it reproduces the linear controller."""
+    from workbench.models import Controller
+
+    K = baseline_controller(paper_model(), FS, 60.0)
+
+    class Saturated:
+        def __init__(self, K, limit):
+            self.K, self.limit = K, limit
+            self.dt, self.input_names, self.output_names = K.dt, K.input_names, K.output_names
+
+        def reset(self, n_batch=1):
+            return self.K.reset(n_batch)
+
+        def step(self, state, e):
+            x, u = self.K.step(state, e)
+            return x, np.clip(u, -self.limit, self.limit)
+
+    assert isinstance(Saturated(K, 1.0), Controller)
+    r2 = np.zeros((2, 300, 6))
+    r2[:, 20:, 0] = [[1e-6], [2e-6]]
+    ref = simulate_closed_loop(Stage(), K, 300, r2=r2)
+    free = simulate_closed_loop(Stage(), Saturated(K, 1e9), 300, r2=r2)
+    np.testing.assert_allclose(free.y, ref.y, rtol=1e-10, atol=1e-12 * np.abs(ref.y).max())
+    limit = 0.3 * np.abs(ref.uc).max()
+    sat = simulate_closed_loop(Stage(), Saturated(K, limit), 300, r2=r2)
+    assert np.abs(sat.uc).max() == pytest.approx(limit) and not np.allclose(sat.y, ref.y)
+    with pytest.raises(ConfigError, match="controller: expected a Controller"):
+        simulate_closed_loop(Stage(), object(), 10)

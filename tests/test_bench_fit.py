@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from bench.datasets import BenchDataset, closed_loop_experiment, multisine
-from bench.fit import (FitBenchConfig, fit_benchmark, peer_rows, render_fit_markdown, rigid_b_error, score_modal,
-                       to_json)
+from bench.fit import FitBenchConfig, fit_benchmark, peer_rows, render_fit_markdown, rigid_b_error, score_modal, to_json
 from workbench.models import paper_model
 from workbench.stage import Stage
 

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
 import pytest
 
-from bench.datasets import (BenchDataset, closed_loop_experiment, multisine, projected_record, raw_record,
-                            robot_arm, ROBOT_ARM_CSV)
+from bench.datasets import (
+    ROBOT_ARM_ENV,
+    BenchDataset,
+    closed_loop_experiment,
+    multisine,
+    projected_record,
+    raw_record,
+    robot_arm,
+)
 from bench.identification import BenchConfig, Budgets, benchmark, score_closed_loop, targets, to_json
 from bench.methods import METHODS, run_method
 from bench.metrics import continuous_modes, frf_discrete, frf_error, match_modes, simulation_vaf
@@ -17,6 +25,7 @@ from workbench.models import paper_model
 from workbench.stage import Stage
 
 FS = 10_000.0
+HAVE_SIPPY = importlib.util.find_spec("sippy_unipi") is not None
 
 
 def _true_discrete():
@@ -103,15 +112,29 @@ def test_records_for_the_peers():
         projected_record(BenchDataset("w", FS, ds.r, ds.u, ds.y, 0, "w"))
 
 
-def test_robot_arm_loads():
-    if not ROBOT_ARM_CSV.exists():
-        pytest.skip("DaISy robot arm data not present")
+def test_robot_arm_loads(robot_arm_csv):
     ds = robot_arm()
     assert ds.u.shape == (1, 1024, 1) and ds.y.shape == (1, 1024, 1) and not ds.closed_loop
+    assert ds.source == str(robot_arm_csv)
 
 
+def test_robot_arm_path_is_relative_to_the_project_and_overridable(tmp_path, monkeypatch):
+    from bench.datasets import project_root, robot_arm_csv
+
+    monkeypatch.delenv(ROBOT_ARM_ENV, raising=False)
+    assert (project_root() / "pyproject.toml").is_file()
+    assert robot_arm_csv() == (project_root().parent / "shared" / "data" / "daisy_robot_arm.csv").resolve()
+    csv = tmp_path / "arm.csv"
+    csv.write_text("u,y\n" + "".join(f"{k % 3},{k % 5}\n" for k in range(1024)))
+    monkeypatch.setenv(ROBOT_ARM_ENV, str(csv))
+    assert robot_arm_csv() == csv and robot_arm().y.shape == (1, 1024, 1)
+    monkeypatch.setenv(ROBOT_ARM_ENV, str(tmp_path / "absent.csv"))
+    with pytest.raises(FileNotFoundError, match=ROBOT_ARM_ENV):
+        robot_arm()
+
+
+@pytest.mark.skipif(not HAVE_SIPPY, reason="peer sippy_unipi not installed (the bench extra)")
 def test_isolated_worker_times_and_scores_a_peer():
-    pytest.importorskip("sippy_unipi")
     ds = _small_dataset()
     u, y, _ = raw_record(ds)
     res = run_method("sippy-n4sid", dict(fs=FS, u=u, y=y), 16, dict(horizon=20), isolate=True, timeout=300)
@@ -131,11 +154,13 @@ def test_benchmark_document_round_trips_to_markdown():
     doc2 = json.loads(to_json(doc))
     md = render_markdown(doc2)
     assert "Dataset `tiny`" in md and doc2["schema"].startswith("workbench.bench.identification/")
-    if pytest.importorskip("sippy_unipi"):
-        r = doc2["datasets"][0]["results"]["sippy-n4sid"]
-        assert r["record"]["samples"] == 300 and "peak_alloc_mb" in r
     t = targets(doc2)
     assert "tiny" in t and t["tiny"]["ort_flex_frf_error"] is None  # ORT not run here
+    if HAVE_SIPPY:  # without the peer the document records it as unavailable (checked above: it renders)
+        r = doc2["datasets"][0]["results"]["sippy-n4sid"]
+        assert r["record"]["samples"] == 300 and "peak_alloc_mb" in r
+    else:
+        assert "sippy-n4sid" in doc2["unavailable"]
 
 
 def test_run_render_writes_markdown_from_json(tmp_path):

@@ -83,7 +83,7 @@ def test_demo_command_writes_report(tmp_path):
     for name in ("controller_baseline.npz", "controller_pole_placement.npz"):
         assert (out / name).is_file()
     # the fitted model file round-trips into a modal model with the stage's flexible modes
-    from workbench.fit.pipeline import load_fitted_model
+    from workbench.fit import load_fitted_model
 
     fitted = load_fitted_model(out / "fitted_model.npz")
     f = np.sort(fitted.frequency_hz[fitted.indices("flexible")])

@@ -6,10 +6,18 @@ import numpy as np
 import pytest
 
 from workbench.analysis import closed_loop_poles, loop_response
-from workbench.controllers import (LinearController, baseline_controller, load_controller, load_controller_file,
-                                   pole_placement_design, save_controller)
+from workbench.controllers import (
+    LinearController,
+    baseline_controller,
+    load_controller,
+    load_controller_file,
+    pole_placement,
+    pole_placement_design,
+    save_controller,
+)
 from workbench.controllers.baseline import rigid_gain
 from workbench.controllers.files import SCHEMA
+from workbench.controllers.pole_placement import PolePlacementTargets
 from workbench.errors import ControllerError
 from workbench.models import paper_model
 
@@ -95,6 +103,39 @@ def test_design_rejects_bad_targets():
         pole_placement_design(pm.to_statespace(), FS, bandwidth_hz=150.0)
     with pytest.raises(ControllerError, match="rigid"):
         pole_placement_design(pm.select(pm.indices("flexible")), FS, bandwidth_hz=150.0)
+
+
+def test_targets_object_keywords_and_overrides_give_the_same_design(design):
+    targets = PolePlacementTargets(**OPTS)
+    assert design.targets == targets
+    for d in (pole_placement_design(paper_model(), FS, targets), pole_placement_design(paper_model(), FS, dict(OPTS)),
+              pole_placement_design(paper_model(), FS, PolePlacementTargets(**{**OPTS, "bandwidth_hz": 99.0}),
+                                    bandwidth_hz=OPTS["bandwidth_hz"])):
+        for a in ("A", "F", "M", "feedback_poles", "observer_poles"):
+            np.testing.assert_array_equal(getattr(d, a), getattr(design, a))
+    K = pole_placement(paper_model(), FS, targets)
+    np.testing.assert_array_equal(K.Ak, design.controller.Ak)
+    assert PolePlacementTargets.fields()[0] == "bandwidth_hz"
+    assert PolePlacementTargets(bandwidth_hz=100, flexible_damping=[0.2, 0.3]).flexible_damping == (0.2, 0.3)
+
+
+def test_targets_errors_name_the_field():
+    with pytest.raises(ControllerError, match="bandwidth_hz: expected a number, got 'abc'"):
+        PolePlacementTargets(bandwidth_hz="abc")
+    with pytest.raises(ControllerError, match="rigid_damping: expected a number, got True"):
+        PolePlacementTargets(bandwidth_hz=100.0, rigid_damping=True)
+    with pytest.raises(ControllerError, match="observer_damping: expected one damping ratio in"):
+        PolePlacementTargets(bandwidth_hz=100.0, observer_damping=[0.2, 1.0])
+    with pytest.raises(ControllerError, match="axis_bandwidth_scale: expected positive factors"):
+        PolePlacementTargets(bandwidth_hz=100.0, axis_bandwidth_scale=[1.0, 0.0])
+    with pytest.raises(ControllerError, match="axis_bandwidth_scale: expected 6 positive factors"):
+        pole_placement_design(paper_model(), FS, bandwidth_hz=100.0, axis_bandwidth_scale=[1.0, 1.0])
+    with pytest.raises(ControllerError, match="bandwith_hz: not a pole-placement target"):
+        pole_placement_design(paper_model(), FS, bandwith_hz=100.0)
+    with pytest.raises(ControllerError, match="bandwidth_hz: expected the rigid poles' natural frequency"):
+        pole_placement_design(paper_model(), FS)
+    with pytest.raises(ControllerError, match="fs: expected a sample rate"):
+        pole_placement_design(paper_model(), "fast", bandwidth_hz=100.0)
 
 
 def test_baseline_decouples_and_crosses_over_at_its_bandwidth():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +14,6 @@ from hypothesis import strategies as st
 from workbench import _dataset_files
 from workbench.data import SCHEMA, Dataset, load_dataset, save_dataset
 from workbench.errors import DatasetError, WorkbenchError
-
-REPO = Path(__file__).resolve().parents[1]
-DAISY = REPO.parent / "shared" / "data" / "daisy_robot_arm.csv"
 
 
 def _ds(n_exp=2, n_periods=3, period=64, m=2, l=3, n_r=2, seed=0, **kw) -> Dataset:
@@ -223,9 +219,8 @@ def test_csv_open_loop(tmp_path):
     np.testing.assert_allclose(ds.u[0, :, 0], np.sin(np.arange(30)))
 
 
-def test_daisy_robot_arm_loads_as_open_loop(tmp_path):
-    if not DAISY.is_file():
-        pytest.skip(f"reference data not present: {DAISY}")
+def test_daisy_robot_arm_loads_as_open_loop(tmp_path, robot_arm_csv):
+    DAISY = robot_arm_csv
     ds = load_dataset(DAISY, fs=1.0, inputs=["u"], outputs=["y"], open_loop=True)
     assert (ds.n_experiments, ds.n_samples, ds.n_inputs, ds.n_outputs) == (1, 1024, 1, 1)
     assert ds.r_entry == "input" and ds.fs == 1.0

@@ -1,6 +1,7 @@
-"""Regression tests of the design scripts on the simulated stage.
+"""Regression tests of the designs on the simulated stage.
 
-Each script designs from the model fitted to a simulated closed-loop experiment (the whole
+Each design (shipped in ``workbench.designs``, written out as the example scripts in
+``designs/``) designs from the model fitted to a simulated closed-loop experiment (the whole
 ``workbench fit`` pipeline) and must meet its bandwidth and margin targets on the stage
 (ZOH, one sample of computation delay).
 """
@@ -38,7 +39,7 @@ def fitted(tmp_path_factory):
     """Model fitted to a simulated closed-loop experiment (the ``workbench fit`` pipeline:
     ORT identification, modal conversion, CasADi fits), and its model file."""
     from workbench.experiment import run_experiment
-    from workbench.fit.pipeline import fit_dataset, save_fitted_model
+    from workbench.fit import fit_dataset, save_fitted_model
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -138,3 +139,48 @@ def test_script_reports_bad_targets(tmp_path):
     assert script_main(pp.design, "pp", ["--model", "paper", "--out", str(tmp_path / "k.npz"),
                                          "--target", "nonsense=3"]) == 2
     assert not (tmp_path / "k.npz").exists()
+
+
+@pytest.mark.parametrize("name", ["baseline", "pole_placement"])
+def test_example_scripts_are_the_shipped_designs(name):
+    """``designs/NAME.py`` (the example to copy) designs the same controller as the shipped
+    ``workbench.designs.NAME``, with its defaults and with a changed target."""
+    from workbench.designs import design, load_design
+    from workbench.models import paper_model
+
+    model = paper_model()
+    script = _script(name)
+    assert load_design(name).__name__ == f"workbench.designs.{name}"
+    for targets in ({}, {"bandwidth_hz": 70.0}):
+        a, b = script.design(model, **targets), design(name, model, **targets)
+        assert a.name == b.name
+        for x, y in ((a.Ak, b.Ak), (a.Bk, b.Bk), (a.Ck, b.Ck), (a.Dk, b.Dk)):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_design_by_name_path_and_errors(tmp_path):
+    from workbench.cli import main
+    from workbench.controllers.files import load_controller_file
+    from workbench.designs import design, load_design
+    from workbench.errors import ConfigError, ControllerError
+    from workbench.models import paper_model
+
+    assert main(["design", "baseline", "--model", "paper", "--out", str(tmp_path / "b.npz"),
+                 "--target", "bandwidth_hz=50"]) == 0
+    K, meta = load_controller_file(tmp_path / "b.npz")
+    assert K.name == "baseline 50 Hz" and meta["script"] == "baseline"
+    assert load_design(ROOT / "designs" / "baseline.py").__name__ == "workbench_design_baseline"
+    with pytest.raises(ConfigError, match="design: expected a built-in design name"):
+        load_design("nonsense")
+    with pytest.raises(ControllerError, match="targets: design 'baseline' rejected the targets"):
+        design("baseline", paper_model(), nonsense=1)
+    with pytest.raises(ControllerError, match="model: expected a ModalModel"):
+        design("baseline", 42)
+    assert main(["design", "nonsense", "--model", "paper", "--out", str(tmp_path / "x.npz")]) == 2
+
+
+def test_shipped_design_runs_as_a_module(tmp_path):
+    out = tmp_path / "pp.npz"
+    r = subprocess.run([sys.executable, "-m", "workbench.designs.pole_placement", "--model", "paper",
+                        "--out", str(out)], check=True, capture_output=True, text=True)
+    assert out.is_file() and "wrote" in r.stdout

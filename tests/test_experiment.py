@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench import Stage, paper_model
+from workbench import Stage
 from workbench.controllers import baseline_controller
 from workbench.errors import ConfigError, WorkbenchError
-from workbench.excitation import (line_grid, multisine, orthogonal_multisine, rotation_matrix,
-                                  shape_amplitudes)
+from workbench.excitation import line_grid, multisine, orthogonal_multisine, rotation_matrix, shape_amplitudes
 from workbench.experiment import ExperimentConfig, design_excitation, run_experiment
 from workbench.simulate import closed_loop_response, simulate_closed_loop
 

@@ -9,10 +9,18 @@ import numpy as np
 import pytest
 
 from workbench.errors import ConfigError, FitError
-from workbench.fit import (FitSettings, FitWarning, ModalStructure, ResponseProblem, StructureOptions,
-                           fit_modal, fit_to_frf, fit_to_model)
+from workbench.fit import (
+    FitSettings,
+    FitWarning,
+    ModalStructure,
+    ResponseProblem,
+    StructureOptions,
+    fit_modal,
+    fit_to_frf,
+    fit_to_model,
+)
 from workbench.fit.fitting import relative_frf_error
-from workbench.models import ModalModel, StateSpaceModel, paper_model
+from workbench.models import ModalModel, paper_model
 
 FS = 1e4
 
@@ -76,7 +84,7 @@ def test_zoh_response_is_exact_against_c2d():
 def test_continuous_response_matches_modal_model():
     pm = paper_model()
     st = ModalStructure.from_model(pm, dt=0.0)
-    for k, (g, g_ref) in enumerate(zip(st.frequency_response(st.p0, F_CHECK), pm.frequency_response(F_CHECK))):
+    for g, g_ref in zip(st.frequency_response(st.p0, F_CHECK), pm.frequency_response(F_CHECK)):
         assert _rel(g, g_ref) < 1e-10
 
 
@@ -185,7 +193,7 @@ def test_refinement_on_noisy_frf_and_solvers_agree():
     gn = fit_to_frf(first, frf)
     ip = fit_to_frf(first, frf, settings=FitSettings(method="ipopt"))
     assert gn.converged and ip.converged and ip.report.status == "Solve_Succeeded"
-    assert [r.stage for r in gn.reports] == ["subspace", "frf"]
+    assert [r.step for r in gn.reports] == ["subspace", "frf"]
     np.testing.assert_allclose(gn.model.omega, ip.model.omega, rtol=1e-9)
     np.testing.assert_allclose(gn.model.zeta, ip.model.zeta, rtol=1e-5)
     fl = pm.indices("flexible")
@@ -252,7 +260,7 @@ def default_data():
 def test_acceptance_default_experiment(default_data):
     ds, frf = default_data
     res = _standin_fit(ds, frf)
-    assert res.converged and [r.stage for r in res.reports] == ["subspace", "frf"]
+    assert res.converged and [r.step for r in res.reports] == ["subspace", "frf"]
     ef, ez, eb = _errors(res.model)
     assert np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb)
     rigid, band = _band_errors(res.model, frf)
@@ -292,8 +300,8 @@ def test_noise_and_force_disturbance():
 
 
 def test_fit_section_and_figures(default_data, tmp_path):
-    from workbench.fit.report import add_fit_section
     from workbench.report import Report
+    from workbench.sections import add_fit_section
 
     ds, frf = default_data
     res = _standin_fit(ds, frf)
@@ -331,8 +339,7 @@ def test_standard_deviations_are_honest_over_experiments():
 
 def test_full_pipeline_on_default_experiment(default_data, tmp_path):
     """identify -> modal conversion -> both fits, then the model file round trip and the CLI."""
-    pytest.importorskip("workbench.identify")
-    from workbench.fit.pipeline import fit_dataset, frf_errors
+    from workbench.fit import fit_dataset, frf_errors
 
     ds, frf = default_data
     with warnings.catch_warnings():
@@ -340,16 +347,16 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
         out = fit_dataset(ds)
     res = out.result
     ef, ez, eb = _errors(res.model)
-    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb, out.notes)
+    assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (
+        ef, ez, eb, out.start_notes)
     rigid, band = _band_errors(res.model, frf)
     assert rigid < 0.01 and band < 0.02
     assert frf_errors(res.model, frf)["band_20hz_3khz"] <= frf_errors(res.start, frf)["band_20hz_3khz"]
-    pytest.importorskip("workbench.modelfile")
     import json
 
     from workbench.cli import main
     from workbench.data import save_dataset
-    from workbench.fit.pipeline import load_fitted_model, save_fitted_model
+    from workbench.fit import load_fitted_model, save_fitted_model
 
     save_fitted_model(tmp_path / "m.npz", res)
     back = load_fitted_model(tmp_path / "m.npz")
@@ -370,6 +377,35 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
     assert len(flex) == 2 and abs(flex[0]["frequency_hz"] / 918.4 - 1) < 1e-4 and flex[0]["frequency_hz_std"] > 0
     assert np.shape(summary["rigid_b"]) == (6, 6) and summary["converged"]
     assert len(list((tmp_path / "plots").glob("*.png"))) == 2
+    assert [f["step"] for f in summary["fits"]] == ["subspace", "frf"]
+
+
+def test_default_start_works_on_the_default_experiment_with_noise():
+    """``fit_modal(est, frf)`` with its default start on the default stage at noise 0.02: the
+    start is the one ``fit_dataset`` uses (the conversion with the estimate's rigid tolerance,
+    cleaned by ``starting_model``), so both give the same fit. Converting without the rigid
+    tolerance leaves unstable fragments of the rigid cluster that no fit can start from."""
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.fit import default_start, fit_dataset
+    from workbench.frf import estimate_frf
+    from workbench.identify import identify_ort
+    from workbench.modal import to_modal
+    from workbench.stage import Stage
+
+    ds = run_experiment(Stage(), ExperimentConfig(noise=0.02), rng=0)
+    frf, est = estimate_frf(ds), identify_ort(ds)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ConfigError, match="needs omega > 0 and zeta > 0"):
+            fit_modal(est, frf, start=to_modal(est.model).modal)
+        res = fit_modal(est, frf)
+    assert res.converged and [r.step for r in res.reports] == ["subspace", "frf"]
+    ef, ez, eb = _errors(res.model)
+    assert np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.02), (ef, ez, eb)
+    start, notes, conv = default_start(est, frf)
+    assert start.indices("rigid").size == 6 and conv.modal.n_modes >= start.n_modes
+    np.testing.assert_array_equal(res.start.omega, start.omega)
+    np.testing.assert_array_equal(res.p, fit_dataset(ds).result.p)
 
 
 @pytest.mark.parametrize("settings", [
@@ -380,7 +416,7 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
 def test_whole_pipeline_on_other_experiment_settings(settings):
     """identify -> modal conversion -> both fits, with nothing borrowed from the truth."""
     from workbench.experiment import ExperimentConfig, run_experiment
-    from workbench.fit.pipeline import fit_dataset
+    from workbench.fit import fit_dataset
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

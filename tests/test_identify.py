@@ -15,7 +15,7 @@ from workbench.data import Dataset, save_dataset
 from workbench.effects import ForceDisturbance, MeasurementNoise
 from workbench.errors import IdentificationError
 from workbench.experiment import ExperimentConfig, run_experiment
-from workbench.identify import identify_open_loop, identify_ort, modes_from_poles
+from workbench.identify import IdentifySettings, identify_open_loop, identify_ort, modes_from_poles
 from workbench.models import paper_model
 from workbench.simulate import simulate_closed_loop
 from workbench.stage import Stage
@@ -230,6 +230,40 @@ def test_errors_for_nan_short_data_and_too_high_order():
         identify_ort(small(), weighting="pem")
     with pytest.raises(IdentificationError, match="method: 'periodic' needs"):
         identify_ort(small(), method="periodic")
+
+
+def test_settings_object_and_keywords_are_the_same_identification(default_data, default_result):
+    """IdentifySettings carries every option; keywords and a positional order override it."""
+    res = identify_ort(default_data, settings=IdentifySettings(order=16, weighting="moesp"))
+    assert res.settings == IdentifySettings(order=16) and res.order == default_result.order
+    for a in ("A", "B", "C", "D"):
+        np.testing.assert_array_equal(getattr(res.model, a), getattr(default_result.model, a))
+    np.testing.assert_array_equal(res.singular_values, default_result.singular_values)
+    assert default_result.settings == IdentifySettings()
+    # a given rigid tolerance is what the estimate reports (and what the modes use)
+    fixed = identify_ort(default_data, 16, rigid_tol_hz=2.0)
+    assert fixed.rigid_tol_hz == 2.0 and fixed.settings.order == 16
+    assert default_result.rigid_tol_hz != 2.0
+    assert fixed.modes() == modes_from_poles(fixed.model, 2.0)
+
+
+def test_settings_errors_name_the_field():
+    with pytest.raises(IdentificationError, match="order: expected an integer >= 1, got 'x'"):
+        IdentifySettings(order="x")
+    with pytest.raises(IdentificationError, match="horizon: expected an integer >= 2, got 1"):
+        IdentifySettings(horizon=1)
+    with pytest.raises(IdentificationError, match="feedthrough: expected True or False, got 'no'"):
+        IdentifySettings(feedthrough="no")
+    with pytest.raises(IdentificationError, match="rigid_tol_hz: expected a tolerance >= 0 Hz"):
+        IdentifySettings(rigid_tol_hz=-1.0)
+    with pytest.raises(IdentificationError, match="method: expected one of"):
+        IdentifySettings(method="magic")
+    with pytest.raises(IdentificationError, match="horizn: not an identification setting"):
+        identify_ort(small(), horizn=10)
+    with pytest.raises(IdentificationError, match="method: not an identification setting"):
+        identify_open_loop(small(), method="periodic")
+    with pytest.raises(IdentificationError, match="settings: expected IdentifySettings"):
+        identify_ort(small(), settings={"order": 4})
 
 
 # -- white (non-periodic) excitation at the plant input: the projection path -------------------

@@ -8,12 +8,14 @@ from contextlib import redirect_stdout
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from workbench import ModalModel, StateSpaceModel, paper_model
 from workbench.errors import ModalError, ModelError
-from workbench.modal import ModalWarning, add_modal_section, modal_criteria, modal_dict, modal_table, to_modal
+from workbench.modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
 from workbench.modal.criteria import _block, _gramian_hsv
+from workbench.sections import add_modal_section
 
 
 # -- helpers ------------------------------------------------------------------------------------

@@ -78,3 +78,29 @@ def test_save_rejects_bad_arguments(tmp_path):
     with pytest.raises(ModelError, match="metadata"):
         save_model(tmp_path / "x.npz", m, metadata={"bad": object()})
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_one_npz_container_for_models_controllers_and_datasets(tmp_path):
+    """The three NPZ formats share workbench.io's container: schema tag, JSON metadata, one error shape."""
+    from workbench.controllers.files import SCHEMA as CONTROLLER_SCHEMA
+    from workbench.controllers.files import load_controller
+    from workbench.data import SCHEMA as DATASET_SCHEMA
+    from workbench.data import load_dataset
+    from workbench.errors import ControllerError, DatasetError
+    from workbench.io import load_npz, save_npz
+
+    path = save_model(tmp_path / "m.npz", paper_model().to_statespace(), metadata={"a": 1})
+    content = load_npz(path, schema=SCHEMA, error=ModelError)
+    assert content.metadata == {"a": 1} and {"A", "B", "C", "D", "dt"} <= set(content.arrays)
+    assert "schema" not in content.arrays and "metadata" not in content.arrays
+    for load, error, expected in ((load_controller, ControllerError, CONTROLLER_SCHEMA),
+                                  (load_dataset, DatasetError, DATASET_SCHEMA)):
+        with pytest.raises(error) as info:
+            load(path)
+        msg = str(info.value)
+        assert msg.startswith("schema:") and expected in msg and SCHEMA in msg and "m.npz" in msg, msg
+    with pytest.raises(ModelError, match="arrays: .*'schema'"):
+        save_npz(tmp_path / "x.npz", {"schema": np.zeros(1)}, schema=SCHEMA, error=ModelError)
+    with pytest.raises(ModelError, match="metadata: expected a mapping"):
+        save_npz(tmp_path / "x.npz", {}, schema=SCHEMA, metadata=[1, 2], error=ModelError)
+    assert not (tmp_path / "x.npz").exists()

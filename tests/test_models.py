@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from workbench import ModalModel, StateSpaceModel, paper_model
-from workbench.errors import ModelError, WorkbenchError
+from workbench.errors import ControllerError, ModelError, WorkbenchError
 
 
 def test_paper_model_numbers():
@@ -71,3 +71,73 @@ def test_modal_checks():
         ModalModel([-1.0], [0.1], [[1.0]], [[1.0]], [[0.0]])
     with pytest.raises(ModelError, match="c_v: expected shape"):
         ModalModel([1.0], [0.1], [[1.0]], [[1.0]], [[0.0, 1.0]])
+
+
+# -- exact ZOH with delays, controllers -------------------------------------------------------
+def test_c2d_makes_delays_states_with_feedthrough():
+    """y = D u(t - tau): with tau = 1.5 dt the sample k reads u[k-2] (the held input of [k-2, k-1))."""
+    dt = 1e-3
+    d = StateSpaceModel(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[2.0]], input_delay=1.5 * dt).c2d(dt)
+    assert d.n_states == 2 and not np.any(d.input_delay)
+    x, h = np.zeros(2), []
+    for k in range(5):
+        u = np.array([1.0 if k == 0 else 0.0])
+        h.append(float((d.C @ x + d.D @ u)[0]))
+        x = d.A @ x + d.B @ u
+    assert h == [0.0, 0.0, 2.0, 0.0, 0.0]
+    # an integer delay is a pure shift z^-N, D included
+    ss = paper_model().to_statespace()
+    ss = StateSpaceModel(ss.A, ss.B, ss.C, np.ones_like(ss.D), input_delay=[2 * dt] * 3 + [0.0] * 3)
+    f = np.array([1.0, 100.0, 918.4])
+    z = np.exp(2j * np.pi * f * dt)[:, None, None]
+    plain = StateSpaceModel(ss.A, ss.B, ss.C, ss.D).c2d(dt).frequency_response(f)
+    shift = np.r_[[2] * 3, [0] * 3][None, None, :]
+    np.testing.assert_allclose(ss.c2d(dt).frequency_response(f), plain / z**shift, rtol=1e-9)
+    with pytest.raises(ModelError, match="input_delay"):
+        ss.delays_as_states()   # continuous: sample it first
+
+
+def test_delays_as_states_of_a_discrete_model():
+    dt = 1e-4
+    d = paper_model().to_statespace().c2d(dt)
+    delayed = StateSpaceModel(d.A, d.B, d.C, d.D, dt, [dt, 0, 0, 3 * dt, 0, 0])
+    ex = delayed.delays_as_states()
+    assert ex.n_states == d.n_states + 3 * 6 and not np.any(ex.input_delay)
+    f = np.array([1.0, 918.4, 4000.0])
+    np.testing.assert_allclose(ex.frequency_response(f), delayed.frequency_response(f), rtol=1e-9)
+    assert d.delays_as_states() is d
+
+
+def test_linear_controller_is_a_discrete_state_space_model():
+    from workbench.models import Controller, LinearController
+
+    K = LinearController([[0.9, 0.1], [0.0, 0.5]], [[1.0], [2.0]], [[1.0, -1.0]], [[0.5]], 1e-4, ["x"], ["u1"],
+                         "lead 1.5")
+    assert isinstance(K, StateSpaceModel) and isinstance(K, Controller)
+    assert K.Ak is K.A and K.Bk is K.B and K.Ck is K.C and K.Dk is K.D and K.is_discrete
+    assert K.input_names == ("x",) and K.output_names == ("u1",) and K.name == "lead 1.5"
+    f = [10.0, 2000.0]
+    T = K.transform([[2.0, 1.0], [0.0, 1.0]])
+    assert isinstance(T, LinearController) and T.name == K.name
+    np.testing.assert_allclose(T.frequency_response(f), K.frequency_response(f), rtol=1e-12)
+    cont = K.d2c()
+    assert type(cont) is StateSpaceModel and cont.dt == 0.0
+    np.testing.assert_allclose(cont.c2d(1e-4).frequency_response(f), K.frequency_response(f), rtol=1e-9)
+    assert np.array_equal(K.reset(3), np.zeros((3, 2))) and np.array_equal(K.initial_state(3), K.reset(3))
+    assert "name='lead 1.5'" in repr(K)
+    with pytest.raises(ControllerError, match="dt: expected a sample time > 0"):
+        LinearController([[1.0]], [[1.0]], [[1.0]], [[0.0]], 0.0)
+    with pytest.raises(ControllerError, match="Bk: expected shape"):
+        LinearController(np.eye(2), np.ones((3, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1e-4)
+    with pytest.raises(ControllerError, match="input_names"):
+        LinearController([[1.0]], [[1.0]], [[1.0]], [[0.0]], 1e-4, ["a", "b"])
+
+
+def test_docstring_examples_run():
+    import doctest
+    import importlib
+
+    for name in ("workbench.models", "workbench.interop", "workbench.controllers.base"):
+        mod = importlib.import_module(name)
+        res = doctest.testmod(mod)
+        assert res.failed == 0, mod.__name__

@@ -7,8 +7,20 @@ import scipy.linalg
 import scipy.signal
 
 from workbench.effects import (
-    EFFECTS, ActuatorGainError, ActuatorLowpass, CoulombFriction, ExtraMode, ForceDisturbance, ForceRipple,
-    InputDelay, MeasurementNoise, ModeShift, ParasiticStiffness, Quantization, SensorCrosstalk, parse_effect,
+    EFFECTS,
+    ActuatorGainError,
+    ActuatorLowpass,
+    CoulombFriction,
+    ExtraMode,
+    ForceDisturbance,
+    ForceRipple,
+    InputDelay,
+    MeasurementNoise,
+    ModeShift,
+    ParasiticStiffness,
+    Quantization,
+    SensorCrosstalk,
+    parse_effect,
 )
 from workbench.errors import ConfigError
 from workbench.stage import Stage
@@ -29,7 +41,8 @@ def test_delay_is_pure_phase():
     tau = 2.37e-4
     ratio = frf(InputDelay(tau)) / G0
     np.testing.assert_allclose(np.abs(ratio), 1.0, rtol=1e-12)
-    np.testing.assert_allclose(ratio, np.broadcast_to(np.exp(-2j * np.pi * F * tau)[:, None, None], ratio.shape), atol=1e-10)
+    want = np.broadcast_to(np.exp(-2j * np.pi * F * tau)[:, None, None], ratio.shape)
+    np.testing.assert_allclose(ratio, want, atol=1e-10)
     # per-input delays and several delays add
     per = np.array([0, 1e-4, 0, 0, 3e-4, 0])
     ratio = frf(InputDelay(per), InputDelay(5e-5)) / G0
@@ -49,7 +62,8 @@ def test_lowpass_rolls_off_its_column_only():
     assert abs(20 * np.log10(abs(r[1])) + 20.043) < 1e-2
     # two stages cascade
     G2 = frf(ActuatorLowpass(fc), ActuatorLowpass(2 * fc, inputs=("u3",)))
-    np.testing.assert_allclose(G2[:, :, 2] / G0[:, :, 2], (lp / (1 + 1j * F / (2 * fc)))[:, None] * np.ones(6), rtol=1e-8)
+    want = (lp / (1 + 1j * F / (2 * fc)))[:, None] * np.ones(6)
+    np.testing.assert_allclose(G2[:, :, 2] / G0[:, :, 2], want, rtol=1e-8)
     with pytest.raises(ConfigError, match="linear_modal"):
         Stage(effects=(ActuatorLowpass(fc),)).linear_modal()
 
@@ -139,7 +153,8 @@ def test_linear_modal_matches_linear_model():
                ModeShift("m2", 0.98), ActuatorGainError([1, 1.1, 1, 1, 0.9, 1]),
                SensorCrosstalk.random(0.01, 1), InputDelay(1e-4))
     st = Stage(effects=effects)
-    np.testing.assert_allclose(st.linear_modal().frequency_response(F), st.linear_model().frequency_response(F), rtol=1e-9)
+    np.testing.assert_allclose(st.linear_modal().frequency_response(F), st.linear_model().frequency_response(F),
+                               rtol=1e-9)
     # order of the effects tuple does not matter for linear effects
     np.testing.assert_allclose(Stage(effects=effects[::-1]).linear_model().frequency_response(F),
                                st.linear_model().frequency_response(F), rtol=1e-10)

@@ -1,12 +1,82 @@
 """workbench: modal modeling and control design for precision motion systems.
 
-Pipeline: stage -> experiment -> data -> identify -> modal -> fit -> controllers ->
-simulate -> analysis, with plots, report and cli at the edge.
+The front door: ``import workbench as wb`` gives the whole pipeline::
+
+    stage -> experiment -> FRF -> identify -> modal -> fit -> design -> loop metrics
+
+=========================  =====================================================================
+``wb.Stage``               the simulated stage (the paper's by default) and its effects
+                           (``wb.effects``)
+``wb.run_experiment``      a closed-loop multisine experiment (``wb.ExperimentConfig``) -> Dataset
+``wb.load_dataset``,       dataset files (``workbench.dataset/1``: NPZ, MAT, CSV)
+``wb.save_dataset``
+``wb.estimate_frf``        the nonparametric MIMO FRF with its variance
+``wb.identify``            closed-loop ORT subspace identification -> ``Identified``
+``wb.to_modal``            any state-space model in the paper's modal form -> ``ModalConversion``
+``wb.fit``                 dataset -> fitted modal model (identify, modal form, default start,
+                           the two CasADi fits) -> ``DatasetFit`` (``.model``, ``.result``)
+``wb.load_model``,         model files (``workbench.model/1``; modal models keep their modal
+``wb.save_model``          parameters and standard deviations)
+``wb.design``              a built-in design (``"baseline"``, ``"pole_placement"``) or a design
+                           script by path, on a model -> ``LinearController``
+``wb.loop_metrics``        the loop closed on the stage: crossovers, ``||S||inf``, damping, ...
+``wb.to_control``,         python-control both ways
+``wb.from_control``
+=========================  =====================================================================
+
+The modules behind it form layers that only import downwards (``README.md``, "Layout";
+``docs/architecture.md``); this package root is not imported by any of them.
+
+Examples
+--------
+>>> import workbench as wb
+>>> K = wb.design("baseline", wb.paper_model(), bandwidth_hz=60.0)
+>>> m = wb.loop_metrics(wb.Stage(), K, 10_000.0)
+>>> bool(m.stable), K.name
+(True, 'baseline 60 Hz')
 """
 
-from .errors import WorkbenchError
-from .models import ModalModel, StateSpaceModel, paper_model
+from . import effects
+from .analysis import LoopMetrics, loop_metrics
+from .data import Dataset, load_dataset, save_dataset
+from .designs import design
+from .errors import (
+    ConfigError,
+    ControllerError,
+    DatasetError,
+    FitError,
+    IdentificationError,
+    ModalError,
+    ModelError,
+    WorkbenchError,
+)
+from .experiment import ExperimentConfig, run_experiment
+from .fit import DatasetFit, FitResult, load_model, save_model
+from .fit.dataset import fit_dataset
+from .frf import FRF, estimate_frf
+from .identify import Identified
+from .identify import identify_ort as identify
+from .interop import from_control, to_control
+from .modal import ModalConversion, to_modal
+from .models import Controller, LinearController, ModalModel, StateSpaceModel, paper_model
 from .stage import Stage
 
-__all__ = ["WorkbenchError", "ModalModel", "StateSpaceModel", "Stage", "paper_model"]
+# ``fit`` is the function: bound after the subpackage ``workbench.fit`` has been imported (above),
+# so the subpackage's own binding on this package does not replace it.
+fit = fit_dataset
+"""``wb.fit(dataset, *, order=None, options=None, settings=None, progress=False) -> DatasetFit``:
+:func:`workbench.fit.dataset.fit_dataset` (a dataset or a dataset file)."""
+
+__all__ = [
+    # the pipeline
+    "Stage", "effects", "ExperimentConfig", "run_experiment", "load_dataset", "save_dataset", "estimate_frf",
+    "identify", "to_modal", "fit", "load_model", "save_model", "design", "loop_metrics", "to_control",
+    "from_control", "paper_model",
+    # what it passes along
+    "Dataset", "FRF", "Identified", "ModalConversion", "DatasetFit", "FitResult", "StateSpaceModel", "ModalModel",
+    "Controller", "LinearController", "LoopMetrics",
+    # errors
+    "WorkbenchError", "ConfigError", "DatasetError", "ModelError", "IdentificationError", "ModalError", "FitError",
+    "ControllerError",
+]
 __version__ = "0.1.0"

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Type
-
 import numpy as np
 
 from .errors import WorkbenchError
 
 
 def as_real_array(
-    value, name: str, ndim: int | tuple[int, ...], error: Type[WorkbenchError]
+    value, name: str, ndim: int | tuple[int, ...], error: type[WorkbenchError]
 ) -> np.ndarray:
     """Return ``value`` as a finite float array with ``ndim`` dimensions, or raise ``error``."""
     try:
@@ -26,7 +24,7 @@ def as_real_array(
     return arr
 
 
-def check_shape(arr: np.ndarray, shape: tuple, name: str, error: Type[WorkbenchError]) -> None:
+def check_shape(arr: np.ndarray, shape: tuple, name: str, error: type[WorkbenchError]) -> None:
     """Raise ``error`` unless ``arr.shape`` matches ``shape`` (``None`` matches any length)."""
     ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
     if not ok:
@@ -34,7 +32,7 @@ def check_shape(arr: np.ndarray, shape: tuple, name: str, error: Type[WorkbenchE
         raise error(f"{name}: expected shape {want}, got {arr.shape}")
 
 
-def names(value, n: int, default_prefix: str, name: str, error: Type[WorkbenchError]) -> tuple[str, ...]:
+def names(value, n: int, default_prefix: str, name: str, error: type[WorkbenchError]) -> tuple[str, ...]:
     """Return ``n`` signal names (defaults ``prefix1..prefixN``), or raise ``error``."""
     if value is None:
         return tuple(f"{default_prefix}{i + 1}" for i in range(n))

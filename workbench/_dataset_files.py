@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from .errors import DatasetError
+from .io import load_npz, to_json
+from .io import write_npz as write_npz_file
 
 SCHEMA = "workbench.dataset/1"
 SIGNALS = ("r", "u", "y")
@@ -24,33 +26,35 @@ _CSV_ROLES = {"references": "r", "inputs": "u", "outputs": "y"}
 
 
 def write_npz(fh, fields: dict[str, Any]) -> None:
-    """Write ``fields`` (strings and name lists as unicode arrays) as an NPZ archive."""
-    arrays = {k: np.asarray(v, dtype=str) if isinstance(v, (str, list)) else np.asarray(v) for k, v in fields.items()}
-    np.savez(fh, **arrays)
+    """Write ``fields`` (strings and name lists as unicode arrays) as an NPZ archive.
+
+    ``fields["schema"]`` and ``fields["metadata"]`` (a dict) become the container's schema tag
+    and JSON metadata entry (:func:`workbench.io.write_npz`). Not compressed: measured signals
+    (noise in the last bits) shrink by a few percent only, at ten times the writing time.
+    """
+    arrays = {k: np.asarray(v, dtype=str) if isinstance(v, (str, list)) else np.asarray(v)
+              for k, v in fields.items() if k not in ("schema", "metadata")}
+    write_npz_file(fh, arrays, schema=fields["schema"], metadata=fields.get("metadata"),
+                   compressed=False, error=DatasetError)
 
 
 def write_mat(fh, fields: dict[str, Any]) -> None:
-    """Write ``fields`` as a MATLAB v5 file (name lists as cell arrays of char)."""
+    """Write ``fields`` as a MATLAB v5 file (name lists as cell arrays of char, metadata as JSON text)."""
     import scipy.io
 
     mat = {k: np.array(v, dtype=object) if isinstance(v, list) else v for k, v in fields.items()}
+    if isinstance(mat.get("metadata"), dict):
+        mat["metadata"] = to_json(mat["metadata"], error=DatasetError)
     scipy.io.savemat(fh, mat, do_compression=True)
 
 
 # -- NPZ -----------------------------------------------------------------------------------
 def read_npz(path: Path) -> dict[str, Any]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if not hasattr(z, "files"):
-                raise ValueError("a single .npy array, not an .npz archive")
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise DatasetError(f"path: cannot read {str(path)!r} as an NPZ dataset ({exc})") from exc
-    except Exception as exc:  # zipfile.BadZipFile and friends
-        raise DatasetError(f"path: cannot read {str(path)!r} as an NPZ dataset ({exc})") from exc
-    raw: dict[str, Any] = {}
-    for k, a in arrays.items():
-        if k in ("schema", "r_entry", "metadata"):
+    """Dataset fields of an NPZ file (schema checked, metadata parsed, scalars unpacked)."""
+    content = load_npz(path, schema=SCHEMA, error=DatasetError, what="dataset")
+    raw: dict[str, Any] = {"schema": SCHEMA, "metadata": content.metadata}
+    for k, a in content.arrays.items():
+        if k == "r_entry":
             raw[k] = str(a.item()) if a.size == 1 else a.tolist()
         elif k in ("fs", "period"):
             raw[k] = _scalar(a, k, path)
@@ -86,7 +90,9 @@ def read_mat(path: Path) -> dict[str, Any]:
     try:
         mat = scipy.io.loadmat(path, squeeze_me=False, chars_as_strings=True)
     except NotImplementedError as exc:  # MATLAB v7.3 (HDF5)
-        raise DatasetError(f"path: cannot read {str(path)!r}: MATLAB v7.3 files are not supported, save with -v7 ({exc})") from exc
+        raise DatasetError(
+            f"path: cannot read {str(path)!r}: MATLAB v7.3 files are not supported, save with -v7 ({exc})"
+        ) from exc
     except Exception as exc:
         raise DatasetError(f"path: cannot read {str(path)!r} as a MATLAB .mat dataset ({exc})") from exc
     raw: dict[str, Any] = {}
@@ -173,7 +179,9 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
         key = key.strip()
         if sep and key.isidentifier():
             if key not in _CSV_KEYS:
-                raise DatasetError(f"{key}: unknown CSV header key in {src!r} (line {i + 1}); known keys are {list(_CSV_KEYS)}")
+                raise DatasetError(
+                    f"{key}: unknown CSV header key in {src!r} (line {i + 1}); known keys are {list(_CSV_KEYS)}"
+                )
             head[key] = _csv_value(key, value.strip())
         i += 1
     if i == len(lines):
@@ -195,7 +203,9 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
             )
     if kw.get("open_loop"):
         if roles["references"]:
-            raise DatasetError(f"open_loop: expected no reference columns with open_loop=True, got {roles['references']}")
+            raise DatasetError(
+                f"open_loop: expected no reference columns with open_loop=True, got {roles['references']}"
+            )
         if opt["r_entry"] not in (None, "input"):
             raise DatasetError(f"r_entry: open-loop data has r_entry='input', got {opt['r_entry']!r}")
     elif not roles["references"]:
@@ -204,13 +214,16 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
             "references=[...] or a '# references: [...]' header line, or open_loop=True for open-loop data (r = u)"
         )
     # rows
-    rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:]), start=i + 1) if row and any(c.strip() for c in row)]
+    rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:]), start=i + 1)
+            if row and any(c.strip() for c in row)]
     if not rows:
         raise DatasetError(f"path: expected data rows after the header row (line {header_row}) of {src!r}, found none")
     data = np.empty((len(rows), len(columns)))
     for r_i, (line_no, row) in enumerate(rows):
         if len(row) != len(columns):
-            raise DatasetError(f"path: expected {len(columns)} values per row in {src!r}, got {len(row)} on line {line_no}")
+            raise DatasetError(
+                f"path: expected {len(columns)} values per row in {src!r}, got {len(row)} on line {line_no}"
+            )
         try:
             data[r_i] = [float(c) for c in row]
         except ValueError:
@@ -275,7 +288,10 @@ def _csv_fs(fs: Any, t: np.ndarray | None, src: str) -> float:
     dt = np.diff(t)
     mean_dt = (t[-1] - t[0]) / (t.size - 1)
     if not (mean_dt > 0 and np.all(np.abs(dt - mean_dt) <= 0.1 * mean_dt)):
-        raise DatasetError(f"t: expected uniformly spaced, increasing sample times in {src!r}, got spacings from {dt.min():.6g} to {dt.max():.6g} s")
+        raise DatasetError(
+            f"t: expected uniformly spaced, increasing sample times in {src!r}, got spacings from "
+            f"{dt.min():.6g} to {dt.max():.6g} s"
+        )
     if fs is None:
         return 1.0 / mean_dt
     try:

@@ -1,4 +1,4 @@
-"""Parameter checks shared by the stage effects (:mod:`workbench.effects`).
+"""Parameter checks shared by the stage effects (:mod:`workbench.effects`) and the stage.
 
 Every failure raises :class:`ConfigError` naming the parameter (``effect.key``), what was
 expected and what was given.
@@ -11,10 +11,13 @@ import numpy as np
 from .errors import ConfigError
 from .models import ModalModel
 
-__all__ = ["resolve_rigid_axis", "resolve_flexible_mode"]
+__all__ = ["check_scalar", "check_vector", "per_channel", "check_label", "resolve_rigid_axis",
+           "resolve_flexible_mode"]
 
 
-def _scalar(value, name: str, *, low: float | None = None, strict: bool = False, high: float | None = None) -> float:
+def check_scalar(value, name: str, *, low: float | None = None, strict: bool = False,
+                 high: float | None = None) -> float:
+    """A finite real number, at least ``low`` (above it if ``strict``) and at most ``high``."""
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -28,7 +31,7 @@ def _scalar(value, name: str, *, low: float | None = None, strict: bool = False,
     return v
 
 
-def _vector(value, name: str, *, low: float | None = None, strict: bool = False) -> np.ndarray:
+def check_vector(value, name: str, *, low: float | None = None, strict: bool = False) -> np.ndarray:
     """A scalar or 1-D float array (read-only), checked element-wise against ``low``."""
     try:
         arr = np.array(value, dtype=float)
@@ -44,7 +47,7 @@ def _vector(value, name: str, *, low: float | None = None, strict: bool = False)
     return arr
 
 
-def _per_channel(arr: np.ndarray, n: int, name: str, what: str) -> np.ndarray:
+def per_channel(arr: np.ndarray, n: int, name: str, what: str) -> np.ndarray:
     """Broadcast a validated scalar/vector parameter to ``n`` channels."""
     if arr.ndim == 0:
         return np.full(n, float(arr))
@@ -53,7 +56,8 @@ def _per_channel(arr: np.ndarray, n: int, name: str, what: str) -> np.ndarray:
     return arr.astype(float).copy()
 
 
-def _label(value, name: str) -> str | int:
+def check_label(value, name: str) -> str | int:
+    """A mode or axis given by name (stripped, non-empty) or by integer index (not a bool)."""
     if isinstance(value, (bool, np.bool_)):
         raise ConfigError(f"{name}: expected a name or an integer index, got {value!r}")
     if isinstance(value, (int, np.integer)):

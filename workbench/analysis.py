@@ -8,7 +8,10 @@ With that, the output loop gain, sensitivity and complementary sensitivity are
 
 ``L(z) = -G(z) z^-1 K(z)``, ``S = (I + L)^-1``, ``T = I - S``,
 
-and the process sensitivity (disturbance force to position) is ``S G``.
+and the process sensitivity (disturbance force to position) is ``S G``. They are evaluated
+by the closed-loop simulator's module (:func:`workbench.simulate.closed_loop_response`, the
+one evaluation of the loop; :func:`loop_response` adds the default frequency grid);
+this module turns them into numbers (:func:`loop_metrics`) and searches designs.
 Everything is evaluated on the stage, not on a design model.
 
 python-control's ``bandwidth`` only handles SISO continuous systems, so the crossover and
@@ -17,20 +20,18 @@ bandwidth searches are done here on a dense frequency grid with log interpolatio
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 
-from .controllers.base import LinearController
-from .errors import ControllerError, ModelError, WorkbenchError
-from .models import ModalModel, StateSpaceModel
+from .errors import ControllerError, WorkbenchError
+from .models import LinearController, ModalModel
+from .simulate import LoopResponse, closed_loop_matrix, closed_loop_response, plant_model
 
 __all__ = [
     "LoopResponse",
     "LoopMetrics",
-    "discretize",
     "plant_model",
     "loop_response",
     "closed_loop_matrix",
@@ -44,97 +45,6 @@ __all__ = [
 ]
 
 
-# -- plant ----------------------------------------------------------------------------------
-def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
-    """Exact ZOH discretization including (fractional) input delays, as a delay-free model.
-
-    For an input delay ``tau = N dt + theta`` (``0 <= theta < dt``) the input held over
-    ``[k, k+1)`` is ``u[k-N-1]`` for the first ``theta`` seconds and ``u[k-N]`` after that;
-    the past inputs become extra states (a shift register).
-
-    Parameters
-    ----------
-    model : StateSpaceModel
-        Continuous-time model (``dt == 0``).
-    dt : float
-        Sample time in seconds.
-    """
-    if model.is_discrete:
-        if not np.isclose(model.dt, dt, rtol=1e-9):
-            raise ModelError(f"model: expected a continuous model or dt = {dt}, got dt = {model.dt}")
-        return model
-    tau = np.asarray(model.input_delay, float)
-    if not np.any(tau > 0):
-        return model.c2d(dt)
-    if np.any(model.D):
-        raise ModelError("model: expected D = 0 with input delays (a delayed feedthrough is not represented)")
-    n, m = model.n_states, model.n_inputs
-    N = np.floor(tau / dt + 1e-9).astype(int)
-    theta = np.clip(tau - N * dt, 0.0, None)
-    theta[np.isclose(theta, dt)] = 0.0
-    depth = int(np.max(N + (theta > 0)))  # past inputs u[k-1] .. u[k-depth]
-
-    def zoh(h: float) -> tuple[np.ndarray, np.ndarray]:
-        M = np.zeros((n + m, n + m))
-        M[:n, :n], M[:n, n:] = model.A, model.B
-        E = scipy.linalg.expm(M * h)
-        return E[:n, :n], E[:n, n:]
-
-    Ad, _ = zoh(dt)
-    nx = n + depth * m
-    A = np.zeros((nx, nx))
-    B = np.zeros((nx, m))
-    A[:n, :n] = Ad
-    for j in range(m):
-        Phi_late, G_late = zoh(dt - theta[j])       # second part of the sample: u[k-N]
-        _, G_early = zoh(theta[j])                  # first part: u[k-N-1]
-        b_late = G_late[:, j]
-        b_early = Phi_late @ G_early[:, j]
-        for lag, col in ((N[j], b_late), (N[j] + 1, b_early)):
-            if lag > depth or not np.any(col):
-                continue
-            if lag == 0:
-                B[:n, j] += col
-            else:
-                A[:n, n + (lag - 1) * m + j] += col
-    # shift register: s1 <- u[k], s_i <- s_{i-1}
-    B[n:n + m] = np.eye(m)
-    for i in range(1, depth):
-        A[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
-    C = np.hstack([model.C, np.zeros((model.n_outputs, depth * m))])
-    return StateSpaceModel(A, B, C, model.D, dt, None, model.input_names, model.output_names)
-
-
-def plant_model(plant, fs: float) -> StateSpaceModel:
-    """The discrete plant seen by the controller: ``Stage``, ``ModalModel`` or ``StateSpaceModel``.
-
-    A ``Stage`` contributes its ``linear_model()`` (with every linear effect); the result is the
-    ZOH discretization at ``fs`` with input delays as states.
-    """
-    if hasattr(plant, "linear_model"):
-        lin = plant.linear_model()
-    elif isinstance(plant, ModalModel):
-        lin = plant.to_statespace()
-    elif isinstance(plant, StateSpaceModel):
-        lin = plant
-    else:
-        raise ModelError(f"stage_or_model: expected a Stage, ModalModel or StateSpaceModel, got {type(plant).__name__}")
-    if not fs > 0:
-        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
-    return discretize(lin, 1.0 / fs)
-
-
-def _check_pair(G: StateSpaceModel, K: LinearController) -> None:
-    if not np.isclose(G.dt, K.dt, rtol=1e-9):
-        raise ControllerError(f"controller: expected dt = {G.dt:g} s (the loop's sample time), got {K.dt:g} s")
-    if K.n_inputs != G.n_outputs or K.n_outputs != G.n_inputs:
-        raise ControllerError(
-            f"controller: expected {G.n_outputs} inputs and {G.n_inputs} outputs to match the plant, "
-            f"got {K.n_inputs} inputs and {K.n_outputs} outputs")
-    if np.any(G.D):
-        raise ModelError("stage_or_model: expected a strictly proper plant (D = 0)")
-
-
 # -- frequency domain -------------------------------------------------------------------------
 def frequency_grid(fs: float, f_min: float = 1.0, n: int = 2500, dense: Sequence[float] = ()) -> np.ndarray:
     """Log grid from ``f_min`` to just below Nyquist, refined (+/-8 %) around ``dense`` frequencies."""
@@ -145,61 +55,20 @@ def frequency_grid(fs: float, f_min: float = 1.0, n: int = 2500, dense: Sequence
     return np.unique(np.concatenate(f))
 
 
-@dataclass(frozen=True, eq=False)
-class LoopResponse:
-    """Frequency responses of the closed loop, each ``(n_freq, ., .)``, frequencies in Hz."""
-
-    f_hz: np.ndarray
-    G: np.ndarray   # plant (l, m)
-    K: np.ndarray   # controller including the one-sample delay z^-1 (m, l)
-    L: np.ndarray   # output loop gain -G z^-1 K (l, l)
-    S: np.ndarray   # (I + L)^-1
-    T: np.ndarray   # I - S
-    SG: np.ndarray  # process sensitivity (l, m)
-    output_names: tuple[str, ...] = ()
-
-    @property
-    def sigma_S(self) -> np.ndarray:
-        """Singular values of ``S`` per frequency, ``(n_freq, l)``, largest first."""
-        return np.linalg.svd(self.S, compute_uv=False)
-
-
 def loop_response(stage_or_model, controller: LinearController, fs: float, f_hz=None) -> LoopResponse:
-    """``L``, ``S``, ``T`` and ``S G`` of ``controller`` closed on the discrete plant."""
-    G_d = plant_model(stage_or_model, fs)
-    _check_pair(G_d, controller)
+    """``L``, ``S``, ``T`` and ``S G`` of ``controller`` closed on the discrete plant.
+
+    :func:`workbench.simulate.closed_loop_response` at ``fs`` on ``f_hz`` (default: a dense
+    log grid refined around the stage's flexible modes, :func:`frequency_grid`).
+    """
+    if not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
     if f_hz is None:
         f_hz = frequency_grid(fs, dense=_flexible_hz(stage_or_model))
-    f = np.asarray(f_hz, float).reshape(-1)
-    G = G_d.frequency_response(f)
-    z = np.exp(2j * np.pi * f / fs)
-    K = controller.frequency_response(f) / z[:, None, None]
-    L = -G @ K
-    eye = np.eye(G.shape[1])[None]
-    S = np.linalg.inv(eye + L)
-    return LoopResponse(f, G, K, L, S, eye - S, S @ G, tuple(G_d.output_names))
+    return closed_loop_response(stage_or_model, controller, f_hz, fs=fs)
 
 
-# -- time domain (state matrix) ---------------------------------------------------------------
-def closed_loop_matrix(stage_or_model, controller: LinearController, fs: float) -> np.ndarray:
-    """State matrix of the loop, state ``[x_plant, u_applied, x_controller]``.
-
-    ``x+ = Ad x + Bd u_a``, ``u_a+ = Ck xk + Dk C x``, ``xk+ = Ak xk + Bk C x``.
-    """
-    G = plant_model(stage_or_model, fs)
-    _check_pair(G, controller)
-    n, m, nk = G.n_states, G.n_inputs, controller.n_states
-    K = controller
-    A = np.zeros((n + m + nk, n + m + nk))
-    A[:n, :n] = G.A
-    A[:n, n:n + m] = G.B
-    A[n:n + m, :n] = K.Dk @ G.C
-    A[n:n + m, n + m:] = K.Ck
-    A[n + m:, :n] = K.Bk @ G.C
-    A[n + m:, n + m:] = K.Ak
-    return A
-
-
+# -- time domain (state matrix: workbench.simulate.closed_loop_matrix) ----------------------
 def closed_loop_poles(stage_or_model, controller: LinearController, fs: float) -> np.ndarray:
     """Closed-loop z-plane poles (see :func:`closed_loop_matrix`)."""
     return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))

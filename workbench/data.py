@@ -20,16 +20,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, Sequence
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from . import _dataset_files as _files
 from ._dataset_files import SCHEMA
 from .errors import DatasetError
-from .io import atomic_write
+from .io import atomic_write, to_json
 
 __all__ = [
     "SCHEMA",
@@ -95,13 +96,6 @@ def _signal_names(value: Any, n: int, prefix: str, name: str) -> tuple[str, ...]
     if dup:
         raise DatasetError(f"{name}: expected distinct names, got duplicates {dup}")
     return out
-
-
-def _json_default(obj: Any) -> Any:
-    """Let metadata hold numpy scalars and arrays (stored as plain numbers and lists)."""
-    if isinstance(obj, (np.generic, np.ndarray)):
-        return obj.tolist()
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
 def _integer(value: Any, name: str) -> int:
@@ -205,10 +199,7 @@ class Dataset:
         md = {} if self.metadata is None else self.metadata
         if not isinstance(md, dict):
             raise DatasetError(f"metadata: expected a dict, got {type(md).__name__}")
-        try:
-            md = json.loads(json.dumps(md, allow_nan=False, default=_json_default))
-        except (TypeError, ValueError) as exc:
-            raise DatasetError(f"metadata: expected a JSON-serialisable dict, got one that is not ({exc})") from exc
+        md = json.loads(to_json(md, error=DatasetError))  # a deep copy holding plain JSON values
         for k, v in sig.items():
             object.__setattr__(self, k, v)
         object.__setattr__(self, "fs", fs)
@@ -245,7 +236,7 @@ class Dataset:
         input_names: Sequence[str] | None = None,
         output_names: Sequence[str] | None = None,
         metadata: dict | None = None,
-    ) -> "Dataset":
+    ) -> Dataset:
         """Open-loop data: ``r = u`` (excitation at the plant input), ``r_entry="input"``.
 
         ``metadata["loop"]`` is set to ``"open"`` unless given.
@@ -311,7 +302,7 @@ class Dataset:
         return np.arange(self.n_samples) / self.fs
 
     # -- views and changes ---------------------------------------------------------------
-    def experiment(self, i: int) -> "Dataset":
+    def experiment(self, i: int) -> Dataset:
         """Experiment ``i`` (negative counts from the end) as a one-experiment dataset."""
         ii = _integer(i, "i")
         if not -self.n_experiments <= ii < self.n_experiments:
@@ -328,7 +319,7 @@ class Dataset:
         shape = (self.n_experiments, self.n_periods, self.period)
         return Periods(*(getattr(self, k).reshape(shape + (-1,)) for k in _SIGNALS))
 
-    def replace(self, **changes) -> "Dataset":
+    def replace(self, **changes) -> Dataset:
         """A new, re-validated dataset with ``changes`` applied (see :func:`dataclasses.replace`)."""
         unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
         if unknown:
@@ -355,7 +346,7 @@ def _fields(ds: Dataset) -> dict[str, Any]:
     out: dict[str, Any] = dict(
         schema=SCHEMA, fs=ds.fs, period=ds.period, r=ds.r, u=ds.u, y=ds.y,
         input_names=list(ds.input_names), output_names=list(ds.output_names),
-        reference_names=list(ds.reference_names), metadata=json.dumps(ds.metadata),
+        reference_names=list(ds.reference_names), metadata=ds.metadata,
     )
     if ds.r_entry is not None:
         out["r_entry"] = ds.r_entry
@@ -418,13 +409,16 @@ def load_dataset(
     path = Path(path)
     fmt = _format(path)
     if not path.is_file():
-        raise DatasetError(f"path: expected an existing file, got {str(path)!r} ({'a directory' if path.is_dir() else 'not found'})")
+        what = "a directory" if path.is_dir() else "not found"
+        raise DatasetError(f"path: expected an existing file, got {str(path)!r} ({what})")
     csv_kw = dict(fs=fs, period=period, inputs=inputs, outputs=outputs, references=references,
                   r_entry=r_entry, open_loop=open_loop or None)
     if fmt == "csv":
         kw = _files.read_csv(path, **csv_kw)
         try:
-            return Dataset.open_loop(**{k: v for k, v in kw.items() if k != "open_loop"}) if kw.get("open_loop") else Dataset(**kw)
+            if kw.get("open_loop"):
+                return Dataset.open_loop(**{k: v for k, v in kw.items() if k != "open_loop"})
+            return Dataset(**kw)
         except DatasetError as exc:
             raise DatasetError(f"{exc} (in {str(path)!r})") from exc
     given = [k for k, v in csv_kw.items() if v is not None]

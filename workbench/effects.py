@@ -36,8 +36,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from ._effect_params import (  # noqa: F401  (resolve_* re-exported for the stage)
-    _label, _per_channel, _scalar, _vector, resolve_flexible_mode, resolve_rigid_axis,
+from ._effect_params import (
+    check_label,
+    check_scalar,
+    check_vector,
+    per_channel,
+    resolve_flexible_mode,
+    resolve_rigid_axis,
 )
 from .errors import ConfigError
 from .models import ModalModel
@@ -120,10 +125,10 @@ class InputDelay(Effect):
     summary: ClassVar[str] = "input delay; seconds=S (scalar or one per input, ';'-separated)"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "seconds", _vector(self.seconds, "delay.seconds", low=0.0))
+        object.__setattr__(self, "seconds", check_vector(self.seconds, "delay.seconds", low=0.0))
 
     def apply_modal(self, model: ModalModel) -> ModalModel:
-        tau = _per_channel(self.seconds, model.n_inputs, "delay.seconds", "input")
+        tau = per_channel(self.seconds, model.n_inputs, "delay.seconds", "input")
         return dataclasses.replace(model, input_delay=model.input_delay + tau)
 
 
@@ -146,12 +151,12 @@ class ActuatorLowpass(Effect):
     summary: ClassVar[str] = "first-order actuator low-pass; cutoff_hz=F[,inputs=u1;u3]"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "cutoff_hz", _vector(self.cutoff_hz, "lowpass.cutoff_hz", low=0.0, strict=True))
+        object.__setattr__(self, "cutoff_hz", check_vector(self.cutoff_hz, "lowpass.cutoff_hz", low=0.0, strict=True))
         if self.inputs is not None:
             raw = (self.inputs,) if isinstance(self.inputs, (str, int, np.integer)) else tuple(self.inputs)
             if not raw:
                 raise ConfigError("lowpass.inputs: expected at least one input name or index, got none")
-            object.__setattr__(self, "inputs", tuple(_label(v, "lowpass.inputs") for v in raw))
+            object.__setattr__(self, "inputs", tuple(check_label(v, "lowpass.inputs") for v in raw))
 
     def cutoffs(self, input_names) -> np.ndarray:
         """Cut-off in Hz per plant input (``inf`` where not filtered)."""
@@ -170,7 +175,7 @@ class ActuatorLowpass(Effect):
                     raise ConfigError(f"lowpass.inputs: expected input names {names} or indices 0..{m - 1}, got {v!r}")
             if len(set(idx)) != len(idx):
                 raise ConfigError(f"lowpass.inputs: expected distinct inputs, got {list(self.inputs)}")
-        fc = _per_channel(self.cutoff_hz, len(idx), "lowpass.cutoff_hz", "selected input")
+        fc = per_channel(self.cutoff_hz, len(idx), "lowpass.cutoff_hz", "selected input")
         out = np.full(m, np.inf)
         out[idx] = fc
         return out
@@ -207,10 +212,11 @@ class ExtraMode(Effect):
     summary: ClassVar[str] = "additional flexible mode; frequency_hz=F,damping=Z,b=..;..,c_q=..;..[,c_v=..]"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "frequency_hz", _scalar(self.frequency_hz, "extra_mode.frequency_hz", low=0.0, strict=True))
-        object.__setattr__(self, "damping", _scalar(self.damping, "extra_mode.damping", low=0.0, strict=True))
+        object.__setattr__(
+            self, "frequency_hz", check_scalar(self.frequency_hz, "extra_mode.frequency_hz", low=0.0, strict=True))
+        object.__setattr__(self, "damping", check_scalar(self.damping, "extra_mode.damping", low=0.0, strict=True))
         for key in ("b", "c_q") + (("c_v",) if self.c_v is not None else ()):
-            arr = _vector(getattr(self, key), f"extra_mode.{key}")
+            arr = check_vector(getattr(self, key), f"extra_mode.{key}")
             if arr.ndim != 1:
                 raise ConfigError(f"extra_mode.{key}: expected a 1-D sequence of numbers, got a scalar")
             object.__setattr__(self, key, arr)
@@ -267,9 +273,10 @@ class ParasiticStiffness(Effect):
     summary: ClassVar[str] = "cable-slab stiffness on a rigid axis; axis=y,frequency_hz=F,damping=Z"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "axis", _label(self.axis, "parasitic.axis"))
-        object.__setattr__(self, "frequency_hz", _scalar(self.frequency_hz, "parasitic.frequency_hz", low=0.0, strict=True))
-        object.__setattr__(self, "damping", _scalar(self.damping, "parasitic.damping", low=0.0))
+        object.__setattr__(self, "axis", check_label(self.axis, "parasitic.axis"))
+        object.__setattr__(
+            self, "frequency_hz", check_scalar(self.frequency_hz, "parasitic.frequency_hz", low=0.0, strict=True))
+        object.__setattr__(self, "damping", check_scalar(self.damping, "parasitic.damping", low=0.0))
 
     def apply_modal(self, model: ModalModel) -> ModalModel:
         i = resolve_rigid_axis(model, self.axis, "parasitic.axis")
@@ -308,10 +315,10 @@ class SensorCrosstalk(Effect):
         object.__setattr__(self, "matrix", X)
 
     @classmethod
-    def random(cls, level: float, rng: np.random.Generator | int | None = None, n_outputs: int = 6) -> "SensorCrosstalk":
+    def random(cls, level: float, rng: np.random.Generator | int | None = None, n_outputs: int = 6) -> SensorCrosstalk:
         """Random off-diagonal crosstalk, entries normal with standard deviation ``level``."""
-        level = _scalar(level, "crosstalk.level", low=0.0)
-        n = int(_scalar(n_outputs, "crosstalk.n_outputs", low=1))
+        level = check_scalar(level, "crosstalk.level", low=0.0)
+        n = int(check_scalar(n_outputs, "crosstalk.n_outputs", low=1))
         X = np.random.default_rng(rng).normal(0.0, level, (n, n))
         np.fill_diagonal(X, 0.0)
         return cls(X)
@@ -340,10 +347,10 @@ class ActuatorGainError(Effect):
     summary: ClassVar[str] = "actuator gain error; gains=G (scalar or one per input, ';'-separated)"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "gains", _vector(self.gains, "gain.gains", low=0.0, strict=True))
+        object.__setattr__(self, "gains", check_vector(self.gains, "gain.gains", low=0.0, strict=True))
 
     def apply_modal(self, model: ModalModel) -> ModalModel:
-        g = _per_channel(self.gains, model.n_inputs, "gain.gains", "input")
+        g = per_channel(self.gains, model.n_inputs, "gain.gains", "input")
         return dataclasses.replace(model, b=model.b * g[None], D=model.D * g[None])
 
 
@@ -367,9 +374,12 @@ class ModeShift(Effect):
     summary: ClassVar[str] = "flexible-mode shift; mode=m1,frequency_scale=S[,damping_scale=S]"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mode", _label(self.mode, "mode_shift.mode"))
-        object.__setattr__(self, "frequency_scale", _scalar(self.frequency_scale, "mode_shift.frequency_scale", low=0.0, strict=True))
-        object.__setattr__(self, "damping_scale", _scalar(self.damping_scale, "mode_shift.damping_scale", low=0.0, strict=True))
+        object.__setattr__(self, "mode", check_label(self.mode, "mode_shift.mode"))
+        object.__setattr__(
+            self, "frequency_scale",
+            check_scalar(self.frequency_scale, "mode_shift.frequency_scale", low=0.0, strict=True))
+        object.__setattr__(
+            self, "damping_scale", check_scalar(self.damping_scale, "mode_shift.damping_scale", low=0.0, strict=True))
 
     def apply_modal(self, model: ModalModel) -> ModalModel:
         i = resolve_flexible_mode(model, self.mode, "mode_shift.mode")
@@ -405,12 +415,14 @@ class CoulombFriction(Effect):
     velocity_scale: float
     name: ClassVar[str] = "friction"
     group: ClassVar[str] = "force"
-    summary: ClassVar[str] = "smooth Coulomb friction -F tanh(v/vs) (modal acceleration); axis=y,force=F,velocity_scale=VS"
+    summary: ClassVar[str] = ("smooth Coulomb friction -F tanh(v/vs) (modal acceleration); "
+                              "axis=y,force=F,velocity_scale=VS")
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "axis", _label(self.axis, "friction.axis"))
-        object.__setattr__(self, "force", _scalar(self.force, "friction.force", low=0.0))
-        object.__setattr__(self, "velocity_scale", _scalar(self.velocity_scale, "friction.velocity_scale", low=0.0, strict=True))
+        object.__setattr__(self, "axis", check_label(self.axis, "friction.axis"))
+        object.__setattr__(self, "force", check_scalar(self.force, "friction.force", low=0.0))
+        object.__setattr__(
+            self, "velocity_scale", check_scalar(self.velocity_scale, "friction.velocity_scale", low=0.0, strict=True))
 
     def modal_force(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """Force held over one sample of ``dt`` seconds for positions ``q`` and velocities ``v``."""
@@ -443,9 +455,9 @@ class ForceRipple(Effect):
     summary: ClassVar[str] = "position-periodic force A sin(2 pi q/pitch); axis=x,amplitude=A,pitch=P"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "axis", _label(self.axis, "ripple.axis"))
-        object.__setattr__(self, "amplitude", _scalar(self.amplitude, "ripple.amplitude"))
-        object.__setattr__(self, "pitch", _scalar(self.pitch, "ripple.pitch", low=0.0, strict=True))
+        object.__setattr__(self, "axis", check_label(self.axis, "ripple.axis"))
+        object.__setattr__(self, "amplitude", check_scalar(self.amplitude, "ripple.amplitude"))
+        object.__setattr__(self, "pitch", check_scalar(self.pitch, "ripple.pitch", low=0.0, strict=True))
 
     def modal_force(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """Force held over one sample for positions ``q`` (velocity unused)."""
@@ -469,7 +481,7 @@ class MeasurementNoise(Effect):
     summary: ClassVar[str] = "white measurement noise; std=S (scalar or one per output)"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "std", _vector(self.std, "noise.std", low=0.0))
+        object.__setattr__(self, "std", check_vector(self.std, "noise.std", low=0.0))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -495,8 +507,9 @@ class ForceDisturbance(Effect):
     summary: ClassVar[str] = "low-pass random input force; std=S,cutoff_hz=F"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "std", _vector(self.std, "disturbance.std", low=0.0))
-        object.__setattr__(self, "cutoff_hz", _scalar(self.cutoff_hz, "disturbance.cutoff_hz", low=0.0, strict=True))
+        object.__setattr__(self, "std", check_vector(self.std, "disturbance.std", low=0.0))
+        object.__setattr__(
+            self, "cutoff_hz", check_scalar(self.cutoff_hz, "disturbance.cutoff_hz", low=0.0, strict=True))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -515,7 +528,8 @@ class Quantization(Effect):
     summary: ClassVar[str] = "encoder quantization of the outputs; resolution=R"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "resolution", _vector(self.resolution, "quantization.resolution", low=0.0, strict=True))
+        object.__setattr__(
+            self, "resolution", check_vector(self.resolution, "quantization.resolution", low=0.0, strict=True))
 
 
 # -- registry and parsing ----------------------------------------------------------------------
@@ -551,7 +565,8 @@ def _value(text: str, key: str):
     try:
         nums = [float(t) for t in parts]
     except ValueError:
-        raise ConfigError(f"{key}: expected a number{' or a ;-separated list' if key in _LIST_KEYS else ''}, got {text!r}") from None
+        listed = " or a ;-separated list" if key in _LIST_KEYS else ""
+        raise ConfigError(f"{key}: expected a number{listed}, got {text!r}") from None
     if not nums:
         raise ConfigError(f"{key}: expected a value, got an empty string")
     if len(nums) > 1 and key not in _LIST_KEYS:

@@ -1,10 +1,11 @@
 """Closed-loop identification experiments on a simulated stage.
 
 :func:`run_experiment` closes the loop around the stage with the baseline controller
-(designed on the stage's own model), excites it with the orthogonal random-odd multisine of
-:mod:`workbench.excitation` at the plant input (``r1``), at the setpoint (``r2``) or both,
-and returns a periodic :class:`~workbench.data.Dataset` with ``m`` experiments of
-``n_periods`` periods each. The first ``n_transient`` periods hold the start-up transient.
+(:mod:`workbench.baseline`, below this layer; designed on the stage's own model), excites
+it with the orthogonal random-odd multisine of :mod:`workbench.excitation` at the plant
+input (``r1``), at the setpoint (``r2``) or both, and returns a periodic
+:class:`~workbench.data.Dataset` with ``m`` experiments of ``n_periods`` periods each.
+The first ``n_transient`` periods hold the start-up transient.
 
 The line amplitudes are shaped with the inverse of the predicted closed-loop gain from the
 excitation to the output (bounded by ``max_ratio``), so the output's signal-to-noise ratio
@@ -26,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from .controllers import baseline_controller
+from .baseline import baseline_controller
 from .data import Dataset
 from .errors import ConfigError
 from .excitation import GridKind, LineGrid, line_grid, orthogonal_multisine, shape_amplitudes
@@ -127,7 +128,8 @@ class ExperimentConfig:
         for name, allowed in (("grid", ("random-odd", "odd", "full")), ("entry", ("input", "reference", "both")),
                               ("pattern", ("dft", "hadamard"))):
             if getattr(self, name) not in allowed:
-                raise ConfigError(f"{name}: expected one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}")
+                raise ConfigError(f"{name}: expected one of {', '.join(map(repr, allowed))}, "
+                                  f"got {getattr(self, name)!r}")
         if not isinstance(self.shaping, (bool, np.bool_)):
             raise ConfigError(f"shaping: expected True or False, got {self.shaping!r}")
         if not self.bandwidth_hz < self.fs / 4:

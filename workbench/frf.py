@@ -17,19 +17,33 @@ For a periodic dataset with ``n_exp >= m`` experiments (the orthogonal multisine
    (full covariance of ``vec(G)`` on request);
 5. reports, on the non-excited odd (detection) and even lines inside the band, the output
    level ``|mean Y|^2`` against the noise floor ``var(mean Y)``: about 1 for a linear system,
-   well above 1 where nonlinear distortion appears.
+   well above 1 where nonlinear distortion appears;
+6. keeps, for the errors-in-variables fit (:func:`workbench.fit.sml.fit_sml`), the period
+   means ``Y_lines``, ``U_lines`` at the excited lines and the joint noise covariance of the
+   stacked spectrum ``Z = [Y; U]`` of one period, ``C_Z = sum_j sum_p dZ_jp dZ_jp^H / nu``
+   with ``nu = n_exp (P - 1)``: pooled over the experiments, because in a linear loop the
+   noise does not depend on the excitation and one experiment's ``P - 1`` degrees of freedom
+   are too few to invert it (``P - 1 < l`` in a typical 6-DOF record). The small-sample
+   correction this sample covariance needs is stated where it is used (``docs/fit.md``).
+
+``y`` and ``u`` noise are *not* assumed independent: in closed loop ``u``'s noise is the
+feedback image of ``y``'s, and ``C_Z`` keeps their cross-covariance.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from .errors import DatasetError
 
-__all__ = ["FRF", "estimate_frf", "excited_lines"]
+__all__ = ["FRF", "estimate_frf", "excited_lines", "U_SNR_MIN"]
+
+#: Default threshold of :meth:`FRF.low_snr_bands_hz` (input SNR below which ``Y U^-1`` is biased
+#: by more than about 10 %).
+U_SNR_MIN = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +77,20 @@ class FRF:
     input_names, output_names : tuple of str
     cov : ndarray, shape (n_freq, l*m, l*m) or None
         Covariance of ``vec(G)`` (row-major ``G.reshape(l*m)``) if requested.
+    Y_lines, U_lines : ndarray, shape (n_freq, l, n_exp) / (n_freq, m, n_exp), or None
+        Period means of the output and input spectra at the excited lines, one column per
+        experiment (``G = Y_lines U_lines^-1``).
+    noise_cov : ndarray, shape (n_freq, l+m, l+m) or None
+        Joint noise covariance of one period's stacked spectrum ``Z = [Y; U]`` at every
+        excited line, from the period-to-period spread pooled over the experiments (see
+        :func:`estimate_frf`); the period mean ``[Y_lines; U_lines]`` has ``noise_cov / n_periods``.
+    noise_dof : int
+        Degrees of freedom of ``noise_cov``: ``n_exp (n_periods - 1)`` (0 when absent).
+    u_snr : ndarray, shape (n_freq,) or None
+        SNR of the input matrix at every line: the smallest singular value of
+        ``(C_uu / P)^(-1/2) U_lines`` (``C_uu`` the input block of ``noise_cov``; NaN where it
+        cannot be inverted). ``G = Y U^-1`` is biased by about ``1 / u_snr^2`` relative
+        (toward the inverse controller in closed loop); see :meth:`low_snr_bands_hz`.
     """
 
     f_hz: np.ndarray
@@ -83,6 +111,11 @@ class FRF:
     input_names: Sequence[str]
     output_names: Sequence[str]
     cov: np.ndarray | None = None
+    Y_lines: np.ndarray | None = None
+    U_lines: np.ndarray | None = None
+    noise_cov: np.ndarray | None = None
+    noise_dof: int = 0
+    u_snr: np.ndarray | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -96,6 +129,29 @@ class FRF:
     @property
     def even_f_hz(self) -> np.ndarray:
         return self.even_lines * self.fs / self.period
+
+    def low_snr_bands_hz(self, threshold: float = U_SNR_MIN) -> tuple[tuple[float, float], ...]:
+        """Bands (first and last line, Hz) of consecutive lines where ``u_snr < threshold``.
+
+        There ``G = Y U^-1`` is not to be trusted as the plant's response: its relative bias is
+        about ``1 / u_snr^2`` (10 % at the default threshold 3), and its variance computed at
+        ``G`` itself is too small where ``G`` has collapsed toward the inverse controller.
+        Empty when ``u_snr`` is absent.
+        """
+        if not threshold > 0:
+            raise DatasetError(f"threshold: expected an SNR > 0, got {threshold!r}")
+        if self.u_snr is None:
+            return ()
+        low = ~(np.asarray(self.u_snr) >= threshold)
+        bands, start = [], None
+        for i, flag in enumerate(low):
+            if flag and start is None:
+                start = i
+            if start is not None and (not flag or i == low.size - 1):
+                stop = i if flag else i - 1
+                bands.append((float(self.f_hz[start]), float(self.f_hz[stop])))
+                start = None
+        return tuple(bands)
 
     def distortion_ratio(self, even: bool = False) -> np.ndarray:
         """Level over noise floor on the detection (or even) lines, shape ``(n, l)``.
@@ -112,6 +168,12 @@ class FRF:
 
         return bode_grid(self, model=model, **kwargs)
 
+    def to_control(self):
+        """``control.frd`` of ``G`` at ``omega = 2 pi f_hz`` (see :func:`workbench.interop.to_control`)."""
+        from .interop import to_control
+
+        return to_control(self)
+
 
 def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:
     """Bins excited in ``r_spectrum`` ``(..., n_bins, n_r)`` (one-sided, DC and Nyquist excluded).
@@ -125,6 +187,47 @@ def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray
         raise DatasetError("r: expected a periodic excitation, got an all-zero r")
     k = np.flatnonzero(amp > threshold * top)
     return k
+
+
+def _input_snr(Uk: np.ndarray, Cuu: np.ndarray) -> np.ndarray:
+    """Smallest singular value of ``Cuu^(-1/2) U`` per line (NaN where ``Cuu`` is singular)."""
+    out = np.full(Uk.shape[0], np.nan)
+    scale = np.real(np.trace(Cuu, axis1=1, axis2=2)) / Cuu.shape[1]
+    ok = scale > 0
+    if not np.any(ok):
+        return out
+    Cn = Cuu[ok] / scale[ok, None, None]
+    try:
+        L = np.linalg.cholesky(0.5 * (Cn + Cn.conj().transpose(0, 2, 1)))
+    except np.linalg.LinAlgError:
+        return out
+    W = np.linalg.solve(L, Uk[ok]) / np.sqrt(scale[ok])[:, None, None]
+    out[ok] = np.linalg.svd(W, compute_uv=False)[:, -1]
+    return out
+
+
+def _check_excitation_rank(Rk: np.ndarray, m: int, f_hz: np.ndarray) -> None:
+    """Refuse an excitation whose experiments are dependent at every excited line.
+
+    ``Rk`` is ``(n_exp, n_lines, n_r)``; the MIMO FRF needs ``min(m, n_r)`` independent
+    excitation vectors across the experiments at a line (the same ``r`` in every experiment
+    gives rank 1 everywhere: no amount of noise-free data then separates the inputs).
+    """
+    need = min(m, Rk.shape[2], Rk.shape[0])
+    if need < 2:
+        return
+    s = np.linalg.svd(Rk.transpose(1, 2, 0), compute_uv=False)       # (n_lines, min(n_r, n_exp))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = s[:, need - 1] / s[:, 0]
+    dependent = ~(rel > 1e-10)
+    if np.all(dependent):
+        rank = int(np.max(np.sum(s > 1e-10 * s[:, :1], axis=1)))
+        raise DatasetError(
+            f"r: expected excitations that are independent across the {Rk.shape[0]} experiments (rank {need} at "
+            f"every excited line, e.g. the orthogonal multisines of workbench.excitation), got rank {rank} at "
+            f"all {f_hz.size} excited lines ({f_hz[0]:.4g}-{f_hz[-1]:.4g} Hz): every experiment has the same "
+            "excitation up to scale"
+        )
 
 
 def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 1e-8,
@@ -171,6 +274,7 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
     k = k[k < N / 2]  # the Nyquist bin of an even period is real: not usable
     if k.size == 0:
         raise DatasetError("r: no excited line found below the Nyquist frequency")
+    _check_excitation_rank(R.mean(axis=1)[:, k, :], m, k * dataset.fs / N)
     U = np.fft.rfft(per.u[:, n_transient:], axis=2)  # (n_exp, P, n_bins, m)
     Y = np.fft.rfft(per.y[:, n_transient:], axis=2)
     Ub, Yb = U.mean(axis=1), Y.mean(axis=1)           # (n_exp, n_bins, .)
@@ -202,6 +306,12 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         Ce = np.einsum("kjpa,kjpc->kjac", E, E.conj()) * scale      # (n_k, n_exp, l, l)
         cov = np.einsum("kjb,kjd,kjac->kabcd", W, W.conj(), Ce).reshape(k.size, l * m, l * m)
     noise_y = (np.sum(np.abs(dY) ** 2, axis=2) * scale).mean(axis=1)  # (n_k, l)
+    # Joint (y, u) noise covariance of one period, pooled over the experiments (unbiased:
+    # the P periods of each experiment give P - 1 degrees of freedom around their mean).
+    dZ = np.concatenate([dY, dU], axis=3)                           # (n_k, n_exp, P, l + m)
+    noise_dof = n_exp * (P - 1)
+    noise_cov = np.einsum("kjpa,kjpc->kac", dZ, dZ.conj()) / noise_dof
+    u_snr = _input_snr(Uk, noise_cov[:, l:, l:] / P)
 
     def levels(bins):
         if bins.size == 0:
@@ -220,4 +330,5 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         detection_floor=det_floor, even_lines=even, even_level=even_level, even_floor=even_floor,
         noise_y=noise_y, n_periods=P, n_transient=n_transient, fs=float(dataset.fs), period=N,
         input_names=tuple(dataset.input_names), output_names=tuple(dataset.output_names), cov=cov,
+        Y_lines=Yk, U_lines=Uk, noise_cov=noise_cov, noise_dof=noise_dof, u_snr=u_snr,
     )

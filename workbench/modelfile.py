@@ -4,7 +4,8 @@ A model file holds one :class:`~workbench.models.StateSpaceModel` (``A``, ``B``,
 ``D``, ``dt`` with ``0`` for continuous time, optional ``input_delay`` in seconds, signal
 names), optional extra named arrays (for example modal parameters and their standard
 deviations stored beside ``A, B, C, D``) and a JSON metadata string. Files are written
-atomically and read without pickles.
+atomically and read without pickles, by the package's one NPZ container
+(:func:`workbench.io.save_npz` / :func:`workbench.io.load_npz`).
 
 Examples
 --------
@@ -19,34 +20,22 @@ Examples
 
 from __future__ import annotations
 
-import io
-import json
 import os
-import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from .errors import ModelError
-from .io import atomic_write
+from .io import load_npz, save_npz
 from .models import StateSpaceModel
 
 __all__ = ["SCHEMA", "save_model", "load_model", "load_model_file"]
 
 SCHEMA = "workbench.model/1"
-_CORE = ("schema", "A", "B", "C", "D", "dt", "input_delay", "input_names", "output_names", "metadata")
+_CORE = ("A", "B", "C", "D", "dt", "input_delay", "input_names", "output_names")
 _EXTRA = "extra."
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
 def save_model(
@@ -75,7 +64,6 @@ def save_model(
     if not isinstance(model, StateSpaceModel):
         raise ModelError(f"model: expected a StateSpaceModel, got {type(model).__name__}")
     arrays: dict[str, np.ndarray] = {
-        "schema": np.array(SCHEMA),
         "A": model.A, "B": model.B, "C": model.C, "D": model.D,
         "dt": np.array(float(model.dt)),
         "input_delay": np.asarray(model.input_delay, float),
@@ -89,20 +77,7 @@ def save_model(
         if arr.dtype.kind not in "biufcUS":
             raise ModelError(f"extras[{name!r}]: expected a numeric, boolean or string array, got dtype {arr.dtype}")
         arrays[_EXTRA + name] = arr
-    if metadata is not None and not isinstance(metadata, Mapping):
-        raise ModelError(f"metadata: expected a mapping (JSON object), got {type(metadata).__name__}")
-    try:
-        text = json.dumps(dict(metadata or {}), default=_json_default, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"metadata: expected JSON-serialisable values, {exc}") from exc
-    arrays["metadata"] = np.array(text)
-
-    def write(fh) -> None:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
-        fh.write(buf.getvalue())
-
-    return atomic_write(path, write)
+    return save_npz(path, arrays, schema=SCHEMA, metadata=metadata, error=ModelError)
 
 
 def _get(raw, key: str, src: str) -> np.ndarray:
@@ -121,20 +96,14 @@ def load_model_file(path: str | os.PathLike) -> tuple[StateSpaceModel, dict[str,
         names the field).
     """
     src = str(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            raw = {k: npz[k] for k in npz.files}
-    except FileNotFoundError:
-        raise ModelError(f"path: no model file at {src}") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise ModelError(f"path: {src} is not a readable {SCHEMA} NPZ file ({exc})") from exc
-    schema = _get(raw, "schema", src)
-    if schema.shape != () or str(schema) != SCHEMA:
-        raise ModelError(f"schema: expected {SCHEMA!r}, got {str(schema) if schema.shape == () else schema.tolist()!r}")
+    content = load_npz(path, schema=SCHEMA, error=ModelError, what="model file")
+    raw = content.arrays
     mats = {k: _get(raw, k, src) for k in ("A", "B", "C", "D", "dt")}
     dt = mats["dt"]
     if dt.shape != () or dt.dtype.kind not in "iuf":
-        raise ModelError(f"dt: expected a scalar sample time in seconds (0 = continuous), got {dt.dtype} shape {dt.shape}")
+        raise ModelError(
+            f"dt: expected a scalar sample time in seconds (0 = continuous), got {dt.dtype} shape {dt.shape}"
+        )
     for k in ("A", "B", "C", "D"):
         if mats[k].dtype.kind not in "biuf":
             raise ModelError(f"{k}: expected a real numeric matrix, got dtype {mats[k].dtype}")
@@ -147,20 +116,13 @@ def load_model_file(path: str | os.PathLike) -> tuple[StateSpaceModel, dict[str,
         names[k] = None if v is None else [str(s) for s in v]
     model = StateSpaceModel(mats["A"], mats["B"], mats["C"], mats["D"], float(dt), delay,
                             names["input_names"], names["output_names"])
-    meta_raw = raw.get("metadata")
-    metadata: dict = {}
-    if meta_raw is not None:
-        try:
-            metadata = json.loads(str(meta_raw))
-        except json.JSONDecodeError as exc:
-            raise ModelError(f"metadata: expected a JSON object string, got invalid JSON ({exc})") from exc
-        if not isinstance(metadata, dict):
-            raise ModelError(f"metadata: expected a JSON object, got {type(metadata).__name__}")
     extras = {k[len(_EXTRA):]: v for k, v in raw.items() if k.startswith(_EXTRA)}
     unknown = [k for k in raw if k not in _CORE and not k.startswith(_EXTRA)]
     if unknown:
-        raise ModelError(f"{unknown[0]}: unknown field in the model file {src} (extra arrays are stored as '{_EXTRA}NAME')")
-    return model, extras, metadata
+        raise ModelError(
+            f"{unknown[0]}: unknown field in the model file {src} (extra arrays are stored as '{_EXTRA}NAME')"
+        )
+    return model, extras, content.metadata
 
 
 def load_model(path: str | os.PathLike) -> StateSpaceModel:

@@ -1,9 +1,11 @@
 """The demo pipeline: a sequence of small steps that share one :class:`DemoState`.
 
-Each step is a function ``step(state) -> None`` that reads what earlier steps left in the
-state, adds its results (and a report section) and returns. :data:`DEMO_STEPS` lists them in
-order; the last one writes the report. Later stages (identification, modal analysis, fit,
-controllers) insert their own steps before :func:`step_write_report`::
+Layer 13 (above everything it runs, below the command line). Each step is a function
+``step(state) -> None`` that reads what earlier steps left in the state, adds its results (and
+a report section) and returns. :data:`DEMO_STEPS` lists them in order: the experiment, the one
+identify -> modal -> fit orchestration (:func:`workbench.fit.fit_dataset`), one report step per
+result it produced, the controllers (the designs shipped in :mod:`workbench.designs`) and the
+report. Other steps go before :func:`step_write_report`::
 
     steps = DEMO_STEPS[:-1] + (my_step,) + DEMO_STEPS[-1:]
     run_demo("out/demo", steps=steps)
@@ -12,9 +14,10 @@ controllers) insert their own steps before :func:`step_write_report`::
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +25,8 @@ from .experiment import ExperimentConfig, run_experiment
 from .report import Report
 from .stage import Stage
 
-__all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_frf", "step_identify", "step_modal",
-           "step_fit", "step_control", "step_write_report", "frf_quality"]
+__all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_fit_dataset", "step_frf", "step_identify",
+           "step_modal", "step_fit", "step_control", "step_write_report", "frf_quality"]
 
 
 @dataclass
@@ -38,7 +41,7 @@ class DemoState:
     report: Report = field(default_factory=lambda: Report("Workbench demo: 6-DOF wafer stage"))
     results: dict[str, Any] = field(default_factory=dict)   # step name -> its outputs
     timings: dict[str, float] = field(default_factory=dict)
-    designs_dir: Path | None = None   # design scripts (default: designs/ here or beside the package)
+    designs_dir: Path | None = None   # folder with baseline.py, pole_placement.py (default: the shipped designs)
 
 
 def frf_quality(frf, G_model: np.ndarray, band: tuple[float, float] = (2.0, 3000.0)) -> dict[str, float]:
@@ -89,13 +92,21 @@ def step_experiment(state: DemoState) -> None:
     )
 
 
+def step_fit_dataset(state: DemoState) -> None:
+    """Identify -> modal -> fit on the experiment: :func:`workbench.fit.fit_dataset`, the same
+    orchestration as ``workbench fit`` and ``workbench.fit``. The next steps report its parts."""
+    from .fit import fit_dataset
+
+    ds = state.results["experiment"]["dataset"]
+    state.results["fit_dataset"] = fit_dataset(ds)
+
+
 def step_frf(state: DemoState) -> None:
-    """Estimate the nonparametric FRF and compare it with the stage's ZOH model."""
-    from .frf import estimate_frf
+    """The nonparametric FRF against the stage's ZOH model."""
     from .plots.frf import bode_grid, distortion_plot
 
     ds = state.results["experiment"]["dataset"]
-    frf = estimate_frf(ds)
+    frf = state.results["fit_dataset"].frf
     model = state.stage.linear_model().c2d(1.0 / ds.fs)
     G_model = model.frequency_response(frf.f_hz)
     q = frf_quality(frf, G_model)
@@ -138,12 +149,10 @@ def _truth_rows(model, reference) -> dict:
 
 def step_identify(state: DemoState) -> None:
     """Closed-loop subspace identification (ORT) of the experiment; singular-value plot."""
-    from .identify import identify_ort
     from .modelfile import save_model
     from .plots.identify import singular_values
 
-    ds = state.results["experiment"]["dataset"]
-    res = identify_ort(ds)
+    res = state.results["fit_dataset"].identified
     path = save_model(state.out_dir / "identified_model.npz", res.model,
                       extras={"singular_values": res.singular_values},
                       metadata={"kind": "identified (ORT)", "order": res.order, "weighting": res.weighting,
@@ -168,14 +177,10 @@ def step_identify(state: DemoState) -> None:
 
 def step_modal(state: DemoState) -> None:
     """The identified model in the paper's modal form; per-mode criteria and PBH tests."""
-    import warnings
+    from .modal import modal_criteria
+    from .sections import add_modal_section
 
-    from .modal import ModalWarning, add_modal_section, modal_criteria, to_modal
-
-    res = state.results["identify"]["identified"]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModalWarning)  # listed in the report instead
-        conv = to_modal(res.model, rigid_tol_hz=res.rigid_tol_hz)
+    conv = state.results["fit_dataset"].conversion   # its warnings are listed in the report
     crit = modal_criteria(conv.modal)
     agree = (crit.paper_verdict["controllable"] == crit.controllable
              and crit.paper_verdict["observable"] == crit.observable)
@@ -191,16 +196,12 @@ def step_modal(state: DemoState) -> None:
 
 def step_fit(state: DemoState) -> None:
     """Structured CasADi fit: to the subspace estimate, then refined on the measured FRF."""
-    from .fit import fit_modal
-    from .fit.pipeline import frf_errors, save_fitted_model, starting_model
-    from .fit.report import add_fit_section
+    from .fit import frf_errors, save_fitted_model
+    from .sections import add_fit_section
 
     ds = state.results["experiment"]["dataset"]
-    frf = state.results["frf"]["frf"]
-    res = state.results["identify"]["identified"]
-    conv = state.results["modal"]["conversion"]
-    start, notes = starting_model(conv.modal, frf, ds.fs)
-    result = fit_modal(res, frf, start=start, fs=ds.fs)
+    fitted = state.results["fit_dataset"]
+    frf, start, notes, result = fitted.frf, fitted.start, list(fitted.start_notes), fitted.result
     path = save_fitted_model(state.out_dir / "fitted_model.npz", result, metadata={"dataset": "dataset.npz"})
     truth = state.stage.model
     G_true = state.stage.linear_model().c2d(1.0 / ds.fs).frequency_response(frf.f_hz)
@@ -225,44 +226,46 @@ def step_fit(state: DemoState) -> None:
     state.report.add_section("Fitted model against the stage", text, table=table)
 
 
+def _designs(state: DemoState) -> dict:
+    """The two designs: ``state.designs_dir``'s scripts if set, else the ones shipped in
+    :mod:`workbench.designs`; name -> (module, how the controller file records it)."""
+    from .controllers.scripts import load_design_script
+    from .designs import load_design
 
-def _designs_dir(state: DemoState) -> Path:
-    """The design scripts: ``state.designs_dir``, else ``designs/`` here or beside the package."""
-    from .errors import ConfigError
-
-    candidates = [state.designs_dir] if state.designs_dir is not None else [
-        Path("designs"), Path(__file__).resolve().parent.parent / "designs"]
-    for c in candidates:
-        if (Path(c) / "baseline.py").is_file() and (Path(c) / "pole_placement.py").is_file():
-            return Path(c)
-    raise ConfigError(f"designs: expected a folder with baseline.py and pole_placement.py, "
-                      f"looked in {[str(c) for c in candidates]}")
+    out = {}
+    for name in ("baseline", "pole_placement"):
+        if state.designs_dir is not None:
+            path = Path(state.designs_dir) / f"{name}.py"
+            out[name] = (load_design_script(path), str(path))
+        else:
+            module = load_design(name)
+            out[name] = (module, module.__name__)
+    return out
 
 
 def step_control(state: DemoState) -> None:
     """Design the baseline and the pole-placement controller on the fitted model (with the
-    design scripts) and validate both on the simulated stage: loop metrics, +/-3 % mode
-    shifts, scan servo error."""
+    shipped designs, or ``state.designs_dir``'s scripts) and validate both on the simulated
+    stage: loop metrics, +/-3 % mode shifts, scan servo error."""
     from .analysis import compare_controllers, loop_metrics, search_bandwidth
-    from .controllers.scripts import load_design_script, write_design
+    from .controllers.scripts import write_design
     from .effects import ModeShift
     from .plots.control import add_control_section
 
     ds = state.results["experiment"]["dataset"]
     fs = ds.fs
     model = state.results["fit"]["result"].model
-    folder = _designs_dir(state)
-    base_script = load_design_script(folder / "baseline.py")
-    pp_script = load_design_script(folder / "pole_placement.py")
+    designs_used = _designs(state)
+    (base_script, base_ref), (pp_script, pp_ref) = designs_used["baseline"], designs_used["pole_placement"]
     # the baseline at its edge: highest bandwidth with ||S||inf <= 6 dB on the stage
     edge = search_bandwidth(lambda bw: base_script.design(model, fs=fs, bandwidth_hz=bw), state.stage, fs,
                             s_max_db=6.0, lo=40.0, step=10.0, tol=0.25)
     controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
                    "pole placement": pp_script.design(model, fs=fs)}
     paths = {}
-    for (name, K), script in zip(controllers.items(), (base_script, pp_script)):
+    for (name, K), ref in zip(controllers.items(), (base_ref, pp_ref)):
         paths[name] = write_design(state.out_dir / f"controller_{name.replace(' ', '_')}.npz", K, model,
-                                   script=Path(script.__file__).name, model_spec="fitted_model.npz")
+                                   script=ref, model_spec="fitted_model.npz")
     designs, scans = compare_controllers(state.stage, controllers, fs, scan_model=model, rng=state.rng)
     shifted = {}
     for scale in (0.97, 1.03):
@@ -304,8 +307,8 @@ def step_control(state: DemoState) -> None:
     }
     state.report.add_section(
         "Control targets on the simulated stage",
-        "Both controllers are designed from the fitted model only (design scripts "
-        f"`{folder / 'baseline.py'}`, `{folder / 'pole_placement.py'}`) and evaluated on the stage "
+        "Both controllers are designed from the fitted model only (designs "
+        f"`{base_ref}`, `{pp_ref}`) and evaluated on the stage "
         "with one sample of computation delay. Controller files: "
         + ", ".join(f"`{p.name}`" for p in paths.values()) + ".",
         table=rows,
@@ -322,7 +325,8 @@ def step_write_report(state: DemoState) -> None:
 
 
 DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (
-    step_experiment, step_frf, step_identify, step_modal, step_fit, step_control, step_write_report)
+    step_experiment, step_fit_dataset, step_frf, step_identify, step_modal, step_fit, step_control,
+    step_write_report)
 
 
 def run_demo(out_dir="out/demo", rng: np.random.Generator | int | None = 0, progress: bool = True,

@@ -1,6 +1,7 @@
 """A small, generic report: sections of markdown text, tables and PNG figures.
 
-Every stage of the pipeline adds its own section; :meth:`Report.write` renders the report as
+Presentation layer (with :mod:`workbench.plots` and :mod:`workbench.sections`). Every step
+of the pipeline adds its own section; :meth:`Report.write` renders the report as
 ``index.md`` and ``index.html`` (plus one PNG per figure) in an output directory, each file
 written atomically. The report knows nothing about the numbers it shows.
 
@@ -19,12 +20,14 @@ from __future__ import annotations
 
 import html
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from .errors import ConfigError
 from .io import atomic_write, atomic_write_text
+from .plots import save_figure
 
 __all__ = ["Report", "Section"]
 
@@ -152,7 +155,7 @@ class Report:
                 used.add(name)
                 path = out / name
                 if hasattr(fig, "savefig"):
-                    atomic_write(path, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
+                    save_figure(fig, path)
                 else:
                     src = Path(fig)
                     if not src.is_file():
@@ -193,7 +196,8 @@ class Report:
                 body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
             for fi, name in enumerate((figure_names or [[]] * len(self.sections))[si]):
                 cap = sec.captions[fi] if sec.captions else sec.title
-                body.append(f'<figure><img src="{esc(name)}" alt="{esc(cap)}"><figcaption>{esc(cap)}</figcaption></figure>')
+                body.append(f'<figure><img src="{esc(name)}" alt="{esc(cap)}">'
+                            f'<figcaption>{esc(cap)}</figcaption></figure>')
         style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
                  "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
                  "img{max-width:100%}code{background:#f2f2f2}")

@@ -35,10 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .controllers.base import LinearController
-from .controllers.baseline import rigid_gain
+from .baseline import rigid_gain
 from .errors import ConfigError
-from .models import ModalModel
+from .models import LinearController, ModalModel
 
 __all__ = ["Setpoint", "ScanResult", "scan_setpoint", "feedforward", "moving_average_std", "simulate_scan"]
 

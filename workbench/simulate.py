@@ -1,4 +1,4 @@
-"""Closed-loop simulation of a stage with a discrete controller, and its predicted response.
+"""The closed loop of a stage and a discrete controller, in time and in frequency.
 
 The loop (the paper's Figure 3), for ``n_exp`` parallel experiments::
 
@@ -9,13 +9,20 @@ The loop (the paper's Figure 3), for ``n_exp`` parallel experiments::
     uc_{k+1} = K(e_0 .. e_k)                computed at k, applied from k+1
 
 so the controller's output reaches the plant one sample after the measurement it was
-computed from (one sample of computation delay; ``uc_0 = 0``). The same loop gives, in the
-frequency domain with ``z = exp(j 2 pi f / fs)``, ``G`` the zero-order-hold plant and ``K``
-the controller,
+computed from (one sample of computation delay; ``uc_0 = 0``). :func:`simulate_closed_loop`
+runs it with any :class:`~workbench.models.Controller` (``reset`` / ``step``).
 
-    y = (I - z^-1 G K)^-1 (G r1 - z^-1 G K r2)
+The same loop in the frequency domain, with ``z = exp(j 2 pi f / fs)``, ``G(z)`` the exact
+zero-order-hold plant (:func:`plant_model`: input delays, fractional ones included, as
+states) and ``K(z)`` a :class:`~workbench.models.LinearController`, is evaluated once, by
+:func:`closed_loop_response`::
 
-which :func:`closed_loop_response` evaluates. All signals are ``(n_exp, n_samples, n)``.
+    L = -G z^-1 K     S = (I + L)^-1     T = I - S     (output loop gain, sensitivities)
+    y = S G r1 + T r2                   (S G: process sensitivity)
+
+:func:`closed_loop_matrix` is its state matrix. The loop analysis
+(:mod:`workbench.analysis`) and the experiment design use these. All time signals are
+``(n_exp, n_samples, n)``.
 """
 
 from __future__ import annotations
@@ -24,9 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, ControllerError, ModelError
+from .models import Controller, LinearController, ModalModel, StateSpaceModel
 
-__all__ = ["ClosedLoopResult", "ClosedLoopResponse", "simulate_closed_loop", "closed_loop_response"]
+__all__ = ["ClosedLoopResult", "LoopResponse", "ClosedLoopResponse", "simulate_closed_loop", "plant_model",
+           "closed_loop_response", "closed_loop_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,8 +111,10 @@ def simulate_closed_loop(
     ----------
     stage : Stage
         Anything with ``simulator(fs, n_batch, rng)``, ``input_names`` and ``output_names``.
-    controller : LinearController
-        Discrete controller from measured ``y - r2`` to plant input; its ``dt`` sets the rate.
+    controller : Controller
+        Discrete controller from measured ``y - r2`` to plant input (a
+        :class:`~workbench.models.LinearController` or anything implementing the
+        :class:`~workbench.models.Controller` protocol); its ``dt`` sets the rate.
     n_samples : int
         Number of samples to simulate.
     r1 : array_like, shape (n_exp, n_samples, m), optional
@@ -123,8 +134,8 @@ def simulate_closed_loop(
 
     Examples
     --------
-    >>> from workbench import Stage
-    >>> from workbench.controllers import baseline_controller
+    >>> from workbench.baseline import baseline_controller
+    >>> from workbench.stage import Stage
     >>> st = Stage()
     >>> K = baseline_controller(st.model, 10_000.0)
     >>> r2 = np.zeros((1, 2000, 6)); r2[0, 100:, 0] = 1e-6
@@ -139,10 +150,14 @@ def simulate_closed_loop(
         raise ConfigError(f"n_samples: expected a positive integer, got {n_samples!r}") from exc
     if n < 1 or n != n_samples:
         raise ConfigError(f"n_samples: expected a positive integer, got {n_samples!r}")
-    if controller.n_inputs != l or controller.n_outputs != m:
+    if not isinstance(controller, Controller):
+        raise ConfigError(f"controller: expected a Controller (dt, input_names, output_names, reset, step), "
+                          f"got {type(controller).__name__}")
+    n_in, n_out = len(controller.input_names), len(controller.output_names)
+    if n_in != l or n_out != m:
         raise ConfigError(
             f"controller: expected {l} inputs (measured outputs) and {m} outputs (plant inputs), "
-            f"got {controller.n_inputs} and {controller.n_outputs}"
+            f"got {n_in} and {n_out}"
         )
     fs_k = 1.0 / controller.dt
     if fs is not None and not np.isclose(float(fs), fs_k, rtol=1e-9):
@@ -161,9 +176,13 @@ def simulate_closed_loop(
     uc = np.empty((n, n_exp, m))
     r1t = np.ascontiguousarray(r1a.transpose(1, 0, 2))
     r2t = np.ascontiguousarray(r2a.transpose(1, 0, 2))
-    # The controller step, unrolled with pre-transposed matrices for speed.
-    AkT, BkT, CkT, DkT = (np.ascontiguousarray(M.T) for M in (controller.Ak, controller.Bk, controller.Ck, controller.Dk))
-    xk = np.zeros((n_exp, controller.n_states))
+    linear = isinstance(controller, LinearController)
+    if linear:  # the controller step, unrolled with pre-transposed matrices for speed
+        AkT, BkT, CkT, DkT = (np.ascontiguousarray(M.T) for M in (controller.Ak, controller.Bk, controller.Ck,
+                                                                   controller.Dk))
+        xk = np.zeros((n_exp, controller.n_states))
+    else:
+        xk = controller.reset(n_exp)
     uc_k = np.zeros((n_exp, m))
     bar = None
     if progress:
@@ -177,8 +196,14 @@ def simulate_closed_loop(
         uc[k] = uc_k
         sim.step(uc_k + r1t[k])
         ek = yk - r2t[k]
-        uc_k = xk @ CkT + ek @ DkT
-        xk = xk @ AkT + ek @ BkT
+        if linear:
+            uc_k = xk @ CkT + ek @ DkT
+            xk = xk @ AkT + ek @ BkT
+        else:
+            xk, uc_k = controller.step(xk, ek)
+            uc_k = np.asarray(uc_k, dtype=float)
+            if uc_k.shape != (n_exp, m):
+                raise ConfigError(f"controller: step must return u of shape ({n_exp}, {m}), got {uc_k.shape}")
         if bar is not None and (k + 1) % chunk == 0:
             bar.update(chunk)
     if bar is not None:
@@ -189,61 +214,178 @@ def simulate_closed_loop(
     return ClosedLoopResult(t=np.arange(n) / fs_k, r1=r1a, r2=r2a, u=uc + r1a, uc=uc, y=y, e=r2a - y, fs=fs_k)
 
 
-@dataclass(frozen=True, eq=False)
-class ClosedLoopResponse:
-    """Closed-loop frequency responses, each ``(n_freq, n_out, n_in)``.
 
-    ``r1_y`` (process sensitivity ``S G``), ``r2_y`` (complementary sensitivity), ``r1_u``
-    (input sensitivity) and ``r2_u``; ``G`` the discrete plant and ``K`` the controller
-    including its one-sample delay ``z^-1``.
+# -- the loop in the frequency domain ------------------------------------------------------
+def plant_model(plant, fs: float) -> StateSpaceModel:
+    """The discrete plant seen by the controller: ``Stage``, ``ModalModel`` or ``StateSpaceModel``.
+
+    A ``Stage`` (anything with ``linear_model()``) contributes its linear model with every
+    linear effect; a continuous model is discretized exactly by ZOH at ``fs``
+    (:meth:`~workbench.models.StateSpaceModel.c2d`, input delays as states); a discrete one
+    must already be at ``1 / fs``.
+    """
+    if hasattr(plant, "linear_model"):
+        lin = plant.linear_model()
+    elif isinstance(plant, ModalModel):
+        lin = plant.to_statespace()
+    elif isinstance(plant, StateSpaceModel):
+        lin = plant
+    else:
+        raise ModelError(f"stage_or_model: expected a Stage, ModalModel or StateSpaceModel, got {type(plant).__name__}")
+    if not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
+    dt = 1.0 / fs
+    if lin.is_discrete:
+        if not np.isclose(lin.dt, dt, rtol=1e-9):
+            raise ModelError(f"model: expected a continuous model or dt = {dt}, got dt = {lin.dt}")
+        return lin
+    return lin.c2d(dt)
+
+
+def _loop_rate(controller: LinearController, fs: float | None) -> float:
+    if not isinstance(controller, LinearController):
+        raise ControllerError(f"controller: expected a LinearController, got {type(controller).__name__}")
+    if fs is None:
+        return 1.0 / controller.dt
+    if not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
+    return float(fs)
+
+
+def _check_pair(G: StateSpaceModel, K: LinearController) -> None:
+    if not np.isclose(G.dt, K.dt, rtol=1e-9):
+        raise ControllerError(f"controller: expected dt = {G.dt:g} s (the loop's sample time), got {K.dt:g} s")
+    if K.n_inputs != G.n_outputs or K.n_outputs != G.n_inputs:
+        raise ControllerError(
+            f"controller: expected {G.n_outputs} inputs and {G.n_inputs} outputs to match the plant, "
+            f"got {K.n_inputs} inputs and {K.n_outputs} outputs")
+
+
+@dataclass(frozen=True, eq=False)
+class LoopResponse:
+    """Frequency responses of the closed loop, each ``(n_freq, ., .)``, frequencies in Hz.
+
+    Attributes
+    ----------
+    f_hz : ndarray, shape (n_freq,)
+    G : ndarray, shape (n_freq, l, m)
+        The discrete plant.
+    K : ndarray, shape (n_freq, m, l)
+        The controller including the one-sample computation delay ``z^-1``.
+    L : ndarray, shape (n_freq, l, l)
+        Output loop gain ``-G z^-1 K``.
+    S, T : ndarray, shape (n_freq, l, l)
+        Sensitivity ``(I + L)^-1`` and complementary sensitivity ``I - S``.
+    SG : ndarray, shape (n_freq, l, m)
+        Process sensitivity (force at the plant input to position).
+    output_names : tuple of str
+
+    The simulator's names for the same responses (:func:`simulate_closed_loop`'s ``r1``,
+    ``r2`` entries): ``r1_y = S G``, ``r2_y = T``, ``r1_u`` (input sensitivity
+    ``(I - z^-1 K G)^-1``) and ``r2_u = -r1_u z^-1 K``.
     """
 
     f_hz: np.ndarray
     G: np.ndarray
     K: np.ndarray
-    r1_y: np.ndarray
-    r2_y: np.ndarray
-    r1_u: np.ndarray
-    r2_u: np.ndarray
+    L: np.ndarray
+    S: np.ndarray
+    T: np.ndarray
+    SG: np.ndarray
+    output_names: tuple[str, ...] = ()
+
+    @property
+    def sigma_S(self) -> np.ndarray:
+        """Singular values of ``S`` per frequency, ``(n_freq, l)``, largest first."""
+        return np.linalg.svd(self.S, compute_uv=False)
+
+    @property
+    def r1_y(self) -> np.ndarray:
+        """``r1 -> y``: the process sensitivity ``S G``."""
+        return self.SG
+
+    @property
+    def r2_y(self) -> np.ndarray:
+        """``r2 -> y``: the complementary sensitivity ``T``."""
+        return self.T
+
+    @property
+    def r1_u(self) -> np.ndarray:
+        """``r1 -> u``: the input sensitivity ``(I - z^-1 K G)^-1``."""
+        m = self.G.shape[2]
+        return np.linalg.inv(np.eye(m)[None] - self.K @ self.G)
+
+    @property
+    def r2_u(self) -> np.ndarray:
+        """``r2 -> u``: ``-(I - z^-1 K G)^-1 z^-1 K``."""
+        return -self.r1_u @ self.K
 
 
-def closed_loop_response(plant, controller, f_hz) -> ClosedLoopResponse:
-    """Predicted closed-loop responses of the loop simulated by :func:`simulate_closed_loop`.
+#: The simulator's name for :class:`LoopResponse`.
+ClosedLoopResponse = LoopResponse
+
+
+def closed_loop_response(plant, controller: LinearController, f_hz, *, fs: float | None = None) -> LoopResponse:
+    """The closed loop of :func:`simulate_closed_loop` at frequencies ``f_hz`` (Hz).
+
+    The one frequency-domain evaluation of the loop (the module docstring has the formulas).
 
     Parameters
     ----------
-    plant : StateSpaceModel or ModalModel or Stage
-        Continuous-time plant (discretized with a zero-order hold at the controller's rate),
-        a discrete one at that rate, or a stage (its ``linear_model()``).
+    plant : Stage, ModalModel or StateSpaceModel
+        Continuous-time plant (discretized exactly by ZOH, input delays as states, see
+        :func:`plant_model`), a discrete one at the loop's rate, or a stage (its
+        ``linear_model()``).
     controller : LinearController
     f_hz : array_like
         Frequencies in Hz.
-    """
-    from .models import ModalModel, StateSpaceModel
+    fs : float, optional
+        Sample rate in Hz; default ``1 / controller.dt`` (if given, the controller must run at it).
 
-    if hasattr(plant, "linear_model"):
-        plant = plant.linear_model()
-    if isinstance(plant, ModalModel):
-        plant = plant.to_statespace()
-    if not isinstance(plant, StateSpaceModel):
-        raise ConfigError(f"plant: expected a StateSpaceModel, ModalModel or Stage, got {type(plant).__name__}")
-    if plant.is_discrete:
-        if not np.isclose(plant.dt, controller.dt, rtol=1e-9):
-            raise ConfigError(f"plant: expected dt = {controller.dt:g} s (the controller's), got {plant.dt:g} s")
-        disc = plant
-    else:
-        disc = plant.c2d(controller.dt)
-    f = np.asarray(f_hz, dtype=float).reshape(-1)
-    G = disc.frequency_response(f)
-    z1 = np.exp(-2j * np.pi * f * controller.dt)[:, None, None]
-    K = z1 * controller.frequency_response(f)
-    l, m = G.shape[1], G.shape[2]
-    if K.shape[1:] != (m, l):
-        raise ConfigError(f"controller: expected shape ({m}, {l}) to close the loop, got {K.shape[1:]}")
-    So = np.linalg.inv(np.eye(l)[None] - G @ K)  # (I - G K)^-1
-    r1_y = So @ G
-    r2_y = -So @ G @ K
-    Si = np.linalg.inv(np.eye(m)[None] - K @ G)
-    r1_u = Si
-    r2_u = -Si @ K
-    return ClosedLoopResponse(f, G, K, r1_y, r2_y, r1_u, r2_u)
+    Returns
+    -------
+    LoopResponse
+
+    Examples
+    --------
+    >>> from workbench.baseline import baseline_controller
+    >>> from workbench.stage import Stage
+    >>> st = Stage()
+    >>> r = closed_loop_response(st, baseline_controller(st.model, 10_000.0), [1.0, 30.0])
+    >>> r.S.shape, bool(abs(r.S[0, 0, 0]) < 0.01)        # |S| small well below 30 Hz
+    ((2, 6, 6), True)
+    """
+    fs = _loop_rate(controller, fs)
+    G_d = plant_model(plant, fs)
+    _check_pair(G_d, controller)
+    f = np.asarray(f_hz, float).reshape(-1)
+    G = G_d.frequency_response(f)
+    z = np.exp(2j * np.pi * f / fs)
+    K = controller.frequency_response(f) / z[:, None, None]
+    L = -G @ K
+    eye = np.eye(G.shape[1])[None]
+    S = np.linalg.inv(eye + L)
+    return LoopResponse(f, G, K, L, S, eye - S, S @ G, tuple(G_d.output_names))
+
+
+def closed_loop_matrix(plant, controller: LinearController, fs: float | None = None) -> np.ndarray:
+    """State matrix of the loop, state ``[x_plant, u_applied, x_controller]``.
+
+    ``x+ = Ad x + Bd u_a``, ``u_a+ = Ck xk + Dk C x``, ``xk+ = Ak xk + Bk C x`` (the plant
+    from :func:`plant_model`, which must be strictly proper, ``D = 0``).
+    """
+    fs = _loop_rate(controller, fs)
+    G = plant_model(plant, fs)
+    _check_pair(G, controller)
+    if np.any(G.D):
+        raise ModelError("stage_or_model: expected a strictly proper plant (D = 0)")
+    n, m, nk = G.n_states, G.n_inputs, controller.n_states
+    K = controller
+    A = np.zeros((n + m + nk, n + m + nk))
+    A[:n, :n] = G.A
+    A[:n, n:n + m] = G.B
+    A[n:n + m, :n] = K.Dk @ G.C
+    A[n:n + m, n + m:] = K.Ck
+    A[n + m:, :n] = K.Bk @ G.C
+    A[n + m:, n + m:] = K.Ak
+    return A

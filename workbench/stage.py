@@ -29,12 +29,12 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from . import effects as fx
-from ._effect_params import _per_channel
+from ._effect_params import per_channel as _per_channel
 from .errors import ConfigError
 from .models import ModalModel, StateSpaceModel, paper_model
+from .models import zoh as _zoh
 
 __all__ = ["Stage", "StageSimulator"]
 
@@ -85,7 +85,7 @@ class Stage:
     def output_names(self) -> tuple[str, ...]:
         return self.model.output_names
 
-    def with_effects(self, *effects: fx.Effect) -> "Stage":
+    def with_effects(self, *effects: fx.Effect) -> Stage:
         """A new stage with ``effects`` added to the current ones."""
         return dataclasses.replace(self, effects=self.effects + tuple(effects))
 
@@ -165,7 +165,7 @@ class Stage:
         modal, ss = self._linear_parts()
         return dataclasses.replace(ss, input_delay=modal.input_delay)
 
-    def simulator(self, fs: float, n_batch: int = 1, rng: np.random.Generator | int | None = None) -> "StageSimulator":
+    def simulator(self, fs: float, n_batch: int = 1, rng: np.random.Generator | int | None = None) -> StageSimulator:
         """A vectorised discrete-time simulator with a zero-order hold at ``fs`` Hz."""
         try:
             fs_ok = float(fs) > 0 and np.isfinite(float(fs))
@@ -176,15 +176,6 @@ class Stage:
         if isinstance(n_batch, bool) or not isinstance(n_batch, (int, np.integer)) or n_batch < 1:
             raise ConfigError(f"n_batch: expected an integer >= 1, got {n_batch!r}")
         return StageSimulator(self, float(fs), int(n_batch), np.random.default_rng(rng))
-
-
-def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(exp(A h), int_0^h exp(A s) ds B)`` from one augmented matrix exponential."""
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = scipy.linalg.expm(M * h)
-    return E[:n, :n], E[:n, n:]
 
 
 class StageSimulator:

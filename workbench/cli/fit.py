@@ -1,4 +1,5 @@
-"""``workbench fit DATA --out MODEL.npz``: identify, convert to modal form, fit, save."""
+"""``workbench fit DATA --out MODEL.npz``: identify, convert to modal form, fit, save
+(:func:`workbench.fit.fit_dataset`, the same orchestration as the demo)."""
 
 from __future__ import annotations
 
@@ -38,8 +39,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..data import load_dataset
-    from ..fit import FitSettings, FitWarning, StructureOptions
-    from ..fit.pipeline import fit_dataset, fit_summary, frf_errors, save_fitted_model
+    from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
 
     t0 = time.perf_counter()
     ds = load_dataset(args.data)
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     save_fitted_model(args.out, res, metadata=meta)
     if args.plots:
         _plots(Path(args.plots), res, out.frf)
-    seconds = dict(out.seconds, wall=time.perf_counter() - t0)
+    seconds = dict(out.timings, wall=time.perf_counter() - t0)
     for w in caught:
         print(f"workbench fit: warning: {w.message}", file=sys.stderr)
     if args.json:
@@ -76,20 +76,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plots(out_dir: Path, res, frf) -> None:
-    import numpy as np
+    from ..plots import save_figure
+    from ..sections import fit_figures
 
-    from ..io import atomic_write
-    from ..plots.fit import fit_error_plot, fit_overlay
-
-    f, G, fs = np.asarray(frf.f_hz), np.asarray(frf.G), float(frf.fs)
-    models = {"modal conversion": res.start}
-    if len(res.history) > 1:
-        models["fit to subspace model"] = res.history[0]
-    models["refined on FRF"] = res.model
-    resp = {k: m.to_statespace().c2d(1 / fs).frequency_response(f) for k, m in models.items()}
-    errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
-    figs = {"fit_bode.png": fit_overlay(f, G, resp, output_names=list(res.model.output_names),
-                                        input_names=list(res.model.input_names)),
-            "fit_error.png": fit_error_plot(f, errs)}
-    for name, fig in figs.items():
-        atomic_write(out_dir / name, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
+    for name, fig in fit_figures(res, frf, titles=False).items():
+        save_figure(fig, out_dir / name)

@@ -53,12 +53,12 @@ def run(args: argparse.Namespace) -> int:
     if args.plots:
         from pathlib import Path
 
-        from ..io import atomic_write
+        from ..plots import save_figure
         from ..plots.identify import poles, singular_values
 
         out = Path(args.plots)
         for name, fig in (("singular_values.png", singular_values(res)), ("poles.png", poles(res))):
-            atomic_write(out / name, lambda fh, f=fig: f.savefig(fh, format="png", dpi=110))
+            save_figure(fig, out / name)
     if args.json:
         print(json.dumps({"order": res.order, "singular_values": res.singular_values.tolist(),
                           "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "modes": modes}))

@@ -41,14 +41,14 @@ def run(args: argparse.Namespace) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from ..io import atomic_write
+        from ..plots import save_figure
         from ..plots.modal import mode_superposition, pole_map
 
         out = Path(args.plots)
         figs = {"modal_superposition.png": mode_superposition(conv.modal, output=args.output),
                 "modal_poles.png": pole_map(conv.modal, reference=conv.continuous.poles())}
         for name, fig in figs.items():
-            atomic_write(out / name, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
+            save_figure(fig, out / name)
             plt.close(fig)
             print(f"wrote {out / name}", file=sys.stderr)
     return 0

@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
               f"{m.min_flexible_damping:.3f}")
         print("  S*G peaks: " + ", ".join(f"{f:.0f} Hz {v:.1f} dB" for f, v in zip(m.flexible_mode_hz, m.SG_peak_db)))
         if scan is not None:
-            print(f"  scan ({scan.axis_name}): MA {scan.ma_max:.3g}, MSD {scan.msd_max:.3g} (window {scan.window} samples)")
+            print(f"  scan ({scan.axis_name}): MA {scan.ma_max:.3g}, MSD {scan.msd_max:.3g} "
+                  f"(window {scan.window} samples)")
     return 0 if m.stable else 1
 
 
@@ -88,13 +89,13 @@ def _plots(out_dir: Path, resp, poles, fs, metrics, scan) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import atomic_write
     from ..plots import control as pc
+    from ..plots import save_figure
 
     figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp),
-            "pole_map.png": pc.pole_map(poles, fs, band_hz=metrics.flexible_band_hz)}
+            "pole_map.png": pc.damping_map(poles, fs, band_hz=metrics.flexible_band_hz)}
     if scan is not None:
         figs["scan_error.png"] = pc.scan_error(scan)
     for name, fig in figs.items():
-        atomic_write(out_dir / name, lambda fh, f=fig: f.savefig(fh, format="png", dpi=110))
+        save_figure(fig, out_dir / name)
         plt.close(fig)

@@ -1,4 +1,11 @@
-"""Controllers: one protocol (:class:`LinearController`) and the design methods built on it."""
+"""The design layer: controller design methods, controller files and design scripts.
+
+Layer 11 (above the loop analysis, which evaluates what is designed here). The controller
+types live in the model layer (:class:`LinearController` is re-exported here), the baseline law
+in :mod:`workbench.baseline` (the experiment's default loop; re-exported by
+:mod:`workbench.controllers.baseline`); pole placement, controller files and design scripts
+are here; the designs shipped with the package are in :mod:`workbench.designs`.
+"""
 
 from .base import LinearController
 from .baseline import baseline_controller, rigid_gain

@@ -2,21 +2,19 @@
 
 Arrays ``Ak, Bk, Ck, Dk`` (float), ``dt`` (scalar, s), ``input_names`` / ``output_names``
 (string arrays), ``name`` and ``schema`` (scalar strings); optionally ``metadata`` (a JSON
-string). Files are written atomically.
+string). Files are written atomically by the package's one NPZ container
+(:func:`workbench.io.save_npz` / :func:`workbench.io.load_npz`).
 """
 
 from __future__ import annotations
 
-import io
-import json
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ControllerError, WorkbenchError
-from ..io import atomic_write
+from ..io import load_npz, save_npz
 from .base import LinearController
 
 __all__ = ["SCHEMA", "save_controller", "load_controller", "load_controller_file"]
@@ -41,38 +39,18 @@ def save_controller(path: str | os.PathLike, controller: LinearController, metad
     """
     if not isinstance(controller, LinearController):
         raise ControllerError(f"controller: expected a LinearController, got {type(controller).__name__}")
-    try:
-        meta = json.dumps(metadata or {})
-    except TypeError as exc:
-        raise ControllerError(f"metadata: expected JSON-serialisable values ({exc})") from exc
-    payload = dict(
-        schema=np.array(SCHEMA), Ak=controller.Ak, Bk=controller.Bk, Ck=controller.Ck, Dk=controller.Dk,
+    arrays = dict(
+        Ak=controller.Ak, Bk=controller.Bk, Ck=controller.Ck, Dk=controller.Dk,
         dt=np.array(controller.dt), input_names=np.array(controller.input_names, dtype=str),
         output_names=np.array(controller.output_names, dtype=str), name=np.array(controller.name),
-        metadata=np.array(meta),
     )
-
-    def write(fh):
-        buf = io.BytesIO()
-        np.savez(buf, **payload)
-        fh.write(buf.getvalue())
-
-    return atomic_write(path, write)
+    return save_npz(path, arrays, schema=SCHEMA, metadata=metadata, error=ControllerError)
 
 
 def load_controller_file(path: str | os.PathLike) -> tuple[LinearController, dict]:
     """Read a ``workbench.controller/1`` file: ``(controller, metadata)``."""
-    path = Path(path)
-    if not path.is_file():
-        raise ControllerError(f"{path}: expected a controller file (.npz), no such file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ControllerError(f"{path}: expected a controller file (NPZ, {SCHEMA}), could not read it ({exc})") from exc
-    schema = str(data.get("schema", ""))
-    if schema != SCHEMA:
-        raise ControllerError(f"{path}: expected schema {SCHEMA!r}, got {schema or 'none'!r}")
+    content = load_npz(path, schema=SCHEMA, error=ControllerError, what="controller file")
+    data = content.arrays
     missing = [k for k in (*_ARRAYS, "dt") if k not in data]
     if missing:
         raise ControllerError(f"{path}: missing arrays {missing} required by {SCHEMA}")
@@ -85,11 +63,7 @@ def load_controller_file(path: str | os.PathLike) -> tuple[LinearController, dic
         )
     except WorkbenchError as exc:
         raise ControllerError(f"{path}: {exc}") from exc
-    try:
-        meta = json.loads(str(data["metadata"])) if "metadata" in data else {}
-    except json.JSONDecodeError as exc:
-        raise ControllerError(f"{path}: metadata: expected a JSON string ({exc})") from exc
-    return K, meta
+    return K, content.metadata
 
 
 def load_controller(path: str | os.PathLike) -> LinearController:

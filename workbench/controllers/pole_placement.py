@@ -5,7 +5,7 @@ Design model (discrete, ``dt = 1/fs``)
 The modal model's state space (``ModalModel.to_statespace``: ``[q_i, q_i']`` per mode) is
 discretized by zero-order hold, ``x+ = Ad x + Bd u_a``, ``y = C x``; a model input delay
 (also fractional) adds the past applied inputs ``s`` as known states
-(:func:`workbench.analysis.discretize`). The loop convention
+(:meth:`workbench.models.StateSpaceModel.c2d`). The loop convention
 puts one sample of computation delay between the controller and the plant, so the applied
 input is a state, ``u_a+ = u``. Integral action on the rigid axes adds
 ``xi+ = xi + dt * E y`` where ``E`` maps the measured outputs onto the rigid-body
@@ -54,7 +54,6 @@ Placement needs simple poles: repeated rigid targets are spread by 1 % per axis.
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -64,24 +63,48 @@ from ..errors import ControllerError
 from ..models import ModalModel, StateSpaceModel
 from .base import LinearController
 
-__all__ = ["pole_placement", "PolePlacementDesign", "pole_placement_design"]
+__all__ = ["pole_placement", "PolePlacementDesign", "PolePlacementTargets", "pole_placement_design"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PolePlacementDesign:
-    """The pieces of a pole-placement design (for inspection and tests)."""
+    """The pieces of a pole-placement design (for inspection and tests).
+
+    Attributes
+    ----------
+    controller : LinearController
+        The controller (input: the measured outputs, output: the command).
+    A, B : ndarray
+        Design model ``z+ = A z + B u`` with the state ``z = [x, s, u_a, xi]`` (modal states,
+        past inputs of a model input delay, applied input, rigid-axis integrators).
+    F : ndarray
+        State feedback ``u = -F z``.
+    feedback_poles : ndarray
+        Requested z-plane poles of ``A - B F``.
+    Ad, Bd, C : ndarray
+        The discrete modal model (``x+ = Ad x + Bd u_a + ...``, ``y = C x``).
+    M : ndarray
+        Current-estimator gain.
+    observer_poles : ndarray
+        Requested poles of ``Ad - Ad M C``.
+    model : ModalModel
+        The design model.
+    targets : PolePlacementTargets or None
+        The targets the design was made for.
+    """
 
     controller: LinearController
-    A: np.ndarray            # design model state matrix [x, u_a, xi]
+    A: np.ndarray
     B: np.ndarray
-    F: np.ndarray            # state feedback u = -F z
-    feedback_poles: np.ndarray   # requested z-plane poles of A - B F
-    Ad: np.ndarray           # discrete modal model
+    F: np.ndarray
+    feedback_poles: np.ndarray
+    Ad: np.ndarray
     Bd: np.ndarray
     C: np.ndarray
-    M: np.ndarray            # current-estimator gain
-    observer_poles: np.ndarray   # requested poles of Ad - Ad M C
-    model: ModalModel        # the design model
+    M: np.ndarray
+    observer_poles: np.ndarray
+    model: ModalModel
+    targets: PolePlacementTargets | None = None
 
 
 def _pair(f_hz: float, zeta: float, dt: float) -> list[complex]:
@@ -185,195 +208,484 @@ def _match(w: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return col
 
 
-def pole_placement_design(
-    model: ModalModel,
-    fs: float,
-    *,
-    bandwidth_hz: float,
-    flexible_damping: float | Sequence[float] = 0.15,
-    rigid_damping: float = 0.7,
-    integral_ratio: float = 4.0,
-    delay_pole_hz: float = 2000.0,
-    observer_ratio: float = 3.0,
-    observer_damping: float | Sequence[float] | None = None,
-    observer_rigid_damping: float | None = None,
-    axis_bandwidth_scale=None,
-) -> PolePlacementDesign:
-    """Design the modal controller and return it with its design pieces.
+# ---------------------------------------------------------------------------------------------
+# targets
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PolePlacementTargets:
+    """The pole pattern of a pole-placement design (the targets of :func:`pole_placement_design`).
 
-    Parameters
+    Every frequency is in Hz and is mapped to the z-plane by ``z = exp(s dt)``, ``dt = 1/fs``.
+    Values are checked when the targets are made (a :class:`~workbench.errors.ControllerError`
+    names the field); what depends on the model (one value per flexible mode or rigid axis)
+    and on the sample rate (``bandwidth_hz < fs / 8``) is checked by the design.
+
+    Attributes
     ----------
-    model : ModalModel
-        Design model (paper model or a fitted one); rigid modes with ``omega = 0``.
-    fs : float
-        Sample rate in Hz.
     bandwidth_hz : float
-        Natural frequency of the placed rigid-body pairs (the loop crossover lands near
-        ``1.3 - 1.5`` times this for ``rigid_damping = 0.7``).
-    flexible_damping : float or sequence of float
-        Damping of the placed flexible pairs (state feedback), one value or one per flexible mode.
+        Required. Natural frequency (Hz) of the placed rigid-body pole pairs of the state
+        feedback, i.e. ``|s| / 2 pi`` of each rigid pair, not the loop crossover (which lands
+        near ``1.3 - 1.5`` times this for ``rigid_damping = 0.7``). Must be below ``fs / 8``.
+    flexible_damping : float or tuple of float
+        Damping ratio in (0, 1) of each placed flexible pair (state feedback; the pair keeps
+        the mode's natural frequency): one value for all flexible modes or one per flexible
+        mode, in the model's order. Default 0.15.
     rigid_damping : float
-        Damping of the rigid-body pairs.
+        Damping ratio in (0, 2] of the rigid-body pairs of the state feedback. Default 0.7.
     integral_ratio : float
-        Integrator pole at ``bandwidth_hz / integral_ratio``; ``0`` drops integral action.
+        Integral action on the rigid axes: the integrator pole of an axis is at
+        ``bandwidth / integral_ratio`` (Hz); 0 drops integral action. Default 4.0.
     delay_pole_hz : float
-        Real pole for each delayed-input state (``s = -2 pi delay_pole_hz``).
+        Real pole (Hz, ``s = -2 pi delay_pole_hz``, > 0) of every delayed-input state: the
+        applied input (one sample of computation delay) and the past inputs a model input
+        delay adds. Default 2000.0.
     observer_ratio : float
-        Rigid observer pairs at ``observer_ratio * bandwidth_hz``.
-    observer_damping : float or sequence of float, optional
-        Damping of the flexible observer pairs (one or one per flexible mode); default
-        ``flexible_damping``.
-    observer_rigid_damping : float, optional
-        Damping of the rigid observer pairs; default ``rigid_damping``.
-    axis_bandwidth_scale : array_like, optional
-        Per rigid axis factor on ``bandwidth_hz`` (default all ones).
+        Rigid observer pairs at ``observer_ratio`` times the axis bandwidth (> 0). Default 3.0.
+    observer_damping : float or tuple of float or None
+        Damping ratio in (0, 1) of the flexible observer pairs (at the modes' frequencies),
+        one value or one per flexible mode. Default None: ``flexible_damping``.
+    observer_rigid_damping : float or None
+        Damping ratio in (0, 2] of the rigid observer pairs. Default None: ``rigid_damping``.
+    axis_bandwidth_scale : tuple of float or None
+        Per rigid axis factor (> 0) on ``bandwidth_hz``, one per rigid mode in the model's
+        order. Default None: all ones.
+
+    Examples
+    --------
+    >>> t = PolePlacementTargets(bandwidth_hz=150.0, flexible_damping=[0.2, 0.25])
+    >>> t.flexible_damping, t.rigid_damping
+    ((0.2, 0.25), 0.7)
+    >>> PolePlacementTargets(bandwidth_hz="abc")
+    Traceback (most recent call last):
+    ...
+    workbench.errors.ControllerError: bandwidth_hz: expected a number, got 'abc'
     """
+
+    bandwidth_hz: float
+    flexible_damping: float | tuple[float, ...] = 0.15
+    rigid_damping: float = 0.7
+    integral_ratio: float = 4.0
+    delay_pole_hz: float = 2000.0
+    observer_ratio: float = 3.0
+    observer_damping: float | tuple[float, ...] | None = None
+    observer_rigid_damping: float | None = None
+    axis_bandwidth_scale: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        put("bandwidth_hz", _number(self.bandwidth_hz, "bandwidth_hz"))
+        if not self.bandwidth_hz > 0:
+            raise ControllerError(f"bandwidth_hz: expected a frequency > 0 Hz, got {self.bandwidth_hz}")
+        for name in ("flexible_damping", "observer_damping"):
+            value = getattr(self, name)
+            if value is not None or name == "flexible_damping":
+                put(name, _ratios(value, name))
+        for name in ("rigid_damping", "observer_rigid_damping"):
+            value = getattr(self, name)
+            if value is not None or name == "rigid_damping":
+                v = _number(value, name)
+                if not 0 < v <= 2:
+                    raise ControllerError(f"{name}: expected a damping ratio in (0, 2], got {v}")
+                put(name, v)
+        for name in ("delay_pole_hz", "observer_ratio"):
+            v = _number(getattr(self, name), name)
+            if not v > 0:
+                raise ControllerError(f"{name}: expected a value > 0, got {v}")
+            put(name, v)
+        put("integral_ratio", _number(self.integral_ratio, "integral_ratio"))
+        if self.integral_ratio < 0:
+            raise ControllerError(f"integral_ratio: expected >= 0 (0: no integral action), got {self.integral_ratio}")
+        if self.axis_bandwidth_scale is not None:
+            scale, _ = _numbers(self.axis_bandwidth_scale, "axis_bandwidth_scale")
+            if not scale or any(v <= 0 for v in scale):
+                raise ControllerError(f"axis_bandwidth_scale: expected positive factors (one per rigid axis), "
+                                      f"got {list(scale)}")
+            put("axis_bandwidth_scale", scale)
+
+    @classmethod
+    def fields(cls) -> tuple[str, ...]:
+        """The names of the targets, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def _number(value, name: str) -> float:
+    """A finite real number (not a bool), or a :class:`ControllerError` naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ControllerError(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ControllerError(f"{name}: expected a finite number, got {value!r}")
+    return v
+
+
+def _numbers(value, name: str) -> tuple[tuple[float, ...], bool]:
+    """The numbers of a scalar or a sequence, and whether it was a sequence."""
+    many = not isinstance(value, (str, bytes)) and hasattr(value, "__iter__")
+    values = tuple(np.asarray(value, dtype=object).reshape(-1)) if many else (value,)
+    return tuple(_number(v, name) for v in values), many
+
+
+def _ratios(value, name: str) -> float | tuple[float, ...]:
+    """One damping ratio in (0, 1) (a float) or several (a tuple); counts are checked by the design."""
+    out, many = _numbers(value, name)
+    if not out or any(not 0 < v < 1 for v in out):
+        raise ControllerError(f"{name}: expected one damping ratio in (0, 1) or one per flexible mode, "
+                              f"got {list(out) if many else out[0]}")
+    return out if many else out[0]
+
+
+def _resolve_targets(targets, overrides: dict) -> PolePlacementTargets:
+    """``targets`` (a :class:`PolePlacementTargets`, a dict or None) with the keywords ``overrides`` applied."""
+    if isinstance(targets, PolePlacementTargets):
+        if not overrides:
+            return targets
+        base = {name: getattr(targets, name) for name in PolePlacementTargets.fields()}
+    elif targets is None or isinstance(targets, dict):
+        base = dict(targets or {})
+    else:
+        raise ControllerError(f"targets: expected PolePlacementTargets or a dict, got {type(targets).__name__}")
+    merged = {**base, **overrides}
+    known = PolePlacementTargets.fields()
+    unknown = sorted(set(merged) - set(known))
+    if unknown:
+        raise ControllerError(f"{unknown[0]}: not a pole-placement target; expected one of {', '.join(known)}")
+    if "bandwidth_hz" not in merged:
+        raise ControllerError("bandwidth_hz: expected the rigid poles' natural frequency in Hz, got nothing")
+    return PolePlacementTargets(**merged)
+
+
+# ---------------------------------------------------------------------------------------------
+# records passed between the steps of pole_placement_design
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, eq=False)
+class _DesignPlant:
+    """The discrete design model ``z+ = A z + B u`` with ``z = [x, s, u_a, xi]``.
+
+    ``x`` are the modal states, ``s`` the past applied inputs a model input delay needs (none
+    without delay), ``u_a`` the applied input (one sample of computation delay) and ``xi`` the
+    rigid-axis integrators (none without integral action).
+    """
+
+    dt: float
+    Ad: np.ndarray  # x+ = Ad x + A_past s + Bd u_a
+    A_past: np.ndarray
+    Bd: np.ndarray
+    A_shift: np.ndarray  # s+ = A_shift s + B_shift u_a
+    B_shift: np.ndarray
+    C: np.ndarray  # y = C x
+    to_rigid: np.ndarray  # E: measured outputs -> rigid coordinates (xi+ = xi + dt E y)
+    A: np.ndarray
+    B: np.ndarray
+
+    @property
+    def n_modal(self) -> int:
+        return self.Ad.shape[0]
+
+    @property
+    def n_past(self) -> int:
+        return self.A_shift.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.Bd.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[0]
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def past(self) -> slice:
+        return slice(self.n_modal, self.n_modal + self.n_past)
+
+    @property
+    def applied(self) -> slice:
+        return slice(self.past.stop, self.past.stop + self.n_inputs)
+
+    @property
+    def integrators(self) -> slice:
+        return slice(self.applied.stop, self.n_states)
+
+    @property
+    def n_integrators(self) -> int:
+        return self.n_states - self.applied.stop
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _AxisChain:
+    """One decoupled rigid axis ``[q, q', past v, v_a, xi]`` driven by ``v`` (``q'' = v``)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    n_axis: int  # states of the discretised double integrator, with its past inputs
+    n_lags: int  # past inputs of the chain that exist in the full design model
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _RigidPlacement:
+    """The rigid axes' single-input designs, in the decoupled input ``v = B_r u``."""
+
+    feedback_gain: np.ndarray  # (n_rigid, n_states): v = -feedback_gain z
+    observer_gain: np.ndarray  # (n_modal, n_rigid): from the rigid coordinates E y
+    feedback_poles: tuple
+    observer_poles: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _FlexibleDamping:
+    """Damping ratio of each flexible pair (model order): state feedback and observer."""
+
+    feedback: np.ndarray
+    observer: np.ndarray
+
+
+class _PoleList:
+    """Requested poles in placement order, with the input direction chosen for some of them."""
+
+    def __init__(self, poles=()):
+        self.poles: list = list(poles)
+        self.directions: dict[int, np.ndarray] = {}
+
+    def add(self, poles, direction=None) -> None:
+        if direction is not None:
+            self.directions[len(self.poles)] = direction
+        self.poles += list(poles)
+
+    def array(self) -> np.ndarray:
+        return np.array(self.poles)
+
+
+# ---------------------------------------------------------------------------------------------
+# steps
+# ---------------------------------------------------------------------------------------------
+def _check_design_inputs(model, fs, targets: PolePlacementTargets) -> None:
+    """Raise :class:`ControllerError` unless ``model`` and ``fs`` fit the targets."""
     if not isinstance(model, ModalModel):
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
-    if not fs > 0:
-        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs}")
-    if not 0 < bandwidth_hz < fs / 8:
-        raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, got {bandwidth_hz}")
+    if isinstance(fs, (bool, np.bool_)) or not isinstance(fs, (int, float, np.integer, np.floating)) or not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs!r}")
+    if not targets.bandwidth_hz < fs / 8:
+        raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, "
+                              f"got {targets.bandwidth_hz}")
     if model.indices("real").size:
         raise ControllerError("model: real (overdamped) modes are not supported by the modal design")
-    dt = 1.0 / fs
-    rigid = model.indices("rigid")
-    if rigid.size == 0:
+    n_rigid = model.indices("rigid").size
+    if n_rigid == 0:
         raise ControllerError("model: expected rigid-body modes, found none")
-    n_flex = model.indices("flexible").size
-    fb_damp = _per_mode(flexible_damping, n_flex, "flexible_damping")
-    obs_damp = fb_damp if observer_damping is None else _per_mode(observer_damping, n_flex, "observer_damping")
-    obs_rigid = rigid_damping if observer_rigid_damping is None else float(observer_rigid_damping)
-    for name, val in dict(rigid_damping=rigid_damping, observer_rigid_damping=obs_rigid).items():
-        if not 0 < val <= 2:
-            raise ControllerError(f"{name}: expected a damping ratio in (0, 2], got {val}")
-    for name, val in dict(delay_pole_hz=delay_pole_hz, observer_ratio=observer_ratio).items():
-        if not val > 0:
-            raise ControllerError(f"{name}: expected a value > 0, got {val}")
-    if integral_ratio < 0:
-        raise ControllerError(f"integral_ratio: expected >= 0 (0: no integral action), got {integral_ratio}")
-    scale = np.ones(rigid.size) if axis_bandwidth_scale is None else np.asarray(axis_bandwidth_scale, float)
-    if scale.shape != (rigid.size,) or np.any(scale <= 0):
-        raise ControllerError(f"axis_bandwidth_scale: expected {rigid.size} positive factors, got {scale.tolist()}")
-
-    from ..analysis import discretize  # lazy: analysis imports the controller protocol
-
-    dm = model
-    if np.any(dm.D):
+    scale = targets.axis_bandwidth_scale
+    if scale is not None and len(scale) != n_rigid:
+        raise ControllerError(f"axis_bandwidth_scale: expected {n_rigid} positive factors (one per rigid axis), "
+                              f"got {list(scale)}")
+    if np.any(model.D):
         raise ControllerError("model: expected a strictly proper model (D = 0)")
-    # plant x+ = Ad x + Bx u_a + Axs s, s+ = Ass s + Bs u_a: s holds the past applied inputs
-    # a model input delay needs (none without delay)
-    P = discretize(dm.to_statespace(), dt)
-    n = 2 * dm.n_modes
+
+
+def _flexible_damping(model: ModalModel, targets: PolePlacementTargets) -> _FlexibleDamping:
+    n_flex = model.indices("flexible").size
+    feedback = _per_mode(targets.flexible_damping, n_flex, "flexible_damping")
+    observer = feedback if targets.observer_damping is None else _per_mode(targets.observer_damping, n_flex,
+                                                                           "observer_damping")
+    return _FlexibleDamping(feedback, observer)
+
+
+def _design_plant(model: ModalModel, dt: float, integral: bool) -> _DesignPlant:
+    """Step 1: the design model ``[x, s, u_a, xi]`` (see the module docstring)."""
+    P = model.to_statespace().c2d(dt)
+    n = 2 * model.n_modes
+    m = P.n_inputs
+    rigid = model.indices("rigid")
     Ad, C = P.A[:n, :n], P.C[:, :n]
     Bx, Axs = P.B[:n], P.A[:n, n:]
     Ass, Bs = P.A[n:, n:], P.B[n:]
-    ds = P.n_states - n
-    m, l = P.n_inputs, P.n_outputs
-    nr = rigid.size
-    rigid_d = dm.indices("rigid")
-    Cr = C[:, 2 * rigid_d]  # output columns of the rigid positions
-    E = np.linalg.pinv(Cr)  # outputs -> rigid coordinates
-    ni = nr if integral_ratio else 0
-
-    # design state z = [x, s, u_a, xi]; known to the controller: s, u_a, xi
-    iu, ii = n + ds, n + ds + m
-    N = ii + ni
-    A = np.zeros((N, N))
-    B = np.zeros((N, m))
+    E = np.linalg.pinv(C[:, 2 * rigid])  # outputs -> rigid coordinates
+    ni = rigid.size if integral else 0
+    iu, ii = P.n_states, P.n_states + m  # z = [x, s | u_a | xi]
+    A = np.zeros((ii + ni, ii + ni))
+    B = np.zeros((ii + ni, m))
     A[:n, :n], A[:n, n:iu], A[:n, iu:ii] = Ad, Axs, Bx
     A[n:iu, n:iu], A[n:iu, iu:ii] = Ass, Bs
     B[iu:ii] = np.eye(m)
     if ni:
         A[ii:, :n] = dt * E @ C
         A[ii:, ii:] = np.eye(ni)
+    return _DesignPlant(dt=dt, Ad=Ad, A_past=Axs, Bd=Bx, A_shift=Ass, B_shift=Bs, C=C, to_rigid=E, A=A, B=B)
 
-    # Rigid axes first, decoupled through the rigid input rows (v = B_r u, q_k'' = v_k): one
-    # single-input chain [q, q', past v (model delay), v_a, xi] per axis, whose placement is
-    # unique (exact for equal input delays; the mean delay otherwise).
-    Br = dm.b[rigid_d]
-    Br_inv = np.linalg.pinv(Br)
-    fb, ob = [], []
-    jitter = 1.0 + 1e-2 * np.arange(nr)   # keeps repeated targets distinct (simple poles)
-    delay_poles = iter(np.exp(-2 * np.pi * delay_pole_hz * (1.0 + 1e-2 * np.arange(m + ds)) * dt))
-    Fv = np.zeros((nr, N))
-    Lr = np.zeros((n, nr))
-    axis = discretize(StateSpaceModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], 0.0,
-                                      float(np.mean(dm.input_delay))), dt)
+
+def _axis_chain(model: ModalModel, plant: _DesignPlant) -> _AxisChain:
+    """The single-input chain of one rigid axis (a double integrator with the model's mean delay)."""
+    dt = plant.dt
+    axis = StateSpaceModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], 0.0,
+                           float(np.mean(model.input_delay))).c2d(dt)
     na = axis.n_states
-    dc = min(na - 2, ds // m)       # past inputs of the chain that exist in the full model
-    chain = np.zeros((na + 1 + (1 if ni else 0),) * 2)
+    integral = plant.n_integrators > 0
+    chain = np.zeros((na + 1 + (1 if integral else 0),) * 2)
     chain[:na, :na], chain[:na, na] = axis.A, axis.B[:, 0]
-    if ni:
+    if integral:
         chain[-1, 0], chain[-1, -1] = dt, 1.0
-    b_chain = np.eye(chain.shape[0])[na]
-    for k, i in enumerate(rigid_d):
-        wb = bandwidth_hz * scale[k] * jitter[k]
-        pk = _pair(wb, rigid_damping, dt) + [next(delay_poles) for _ in range(na - 2 + 1)]
-        if ni:
-            pk.append(np.exp(-2 * np.pi * wb / integral_ratio * dt))
-        f = _place_siso(chain, b_chain, pk, "state feedback")[0]
+    return _AxisChain(A=chain, b=np.eye(chain.shape[0])[na], n_axis=na,
+                      n_lags=min(na - 2, plant.n_past // plant.n_inputs))
+
+
+def _delay_poles(targets: PolePlacementTargets, plant: _DesignPlant, chain: _AxisChain, n_rigid: int) -> np.ndarray:
+    """The real z-plane poles of the delayed-input states, spread by 1 % each (simple poles)."""
+    count = max(plant.n_inputs + plant.n_past, n_rigid * (chain.n_axis - 1))
+    return np.exp(-2 * np.pi * targets.delay_pole_hz * (1.0 + 1e-2 * np.arange(count)) * plant.dt)
+
+
+def _axis_bandwidths(targets: PolePlacementTargets, n_rigid: int) -> np.ndarray:
+    """Per rigid axis bandwidth (Hz), repeated targets spread by 1 % per axis (simple poles)."""
+    scale = np.ones(n_rigid) if targets.axis_bandwidth_scale is None else np.asarray(targets.axis_bandwidth_scale)
+    return targets.bandwidth_hz * scale * (1.0 + 1e-2 * np.arange(n_rigid))
+
+
+def _place_rigid_axes(model: ModalModel, plant: _DesignPlant, chain: _AxisChain, targets: PolePlacementTargets,
+                      delay_poles: np.ndarray) -> _RigidPlacement:
+    """Step 2: every rigid axis as a single-input chain (a unique placement), feedback and observer.
+
+    The chain ``[q, q', past v, v_a, xi]`` is exact for equal input delays (the mean delay
+    otherwise); its gains act on the full design state through the axis's input row ``B_r[k]``.
+    """
+    dt, n, m = plant.dt, plant.n_modal, plant.n_inputs
+    rigid = model.indices("rigid")
+    Br = model.b[rigid]
+    na, per_axis = chain.n_axis, chain.n_axis - 1  # delay poles per axis: past inputs and v_a
+    obs_damping = targets.rigid_damping if targets.observer_rigid_damping is None else targets.observer_rigid_damping
+    Fv = np.zeros((rigid.size, plant.n_states))
+    Lr = np.zeros((n, rigid.size))
+    fb, ob = [], []
+    for k, (i, wb) in enumerate(zip(rigid, _axis_bandwidths(targets, rigid.size))):
+        pk = _pair(wb, targets.rigid_damping, dt) + list(delay_poles[k * per_axis:(k + 1) * per_axis])
+        if plant.n_integrators:
+            pk.append(np.exp(-2 * np.pi * wb / targets.integral_ratio * dt))
+        f = _place_siso(chain.A, chain.b, pk, "state feedback")[0]
         Fv[k, 2 * i], Fv[k, 2 * i + 1] = f[0], f[1]
-        for lag in range(1, dc + 1):
+        for lag in range(1, chain.n_lags + 1):
             Fv[k, n + (lag - 1) * m:n + lag * m] = f[1 + lag] * Br[k]
-        Fv[k, iu:ii] = f[na] * Br[k]
-        if ni:
-            Fv[k, ii + k] = f[na + 1]
+        Fv[k, plant.applied] = f[na] * Br[k]
+        if plant.n_integrators:
+            Fv[k, plant.integrators.start + k] = f[na + 1]
         fb += pk
-        po = _pair(observer_ratio * wb, obs_rigid, dt)
+        po = _pair(targets.observer_ratio * wb, obs_damping, dt)
         lo = _place_siso(np.array([[1.0, dt], [0.0, 1.0]]).T, np.array([1.0, 0.0]), po, "observer")[0]
         Lr[2 * i, k], Lr[2 * i + 1, k] = lo[0], lo[1]
         ob += po
-    # remaining delayed-input states (inputs beyond the rigid axes, unequal delays), each
-    # driven through one input
-    dir_f = {}
-    for j in range(nr * (na - 1), m + ds):
-        dir_f[len(fb)] = np.eye(m)[j % m]
-        fb.append(next(delay_poles))
-    F = Br_inv @ Fv
-    Lt = (Lr @ E).T  # dual gain: eig(Ad^T - C^T Lt) = eig(Ad - L C), L = Lt^T
-    # Then each flexible pair, with a chosen force (output-injection) direction for its
-    # closed-loop eigenvector, solved exactly together with the rigid eigenvectors of the
-    # decoupled design (parametric Sylvester method).
-    dir_o = {}
-    for j, i in enumerate(dm.indices("flexible")):
-        f_i = dm.frequency_hz[i]
-        tf, to = _pair(f_i, fb_damp[j], dt), _pair(f_i, obs_damp[j], dt)
-        dir_f[len(fb)] = _least_rigid(dm.b[i], Br)
-        dir_o[len(ob)] = dm.c_q[:, i] + 1j * dm.omega[i] * dm.c_v[:, i]
-        fb += tf
-        ob += to
-    fb, ob = np.array(fb), np.array(ob)
-    F = _exact(A, B, F, fb, "state feedback", dir_f)
-    Lt = _exact(Ad.T, C.T, Lt, ob, "observer", dir_o)
-    M = np.linalg.solve(Ad, Lt.T)
+    return _RigidPlacement(feedback_gain=Fv, observer_gain=Lr, feedback_poles=tuple(fb), observer_poles=tuple(ob))
 
-    # controller state xk = [xhat(k|k-1), s, u_a, xi]; input y_k; output u_k
-    # xc = xhat + M (y - C xhat);  u = -F [xc, s, u_a, xi]
-    # xhat+ = Ad xc + Axs s + Bx u_a;  s+ = Ass s + Bs u_a;  u_a+ = u;  xi+ = xi + dt E y
+
+def _add_remaining_delay_states(feedback: _PoleList, plant: _DesignPlant, chain: _AxisChain, n_rigid: int,
+                                delay_poles: np.ndarray) -> None:
+    """Delayed-input states outside the rigid chains (inputs beyond the rigid axes, unequal
+    delays), each driven through one input."""
+    m = plant.n_inputs
+    for j in range(n_rigid * (chain.n_axis - 1), m + plant.n_past):
+        feedback.add([delay_poles[j]], np.eye(m)[j % m])
+
+
+def _add_flexible_pairs(feedback: _PoleList, observer: _PoleList, model: ModalModel, damping: _FlexibleDamping,
+                        dt: float) -> None:
+    """Step 3: each flexible pair at its frequency, with a chosen eigenvector direction: the force
+    pattern with the least rigid-body acceleration (feedback) and the output shape (observer)."""
+    Br = model.b[model.indices("rigid")]
+    for j, i in enumerate(model.indices("flexible")):
+        f_i = model.frequency_hz[i]
+        feedback.add(_pair(f_i, damping.feedback[j], dt), _least_rigid(model.b[i], Br))
+        observer.add(_pair(f_i, damping.observer[j], dt), model.c_q[:, i] + 1j * model.omega[i] * model.c_v[:, i])
+
+
+def _controller(plant: _DesignPlant, F: np.ndarray, M: np.ndarray, model: ModalModel, name: str) -> LinearController:
+    """Step 5: the controller, state ``[xhat(k|k-1), s, u_a, xi]``, input ``y_k``, output ``u_k``.
+
+    ``xc = xhat + M (y - C xhat)``, ``u = -F [xc, s, u_a, xi]``; ``xhat+ = Ad xc + A_past s +
+    Bd u_a``, ``s+ = A_shift s + B_shift u_a``, ``u_a+ = u``, ``xi+ = xi + dt E y``.
+    """
+    n, N, l = plant.n_modal, plant.n_states, plant.n_outputs
+    past, applied, integ = plant.past, plant.applied, plant.integrators
     Fx = F[:, :n]
-    IMC = np.eye(n) - M @ C
+    IMC = np.eye(n) - M @ plant.C
     Ak = np.zeros((N, N))
     Bk = np.zeros((N, l))
     Ck = -F.copy()
     Ck[:, :n] = -Fx @ IMC
     Dk = -Fx @ M
-    Ak[:n, :n], Ak[:n, n:iu], Ak[:n, iu:ii] = Ad @ IMC, Axs, Bx
-    Bk[:n] = Ad @ M
-    Ak[n:iu, n:iu], Ak[n:iu, iu:ii] = Ass, Bs
-    Ak[iu:ii] = Ck       # u_a(k+1) = u(k)
-    Bk[iu:ii] = Dk
-    if ni:
-        Ak[ii:, ii:] = np.eye(ni)
-        Bk[ii:] = dt * E
-    K = LinearController(Ak, Bk, Ck, Dk, dt, model.output_names, model.input_names,
-                         name=f"pole placement {bandwidth_hz:g} Hz")
-    return PolePlacementDesign(K, A, B, F, fb, Ad, Bx, C, M, ob, dm)
+    Ak[:n, :n], Ak[:n, past], Ak[:n, applied] = plant.Ad @ IMC, plant.A_past, plant.Bd
+    Bk[:n] = plant.Ad @ M
+    Ak[past, past], Ak[past, applied] = plant.A_shift, plant.B_shift
+    Ak[applied] = Ck  # u_a(k+1) = u(k)
+    Bk[applied] = Dk
+    if plant.n_integrators:
+        Ak[integ, integ] = np.eye(plant.n_integrators)
+        Bk[integ] = plant.dt * plant.to_rigid
+    return LinearController(Ak, Bk, Ck, Dk, plant.dt, model.output_names, model.input_names, name=name)
 
 
-def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexible_damping=0.15,
-                   **options) -> LinearController:
-    """Modal pole-placement controller (see :func:`pole_placement_design` for the options).
+def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTargets | dict | None = None,
+                          **kwargs) -> PolePlacementDesign:
+    """Design the modal controller and return it with its design pieces.
+
+    Parameters
+    ----------
+    model : ModalModel
+        Design model (paper model or a fitted one); rigid modes with ``omega = 0``, no real
+        modes, ``D = 0``.
+    fs : float
+        Sample rate of the controller in Hz.
+    targets : PolePlacementTargets or dict, optional
+        The pole pattern (see :class:`PolePlacementTargets` for every field, its unit and
+        default).
+    **kwargs
+        Fields of :class:`PolePlacementTargets` given as keywords (``bandwidth_hz=150.0``, ...);
+        they override those of ``targets``.
+
+    Returns
+    -------
+    PolePlacementDesign
+
+    Raises
+    ------
+    ControllerError
+        An invalid target (named), a model the design does not cover, or a placement that
+        cannot reach the requested poles.
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> d = pole_placement_design(paper_model(), 1e4, PolePlacementTargets(bandwidth_hz=150.0))
+    >>> d.feedback_poles.size, d.observer_poles.size
+    (28, 16)
+    """
+    targets = _resolve_targets(targets, kwargs)
+    _check_design_inputs(model, fs, targets)
+    damping = _flexible_damping(model, targets)
+    n_rigid = model.indices("rigid").size
+    plant = _design_plant(model, 1.0 / fs, integral=bool(targets.integral_ratio))
+    chain = _axis_chain(model, plant)
+    delay_poles = _delay_poles(targets, plant, chain, n_rigid)
+    rigid = _place_rigid_axes(model, plant, chain, targets, delay_poles)
+    feedback, observer = _PoleList(rigid.feedback_poles), _PoleList(rigid.observer_poles)
+    _add_remaining_delay_states(feedback, plant, chain, n_rigid, delay_poles)
+    _add_flexible_pairs(feedback, observer, model, damping, plant.dt)
+    # Step 4: exact placement of everything together, starting from the decoupled rigid design
+    # (parametric Sylvester method), which removes the small couplings the steps above neglect.
+    Br = model.b[model.indices("rigid")]
+    F = _exact(plant.A, plant.B, np.linalg.pinv(Br) @ rigid.feedback_gain, feedback.array(), "state feedback",
+               feedback.directions)
+    Lt = _exact(plant.Ad.T, plant.C.T, (rigid.observer_gain @ plant.to_rigid).T, observer.array(), "observer",
+                observer.directions)  # dual gain: eig(Ad^T - C^T Lt) = eig(Ad - L C), L = Lt^T
+    M = np.linalg.solve(plant.Ad, Lt.T)
+    K = _controller(plant, F, M, model, name=f"pole placement {targets.bandwidth_hz:g} Hz")
+    return PolePlacementDesign(controller=K, A=plant.A, B=plant.B, F=F, feedback_poles=feedback.array(),
+                               Ad=plant.Ad, Bd=plant.Bd, C=plant.C, M=M, observer_poles=observer.array(),
+                               model=model, targets=targets)
+
+
+def pole_placement(model: ModalModel, fs: float, targets: PolePlacementTargets | dict | None = None,
+                   **kwargs) -> LinearController:
+    """Modal pole-placement controller (see :func:`pole_placement_design` for the arguments).
 
     Examples
     --------
@@ -382,7 +694,4 @@ def pole_placement(model: ModalModel, fs: float, *, bandwidth_hz: float, flexibl
     >>> K.n_inputs, K.n_outputs
     (6, 6)
     """
-    return pole_placement_design(model, fs, bandwidth_hz=bandwidth_hz, flexible_damping=flexible_damping,
-                                 **options).controller
-
-
+    return pole_placement_design(model, fs, targets, **kwargs).controller

@@ -1,8 +1,10 @@
-"""Design scripts (``designs/*.py``): loading them by path, their models and their command line.
+"""Design scripts: loading them by path, their models and their command line.
 
 A design script is a plain Python file that defines ``design(model, **targets) ->
-LinearController`` and, when run, ``python designs/x.py --model MODEL.npz --out C.npz``.
-``workbench design SCRIPT`` loads it by path with :mod:`importlib` (no ``sys.path`` changes).
+LinearController`` and, when run, ``python designs/x.py --model MODEL.npz --out C.npz``
+(:func:`script_main`). ``workbench design SCRIPT`` loads it by path with :mod:`importlib` (no
+``sys.path`` changes). The designs shipped with the package are modules of the same form in
+:mod:`workbench.designs`.
 """
 
 from __future__ import annotations
@@ -12,8 +14,8 @@ import importlib.util
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -30,14 +32,14 @@ def load_design_model(spec: str | os.PathLike) -> ModalModel:
     """The design model: ``"paper"`` for the paper's stage, else a fitted model file.
 
     Fitted model files are ``workbench.model/1`` with the modal extras written by
-    ``workbench fit`` (:func:`workbench.fit.pipeline.load_fitted_model`).
+    ``workbench fit`` (:func:`workbench.fit.files.load_fitted_model`).
     """
     if str(spec) == "paper":
         return paper_model()
     path = Path(spec)
     if not path.is_file():
         raise ModelError(f"--model: expected a fitted model file or 'paper', no such file {str(path)!r}")
-    from ..fit.pipeline import load_fitted_model
+    from ..fit.files import load_fitted_model
 
     return load_fitted_model(path)
 

@@ -5,7 +5,7 @@ imaginary parts, ``cost = 1/2 ||r(p)||^2`` with ``r = w * (G(p) - G_target)``:
 
 1. :func:`fit_to_model` matches an identified (discrete) model on a frequency grid with
    relative weights (each line divided by the Frobenius norm of the target there), starting
-   from the modal conversion;
+   from the modal conversion (:func:`workbench.fit.start.default_start`);
 2. :func:`fit_to_frf` refines on the nonparametric FRF with weights ``sqrt(2 / var)`` per element
    and line (``var`` the variance of the complex estimate, so each weighted real residual has unit
    variance: a maximum-likelihood output-error criterion for circular complex noise).
@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import casadi as ca
@@ -33,11 +33,12 @@ import numpy as np
 from .._checks import as_real_array
 from ..errors import ConfigError, FitError
 from ..models import ModalModel, StateSpaceModel
+from .start import default_start
 from .structure import ModalStructure, StructureOptions
 
 __all__ = [
     "FitSettings", "FitReport", "FitResult", "FitWarning", "ResponseProblem",
-    "fit_to_model", "fit_to_frf", "fit_modal", "relative_frf_error", "stage1_grid",
+    "fit_to_model", "fit_to_frf", "fit_modal", "relative_frf_error", "subspace_fit_grid",
 ]
 
 
@@ -84,9 +85,13 @@ class FitSettings:
 
 @dataclass(frozen=True)
 class FitReport:
-    """Diagnostics of one fit."""
+    """Diagnostics of one fit step.
 
-    stage: str
+    ``step`` names it: ``"subspace"`` (the fit to the subspace estimate's response,
+    :func:`fit_to_model`) or ``"frf"`` (the refinement on the measured FRF, :func:`fit_to_frf`).
+    """
+
+    step: str
     solver: str
     status: str
     converged: bool
@@ -259,7 +264,7 @@ def _lm(problem: ResponseProblem, tgt, wgt, p0, lo, hi, settings: FitSettings):
     cost, g, H = problem.gauss_newton(p, tgt, wgt)
     cost0 = cost
     mu, status, it = 1e-3, "max_iter", 0
-    for it in range(1, settings.max_iter + 1):
+    for it in range(1, settings.max_iter + 1):  # noqa: B007 (the count is returned)
         dH = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
         accepted = False
         while mu < 1e12:
@@ -302,7 +307,7 @@ def _ipopt(problem: ResponseProblem, tgt, wgt, p0, lo, hi, settings: FitSettings
     return p, cost, H, cost0, int(stats.get("iter_count", -1)), status, ok
 
 
-def _solve(problem, target, weight, p0, settings: FitSettings, stage: str):
+def _solve(problem, target, weight, p0, settings: FitSettings, step: str):
     st = problem.structure
     tgt, wgt = problem.pack(target, weight)
     lo, hi = st.lower, st.upper
@@ -315,7 +320,7 @@ def _solve(problem, target, weight, p0, settings: FitSettings, stage: str):
     seconds = time.perf_counter() - t0
     dof = max(problem.n_residuals - st.n_params, 1)
     s2 = 2 * c / dof
-    rep = FitReport(stage, settings.method, status, ok, it, seconds, c0, c, problem.n_residuals, st.n_params, s2)
+    rep = FitReport(step, settings.method, status, ok, it, seconds, c0, c, problem.n_residuals, st.n_params, s2)
     return p, H, s2, rep
 
 
@@ -330,13 +335,13 @@ def _uncertainty(structure: ModalStructure, p, JtJ, s2):
     return cov, std
 
 
-def _finish(structure, problem, target, weight, p0, settings, stage, start, previous=(), history=()):
-    p, J, s2, rep = _solve(problem, target, weight, p0, settings, stage)
+def _finish(structure, problem, target, weight, p0, settings, step, start, previous=(), history=()):
+    p, J, s2, rep = _solve(problem, target, weight, p0, settings, step)
     cov, std = _uncertainty(structure, p, J, s2)
     reports = tuple(previous) + (rep,)
     converged = all(r.converged for r in reports)
     if not rep.converged:
-        warnings.warn(f"modal fit '{stage}' did not converge ({settings.method}: {rep.status} after "
+        warnings.warn(f"modal fit '{step}' did not converge ({settings.method}: {rep.status} after "
                       f"{rep.iterations} iterations); returning its best model, flagged unconverged",
                       FitWarning, stacklevel=3)
     model = structure.to_modal(p)
@@ -348,7 +353,7 @@ def _finish(structure, problem, target, weight, p0, settings, stage, start, prev
 SUBSPACE_FIT_FACTOR = 10.0
 
 
-def stage1_grid(model: ModalModel, fs: float, n_grid: int = 400, f_min: float = 1.0) -> np.ndarray:
+def subspace_fit_grid(model: ModalModel, fs: float, n_grid: int = 400, f_min: float = 1.0) -> np.ndarray:
     """Log-spaced lines from ``f_min`` to 0.45 fs plus 41 lines over +-6 half-power bandwidths
     of every flexible mode of ``model``."""
     f = [np.geomspace(f_min, 0.45 * fs, n_grid)]
@@ -362,7 +367,8 @@ def stage1_grid(model: ModalModel, fs: float, n_grid: int = 400, f_min: float = 
 def _as_discrete(identified) -> StateSpaceModel:
     model = getattr(identified, "model", identified)
     if not isinstance(model, StateSpaceModel):
-        raise FitError(f"identified: expected an Identified result or a StateSpaceModel, got {type(identified).__name__}")
+        raise FitError(f"identified: expected an Identified result or a StateSpaceModel, "
+                       f"got {type(identified).__name__}")
     return model
 
 
@@ -376,11 +382,13 @@ def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | Non
     identified : Identified or StateSpaceModel
         The subspace estimate (discrete with ``dt = 1/fs``, or continuous with ``fs`` given).
     start : ModalModel, optional
-        Starting point; default the modal conversion ``workbench.modal.to_modal(model)``.
+        Starting point; default :func:`workbench.fit.start.default_start` without an FRF (the
+        modal conversion with the estimate's rigid tolerance, cleaned by ``starting_model``;
+        rigid modes rebuilt, if needed, from the estimate's own response).
     fs : float, optional
         Sample rate of the data; default ``1/model.dt``.
     f_hz : array_like, optional
-        Grid; default :func:`stage1_grid` from ``f_min``.
+        Grid; default :func:`subspace_fit_grid` from ``f_min``.
     f_min : float, optional
         Lowest frequency of the default grid (Hz). Default: :data:`SUBSPACE_FIT_FACTOR` times
         the estimate's rigid tolerance (``Identified.rigid_tol_hz``) when known, else 1 Hz, and
@@ -393,7 +401,7 @@ def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | Non
     model = _as_discrete(identified)
     fs = _fs(fs, model, None)
     if start is None:
-        start = _convert(model)
+        start = _convert(identified, None, fs)
     structure = ModalStructure.from_model(start, options, dt=1.0 / fs)
     if f_min is None:
         tol = getattr(identified, "rigid_tol_hz", None)
@@ -401,7 +409,10 @@ def fit_to_model(identified, start: ModalModel | None = None, *, fs: float | Non
         flex = start.frequency_hz[start.indices("flexible")]
         if flex.size:
             f_min = min(f_min, 0.5 * float(flex.min()))
-    f = stage1_grid(start, fs, settings.n_grid, f_min) if f_hz is None else as_real_array(f_hz, "f_hz", 1, FitError)
+    if f_hz is None:
+        f = subspace_fit_grid(start, fs, settings.n_grid, f_min)
+    else:
+        f = as_real_array(f_hz, "f_hz", 1, FitError)
     target = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
     norm = np.linalg.norm(target, axis=(1, 2))
     weight = 1.0 / np.maximum(norm, 1e-300)[:, None, None] / np.sqrt(target[0].size)
@@ -483,7 +494,8 @@ def _p_for(structure: ModalStructure, model: ModalModel) -> np.ndarray:
         if b.transform == "log":
             p.append(np.log(vals / b.start.reshape(-1, order="F")[b.free.reshape(-1, order="F")]))
         else:
-            p.append(vals / np.broadcast_to(b.scale, b.start.shape).reshape(-1, order="F")[b.free.reshape(-1, order="F")])
+            scale = np.broadcast_to(b.scale, b.start.shape).reshape(-1, order="F")
+            p.append(vals / scale[b.free.reshape(-1, order="F")])
     return np.concatenate(p)
 
 
@@ -499,10 +511,10 @@ def _fs(fs, model, frf) -> float:
     raise FitError("fs: the sample rate is unknown; pass fs= (the model is continuous and the FRF has no fs)")
 
 
-def _convert(model: StateSpaceModel) -> ModalModel:
-    from ..modal import to_modal  # the conversion module; imported here to keep imports acyclic
-
-    return to_modal(model).modal
+def _convert(identified, frf, fs: float) -> ModalModel:
+    """The default start: :func:`workbench.fit.start.default_start` (the estimate's modal
+    conversion with its own rigid tolerance, cleaned by ``starting_model``)."""
+    return default_start(identified, frf, fs)[0]
 
 
 def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | None = None,
@@ -517,7 +529,10 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
     frf : FRF
         Nonparametric FRF of the same data (``f_hz``, ``G``, ``var``).
     start : ModalModel, optional
-        Starting modal model; default the modal conversion of the estimate.
+        Starting modal model; default :func:`workbench.fit.start.default_start`: the modal
+        conversion of the estimate with its own rigid tolerance (``Identified.rigid_tol_hz``),
+        cleaned by :func:`workbench.fit.start.starting_model` against ``frf`` -- the start
+        :func:`workbench.fit.dataset.fit_dataset` uses.
     settings, refine_settings : FitSettings, optional
         Settings of the first fit and the refinement (default: the same).
 
@@ -530,6 +545,8 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
     settings = settings or FitSettings()
     model = _as_discrete(identified)
     fs = _fs(fs, model if model.is_discrete else None, frf)
+    if start is None:
+        start = _convert(identified, frf, fs)
     first = fit_to_model(identified, start, fs=fs, options=options, settings=settings)
     return fit_to_frf(first, frf, fs=fs, options=options, settings=refine_settings or settings)
 

@@ -218,7 +218,8 @@ class ModalStructure:
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
-    def from_model(cls, model: ModalModel, options: StructureOptions | None = None, *, dt: float = 0.0) -> "ModalStructure":
+    def from_model(cls, model: ModalModel, options: StructureOptions | None = None, *,
+                   dt: float = 0.0) -> ModalStructure:
         """The structure of ``model`` with ``options``; ``model`` is the starting point."""
         if not isinstance(model, ModalModel):
             raise ConfigError(f"model: expected a ModalModel, got {type(model).__name__}")
@@ -228,7 +229,7 @@ class ModalStructure:
         dt = float(dt)
         if not np.isfinite(dt) or dt < 0:
             raise ConfigError(f"dt: expected 0 (continuous) or a sample time > 0 s, got {dt}")
-        l, m = model.n_outputs, model.n_inputs
+        l, _m = model.n_outputs, model.n_inputs
         rig = model.indices("rigid")
         blocks: list[ParameterBlock] = []
         # rigid modes ------------------------------------------------------------------
@@ -266,8 +267,10 @@ class ModalStructure:
             if np.any((~par) & (model.omega[rig] > 0)):
                 raise ConfigError("model: rigid modes with omega > 0 need parasitic=True for those modes")
             k_scale, c_scale = (2 * np.pi) ** 2, 2 * np.pi * 0.1
-            blocks.append(_block("rigid.stiffness", k0, "linear", k_scale, free=par, lower=0.0, upper=w_max**2 / k_scale))
-            blocks.append(_block("rigid.damping", c0, "linear", c_scale, free=par, lower=0.0, upper=2 * w_max / c_scale))
+            blocks.append(_block("rigid.stiffness", k0, "linear", k_scale, free=par, lower=0.0,
+                                 upper=w_max**2 / k_scale))
+            blocks.append(_block("rigid.damping", c0, "linear", c_scale, free=par, lower=0.0,
+                                 upper=2 * w_max / c_scale))
         # flexible and real modes ------------------------------------------------------------
         for i in range(model.n_modes):
             kind = model.kinds[i]
@@ -473,7 +476,7 @@ class ModalStructure:
         else:
             s = (0.0, w)
             ed = (ca.cos(w * tau), -ca.sin(w * tau))
-            for kind, a, c, Mq, Mv in terms:
+            for _kind, a, c, Mq, Mv in terms:
                 den = (a - w * w, c * w)
                 hq = _cmul(_cdiv((1.0, 0.0), den), ed)
                 hv = _cmul(_cdiv(s, den), ed)

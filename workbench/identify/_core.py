@@ -1,18 +1,20 @@
-"""ORT and open-loop identification entry points, their result and input checks."""
+"""ORT and open-loop identification entry points, their settings, result and input checks."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
 from ..models import StateSpaceModel
-from ._projection import _is_periodic, _project_periodic, project_onto_excitation
-from ._subspace import _default_horizon, _freq_data, _subspace
+from ._projection import is_periodic, project_onto_excitation, project_periodic
+from ._subspace import DeterministicData, ExcitedLines, SubspaceFit, default_horizon, subspace_step
 
 Weighting = Literal["n4sid", "moesp", "cva"]
 Method = Literal["auto", "periodic", "projection", "raw"]
@@ -64,6 +66,8 @@ class Identified:
         Wall-clock time of the identification.
     diagnostics : dict
         Method details (lines used, periods averaged, FIR length and its tail energy, ...).
+    settings : IdentifySettings or None
+        The settings the identification ran with.
     """
 
     model: StateSpaceModel
@@ -76,13 +80,17 @@ class Identified:
     fit_percent: np.ndarray
     seconds: float
     diagnostics: dict = field(default_factory=dict)
+    settings: IdentifySettings | None = None
 
     @property
     def rigid_tol_hz(self) -> float:
-        """Rigid-body pole tolerance for this estimate (Hz): the larger of
-        :data:`RIGID_TOLERANCE_LINES` times the lowest excited frequency of the data
-        (``diagnostics["lowest_excited_hz"]``) and a floor, :data:`RIGID_TOLERANCE_HZ` or
-        :data:`RIGID_TOLERANCE_FS_FRACTION` times the sample rate if that is less."""
+        """Rigid-body pole tolerance for this estimate (Hz): ``settings.rigid_tol_hz`` if it was
+        given, else the larger of :data:`RIGID_TOLERANCE_LINES` times the lowest excited
+        frequency of the data (``diagnostics["lowest_excited_hz"]``) and a floor,
+        :data:`RIGID_TOLERANCE_HZ` or :data:`RIGID_TOLERANCE_FS_FRACTION` times the sample rate
+        if that is less."""
+        if self.settings is not None and self.settings.rigid_tol_hz is not None:
+            return self.settings.rigid_tol_hz
         f_lo = float(self.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
         fs = float(self.diagnostics.get("fs", 0.0) or 0.0) or 1.0 / self.model.dt
         return max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
@@ -124,7 +132,45 @@ def _signal(data, name: str, required: bool = True) -> np.ndarray | None:
     return arr
 
 
-def _read(data, need_r: bool = True):
+@dataclass(frozen=True, eq=False)
+class _Signals:
+    """The checked signals of a dataset."""
+
+    fs: float
+    r: np.ndarray | None  # (n_exp, n_samples, n_r)
+    u: np.ndarray  # (n_exp, n_samples, m)
+    y: np.ndarray  # (n_exp, n_samples, l)
+    period: int  # samples, 0 if not periodic
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    metadata: dict
+
+    @property
+    def n_experiments(self) -> int:
+        return self.u.shape[0]
+
+    @property
+    def n_samples(self) -> int:
+        return self.u.shape[1]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.u.shape[2]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.y.shape[2]
+
+
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """The data for the subspace step and what their preparation found."""
+
+    data: DeterministicData
+    diagnostics: dict
+
+
+def _read(data, need_r: bool = True) -> _Signals:
     fs = getattr(data, "fs", None)
     try:
         fs = float(fs)
@@ -140,7 +186,8 @@ def _read(data, need_r: bool = True):
     shapes = {"u": u.shape, "y": y.shape, **({"r": r.shape} if r is not None else {})}
     if len({s[:2] for s in shapes.values()}) != 1:
         raise IdentificationError(
-            "r, u, y: expected the same (n_experiments, n_samples), got " + ", ".join(f"{k} {v}" for k, v in shapes.items())
+            "r, u, y: expected the same (n_experiments, n_samples), got "
+            + ", ".join(f"{k} {v}" for k, v in shapes.items())
         )
     period = int(getattr(data, "period", 0) or 0)
     if period < 0:
@@ -148,7 +195,9 @@ def _read(data, need_r: bool = True):
     m, l = u.shape[2], y.shape[2]
     in_names = _names(getattr(data, "input_names", None), m, "u", "input_names", IdentificationError)
     out_names = _names(getattr(data, "output_names", None), l, "y", "output_names", IdentificationError)
-    return fs, r, u, y, period, in_names, out_names
+    meta = getattr(data, "metadata", None)
+    return _Signals(fs=fs, r=r, u=u, y=y, period=period, input_names=in_names, output_names=out_names,
+                    metadata=meta if isinstance(meta, dict) else {})
 
 
 def _check_excitation(r: np.ndarray, m: int) -> None:
@@ -185,66 +234,239 @@ def _check_int(value, name, low):
 
 
 # ---------------------------------------------------------------------------------------------
+# settings
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True)
+class IdentifySettings:
+    """Settings of a subspace identification (:func:`identify_ort`, :func:`identify_open_loop`).
+
+    Values are checked when the settings are made (an :class:`~workbench.errors.IdentificationError`
+    names the field); what depends on the data (an order or horizon the record cannot
+    support) is checked by the identification.
+
+    Attributes
+    ----------
+    order : int or None
+        Model order (number of states, >= 1). Default None: automatic (:func:`select_order`
+        on the singular values, at most ``max_order``).
+    max_order : int or None
+        Upper bound (>= 1) of the automatic order. Default None: ``l (horizon - 1)``, the
+        largest order the horizon supports.
+    horizon : int or None
+        Block rows ``i`` (>= 2) of the past and of the future. Default None:
+        ``max(8, ceil(96 / l))`` for ``l`` outputs (16 for six outputs, so ``l i = 96`` is
+        several times the expected order).
+    weighting : {"moesp", "n4sid", "cva"}
+        Subspace weighting (the paper's Table 2). Default ``"moesp"``: it uses ``L32``
+        directly, while N4SID's oblique projection needs ``L22^-1`` (truncated at the noise
+        level here) and CVA's canonical correlations of the band-limited residual noise are
+        close to one; both are more sensitive to the coloured noise left after projection.
+    method : {"auto", "periodic", "projection", "raw"}
+        Projection onto ``r``. ``"periodic"`` needs an exactly periodic ``r`` with at least
+        two periods; ``"projection"`` is the FIR projection onto the past of ``r``; ``"raw"``
+        skips the projection (the subspace step on the mean-free ``u``, ``y``). Default
+        ``"auto"``: ``"periodic"`` when possible, else ``"raw"`` when ``r`` is the plant input
+        itself (open-loop data; ``diagnostics["open_loop"]`` says so), else ``"projection"``.
+    transient_periods : int or None
+        Leading periods (>= 0) discarded by the periodic method. Default None: the dataset's
+        ``metadata["transient_periods"]`` if present, else 1.
+    past : int or None
+        FIR length (samples, >= 1) of the projection method. Default None:
+        ``round(PAST_SECONDS * fs)`` (0.4 s), at most an eighth of the record. The window must
+        cover the slowest closed-loop dynamics, not only the lightly damped modes: the 30 Hz
+        baseline loop has poles near 3.5 Hz (time constant 45 ms), whose tail a 0.1 s window
+        truncates at 10 % of its amplitude; the double integrators then turn that mismatch
+        into FRF errors at every frequency. 0.4 s is 9 such time constants and 20 of a 900 Hz
+        mode with 0.9 % damping. ``diagnostics["fir_tail"]`` reports whether the taps have
+        decayed.
+    feedthrough : bool
+        Estimate ``D`` (default True) or fix it to zero.
+    rigid_tol_hz : float or None
+        Rigid-body pole tolerance (Hz, >= 0) of the estimate: poles with ``|s| / 2 pi`` below
+        it count as rigid in :meth:`Identified.modes` and in the modal conversion that starts
+        from :attr:`Identified.rigid_tol_hz`. Default None: from the data (see
+        :attr:`Identified.rigid_tol_hz`).
+    progress : bool
+        Show a progress bar (tqdm). Default False.
+
+    Examples
+    --------
+    >>> IdentifySettings(order=16, weighting="n4sid").horizon is None
+    True
+    >>> IdentifySettings(weighting="pem")
+    Traceback (most recent call last):
+    ...
+    workbench.errors.IdentificationError: weighting: expected one of 'n4sid', 'moesp', 'cva', got 'pem'
+    """
+
+    order: int | None = None
+    max_order: int | None = None
+    horizon: int | None = None
+    weighting: Weighting = "moesp"
+    method: Method = "auto"
+    transient_periods: int | None = None
+    past: int | None = None
+    feedthrough: bool = True
+    rigid_tol_hz: float | None = None
+    progress: bool = False
+
+    def __post_init__(self):
+        _choice(self.weighting, _WEIGHTINGS, "weighting")
+        _choice(self.method, _METHODS, "method")
+        for name, low in (("order", 1), ("max_order", 1), ("horizon", 2), ("transient_periods", 0), ("past", 1)):
+            object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
+        for name in ("feedthrough", "progress"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise IdentificationError(f"{name}: expected True or False, got {value!r}")
+            object.__setattr__(self, name, bool(value))
+        tol = self.rigid_tol_hz
+        if tol is not None:
+            if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(tol) and tol >= 0):
+                raise IdentificationError(f"rigid_tol_hz: expected a tolerance >= 0 Hz, got {tol!r}")
+            object.__setattr__(self, "rigid_tol_hz", float(tol))
+
+    @classmethod
+    def fields(cls) -> tuple[str, ...]:
+        """The names of the settings, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def _resolve_settings(order, settings, options: dict, allowed: Sequence[str] | None = None) -> IdentifySettings:
+    """``settings`` (or the defaults) with ``options`` and a given ``order`` applied.
+
+    ``allowed`` restricts the keyword options (the open-loop identification has no projection).
+    """
+    known = IdentifySettings.fields() if allowed is None else tuple(allowed)
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise IdentificationError(f"{unknown[0]}: not an identification setting here; expected one of "
+                                  f"{', '.join(known)}")
+    if settings is None:
+        settings = IdentifySettings()
+    elif not isinstance(settings, IdentifySettings):
+        raise IdentificationError(f"settings: expected IdentifySettings, got {type(settings).__name__}")
+    changes = dict(options)
+    if order is not None:
+        changes["order"] = order
+    return dataclasses.replace(settings, **changes) if changes else settings
+
+
+# ---------------------------------------------------------------------------------------------
+# steps of identify_ort
+# ---------------------------------------------------------------------------------------------
+def _method_for(settings: IdentifySettings, sig: _Signals, open_loop: bool) -> str:
+    """Step 1: ``"periodic"``, ``"projection"`` or ``"raw"`` (the data decide for ``"auto"``)."""
+    periodic = is_periodic(sig.r, sig.period)
+    if settings.method == "periodic" and not periodic:
+        raise IdentificationError(
+            f"method: 'periodic' needs r exactly periodic with period > 0 and at least two periods; "
+            f"got period {sig.period} and {sig.n_samples} samples"
+            + ("" if sig.period <= 0 or sig.n_samples < 2 * sig.period else " (r differs between periods)")
+        )
+    if settings.method == "periodic" or (settings.method == "auto" and periodic):
+        return "periodic"
+    if settings.method == "raw" or (settings.method == "auto" and open_loop):
+        return "raw"
+    return "projection"
+
+
+def _raw_data(sig: _Signals, i: int) -> _Prepared:
+    """The mean-free raw signals (no projection), checked to be long enough for horizon ``i``."""
+    E, n_samp, m, l = sig.n_experiments, sig.n_samples, sig.n_inputs, sig.n_outputs
+    cols = n_samp - 2 * i + 1
+    if cols < 1 or E * cols < 2 * 2 * i * (m + l):
+        raise IdentificationError(
+            f"horizon: {E} record(s) of {n_samp} samples are too short for horizon {i}: need at least "
+            f"{2 * 2 * i * (m + l)} Hankel columns, got {max(E * cols, 0)}"
+        )
+    ud = sig.u - sig.u.mean(axis=1, keepdims=True)
+    yd = sig.y - sig.y.mean(axis=1, keepdims=True)
+    return _Prepared(DeterministicData(ud, yd, sig.input_names, sig.output_names),
+                     {"lowest_excited_hz": sig.fs / n_samp})
+
+
+def _periodic_data(sig: _Signals, i: int, settings: IdentifySettings) -> _Prepared:
+    """Step 2, periodic: the averaged steady-state period at its excited lines."""
+    E, period, m, l = sig.n_experiments, sig.period, sig.n_inputs, sig.n_outputs
+    if period < 2 * (2 * i):
+        raise IdentificationError(
+            f"horizon: a period of {period} samples is too short for horizon {i} (needs period >= {4 * i})"
+        )
+    if E * period < 2 * 2 * i * (m + l):
+        raise IdentificationError(
+            f"horizon: {E} period(s) of {period} samples give fewer Hankel columns than twice the "
+            f"{2 * i * (m + l)} rows needed by horizon {i}"
+        )
+    transient_periods = settings.transient_periods
+    if transient_periods is None:
+        tp = sig.metadata.get("transient_periods")
+        if isinstance(tp, (int, np.integer)) and 0 <= tp < sig.n_samples // period:
+            transient_periods = int(tp)
+    proj = project_periodic(sig.r, sig.u, sig.y, period, transient_periods)
+    excited = ExcitedLines(lines=proj.lines, period=period, U=proj.U, Y=proj.Y)
+    diagnostics = {**proj.info, "lowest_excited_hz": proj.lines[0] * sig.fs / period}
+    return _Prepared(DeterministicData(proj.u, proj.y, sig.input_names, sig.output_names, excited), diagnostics)
+
+
+def _projected_data(sig: _Signals, i: int, settings: IdentifySettings) -> _Prepared:
+    """Step 2, any exogenous ``r``: the FIR projection of ``u``, ``y`` onto the past of ``r``."""
+    E, n_samp, m, l = sig.n_experiments, sig.n_samples, sig.n_inputs, sig.n_outputs
+    if settings.past is None:
+        p = max(1, min(int(round(PAST_SECONDS * sig.fs)), n_samp // 8))
+    else:
+        p = settings.past
+    if 2 * p >= n_samp:
+        raise IdentificationError(f"past: expected fewer than half the {n_samp} samples per experiment, got {p}")
+    cols = n_samp - p - 2 * i + 1
+    if cols < 1 or E * cols < 2 * 2 * i * (m + l):
+        raise IdentificationError(
+            f"horizon: {E} record(s) of {n_samp} samples (minus the {p}-sample projection window) are too "
+            f"short for horizon {i}: need at least {2 * 2 * i * (m + l)} Hankel columns, got {max(E * cols, 0)}"
+        )
+    rc = sig.r - sig.r.mean(axis=1, keepdims=True)
+    zh, info = project_onto_excitation(rc, np.concatenate([sig.u, sig.y], axis=2), p)
+    diagnostics = {**info, "lowest_excited_hz": sig.fs / n_samp}  # resolution of one record
+    return _Prepared(DeterministicData(zh[:, p:, :m], zh[:, p:, m:], sig.input_names, sig.output_names),
+                     diagnostics)
+
+
+def _identified(fit: SubspaceFit, horizon: int, settings: IdentifySettings, method: str, seconds: float,
+                diagnostics: dict) -> Identified:
+    return Identified(model=fit.model, singular_values=fit.singular_values, order=fit.order, horizon=horizon,
+                      weighting=settings.weighting, method=method, order_auto=fit.order_auto,
+                      fit_percent=fit.fit_percent, seconds=seconds, diagnostics=diagnostics, settings=settings)
+
+
+def _subspace_options(settings: IdentifySettings) -> dict:
+    """The keyword arguments of :func:`subspace_step` that come from the settings."""
+    return dict(order=settings.order, max_order=settings.max_order, weighting=settings.weighting,
+                feedthrough=settings.feedthrough, progress=settings.progress)
+
+
+# ---------------------------------------------------------------------------------------------
 # public entry points
 # ---------------------------------------------------------------------------------------------
-def identify_ort(
-    data,
-    order: int | None = None,
-    *,
-    weighting: Weighting = "moesp",
-    horizon: int | None = None,
-    method: Method = "auto",
-    transient_periods: int | None = None,
-    past: int | None = None,
-    max_order: int | None = None,
-    feedthrough: bool = True,
-    progress: bool = False,
-) -> Identified:
+def identify_ort(data, order: int | None = None, *, settings: IdentifySettings | None = None,
+                 **options) -> Identified:
     """Closed-loop subspace identification by orthogonal decomposition.
 
     Parameters
     ----------
     data : Dataset
         Any object with ``fs`` (Hz), ``r``, ``u``, ``y`` shaped ``(n_exp, n_samples, n)``,
-        ``period`` (samples, 0 if not periodic) and optionally ``input_names`` and
-        ``output_names`` (a :class:`workbench.data.Dataset`).
+        ``period`` (samples, 0 if not periodic) and optionally ``input_names``,
+        ``output_names`` and ``metadata`` (a :class:`workbench.data.Dataset`).
     order : int, optional
-        Model order; default: automatic (:func:`select_order`).
-    weighting : {"moesp", "n4sid", "cva"}
-        Subspace weighting (the paper's Table 2). MOESP is the default: it uses ``L32``
-        directly, while N4SID's oblique projection needs ``L22^-1`` (truncated at the noise
-        level here) and CVA's canonical correlations of the band-limited residual noise are
-        close to one; both are more sensitive to the coloured noise left after projection.
-    horizon : int, optional
-        Block rows ``i`` of past and future; default ``max(8, ceil(96 / l))`` (16 for six
-        outputs, so ``l i = 96`` is several times the expected order).
-    method : {"auto", "periodic", "projection", "raw"}
-        ``"periodic"`` needs an exactly periodic ``r`` with at least two periods.
-        ``"raw"`` skips the projection (the subspace step on the mean-free ``u``, ``y``, as
-        :func:`identify_open_loop`). ``"auto"`` uses ``"periodic"`` when possible, else
-        ``"raw"`` when ``r`` is the plant input itself (open-loop data: the projection of
-        ``u`` onto ``r`` is ``u``, and a finite FIR window could only truncate the plant's
-        memory; ``diagnostics["open_loop"]`` says so), else ``"projection"``.
-    transient_periods : int, optional
-        Leading periods discarded by the periodic method (default: the dataset's
-        ``metadata["transient_periods"]`` if present, else 1).
-    past : int, optional
-        FIR length of the projection method in samples. Default ``round(PAST_SECONDS * fs)``
-        (0.4 s), at most an eighth of the record. The window must cover the slowest
-        closed-loop dynamics, not only the lightly damped modes: the 30 Hz baseline loop has
-        poles near 3.5 Hz (``|z| = 0.9978`` at 10 kHz, time constant 45 ms), whose tail a
-        0.1 s window truncates at 10 % of its amplitude; the double integrators then turn
-        that mismatch between the projected ``u`` and ``y`` into FRF errors at every
-        frequency. 0.4 s is 9 such time constants (``exp(-9) ~ 1e-4``) and 20 of a 900 Hz
-        mode with 0.9 % damping. ``diagnostics["fir_tail"]`` reports whether the taps have
-        decayed. Long windows are solved by conjugate gradients with FFT products (no
-        ``p n_r``-square matrix is formed).
-    max_order : int, optional
-        Upper bound for the automatic order.
-    feedthrough : bool
-        Estimate ``D`` (default) or fix it to zero.
-    progress : bool
-        Show a progress bar (tqdm).
+        Model order; default: automatic (:func:`select_order`). Overrides ``settings.order``.
+    settings : IdentifySettings, optional
+        All settings (see :class:`IdentifySettings` for every field and its default).
+    **options
+        Fields of :class:`IdentifySettings` as keywords (``weighting="n4sid"``,
+        ``horizon=20``, ``method="projection"``, ``past=...``, ``max_order=...``,
+        ``feedthrough=False``, ``transient_periods=...``, ``rigid_tol_hz=...``,
+        ``progress=True``); they override those of ``settings``.
 
     Returns
     -------
@@ -254,93 +476,39 @@ def identify_ort(
     ------
     IdentificationError
         Missing or non-exciting ``r``, NaN/Inf data, data too short for the horizon, an
-        order the data cannot support, or invalid options.
+        order the data cannot support, or invalid settings (named).
+
+    Notes
+    -----
+    The steps: read and check the data, choose the projection (:class:`IdentifySettings`
+    ``method``), project onto ``r`` (periodic average at the excited lines, FIR projection
+    onto the past of ``r``, or none), then the deterministic subspace step.
     """
     t0 = time.perf_counter()
-    weighting = _choice(weighting, _WEIGHTINGS, "weighting")
-    method = _choice(method, _METHODS, "method")
-    order = _check_int(order, "order", 1)
-    horizon = _check_int(horizon, "horizon", 2)
-    transient_periods = _check_int(transient_periods, "transient_periods", 0)
-    past = _check_int(past, "past", 1)
-    max_order = _check_int(max_order, "max_order", 1)
-    fs, r, u, y, period, in_names, out_names = _read(data, need_r=True)
-    E, n_samp, m = u.shape
-    l = y.shape[2]
-    _check_excitation(r, m)
-    i = _default_horizon(l) if horizon is None else horizon
-    periodic = _is_periodic(r, period)
-    if method == "periodic" and not periodic:
-        raise IdentificationError(
-            f"method: 'periodic' needs r exactly periodic with period > 0 and at least two periods; "
-            f"got period {period} and {n_samp} samples"
-            + ("" if period <= 0 or n_samp < 2 * period else " (r differs between periods)")
-        )
-    use_periodic = method == "periodic" or (method == "auto" and periodic)
-    open_loop = _is_open_loop(r, u)
-    diag: dict[str, Any] = {"n_experiments": E, "fs": fs, "open_loop": open_loop}
-    if method == "raw" or (method == "auto" and not use_periodic and open_loop):
-        model, s, n, n_auto, fit = _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progress,
-                                                 (in_names, out_names))
-        diag["lowest_excited_hz"] = fs / n_samp
-        used = "raw"
-    elif use_periodic:
-        if period < 2 * (2 * i):
-            raise IdentificationError(
-                f"horizon: a period of {period} samples is too short for horizon {i} (needs period >= {4 * i})"
-            )
-        if E * period < 2 * 2 * i * (m + l):
-            raise IdentificationError(
-                f"horizon: {E} period(s) of {period} samples give fewer Hankel columns than twice the "
-                f"{2 * i * (m + l)} rows needed by horizon {i}"
-            )
-        if transient_periods is None:
-            meta = getattr(data, "metadata", None) or {}
-            tp = meta.get("transient_periods") if isinstance(meta, dict) else None
-            if isinstance(tp, (int, np.integer)) and 0 <= tp < n_samp // period:
-                transient_periods = int(tp)
-        ud, yd, lines, Uk, Yk, info = _project_periodic(r, u, y, period, transient_periods)
-        diag.update(info)
-        diag["lowest_excited_hz"] = lines[0] * fs / period
-
-        def freq(su, sy):
-            return _freq_data(None, None, lines, Uk / su, Yk / sy, period)
-
-        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, True, freq,
-                                             feedthrough, progress, (in_names, out_names))
-        used = "periodic"
+    settings = _resolve_settings(order, settings, options)
+    sig = _read(data, need_r=True)
+    _check_excitation(sig.r, sig.n_inputs)
+    i = default_horizon(sig.n_outputs) if settings.horizon is None else settings.horizon
+    open_loop = _is_open_loop(sig.r, sig.u)
+    method = _method_for(settings, sig, open_loop)
+    if method == "periodic":
+        prepared = _periodic_data(sig, i, settings)
+    elif method == "projection":
+        prepared = _projected_data(sig, i, settings)
     else:
-        p = int(round(PAST_SECONDS * fs)) if past is None else past
-        p = max(1, min(p, n_samp // 8)) if past is None else p
-        if 2 * p >= n_samp:
-            raise IdentificationError(f"past: expected fewer than half the {n_samp} samples per experiment, got {p}")
-        cols = n_samp - p - 2 * i + 1
-        if cols < 1 or E * cols < 2 * 2 * i * (m + l):
-            raise IdentificationError(
-                f"horizon: {E} record(s) of {n_samp} samples (minus the {p}-sample projection window) are too "
-                f"short for horizon {i}: need at least {2 * 2 * i * (m + l)} Hankel columns, got {max(E * cols, 0)}"
-            )
-        rc = r - r.mean(axis=1, keepdims=True)
-        zh, info = project_onto_excitation(rc, np.concatenate([u, y], axis=2), p)
-        diag.update(info)
-        diag["lowest_excited_hz"] = fs / n_samp  # resolution of one record
-        ud, yd = zh[:, p:, :m], zh[:, p:, m:]
-        model, s, n, n_auto, fit = _subspace(ud, yd, fs, i, order, max_order, weighting, False, None,
-                                             feedthrough, progress, (in_names, out_names))
-        used = "projection"
-    return Identified(model, s, n, i, weighting, used, n_auto, fit, time.perf_counter() - t0, diag)
+        prepared = _raw_data(sig, i)
+    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings))
+    diagnostics: dict[str, Any] = {"n_experiments": sig.n_experiments, "fs": sig.fs,
+                                   "open_loop": open_loop, **prepared.diagnostics}
+    return _identified(fit, i, settings, method, time.perf_counter() - t0, diagnostics)
 
 
-def identify_open_loop(
-    data,
-    order: int | None = None,
-    *,
-    weighting: Weighting = "moesp",
-    horizon: int | None = None,
-    experiments: Sequence[int] | None = None,
-    max_order: int | None = None,
-    feedthrough: bool = True,
-) -> Identified:
+#: The settings :func:`identify_open_loop` takes (it has no projection).
+_OPEN_LOOP_SETTINGS = ("order", "max_order", "horizon", "weighting", "feedthrough", "rigid_tol_hz", "progress")
+
+
+def identify_open_loop(data, order: int | None = None, *, experiments: Sequence[int] | None = None,
+                       settings: IdentifySettings | None = None, **options) -> Identified:
     """Open-loop subspace identification on the raw ``u``, ``y`` (no projection onto r).
 
     The same deterministic subspace step as :func:`identify_ort`, applied directly to the
@@ -351,27 +519,31 @@ def identify_open_loop(
     ----------
     data : Dataset
         As for :func:`identify_ort` (``r`` not needed).
-    order, weighting, horizon, max_order, feedthrough
+    order : int, optional
         As for :func:`identify_ort`.
     experiments : sequence of int, optional
         Experiments to use (default all).
+    settings : IdentifySettings, optional
+        As for :func:`identify_ort`; ``method``, ``past`` and ``transient_periods`` are not
+        used.
+    **options
+        ``weighting``, ``horizon``, ``max_order``, ``feedthrough``, ``rigid_tol_hz``,
+        ``progress`` (fields of :class:`IdentifySettings`).
     """
     t0 = time.perf_counter()
-    weighting = _choice(weighting, _WEIGHTINGS, "weighting")
-    order = _check_int(order, "order", 1)
-    horizon = _check_int(horizon, "horizon", 2)
-    max_order = _check_int(max_order, "max_order", 1)
-    fs, _, u, y, _, in_names, out_names = _read(data, need_r=False)
+    settings = _resolve_settings(order, settings, options, allowed=_OPEN_LOOP_SETTINGS)
+    sig = _read(data, need_r=False)
     if experiments is not None:
         idx = np.asarray(list(experiments), int)
-        if idx.size == 0 or np.any(idx < 0) or np.any(idx >= u.shape[0]):
-            raise IdentificationError(f"experiments: expected indices in 0..{u.shape[0] - 1}, got {idx.tolist()}")
-        u, y = u[idx], y[idx]
-    i = _default_horizon(y.shape[2]) if horizon is None else horizon
-    model, s, n, n_auto, fit = _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, False,
-                                             (in_names, out_names))
-    return Identified(model, s, n, i, weighting, "raw", n_auto, fit, time.perf_counter() - t0,
-                      {"n_experiments": u.shape[0], "fs": fs, "lowest_excited_hz": fs / u.shape[1]})
+        if idx.size == 0 or np.any(idx < 0) or np.any(idx >= sig.n_experiments):
+            raise IdentificationError(f"experiments: expected indices in 0..{sig.n_experiments - 1}, "
+                                      f"got {idx.tolist()}")
+        sig = dataclasses.replace(sig, u=sig.u[idx], y=sig.y[idx], r=None if sig.r is None else sig.r[idx])
+    i = default_horizon(sig.n_outputs) if settings.horizon is None else settings.horizon
+    prepared = _raw_data(sig, i)
+    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings))
+    diagnostics = {"n_experiments": sig.n_experiments, "fs": sig.fs, **prepared.diagnostics}
+    return _identified(fit, i, settings, "raw", time.perf_counter() - t0, diagnostics)
 
 
 def _is_open_loop(r: np.ndarray, u: np.ndarray) -> bool:
@@ -380,21 +552,6 @@ def _is_open_loop(r: np.ndarray, u: np.ndarray) -> bool:
         return False
     scale = max(float(np.max(np.abs(u))), 1e-300)
     return bool(np.max(np.abs(r - u)) <= 1e-12 * scale)
-
-
-def _raw_subspace(u, y, fs, i, order, max_order, weighting, feedthrough, progress, names):
-    """The deterministic subspace step on the mean-free raw signals (no projection)."""
-    E, n_samp, m = u.shape
-    l = y.shape[2]
-    cols = n_samp - 2 * i + 1
-    if cols < 1 or E * cols < 2 * 2 * i * (m + l):
-        raise IdentificationError(
-            f"horizon: {E} record(s) of {n_samp} samples are too short for horizon {i}: need at least "
-            f"{2 * 2 * i * (m + l)} Hankel columns, got {max(E * cols, 0)}"
-        )
-    ud = u - u.mean(axis=1, keepdims=True)
-    yd = y - y.mean(axis=1, keepdims=True)
-    return _subspace(ud, yd, fs, i, order, max_order, weighting, False, None, feedthrough, progress, names)
 
 
 def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:
@@ -443,7 +600,7 @@ def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERAN
     real = rest[np.abs(rest.imag) <= 1e-9 * np.abs(rest)]
     modes = [{"kind": "flexible", "frequency_hz": float(abs(s)) / (2 * np.pi), "damping_ratio": float(-s.real / abs(s))}
              for s in flex]
-    modes += [{"kind": "real", "frequency_hz": float(abs(s)) / (2 * np.pi), "damping_ratio": 1.0 if s.real < 0 else -1.0}
-              for s in real]
+    modes += [{"kind": "real", "frequency_hz": float(abs(s)) / (2 * np.pi),
+               "damping_ratio": 1.0 if s.real < 0 else -1.0} for s in real]
     out += sorted(modes, key=lambda d: (d["kind"] != "flexible", d["frequency_hz"]))
     return out

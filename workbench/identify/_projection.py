@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.fft
 import scipy.linalg
 
 from ..errors import IdentificationError
+
+__all__ = ["PeriodicProjection", "is_periodic", "project_periodic", "project_onto_excitation",
+           "DIRECT_FIR_PARAMETERS", "CG_TOLERANCE", "CG_MAX_ITERATIONS"]
 
 #: FIR projections with at most this many parameters per signal (``past * n_r``) solve the
 #: normal equations directly (Cholesky); longer ones by conjugate gradients with FFT products.
@@ -21,7 +26,32 @@ CG_MAX_ITERATIONS = 500
 # ---------------------------------------------------------------------------------------------
 # step 1: projection onto r
 # ---------------------------------------------------------------------------------------------
-def _is_periodic(r: np.ndarray, period: int) -> bool:
+@dataclass(frozen=True, eq=False)
+class PeriodicProjection:
+    """The periodic projection of ``u``, ``y`` onto ``r`` (:func:`project_periodic`).
+
+    Attributes
+    ----------
+    u, y : ndarray, shape (n_exp, period, m) and (n_exp, period, l)
+        One averaged, exactly periodic period per experiment, with only the excited lines.
+    lines : ndarray of int
+        The excited DFT lines of the period.
+    U, Y : ndarray, shape (n_exp, n_lines, m) and (n_exp, n_lines, l)
+        The DFTs of the averaged periods at those lines.
+    info : dict
+        Diagnostics: periods averaged, transient periods, number of lines, period, lowest line.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    lines: np.ndarray
+    U: np.ndarray
+    Y: np.ndarray
+    info: dict
+
+
+def is_periodic(r: np.ndarray, period: int) -> bool:
+    """Whether ``r`` (n_exp, n, channels) repeats exactly with ``period`` samples, at least twice."""
     n = r.shape[1]
     if period <= 0 or n < 2 * period:
         return False
@@ -31,15 +61,19 @@ def _is_periodic(r: np.ndarray, period: int) -> bool:
     return bool(np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale)
 
 
-def _project_periodic(r, u, y, period, transient_periods):
-    """Period average over the steady-state periods, keeping only the excited DFT lines."""
+def project_periodic(r, u, y, period: int, transient_periods: int | None) -> PeriodicProjection:
+    """Period average over the steady-state periods, keeping only the excited DFT lines.
+
+    ``transient_periods`` leading periods are discarded (default 1).
+    """
     E, n, _ = r.shape
     n_per = n // period
     if transient_periods is None:
         transient_periods = 1
     if n_per - transient_periods < 1:
         raise IdentificationError(
-            f"transient_periods: expected fewer than the {n_per} complete period(s) in the data, got {transient_periods}"
+            f"transient_periods: expected fewer than the {n_per} complete period(s) in the data, "
+            f"got {transient_periods}"
         )
     sl = slice(transient_periods * period, n_per * period)
 
@@ -61,7 +95,7 @@ def _project_periodic(r, u, y, period, transient_periods):
     yd = np.fft.irfft(np.fft.rfft(yb, axis=1) * mask[None, :, None], n=period, axis=1)
     info = {"periods_averaged": n_per - transient_periods, "transient_periods": transient_periods,
             "n_lines": int(lines.size), "period": period, "lowest_excited_line": int(lines[0])}
-    return ud, yd, lines, Uk, Yk, info
+    return PeriodicProjection(u=ud, y=yd, lines=lines, U=Uk, Y=Yk, info=info)
 
 
 def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[np.ndarray, dict]:
@@ -99,7 +133,6 @@ def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[n
         ``cg_iterations`` (0 for the direct solve).
     """
     E, n, nr = r.shape
-    nz = z.shape[2]
     p = int(past)
     nfft = scipy.fft.next_fast_len(n + p)
     Rf = scipy.fft.rfft(r, nfft, axis=1)

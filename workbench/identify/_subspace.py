@@ -3,6 +3,8 @@ shift invariance, B and D by weighted least squares in the frequency domain)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.fft
 import scipy.linalg
@@ -10,12 +12,86 @@ import scipy.linalg
 from ..errors import IdentificationError
 from ..models import StateSpaceModel
 
+__all__ = ["DeterministicData", "ExcitedLines", "SubspaceFit", "subspace_step", "default_horizon", "select_order",
+           "N4SID_TRUNCATION", "BD_REWEIGHTING_PASSES", "BD_WEIGHT_LINES", "GRAM_MIN_DIAGONAL_RATIO",
+           "RESOLVENT_EIG_MAX_CONDITION"]
+
 N4SID_TRUNCATION = 3.0
 #: Passes of the B, D least squares re-weighted by the inverse residual rms per band (after
-#: the first pass weighted by the inverse output rms); see ``_subspace``.
+#: the first pass weighted by the inverse output rms); see ``_estimate_bd``.
 BD_REWEIGHTING_PASSES = 1
 #: Lines used by the weighting passes (all lines in the final pass).
 BD_WEIGHT_LINES = 4096
+
+
+# ---------------------------------------------------------------------------------------------
+# records
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class ExcitedLines:
+    """The DFTs of one period of the deterministic signals at the excited lines (periodic data)."""
+
+    lines: np.ndarray  # DFT line indices of the period
+    period: int  # samples
+    U: np.ndarray  # (n_exp, n_lines, m)
+    Y: np.ndarray  # (n_exp, n_lines, l)
+
+
+@dataclass(frozen=True, eq=False)
+class DeterministicData:
+    """The signals the subspace step identifies from.
+
+    ``u`` ``(n_exp, n_samples, m)`` and ``y`` ``(n_exp, n_samples, l)``: the deterministic
+    (projected) or mean-free raw signals. For periodic data one exactly periodic period per
+    experiment with ``excited`` its DFT at the excited lines (circulant Hankel columns, no
+    transient); otherwise ``excited`` is None.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    excited: ExcitedLines | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SubspaceFit:
+    """Result of :func:`subspace_step`."""
+
+    model: StateSpaceModel
+    singular_values: np.ndarray
+    order: int
+    order_auto: int
+    fit_percent: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Scaled:
+    w: np.ndarray  # [u / su, y / sy], (n_exp, n_samples, m + l)
+    su: np.ndarray  # rms per input channel
+    sy: np.ndarray  # rms per output channel
+
+
+@dataclass(frozen=True, eq=False)
+class _OrderChoice:
+    order: int
+    order_auto: int
+
+
+@dataclass(frozen=True, eq=False)
+class _LineData:
+    """Frequency-domain data ``Y(z_k) = G(z_k) U(z_k) (+ transient)`` for the B, D least squares."""
+
+    z: np.ndarray  # (K,)
+    U: np.ndarray  # (n_exp, K, m)
+    Y: np.ndarray  # (n_exp, K, l)
+
+
+@dataclass(frozen=True, eq=False)
+class _BDFit:
+    B: np.ndarray
+    D: np.ndarray
+    fit_percent: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------------
@@ -112,7 +188,8 @@ def _hankel_edge_terms(x: np.ndarray, rows: int) -> np.ndarray:
     return out
 
 
-def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool, spectra: np.ndarray | None = None) -> np.ndarray:
+def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool,
+        spectra: np.ndarray | None = None) -> np.ndarray:
     """Lower-triangular L of ``[U_f; U_p; Y_p; Y_f] = L Q^T``, experiments' columns stacked.
 
     ``w`` is ``(n_exp, n_samples, m + l)``: the inputs in the first ``m`` columns, then the
@@ -191,7 +268,7 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool, spectra:
 
 
 def _weighted_svd(L: np.ndarray, m: int, l: int, i: int, weighting: str):
-    mi, pi, li = m * i, (m + l) * i, l * i
+    mi, pi = m * i, (m + l) * i
     L21, L22 = L[mi : mi + pi, :mi], L[mi : mi + pi, mi : mi + pi]
     L32, L33 = L[mi + pi :, mi : mi + pi], L[mi + pi :, mi + pi :]
     if weighting == "n4sid":
@@ -398,7 +475,8 @@ def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, ch
             T2 += Uzi.T @ Pi
             if feedthrough:
                 Mf = Mw.reshape(K, l * n)
-                XD += (Uzr * wk[:, None]).T @ np.ascontiguousarray(Mf.real) - (Uzi * wk[:, None]).T @ np.ascontiguousarray(Mf.imag)
+                XD += ((Uzr * wk[:, None]).T @ np.ascontiguousarray(Mf.real)
+                       - (Uzi * wk[:, None]).T @ np.ascontiguousarray(Mf.imag))
             b[nb + nd :] += (zk.conj() @ Q.reshape(K, n * E)).real.reshape(n, E).T.reshape(nx)
     sym_m, anti_m, sgn_m = _triangle_maps(m)
     sym_n, anti_n, sgn_n = _triangle_maps(n)
@@ -431,19 +509,16 @@ def _bd_least_squares(M, z, U, Y, w, n_exp_transient: int, feedthrough: bool, ch
     return B, D, X
 
 
-def _freq_data(w=None, m=None, periodic_lines=None, Uk=None, Yk=None, period=None, spectra=None):
-    """Frequency-domain data ``(z, U, Y)`` for the B, D least squares.
+def _dft_lines(w: np.ndarray, m: int, spectra: np.ndarray | None = None) -> _LineData:
+    """Every DFT line of the records ``w`` (``(n_exp, n_samples, m + l)``, inputs first) except DC.
 
-    Periodic data: the excited lines. Otherwise every DFT line of the records ``w``
-    (``(n_exp, n_samples, m + l)``, inputs first) except DC (``z = 1``, where the rigid-body
-    poles make the transient term unbounded and the mean-free excitation carries nothing).
+    At DC (``z = 1``) the rigid-body poles make the transient term unbounded and the mean-free
+    excitation carries nothing.
     """
-    if periodic_lines is not None:
-        return np.exp(2j * np.pi * periodic_lines / period), Uk, Yk
     n = w.shape[1]
     Wf = (scipy.fft.rfft(w, axis=1) if spectra is None else spectra)[:, 1:]
     k = np.arange(1, Wf.shape[1] + 1)
-    return np.exp(2j * np.pi * k / n), Wf[..., :m], Wf[..., m:]
+    return _LineData(z=np.exp(2j * np.pi * k / n), U=Wf[..., :m], Y=Wf[..., m:])
 
 
 def _residuals(M, B, D, X, z, U, Y, chunk: int = 256):
@@ -469,65 +544,117 @@ def _residuals(M, B, D, X, z, U, Y, chunk: int = 256):
 
 
 
-def _subspace(ud, yd, fs, i, order, max_order, weighting, circulant, freq, feedthrough, progress, names):
-    """Deterministic subspace step on (scaled) data; returns the model and diagnostics.
-
-    ``ud`` ``(n_exp, n_samples, m)`` and ``yd`` ``(n_exp, n_samples, l)`` are the
-    deterministic signals, scaled per channel to ``w = [ud / su, yd / sy]``. ``freq(su, sy)``
-    gives the frequency-domain data of the scaled signals for B and D (periodic data: the
-    excited lines); ``None`` uses every DFT line of ``w``.
-    """
+def _scale_channels(data: DeterministicData) -> _Scaled:
+    """``w = [u / su, y / sy]`` with the rms of every channel; a zero channel is an error."""
+    ud, yd = data.u, data.y
     E, T, m = ud.shape
     l = yd.shape[2]
     su = np.sqrt(np.einsum("etc,etc->c", ud, ud) / (E * T))
     sy = np.sqrt(np.einsum("etc,etc->c", yd, yd) / (E * T))
-    for nm, s, lab in ((names[0], su, "u"), (names[1], sy, "y")):
+    for nm, s, lab in ((data.input_names, su, "u"), (data.output_names, sy, "y")):
         dead = [nm[j] for j in np.flatnonzero(s <= 0)]
         if dead:
-            raise IdentificationError(f"{lab}: the deterministic part of channel(s) {dead} is zero; r does not reach them")
+            raise IdentificationError(f"{lab}: the deterministic part of channel(s) {dead} is zero; "
+                                      f"r does not reach them")
     w = np.empty((E, T, m + l))
     np.divide(ud, su, out=w[..., :m])
     np.divide(yd, sy, out=w[..., m:])
-    spectra = None if circulant else scipy.fft.rfft(w, axis=1)
-    L = _lq(w, m, i, circulant, progress, spectra)
-    Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
+    return _Scaled(w=w, su=su, sy=sy)
+
+
+def _choose_order(s: np.ndarray, weighting: str, horizon: int, l: int, order: int | None,
+                  max_order: int | None) -> _OrderChoice:
+    """The automatic order and the one used (``order`` if given), checked against the data."""
     # CVA values are canonical correlations (<= 1); rank them by the signal-to-noise ratio
     # rho / sqrt(1 - rho^2) of the canonical variates, where a gap is visible.
     s_rank = s / np.sqrt(np.maximum(1.0 - np.minimum(s, 1.0) ** 2, 1e-30)) if weighting == "cva" else s
-    n_auto = select_order(s_rank, max_order=l * (i - 1) if max_order is None else max_order)
-    n_max = l * (i - 1)
+    n_max = l * (horizon - 1)
+    n_auto = select_order(s_rank, max_order=n_max if max_order is None else max_order)
     supported = int(np.sum(s > s[0] * 1e-12 * s.size))
     n = n_auto if order is None else order
     if n > n_max:
         raise IdentificationError(
-            f"order: expected at most l (horizon - 1) = {n_max} for horizon {i}, got {n}; increase horizon"
+            f"order: expected at most l (horizon - 1) = {n_max} for horizon {horizon}, got {n}; increase horizon"
         )
     if n > supported:
         raise IdentificationError(
             f"order: the data support at most {supported} states (singular values above numerical zero), got {n}"
         )
+    return _OrderChoice(order=n, order_auto=n_auto)
+
+
+def _estimate_bd(A: np.ndarray, C: np.ndarray, lines: _LineData, n_transient: int, feedthrough: bool) -> _BDFit:
+    """``B``, ``D`` (and the transient states) by weighted least squares over the lines.
+
+    The first pass weights every line by the inverse output rms around it, the next
+    :data:`BD_REWEIGHTING_PASSES` by the inverse rms of the previous residual; passes before
+    the last only set the weights (residual power smoothed over a relative band), so they use
+    at most :data:`BD_WEIGHT_LINES` evenly spread lines.
+    """
+    z, Uf, Yf = lines.z, lines.U, lines.Y
+    w = _line_weights(z, Yf)
+    M = _resolvent_rows(A, C, z)
+    for k in range(BD_REWEIGHTING_PASSES + 1):
+        last = k == BD_REWEIGHTING_PASSES
+        sl = slice(None) if last or z.size <= BD_WEIGHT_LINES else slice(None, None, -(-z.size // BD_WEIGHT_LINES))
+        B, D, X = _bd_least_squares(M[sl], z[sl], Uf[:, sl], Yf[:, sl], w[sl], n_transient, feedthrough)
+        pw, fit = _residuals(M, B, D, X, z, Uf, Yf)
+        if not last:
+            w = _line_weights(z, None, power=pw)
+    return _BDFit(B=B, D=D, fit_percent=fit)
+
+
+def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: int | None = None,
+                  max_order: int | None = None, weighting: str = "moesp", feedthrough: bool = True,
+                  progress: bool = False) -> SubspaceFit:
+    """Deterministic subspace step (step 2 of the ORT method) on projected or raw data.
+
+    The channels are scaled to unit rms, ``w = [u / su, y / sy]``; then the LQ factor of the
+    block-Hankel matrices (:func:`_lq`), the weighted SVD, the order, ``A`` and ``C`` from the
+    shift invariance of the extended observability matrix, and ``B``, ``D`` by weighted least
+    squares in the frequency domain (periodic data: at the excited lines; otherwise every DFT
+    line except DC, with one transient state per experiment).
+
+    Parameters
+    ----------
+    data : DeterministicData
+        The deterministic signals (``data.excited`` set for periodic data).
+    fs : float
+        Sample rate in Hz (the model's ``dt = 1 / fs``).
+    horizon : int
+        Block rows ``i`` of past and future.
+    order, max_order, weighting, feedthrough, progress
+        As the fields of :class:`workbench.identify.IdentifySettings`.
+    """
+    ud = data.u
+    E, _, m = ud.shape
+    l = data.y.shape[2]
+    i = horizon
+    scaled = _scale_channels(data)
+    circulant = data.excited is not None
+    spectra = None if circulant else scipy.fft.rfft(scaled.w, axis=1)
+    L = _lq(scaled.w, m, i, circulant, progress, spectra)
+    Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
+    chosen = _choose_order(s, weighting, i, l, order, max_order)
+    n = chosen.order
     Gam = Us[:, :n] * np.sqrt(s[:n])
     if W1inv is not None:
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
     # B, D by least squares in the frequency domain on the scaled data
-    z, Uf, Yf = _freq_data(w, m, spectra=spectra) if freq is None else freq(su, sy)
-    w = _line_weights(z, Yf)
-    M = _resolvent_rows(A, Cs, z)
-    n_tr = 0 if circulant else E
-    # passes before the last only set the weights (residual power smoothed over a relative
-    # band), so they use at most BD_WEIGHT_LINES evenly spread lines
-    for k in range(BD_REWEIGHTING_PASSES + 1):
-        last = k == BD_REWEIGHTING_PASSES
-        sl = slice(None) if last or z.size <= BD_WEIGHT_LINES else slice(None, None, -(-z.size // BD_WEIGHT_LINES))
-        B, D, X = _bd_least_squares(M[sl], z[sl], Uf[:, sl], Yf[:, sl], w[sl], n_tr, feedthrough)
-        pw, fit = _residuals(M, B, D, X, z, Uf, Yf)
-        if not last:
-            w = _line_weights(z, None, power=pw)
-    model = StateSpaceModel(A, B / su[None, :], Cs * sy[:, None], sy[:, None] * D / su[None, :], 1.0 / fs,
-                            input_names=names[0], output_names=names[1])
-    return model, s, n, n_auto, fit
+    if circulant:
+        ex = data.excited
+        lines = _LineData(z=np.exp(2j * np.pi * ex.lines / ex.period), U=ex.U / scaled.su, Y=ex.Y / scaled.sy)
+    else:
+        lines = _dft_lines(scaled.w, m, spectra=spectra)
+    bd = _estimate_bd(A, Cs, lines, 0 if circulant else E, feedthrough)
+    su, sy = scaled.su, scaled.sy
+    model = StateSpaceModel(A, bd.B / su[None, :], Cs * sy[:, None], sy[:, None] * bd.D / su[None, :], 1.0 / fs,
+                            input_names=data.input_names, output_names=data.output_names)
+    return SubspaceFit(model=model, singular_values=s, order=n, order_auto=chosen.order_auto,
+                       fit_percent=bd.fit_percent)
 
 
-def _default_horizon(l: int) -> int:
+def default_horizon(l: int) -> int:
+    """Default block rows for ``l`` outputs: ``max(8, ceil(96 / l))`` (16 for six outputs)."""
     return max(8, int(np.ceil(96 / l)))

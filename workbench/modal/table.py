@@ -1,9 +1,9 @@
-"""The modal table (Table 1 and eqs. (24)-(25) of the paper), its JSON form and the report section."""
+"""The modal table (Table 1 and eqs. (24)-(25) of the paper) as text, as columns and as JSON.
+
+The report section built from them is :func:`workbench.sections.add_modal_section`.
+"""
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import numpy as np
 
@@ -12,7 +12,7 @@ from ..models import ModalModel
 from .conversion import ModalConversion
 from .criteria import Criteria, modal_criteria
 
-__all__ = ["modal_table", "modal_dict", "mode_columns", "add_modal_section"]
+__all__ = ["modal_table", "modal_dict", "mode_columns"]
 
 
 def _g(x: float) -> str:
@@ -127,58 +127,3 @@ def mode_columns(modal: ModalModel, criteria: Criteria, complexity=None) -> dict
         "observable (paper / PBH)": [f"{_yn(a)} / {_yn(b)}" for a, b in
                                      zip(criteria.paper_observable, criteria.pbh_observable)],
     }
-
-
-def add_modal_section(report, conversion: ModalConversion, criteria: Criteria | None = None,
-                      frf=None, out_dir: str | os.PathLike = ".", *, output: str | int = "y",
-                      title: str = "Modal analysis"):
-    """Add the modal analysis to a ``workbench.report.Report``.
-
-    Three sections: the mode table (Table 1 with Hankel / band-H2 measures, complexity and both
-    verdicts) with the mode-superposition figure and the pole map (and, with ``frf``, the Bode
-    grid of the modal model over the measured FRF, :func:`workbench.plots.frf.bode_grid`); the
-    input rows ``b_i`` (eq. (24)); the output columns (eqs. (20), (25)). Figures are written as
-    PNG files into ``out_dir``; their paths are returned.
-    """
-    import matplotlib.pyplot as plt
-
-    from ..io import atomic_write
-    from ..plots import modal as mplots
-
-    modal = conversion.modal
-    crit = criteria if criteria is not None else modal_criteria(modal)
-    out_dir = Path(out_dir)
-    figs = {"modal_superposition.png": (mplots.mode_superposition(modal, output=output),
-                                        "Mode superposition of one DOF (rigid + flexible modes and their sum)"),
-            "modal_poles.png": (mplots.pole_map(modal, reference=conversion.continuous.poles()),
-                                "Poles of the modal model over those of the converted model")}
-    if frf is not None:
-        from ..plots.frf import bode_grid
-
-        figs["modal_bode.png"] = (bode_grid(frf, model=modal, model_label="modal model"),
-                                  "Modal model over the measured FRF")
-    paths = []
-    for name, (fig, _) in figs.items():
-        atomic_write(out_dir / name, lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=110))
-        plt.close(fig)
-        paths.append(out_dir / name)
-    text = (f"Conversion to the paper's modal form: relative FRF error "
-            f"{conversion.conversion_error:.3g} (rigid cluster {conversion.rigid_error:.3g}). "
-            f"Paper criteria (Lemmas 1, 2): controllable {_yn(crit.paper_verdict['controllable'])}, "
-            f"observable {_yn(crit.paper_verdict['observable'])}. Exact PBH test: controllable "
-            f"{_yn(crit.controllable)}, observable {_yn(crit.observable)}. Band of the H2 norms: "
-            f"{crit.band_hz[0]:.4g}-{crit.band_hz[1]:.4g} Hz.")
-    extra = list(conversion.warnings) + list(crit.notes)
-    if extra:
-        text += "\n\n" + "\n".join(f"- {w}" for w in extra)
-    report.add_section(title, text=text, table=mode_columns(modal, crit, conversion.complexity),
-                       figures=tuple(paths), captions=tuple(c for _, c in figs.values()))
-    b_cols = {"mode": list(modal.mode_names)}
-    b_cols.update({u: [f"{v:.4g}" for v in modal.b[:, j]] for j, u in enumerate(modal.input_names)})
-    report.add_section(f"{title}: modal input rows b_i (eq. (24))", table=b_cols)
-    c_cols = {"output": list(modal.output_names)}
-    for i, name in enumerate(modal.mode_names):
-        c_cols[f"c_q {name}"] = [f"{v:.4g}" for v in modal.c_q[:, i]]
-        c_cols[f"c_v {name}"] = [f"{v:.4g}" for v in modal.c_v[:, i]]
-    report.add_section(f"{title}: modal output columns (eqs. (20), (25))", table=c_cols)
-    return paths

@@ -1,5 +1,6 @@
-"""Control figures: loop Bode (L, S, T per axis), singular values of S, closed-loop pole map,
-scan error with MA / MSD; and the demo report's control section.
+"""Control figures: loop Bode (L, S, T per axis), singular values of S, closed-loop poles as
+natural frequency vs damping (:func:`damping_map`), scan error with MA / MSD; and the demo
+report's control section. The s-plane pole map is :func:`workbench.plots.modal.pole_map`.
 
 Functions take computed data (a :class:`~workbench.analysis.LoopResponse`, poles, a
 :class:`~workbench.servo.ScanResult`) and draw; they never design or simulate.
@@ -12,19 +13,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["loop_bode", "sensitivity_sigma", "pole_map", "scan_error", "add_control_section"]
+from . import save_figure
+from ._common import continuous_poles, db, figure_axes, pole_sets
 
-
-def _db(x):
-    return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
-
-
-def _figure_axes(ax, figsize=(7, 4)):
-    """``(figure, axes)``: the given axes and their figure, or a new single-axes figure."""
-    if ax is not None:
-        return ax.figure, ax
-    fig = Figure(figsize=figsize, layout="constrained")
-    return fig, fig.subplots()
+__all__ = ["loop_bode", "sensitivity_sigma", "damping_map", "scan_error", "add_control_section"]
 
 
 def _responses(resp):
@@ -48,9 +40,9 @@ def loop_bode(resp, fig=None, *, labels=None):
         ls = styles[k % len(styles)]
         for i in range(l):
             ax = axes[i]
-            ax.semilogx(r.f_hz, _db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}" if i == 0 else None)
-            ax.semilogx(r.f_hz, _db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}" if i == 0 else None)
-            ax.semilogx(r.f_hz, _db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}" if i == 0 else None)
     for i in range(l):
         ax = axes[i]
         name = rs[0].output_names[i] if rs[0].output_names else f"y{i + 1}"
@@ -72,11 +64,11 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     """Singular values of ``S`` over frequency, with the ``limit_db`` line."""
     rs = _responses(resp)
     labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
-    fig, ax = _figure_axes(ax)
+    fig, ax = figure_axes(ax)
     for k, (r, lab) in enumerate(zip(rs, labels)):
         sv = r.sigma_S
-        ax.semilogx(r.f_hz, _db(sv[:, 0]), color=f"C{k}", label=f"{lab} sigma_max")
-        ax.semilogx(r.f_hz, _db(sv[:, 1:]), color=f"C{k}", lw=0.5, alpha=0.6)
+        ax.semilogx(r.f_hz, db(sv[:, 0]), color=f"C{k}", label=f"{lab} sigma_max")
+        ax.semilogx(r.f_hz, db(sv[:, 1:]), color=f"C{k}", lw=0.5, alpha=0.6)
     ax.axhline(limit_db, color="k", ls="--", lw=0.7, label=f"{limit_db:g} dB")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("singular values of S [dB]")
@@ -86,21 +78,21 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     return fig
 
 
-def pole_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=None, min_damping: float = 0.1):
+def damping_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=None, min_damping: float = 0.1):
     """Closed-loop poles as natural frequency (Hz) vs damping, band and damping limit marked.
 
-    ``poles`` are z-plane poles (an array, or a list of arrays overlaid).
+    ``poles`` are z-plane poles (an array, or a list of arrays overlaid) of a loop sampled at
+    ``fs`` Hz, mapped to the s-plane by ``s = fs log z``; poles at ``z = 0`` and conjugates
+    with negative imaginary part are left out.
     """
-    from ..analysis import pole_damping
-
-    sets = poles if isinstance(poles, (list, tuple)) else [poles]
+    sets = pole_sets(poles)
     labels = labels or [f"loop {i + 1}" for i in range(len(sets))]
-    fig, ax = _figure_axes(ax)
+    fig, ax = figure_axes(ax)
     for k, (z, lab) in enumerate(zip(sets, labels)):
-        z = np.asarray(z)
-        z = z[(z.imag >= 0) & (np.abs(z) > 1e-12)]
-        f, d = pole_damping(z, fs)
-        ax.semilogx(f, d, "x" if k == 0 else "+", color=f"C{k}", label=lab)
+        s = continuous_poles(z[(z.imag >= 0) & (np.abs(z) > 1e-12)], fs)
+        wn = np.abs(s)
+        zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1.0), 1.0)
+        ax.semilogx(wn / (2 * np.pi), zeta, "x" if k == 0 else "+", color=f"C{k}", label=lab)
     ax.axvspan(*band_hz, color="C1", alpha=0.12, label=f"{band_hz[0]:g}-{band_hz[1]:g} Hz")
     ax.axhline(min_damping, color="k", ls="--", lw=0.7)
     ax.set_xlabel("natural frequency [Hz]")
@@ -165,7 +157,8 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
     figs = {
         "control_loop_bode": loop_bode([designs[n][1] for n in names], labels=names),
         "control_sigma_S": sensitivity_sigma([designs[n][1] for n in names], labels=names),
-        "control_poles": pole_map([designs[n][3] for n in names], fs or 1.0 / designs[names[0]][0].dt, labels=names),
+        "control_poles": damping_map([designs[n][3] for n in names], fs or 1.0 / designs[names[0]][0].dt,
+                                     labels=names),
     }
     if scans:
         figs["control_scan"] = scan_error([scans[n] for n in names if n in scans],
@@ -177,14 +170,7 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
             "exposure window (docs/controller.md).")
     figures = list(figs.values())
     if out_dir is not None:  # write the PNGs now and hand the report their paths
-        from ..io import atomic_write
-
-        paths = []
-        for name, fig in figs.items():
-            p = Path(out_dir) / f"{name}.png"
-            atomic_write(p, lambda fh, f=fig: f.savefig(fh, format="png", dpi=110))
-            paths.append(p)
-        figures = paths
+        figures = [save_figure(fig, Path(out_dir) / f"{name}.png") for name, fig in figs.items()]
     captions = ["|L|, |S|, |T| per axis", "singular values of S", "closed-loop poles: frequency vs damping",
                 "scan error, MA and MSD"][:len(figures)]
     return report.add_section(title, text, table=[header] + rows, figures=figures, captions=captions)

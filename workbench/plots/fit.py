@@ -6,18 +6,15 @@ Functions take precomputed responses (arrays) and draw; they never fit or evalua
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import ConfigError
+from ._common import db
 
 __all__ = ["fit_overlay", "fit_error_plot"]
-
-
-def _db(x):
-    return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
 
 
 def fit_overlay(f_hz, G_measured, responses: Mapping[str, np.ndarray], fig=None, *,
@@ -55,11 +52,12 @@ def fit_overlay(f_hz, G_measured, responses: Mapping[str, np.ndarray], fig=None,
     axes = fig.subplots(2, len(pairs), sharex=True, squeeze=False)
     for c, (i, j) in enumerate(pairs):
         ax_m, ax_p = axes[0, c], axes[1, c]
-        ax_m.semilogx(f, _db(G[:, i, j]), ".", ms=1.5, color="0.55", label="measured")
+        ax_m.semilogx(f, db(G[:, i, j]), ".", ms=1.5, color="0.55", label="measured")
         ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(G[:, i, j]))), ".", ms=1.5, color="0.55")
         for k, (label, R) in enumerate(responses.items()):
-            ax_m.semilogx(f, _db(R[:, i, j]), lw=1.0, ls="-" if k == len(responses) - 1 else "--", label=label)
-            ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(R[:, i, j]))), lw=1.0, ls="-" if k == len(responses) - 1 else "--")
+            ls = "-" if k == len(responses) - 1 else "--"
+            ax_m.semilogx(f, db(R[:, i, j]), lw=1.0, ls=ls, label=label)
+            ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(R[:, i, j]))), lw=1.0, ls=ls)
         ax_m.set_title(f"{out_n[i]} / {in_n[j]}", fontsize=9)
         ax_p.set_xlabel("frequency [Hz]")
         ax_m.grid(True, which="both", alpha=0.3)

@@ -10,12 +10,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import ConfigError
+from ._common import db
 
 __all__ = ["bode_grid", "distortion_plot"]
-
-
-def _db(x):
-    return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
 
 
 def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, input_names=None,
@@ -77,10 +74,10 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
             mag = np.abs(G[:, i, j])
             if sigma is not None:
                 lo = np.maximum(mag - n_sigma * sigma[:, i, j], mag * 1e-3)
-                ax.fill_between(f, _db(lo), _db(mag + n_sigma * sigma[:, i, j]), color="C0", alpha=0.3, lw=0)
-            ax.semilogx(f, _db(mag), color="C0", lw=0.7, label=data_label)
+                ax.fill_between(f, db(lo), db(mag + n_sigma * sigma[:, i, j]), color="C0", alpha=0.3, lw=0)
+            ax.semilogx(f, db(mag), color="C0", lw=0.7, label=data_label)
             if Gm is not None:
-                ax.semilogx(f, _db(Gm[:, i, j]), color="C3", lw=0.8, ls="--", label=model_label)
+                ax.semilogx(f, db(Gm[:, i, j]), color="C3", lw=0.8, ls="--", label=model_label)
             ax.tick_params(labelsize=6)
             ax.grid(True, which="both", lw=0.2)
             if i == 0:

@@ -6,18 +6,15 @@ never identify anything.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
-from matplotlib.figure import Figure
+
+from ._common import figure_axes
 
 __all__ = ["singular_values", "poles"]
 
-
-def _axes(ax, fig):
-    if ax is not None:
-        return ax.figure, ax
-    fig = Figure(figsize=(6.4, 4.0)) if fig is None else fig
-    fig.clear()
-    return fig, fig.add_subplot(1, 1, 1)
+_axes = partial(figure_axes, figsize=(6.4, 4.0), layout=None)
 
 
 def singular_values(result, order: int | None = None, ax=None, fig=None, *, title: str | None = None):

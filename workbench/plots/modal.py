@@ -1,4 +1,6 @@
-"""Modal-analysis figures: mode superposition of one DOF (the paper's Figure 5) and a pole map.
+"""Modal-analysis figures: mode superposition of one DOF (the paper's Figure 5) and the
+s-plane pole map (the closed-loop frequency-vs-damping view is
+:func:`workbench.plots.control.damping_map`).
 
 Functions take models or poles and draw; they never compute models.
 """
@@ -6,10 +8,11 @@ Functions take models or poles and draw; they never compute models.
 from __future__ import annotations
 
 import numpy as np
-import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
 
 from ..errors import ModalError
 from ..models import ModalModel
+from ._common import continuous_poles, figure_axes
 
 __all__ = ["mode_superposition", "pole_map"]
 
@@ -52,14 +55,15 @@ def mode_superposition(modal: ModalModel, output: str | int = "y", input: str | 
     f = np.geomspace(1.0, 5e3, 2000) if f_hz is None else np.asarray(f_hz, float)
     parts = modal.mode_contributions(f)[:, :, o, i]  # (k, n_freq)
     total = modal.frequency_response(f)[:, o, i]
-    fig = fig or plt.figure(figsize=(7.5, 6))
+    fig = fig or Figure(figsize=(7.5, 6))
     ax_m, ax_p = fig.subplots(2, 1, sharex=True) if not fig.axes else fig.axes[:2]
     ref = np.maximum(np.abs(total), 1e-300)
     for k, name in enumerate(modal.mode_names):
         if np.max(np.abs(parts[k]) / ref) < rel_floor:
             continue
         style = "--" if modal.kinds[k] == "rigid" else "-."
-        label = f"{name} ({modal.kinds[k]}" + ("" if modal.kinds[k] == "rigid" else f", {modal.frequency_hz[k]:.1f} Hz") + ")"
+        at = "" if modal.kinds[k] == "rigid" else f", {modal.frequency_hz[k]:.1f} Hz"
+        label = f"{name} ({modal.kinds[k]}{at})"
         ax_m.loglog(f, np.abs(parts[k]), style, lw=1.2, label=label)
         ax_p.semilogx(f, np.degrees(np.angle(parts[k])), style, lw=1.0)
     ax_m.loglog(f, np.abs(total), "k", lw=1.8, label="sum")
@@ -75,21 +79,35 @@ def mode_superposition(modal: ModalModel, output: str | int = "y", input: str | 
     return fig
 
 
-def pole_map(modal: ModalModel | np.ndarray, reference=None, ax=None, labels: bool = True):
-    """Continuous-time poles in Hz (``Re s / 2 pi`` on a symlog axis, ``Im s / 2 pi``).
+def pole_map(modal: ModalModel | np.ndarray, reference=None, ax=None, labels: bool = True, *,
+             fs: float | None = None):
+    """Poles in the s-plane in Hz (``Re s / 2 pi`` on a symlog axis, ``Im s / 2 pi``).
 
-    ``modal`` is a ModalModel or an array of poles (rad/s); ``reference`` optional poles (rad/s)
-    of the model that was converted, drawn as circles.
+    Parameters
+    ----------
+    modal : ModalModel or array_like
+        A modal model (its poles are drawn and, with ``labels``, annotated per mode) or an
+        array of poles: continuous-time (rad/s), or z-plane poles when ``fs`` is given.
+    reference : array_like, optional
+        Poles of the model that was converted, drawn as circles (same units as ``modal``).
+    ax : matplotlib Axes, optional
+    labels : bool
+        Annotate the modes of a ModalModel.
+    fs : float, optional
+        Sampling frequency (Hz) of z-plane poles, mapped by ``s = fs log z``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
-    p = modal.poles() if isinstance(modal, ModalModel) else np.asarray(modal, complex).reshape(-1)
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6.5, 5))
-    fig = ax.figure
+    is_modal = isinstance(modal, ModalModel)
+    p = modal.poles() if is_modal else continuous_poles(modal, fs)
+    fig, ax = figure_axes(ax, figsize=(6.5, 5), layout=None)
     if reference is not None:
-        r = np.asarray(reference, complex).reshape(-1)
+        r = continuous_poles(reference, fs)
         ax.plot(r.real / (2 * np.pi), r.imag / (2 * np.pi), "o", mfc="none", ms=9, label="input model")
-    ax.plot(p.real / (2 * np.pi), p.imag / (2 * np.pi), "x", ms=8, mew=2, label="modal model")
-    if labels and isinstance(modal, ModalModel):
+    ax.plot(p.real / (2 * np.pi), p.imag / (2 * np.pi), "x", ms=8, mew=2, label="modal model" if is_modal else "poles")
+    if labels and is_modal:
         for k in range(modal.n_modes):
             if modal.kinds[k] != "rigid":
                 pk = p[2 * k:2 * k + 2]

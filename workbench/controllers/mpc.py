@@ -1,0 +1,617 @@
+"""Linear MPC on a modal model: modal weights, input / rate / soft output bounds, offset-free.
+
+Prediction model (discrete, ``dt = 1/fs``)
+------------------------------------------
+The modal model's state space (``[q_i, q_i']`` per mode, a model input delay as past-input
+states) is discretized by zero-order hold, ``x+ = Ad x + Bd w``, ``y = C x``. The loop's one
+sample of computation delay makes the applied input a state. Offset-free tracking adds an
+input disturbance ``d`` (constant in the prediction): the plant is driven by ``w = u_a + d``.
+In the shifted input ``v = u + d`` the prediction is disturbance free,
+``z = [x, w_a]``, ``z+ = A z + B v`` with ``w_a+ = v``, and the disturbance only moves the
+bounds. The controller is fed ``e = y - r`` (the loop convention, ``docs/controller.md``):
+the MPC regulates the servo error, a known feedforward ``r1`` (:meth:`ModalMPC.with_feedforward`)
+only enters the bounds of the total plant input ``u + r1``.
+
+Cost (scaled modal coordinates)
+-------------------------------
+``sum_i z_i'Q z_i + v_i'R v_i + dv_i'R_d dv_i`` plus the DARE's terminal cost ``z_N'P z_N``:
+
+- rigid tracking error per axis: ``(s_k q_k)^4`` on the rigid coordinate ``q_k`` against the
+  rigid acceleration cost ``|B_r u|^2 / w_b^4`` (``w_b = 2 pi bandwidth_hz``, ``s_k`` the
+  axis's ``axis_bandwidth_scale``): an axis alone is the LQR of a double integrator whose
+  poles lie at ``s_k w_b``;
+- flexible-mode energy per mode ``i``: ``flexible_weight_i |c_q,i|^2 (q_i^2 + q_i'^2 / w_i^2)``
+  (the mode's amplitude at the outputs; "damp the 918 Hz mode" is this weight);
+- input rate: ``input_rate_weight |B_r dv|^2 / (w_b^4 (w_b dt)^2)``.
+
+Observer
+--------
+A current estimator of ``[x, d]`` (Kalman gain, steady state): acceleration noise on the rigid
+coordinates and on the flexible modes (``observer_flexible_noise``, relative) and on ``d``,
+set by ``observer_ratio`` times the bandwidth, unit measurement noise.
+
+Constrained and unconstrained
+-----------------------------
+At every sample the first move is ``u = -K z - d`` plus the constrained correction of
+:mod:`workbench.controllers.mpc_qp` (condensed in the perturbation of the LQR law, identity
+Hessian). While no bound is active the correction is zero: the MPC *is* the LTI controller
+``Ak, Bk, Ck, Dk`` (observer + LQR), its unconstrained linear equivalent, which this class
+also is (a :class:`~workbench.models.LinearController`: loop metrics, files, python-control).
+Its :meth:`~ModalMPC.step` is the constrained law (the :class:`~workbench.models.Controller`
+protocol); when the LQR prediction already respects every bound the QP is skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import ControllerError
+from ..models import LinearController, ModalModel
+from .mpc_qp import Bounds, CondensedQP, make_solver
+
+__all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc"]
+
+
+def _number(value, name: str, *, low: float | None = None, positive: bool = False, allow_inf: bool = False) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ControllerError(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if np.isnan(v) or (np.isinf(v) and not allow_inf):
+        raise ControllerError(f"{name}: expected a finite number, got {value!r}")
+    if positive and not v > 0:
+        raise ControllerError(f"{name}: expected a value > 0, got {value!r}")
+    if low is not None and v < low:
+        raise ControllerError(f"{name}: expected a value >= {low:g}, got {value!r}")
+    return v
+
+
+def _values(value, name: str, **kw) -> float | tuple[float, ...]:
+    if not isinstance(value, (str, bytes)) and hasattr(value, "__iter__"):
+        out = tuple(_number(v, name, **kw) for v in np.asarray(value, dtype=object).reshape(-1))
+        if not out:
+            raise ControllerError(f"{name}: expected one value or one per channel, got []")
+        return out
+    return _number(value, name, **kw)
+
+
+def _per(value, n: int, name: str) -> np.ndarray:
+    v = np.atleast_1d(np.asarray(value, float))
+    if v.size == 1:
+        return np.full(n, v[0])
+    if v.shape != (n,):
+        raise ControllerError(f"{name}: expected one value or {n}, got {v.tolist()}")
+    return v
+
+
+@dataclass(frozen=True, kw_only=True)
+class MPCTargets:
+    """Weights, bounds and solver settings of a modal MPC (the targets of :func:`mpc_design`).
+
+    Attributes
+    ----------
+    bandwidth_hz : float
+        Rigid weighting (Hz): position against rigid acceleration cost so that an axis alone
+        has its LQR poles at this natural frequency (damping 0.71). Default 220.
+    axis_bandwidth_scale : tuple of float or None
+        Per rigid axis factor (> 0) on ``bandwidth_hz``, one per rigid mode. Default None (ones).
+    rigid_velocity_weight : float
+        Extra weight (>= 0) on the rigid velocities, relative (more rigid damping). Default 0.
+    flexible_weight : float or tuple of float
+        Energy weight (>= 0) of each flexible mode relative to the rigid tracking error, one
+        value or one per flexible mode. Default 1.
+    input_rate_weight : float
+        Weight (>= 0) of the input increments, relative. Default 0.
+    observer_ratio : float
+        Observer bandwidth as a multiple of ``bandwidth_hz`` (> 0). Default 4.
+    observer_flexible_noise : float or tuple of float
+        Process noise (> 0) of each flexible mode in the observer, relative to the rigid one:
+        larger means broader (more damped) modal filters. Default 1.
+    observer_disturbance_noise : float
+        Process noise (> 0) of the input disturbance states, relative. Default 1.
+    horizon : int
+        Prediction horizon in samples (>= 1). Default 20.
+    u_max : float or tuple of float
+        Bound of the total plant input ``|u + r1|`` per input (> 0; ``inf``: none). Default inf.
+    du_max : float or tuple of float
+        Bound of its rate ``|(u + r1)[k+1] - (u + r1)[k]| / dt`` per input, units per second
+        (> 0; ``inf``: none). Default inf.
+    y_max : float or tuple of float
+        Soft bound of the servo error ``|e|`` per output (> 0; ``inf``: none), with one slack
+        per bounded output. Default inf.
+    slack_weight : float
+        Weight (> 0) of the output bounds' slacks (quadratic and linear, scaled). Default 1e3.
+    solver : str
+        ``"osqp"`` or the exact reference ``"daqp"`` (optional package). Default ``"osqp"``.
+    eps : float
+        OSQP's absolute and relative tolerance (> 0). Default 1e-5.
+    polish : bool
+        OSQP's solution polishing (exact active set when it succeeds). Default True.
+
+    Examples
+    --------
+    >>> t = MPCTargets(flexible_weight=[300.0, 30.0], u_max=2e-5)
+    >>> t.horizon, t.flexible_weight
+    (20, (300.0, 30.0))
+    >>> MPCTargets(horizon=0)
+    Traceback (most recent call last):
+    ...
+    workbench.errors.ControllerError: horizon: expected an integer >= 1, got 0
+    """
+
+    bandwidth_hz: float = 220.0
+    axis_bandwidth_scale: tuple[float, ...] | None = None
+    rigid_velocity_weight: float = 0.0
+    flexible_weight: float | tuple[float, ...] = 1.0
+    input_rate_weight: float = 0.0
+    observer_ratio: float = 4.0
+    observer_flexible_noise: float | tuple[float, ...] = 1.0
+    observer_disturbance_noise: float = 1.0
+    horizon: int = 20
+    u_max: float | tuple[float, ...] = float("inf")
+    du_max: float | tuple[float, ...] = float("inf")
+    y_max: float | tuple[float, ...] = float("inf")
+    slack_weight: float = 1e3
+    solver: str = "osqp"
+    eps: float = 1e-5
+    polish: bool = True
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        for name in ("bandwidth_hz", "observer_ratio", "observer_disturbance_noise", "slack_weight", "eps"):
+            put(name, _number(getattr(self, name), name, positive=True))
+        for name in ("rigid_velocity_weight", "input_rate_weight"):
+            put(name, _number(getattr(self, name), name, low=0.0))
+        put("flexible_weight", _values(self.flexible_weight, "flexible_weight", low=0.0))
+        put("observer_flexible_noise", _values(self.observer_flexible_noise, "observer_flexible_noise", positive=True))
+        for name in ("u_max", "du_max", "y_max"):
+            put(name, _values(getattr(self, name), name, positive=True, allow_inf=True))
+        if self.axis_bandwidth_scale is not None:
+            v = _values(self.axis_bandwidth_scale, "axis_bandwidth_scale", positive=True)
+            put("axis_bandwidth_scale", v if isinstance(v, tuple) else (v,))
+        h = self.horizon
+        if isinstance(h, (bool, np.bool_)) or not isinstance(h, (int, np.integer)) or h < 1:
+            raise ControllerError(f"horizon: expected an integer >= 1, got {h!r}")
+        put("horizon", int(h))
+        if self.solver not in ("osqp", "daqp"):
+            raise ControllerError(f"solver: expected 'osqp' or 'daqp', got {self.solver!r}")
+        if not isinstance(self.polish, (bool, np.bool_)):
+            raise ControllerError(f"polish: expected True or False, got {self.polish!r}")
+
+    @classmethod
+    def fields(cls) -> tuple[str, ...]:
+        """The names of the targets, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def _resolve(targets, overrides: dict) -> MPCTargets:
+    if isinstance(targets, MPCTargets):
+        base = {k: getattr(targets, k) for k in MPCTargets.fields()}
+    elif targets is None or isinstance(targets, dict):
+        base = dict(targets or {})
+    else:
+        raise ControllerError(f"targets: expected MPCTargets or a dict, got {type(targets).__name__}")
+    merged = {**base, **overrides}
+    unknown = sorted(set(merged) - set(MPCTargets.fields()))
+    if unknown:
+        raise ControllerError(f"{unknown[0]}: not an MPC target; expected one of {', '.join(MPCTargets.fields())}")
+    return MPCTargets(**merged)
+
+
+@dataclass(frozen=True, eq=False)
+class MPCDesign:
+    """The pieces of an MPC design (prediction model, cost, LQR, observer).
+
+    Attributes
+    ----------
+    dt : float
+    Ad, Bd, C : ndarray
+        The discrete modal model ``x+ = Ad x + Bd w``, ``y = C x``.
+    A, B : ndarray
+        Prediction ``z+ = A z + B v``, ``z = [x, w_a]``.
+    Q, R, S : ndarray
+        Stage cost ``z'Qz + 2 z'S v + v'R v``.
+    P, K : ndarray
+        DARE solution (terminal cost) and LQR gain (``v = -K z`` unconstrained).
+    W : ndarray
+        ``R + B'P B``, the Hessian block of the condensed QP before scaling.
+    M : ndarray
+        Current-estimator gain of ``[x, d]`` (``(n + m, l)``).
+    Ao, Co : ndarray
+        The observer's model of ``[x, d]``.
+    model : ModalModel
+    targets : MPCTargets
+    u_scale : ndarray
+        Input magnitude the QP is scaled by.
+    """
+
+    dt: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    W: np.ndarray
+    M: np.ndarray
+    Ao: np.ndarray
+    Co: np.ndarray
+    model: ModalModel
+    targets: MPCTargets
+    u_scale: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.Ad.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.Bd.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[0]
+
+    def feedback_poles(self) -> np.ndarray:
+        """``eig(A - B K)``."""
+        return np.linalg.eigvals(self.A - self.B @ self.K)
+
+    def observer_poles(self) -> np.ndarray:
+        """``eig(Ao - Ao M Co)``."""
+        return np.linalg.eigvals(self.Ao - self.Ao @ self.M @ self.Co)
+
+
+def _balanced_dare(A, B, Q, R, S=None):
+    """DARE in diagonally scaled coordinates (modal states span orders of magnitude)."""
+    n, m = B.shape
+    H = np.zeros((n + m, n + m))
+    H[:n, :n], H[:n, n:] = A, B
+    _, (sc, _) = scipy.linalg.matrix_balance(H, permute=False, separate=True)
+    t = sc[:n] / np.mean(sc[n:])
+    Ti = 1.0 / t
+    As, Bs = A * Ti[:, None] * t[None, :], B * Ti[:, None]
+    Qs = Q * t[:, None] * t[None, :]
+    Ss = None if S is None else S * t[:, None]
+    Ps = scipy.linalg.solve_discrete_are(As, Bs, Qs, R, s=Ss)
+    return Ps * Ti[:, None] * Ti[None, :]
+
+
+def _check_model(model, fs) -> None:
+    if not isinstance(model, ModalModel):
+        raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
+    if isinstance(fs, (bool, np.bool_)) or not isinstance(fs, (int, float, np.integer, np.floating)) or not fs > 0:
+        raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs!r}")
+    if model.indices("rigid").size == 0:
+        raise ControllerError("model: expected rigid-body modes, found none")
+    if model.indices("real").size:
+        raise ControllerError("model: expected rigid and flexible modes only, got real (overdamped) modes")
+    if np.any(model.D):
+        raise ControllerError("model: expected a strictly proper model (D = 0)")
+    if model.indices("rigid").size != model.n_inputs:
+        raise ControllerError(f"model: expected as many rigid modes as inputs ({model.n_inputs}), "
+                              f"got {model.indices('rigid').size}")
+
+
+def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None = None, **kwargs) -> MPCDesign:
+    """Prediction model, cost, LQR and observer of the modal MPC (module docstring).
+
+    Parameters
+    ----------
+    model : ModalModel
+        Design model (rigid modes, one per input, and flexible modes; ``D = 0``).
+    fs : float
+        Controller rate in Hz.
+    targets : MPCTargets or dict, optional
+    **kwargs
+        Fields of :class:`MPCTargets`, overriding ``targets``.
+
+    Returns
+    -------
+    MPCDesign
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> d = mpc_design(paper_model(), 1e4)
+    >>> d.A.shape, d.K.shape, d.M.shape
+    ((22, 22), (6, 22), (22, 6))
+    """
+    t = _resolve(targets, kwargs)
+    _check_model(model, fs)
+    dt = 1.0 / float(fs)
+    P_ = model.to_statespace().c2d(dt)
+    Ad, Bd, C = P_.A, P_.B, P_.C
+    n, m = Bd.shape
+    l = C.shape[0]
+    rig, fl = model.indices("rigid"), model.indices("flexible")
+    Br = model.b[rig]
+    wb = 2 * np.pi * t.bandwidth_hz
+    if not t.bandwidth_hz < fs / 8:
+        raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/8 = {fs / 8:g} Hz, got {t.bandwidth_hz}")
+    scale = np.ones(rig.size) if t.axis_bandwidth_scale is None else np.asarray(t.axis_bandwidth_scale)
+    if scale.size != rig.size:
+        raise ControllerError(f"axis_bandwidth_scale: expected {rig.size} factors (one per rigid axis), "
+                              f"got {list(scale)}")
+    fw = _per(t.flexible_weight, fl.size, "flexible_weight")
+    fn = _per(t.observer_flexible_noise, fl.size, "observer_flexible_noise")
+    Nz = n + m
+    A = np.zeros((Nz, Nz))
+    A[:n, :n], A[:n, n:] = Ad, Bd
+    B = np.zeros((Nz, m))
+    B[n:] = np.eye(m)
+    Q = np.zeros((Nz, Nz))
+    for k, i in enumerate(rig):
+        Q[2 * i, 2 * i] = scale[k] ** 4
+        Q[2 * i + 1, 2 * i + 1] = t.rigid_velocity_weight * scale[k] ** 2 / wb ** 2
+    for j, i in enumerate(fl):
+        g = float(np.sum(model.c_q[:, i] ** 2))
+        Q[2 * i, 2 * i] += fw[j] * g
+        Q[2 * i + 1, 2 * i + 1] += fw[j] * g / model.omega[i] ** 2
+    R0 = Br.T @ Br / wb ** 4
+    Rd = t.input_rate_weight * R0 / (wb * dt) ** 2
+    Q[n:, n:] += Rd
+    S = np.zeros((Nz, m))
+    S[n:] = -Rd
+    R = R0 + Rd
+    P = _balanced_dare(A, B, Q, R, S)
+    W = R + B.T @ P @ B
+    W = 0.5 * (W + W.T)
+    K = np.linalg.solve(W, B.T @ P @ A + S.T)
+    # observer of [x, d]
+    Ao = np.zeros((n + m, n + m))
+    Ao[:n, :n], Ao[:n, n:], Ao[n:, n:] = Ad, Bd, np.eye(m)
+    Co = np.hstack([C, np.zeros((l, m))])
+    wo = t.observer_ratio * wb
+    acc = (wo ** 2 * dt) ** 2
+    Wn = np.zeros((n + m, n + m))
+    for i in rig:
+        Wn[2 * i + 1, 2 * i + 1] = acc
+    for j, i in enumerate(fl):
+        Wn[2 * i + 1, 2 * i + 1] = fn[j] * acc / float(np.sum(model.c_q[:, i] ** 2))
+    Bri = np.linalg.inv(Br)
+    Wn[n:, n:] = t.observer_disturbance_noise * acc * (Bri @ Bri.T)
+    Pe = _balanced_dare(Ao.T, Co.T, Wn, np.eye(l))
+    M = Pe @ Co.T @ np.linalg.inv(Co @ Pe @ Co.T + np.eye(l))
+    u_max = _per(t.u_max, m, "u_max")
+    ff_scale = np.abs(Bri).max(axis=1) * wb ** 2 * 1e-6    # the force of 1 um at the bandwidth
+    u_scale = np.where(np.isfinite(u_max), u_max, ff_scale)
+    return MPCDesign(dt=dt, Ad=Ad, Bd=Bd, C=C, A=A, B=B, Q=Q, R=R, S=S, P=P, K=K, W=W, M=M, Ao=Ao, Co=Co,
+                     model=model, targets=t, u_scale=u_scale)
+
+
+def _linear_equivalent(d: MPCDesign):
+    """``Ak, Bk, Ck, Dk`` of observer + LQR, state ``[xhat(k|k-1), dhat(k|k-1), u_a]``, input ``e``."""
+    n, m, l = d.n_states, d.n_inputs, d.n_outputs
+    Mx, Md = d.M[:n], d.M[n:]
+    Kx, Kw = d.K[:, :n], d.K[:, n:]
+    I = np.eye
+    Xc = np.hstack([I(n) - Mx @ d.C, np.zeros((n, 2 * m))])   # xhat(k|k) = Xc xk + Mx e
+    Dc = np.hstack([-Md @ d.C, I(m), np.zeros((m, m))])       # dhat(k|k) = Dc xk + Md e
+    Ua = np.hstack([np.zeros((m, n + m)), I(m)])
+    Ck = -Kx @ Xc - Kw @ (Ua + Dc) - Dc
+    Dk = -Kx @ Mx - Kw @ Md - Md
+    Ak = np.vstack([d.Ad @ Xc + d.Bd @ (Ua + Dc), Dc, Ck])
+    Bk = np.vstack([d.Ad @ Mx + d.Bd @ Md, Md, Dk])
+    return Ak, Bk, Ck, Dk
+
+
+@dataclass(eq=False)
+class MPCState:
+    """The memory of ``n_batch`` parallel MPC loops (what :meth:`ModalMPC.reset` makes).
+
+    Attributes
+    ----------
+    x : ndarray (n_batch, n_states)
+        Controller state ``[xhat(k|k-1), dhat(k|k-1), u_a]`` (as the linear equivalent's).
+    k : int
+        Samples done.
+    solvers : list
+        One QP solver per loop (factorization and warm start kept).
+    warm : list of ndarray or None
+        The shifted previous solution per loop.
+    times : list of float
+        Wall time of every :meth:`ModalMPC.step` per loop, seconds.
+    qp_solved : int
+        Loop-samples in which a bound was active (the QP was solved).
+    iterations : list of int
+        Solver iterations of each solved QP.
+    """
+
+    x: np.ndarray
+    k: int = 0
+    solvers: list = field(default_factory=list)
+    warm: list = field(default_factory=list)
+    times: list = field(default_factory=list)
+    qp_solved: int = 0
+    iterations: list = field(default_factory=list)
+
+
+class ModalMPC(LinearController):
+    """A constrained modal MPC that is also its unconstrained linear equivalent.
+
+    As a :class:`~workbench.models.LinearController` (``Ak, Bk, Ck, Dk``) it is the observer
+    plus LQR the MPC equals while no bound is active (loop metrics, files, python-control);
+    :meth:`reset` / :meth:`step` run the constrained law (the
+    :class:`~workbench.models.Controller` protocol). Build it with :func:`modal_mpc`.
+
+    Parameters
+    ----------
+    design : MPCDesign
+    feedforward : ndarray, optional
+        The force ``r1`` added at the plant input, ``(n_samples, m)`` or
+        ``(n_exp, n_samples, m)``: the bounds hold for the total ``u + r1``.
+    name : str, optional
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> mpc = modal_mpc(paper_model(), 1e4, u_max=1e-4)
+    >>> s = mpc.reset(1)
+    >>> s, u = mpc.step(s, np.full((1, 6), 1e-5))      # a 10 um error on every axis
+    >>> bool(np.all(np.abs(u) <= 1e-4 + 1e-12)), mpc.n_states
+    (True, 34)
+    """
+
+    def __init__(self, design: MPCDesign, feedforward=None, name: str | None = None):
+        Ak, Bk, Ck, Dk = _linear_equivalent(design)
+        model, t = design.model, design.targets
+        super().__init__(Ak, Bk, Ck, Dk, design.dt, model.output_names, model.input_names,
+                         name=name or f"mpc {t.bandwidth_hz:g} Hz N={t.horizon}")
+        m, l = design.n_inputs, design.n_outputs
+        put = object.__setattr__
+        put(self, "design", design)
+        put(self, "targets", t)
+        put(self, "u_max", _per(t.u_max, m, "u_max"))
+        put(self, "du_max", _per(t.du_max, m, "du_max"))
+        y_max = _per(t.y_max, l, "y_max")
+        put(self, "y_max", y_max)
+        soft = np.nonzero(np.isfinite(y_max))[0]
+        put(self, "_soft", soft)
+        Cs = np.hstack([design.C, np.zeros((l, m))])[soft] if soft.size else None
+        rate = bool(np.any(np.isfinite(self.du_max)))
+        put(self, "qp", CondensedQP(design.A, design.B, design.K, design.W, t.horizon, design.u_scale, rate=rate,
+                                    C_soft=Cs, y_scale=y_max[soft] if soft.size else None,
+                                    slack_weight=t.slack_weight))
+        put(self, "feedforward", None if feedforward is None else self._schedule(feedforward))
+
+    def _schedule(self, r1) -> np.ndarray:
+        a = np.asarray(r1, float)
+        if a.ndim == 2:
+            a = a[None]
+        if a.ndim != 3 or a.shape[2] != self.n_outputs or not np.all(np.isfinite(a)):
+            raise ControllerError(f"feedforward: expected finite values of shape (n_samples, {self.n_outputs}) or "
+                                  f"(n_exp, n_samples, {self.n_outputs}), got {np.shape(r1)}")
+        return a
+
+    @property
+    def bounded(self) -> bool:
+        """``True`` when any bound is finite (else the MPC is its linear equivalent)."""
+        return bool(np.any(np.isfinite(self.u_max)) or np.any(np.isfinite(self.du_max)) or self._soft.size)
+
+    def with_feedforward(self, r1) -> ModalMPC:
+        """The same MPC knowing the force ``r1`` that the loop adds at the plant input."""
+        return ModalMPC(self.design, r1, self.name)
+
+    def with_solver(self, solver: str, **settings) -> ModalMPC:
+        """The same MPC with another QP solver (``"osqp"`` or the exact ``"daqp"``) or OSQP settings."""
+        kw = {"solver": solver}
+        kw.update({k: v for k, v in settings.items() if k in ("eps", "polish")})
+        d = dataclasses.replace(self.design, targets=dataclasses.replace(self.targets, **kw))
+        out = ModalMPC(d, None, self.name)
+        object.__setattr__(out, "feedforward", self.feedforward)
+        return out
+
+    def _new_solver(self):
+        t = self.targets
+        if t.solver == "osqp":
+            return make_solver("osqp", self.qp.qp, eps=t.eps, polish=t.polish)
+        return make_solver("daqp", self.qp.qp)
+
+    # -- the Controller protocol -------------------------------------------------------------
+    def reset(self, n_batch: int = 1) -> MPCState:
+        """Zero state of ``n_batch`` parallel loops (solvers are set up on their first active bound)."""
+        return MPCState(x=np.zeros((n_batch, self.n_states)), solvers=[None] * n_batch, warm=[None] * n_batch)
+
+    def initial_state(self, n_batch: int = 1) -> MPCState:
+        return self.reset(n_batch)
+
+    def _ff(self, b: int, k: int) -> np.ndarray:
+        """Feedforward of loop ``b`` at samples ``k .. k + N`` (the last value held), ``(N + 1, m)``."""
+        N, m = self.targets.horizon, self.n_outputs
+        if self.feedforward is None:
+            return np.zeros((N + 1, m))
+        f = self.feedforward[min(b, self.feedforward.shape[0] - 1)]
+        idx = np.minimum(np.arange(k, k + N + 1), f.shape[0] - 1)
+        return f[idx]
+
+    def bounds(self, b: int, k: int, d_hat: np.ndarray) -> Bounds:
+        """The bounds on the shifted inputs ``v`` of the QP at sample ``k`` of loop ``b``."""
+        ff = self._ff(b, k)
+        fut, dff = ff[1:], np.diff(ff, axis=0)
+        du = self.du_max * self.dt
+        return Bounds(v_lo=-self.u_max - fut + d_hat, v_hi=self.u_max - fut + d_hat, dv_lo=-du - dff, dv_hi=du - dff)
+
+    def problem(self, state: MPCState, e: np.ndarray, b: int = 0):
+        """The QP data of loop ``b`` at this sample: ``(z0, d_hat, l, u)`` (no state change)."""
+        n, m = self.design.n_states, self.n_outputs
+        xk = state.x[b]
+        M, C = self.design.M, self.design.C
+        nu = e - C @ xk[:n]
+        xc = xk[:n] + M[:n] @ nu
+        dc = xk[n:n + m] + M[n:] @ nu
+        z0 = np.concatenate([xc, xk[n + m:] + dc])
+        if not self.bounded:
+            return z0, dc, None, None
+        ys = self.y_max[self._soft]
+        l, u = self.qp.vectors(z0, self.bounds(b, state.k, dc), -ys, ys)
+        return z0, dc, l, u
+
+    def step(self, state: MPCState, e: np.ndarray) -> tuple[MPCState, np.ndarray]:
+        """One constrained sample for every loop: ``e`` ``(n_batch, l)`` -> ``u`` ``(n_batch, m)``."""
+        e = np.asarray(e, float).reshape(state.x.shape[0], -1)
+        n, m = self.design.n_states, self.n_outputs
+        U = np.empty((e.shape[0], m))
+        for b in range(e.shape[0]):
+            t0 = time.perf_counter()
+            z0, dc, l, u = self.problem(state, e[b], b)
+            v0 = -self.design.K @ z0
+            if l is not None and not (np.all(l <= 1e-12) and np.all(u >= -1e-12)):
+                if state.solvers[b] is None:
+                    state.solvers[b] = self._new_solver()
+                sol = state.solvers[b]
+                x = sol.solve(l, u, warm=state.warm[b])
+                v0 = self.qp.first_move(x, z0)
+                state.warm[b] = self.qp.shift(x)
+                state.qp_solved += 1
+                state.iterations.append(sol.iterations)
+            else:
+                state.warm[b] = None
+            uk = v0 - dc
+            xk = state.x[b]
+            xc = z0[:n]
+            state.x[b] = np.concatenate([self.design.Ad @ xc + self.design.Bd @ z0[n:], dc, uk])
+            del xk
+            U[b] = uk
+            state.times.append(time.perf_counter() - t0)
+        state.k += 1
+        return state, U
+
+    def first_move(self, state: MPCState, e: np.ndarray, b: int = 0, solver=None) -> np.ndarray:
+        """The first move at this sample solved by ``solver`` (a fresh exact solve by default),
+        without changing ``state``: what the benchmark and the agreement test compare."""
+        z0, dc, l, u = self.problem(state, np.asarray(e, float).reshape(-1), b)
+        if l is None or (np.all(l <= 1e-12) and np.all(u >= -1e-12)):
+            return -self.design.K @ z0 - dc
+        solver = solver or make_solver("daqp", self.qp.qp)
+        x = solver.solve(l, u)
+        return self.qp.first_move(x, z0) - dc
+
+    def info(self) -> dict[str, Any]:
+        """The MPC's own data as plain values (weights, bounds, horizon, solver)."""
+        t = self.targets
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in
+                ((f, getattr(t, f)) for f in MPCTargets.fields())}
+
+
+def modal_mpc(model: ModalModel, fs: float, targets: MPCTargets | dict | None = None, **kwargs) -> ModalMPC:
+    """The modal MPC for ``model`` at ``fs`` (see :func:`mpc_design` for the arguments).
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> K = modal_mpc(paper_model(), 1e4, horizon=10)
+    >>> K.n_inputs, K.n_outputs, K.bounded
+    (6, 6, False)
+    """
+    return ModalMPC(mpc_design(model, fs, targets, **kwargs))

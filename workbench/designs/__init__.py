@@ -1,0 +1,96 @@
+"""Designs shipped with the package, and loading a design by name or by script path.
+
+Layer 11 (the design layer). A design is a module with ``design(model, **targets) ->
+LinearController``. Two ship here: :mod:`workbench.designs.baseline` (rigid-body decoupling,
+PID-lead, low-pass; one bandwidth) and :mod:`workbench.designs.pole_placement` (modal state
+feedback with an observer). The ``designs/`` folder of the source tree holds the same two as
+example scripts to copy; :func:`load_design` takes either a built-in name or such a script's
+path.
+
+Examples
+--------
+>>> from workbench.models import paper_model
+>>> K = design("baseline", paper_model(), bandwidth_hz=60.0)
+>>> K.name
+'baseline 60 Hz'
+>>> sorted(BUILTIN)
+['baseline', 'pole_placement']
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from pathlib import Path
+from types import ModuleType
+
+from ..controllers.base import LinearController
+from ..controllers.scripts import load_design_model, load_design_script
+from ..errors import ConfigError, ControllerError
+from ..models import ModalModel
+
+__all__ = ["BUILTIN", "load_design", "design", "design_model"]
+
+#: Built-in design name -> its module.
+BUILTIN = {"baseline": f"{__name__}.baseline", "pole_placement": f"{__name__}.pole_placement"}
+
+
+def load_design(spec: str | os.PathLike) -> ModuleType:
+    """The design module ``spec`` names: a built-in name (``"baseline"``,
+    ``"pole_placement"``) or the path of a design script (``*.py``)."""
+    if isinstance(spec, ModuleType):
+        if not callable(getattr(spec, "design", None)):
+            raise ConfigError(f"design: module {spec.__name__!r} has no design(model, **targets)")
+        return spec
+    if not isinstance(spec, (str, os.PathLike)):
+        raise ConfigError(f"design: expected a built-in design name {sorted(BUILTIN)} or a design script path, "
+                          f"got {type(spec).__name__}")
+    key = str(spec).strip().replace("-", "_").replace(" ", "_")
+    if key in BUILTIN:
+        return importlib.import_module(BUILTIN[key])
+    path = Path(spec)
+    if path.suffix == ".py" or path.is_file():
+        return load_design_script(path)
+    raise ConfigError(f"design: expected a built-in design name {sorted(BUILTIN)} or a design script path (.py), "
+                      f"got {str(spec)!r}")
+
+
+def design_model(model) -> ModalModel:
+    """The design model: a :class:`ModalModel`, anything with a ``.model`` that is one (a fit
+    result), ``"paper"`` or a fitted-model file."""
+    if isinstance(model, ModalModel):
+        return model
+    inner = getattr(model, "model", None)
+    if isinstance(inner, ModalModel):
+        return inner
+    if isinstance(model, (str, os.PathLike)):
+        return load_design_model(model)
+    raise ControllerError(f"model: expected a ModalModel, a fit result, 'paper' or a fitted model file, "
+                          f"got {type(model).__name__}")
+
+
+def design(spec: str | os.PathLike, model, **targets) -> LinearController:
+    """Run a design on a model.
+
+    Parameters
+    ----------
+    spec : str or path
+        A built-in design name (``"baseline"``, ``"pole_placement"``) or a design script path.
+    model : ModalModel, fit result, "paper" or path
+        The design model (see :func:`design_model`).
+    **targets
+        Passed to the design's ``design(model, **targets)`` (e.g. ``fs``, ``bandwidth_hz``).
+
+    Returns
+    -------
+    LinearController
+    """
+    module = load_design(spec)
+    m = design_model(model)
+    try:
+        K = module.design(m, **targets)
+    except TypeError as exc:
+        raise ControllerError(f"targets: design {str(spec)!r} rejected the targets {sorted(targets)} ({exc})") from exc
+    if not isinstance(K, LinearController):
+        raise ControllerError(f"design: expected a LinearController from {str(spec)!r}, got {type(K).__name__}")
+    return K
