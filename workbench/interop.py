@@ -55,16 +55,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import control as ct
 import numpy as np
 
 from .errors import ModelError
-from .models import LinearController, ModalModel, StateSpaceModel, _control_names, _recorded_names, control_name
+from .models import LinearController, ModalModel, StateSpaceModel, control_name, control_names, recorded_names
 
 __all__ = ["to_control", "from_control", "control_name"]
 
 
-def _frd(frf) -> ct.FrequencyResponseData:
+def _frd(frf):
+    import control as ct
+
     G = np.asarray(frf.G)
     if G.ndim != 3:
         raise ModelError(f"frf.G: expected shape (n_freq, n_outputs, n_inputs), got {G.shape}")
@@ -73,8 +74,8 @@ def _frd(frf) -> ct.FrequencyResponseData:
         raise ModelError(f"frf.f_hz: expected {G.shape[0]} frequencies (one per line of G), got {f.size}")
     in_names = tuple(getattr(frf, "input_names", None) or [f"u{i + 1}" for i in range(G.shape[2])])
     out_names = tuple(getattr(frf, "output_names", None) or [f"y{i + 1}" for i in range(G.shape[1])])
-    inputs = _control_names(in_names, "frf.input_names", ModelError)
-    outputs = _control_names(out_names, "frf.output_names", ModelError)
+    inputs = control_names(in_names, "frf.input_names", ModelError)
+    outputs = control_names(out_names, "frf.output_names", ModelError)
     # timebase None ("unspecified"): python-control 0.10 cannot evaluate a discrete-time FRD,
     # and None combines with discrete (controller) and continuous systems alike
     sys = ct.frd(np.ascontiguousarray(G.transpose(1, 2, 0)), 2 * np.pi * f, dt=None, inputs=inputs, outputs=outputs)
@@ -150,7 +151,9 @@ def from_control(sys, *, kind: str | None = None, input_names: Sequence[str] | N
         Without input delays (python-control has none).
     """
     if kind is None:
-        rec = _recorded_names(sys) if isinstance(sys, ct.StateSpace) else None
+        import control as ct  # imported on use: python-control loads matplotlib
+
+        rec = recorded_names(sys) if isinstance(sys, ct.StateSpace) else None
         kind = rec["kind"] if rec and rec.get("kind") in ("model", "controller") else "model"
     if kind not in ("model", "controller"):
         raise ModelError(f"kind: expected 'model' or 'controller', got {kind!r}")

@@ -46,7 +46,7 @@ from .errors import ControllerError, ModelError, WorkbenchError
 
 __all__ = [
     "StateSpaceModel", "LinearController", "Controller", "ModalModel", "ModeKind", "paper_model", "zoh",
-    "control_name",
+    "control_name", "control_names", "recorded_names",
 ]
 
 ModeKind = Literal["rigid", "flexible", "real"]
@@ -158,7 +158,8 @@ def control_name(name: str) -> str:
     return str(name).replace(".", "_")
 
 
-def _control_names(names: Sequence[str], what: str, error: type[WorkbenchError]) -> list[str]:
+def control_names(names: Sequence[str], what: str, error: type[WorkbenchError]) -> list[str]:
+    """``names`` made acceptable to python-control (:func:`control_name`); clashes raise ``error`` naming ``what``."""
     out = [control_name(s) for s in names]
     if len(set(out)) != len(out):
         dup = sorted({s for s in out if out.count(s) > 1})
@@ -167,7 +168,7 @@ def _control_names(names: Sequence[str], what: str, error: type[WorkbenchError])
     return out
 
 
-def _recorded_names(sys) -> dict | None:
+def recorded_names(sys) -> dict | None:
     """The workbench names recorded on ``sys`` by ``to_control``, if its labels are still the recorded ones."""
     rec = getattr(sys, "workbench_names", None)
     if (isinstance(rec, dict) and tuple(sys.input_labels) == tuple(rec.get("control_inputs", ()))
@@ -417,8 +418,8 @@ class StateSpaceModel:
 
         controller = isinstance(self, LinearController)
         error = ControllerError if controller else ModelError
-        inputs = _control_names(self.input_names, "input_names", error)
-        outputs = _control_names(self.output_names, "output_names", error)
+        inputs = control_names(self.input_names, "input_names", error)
+        outputs = control_names(self.output_names, "output_names", error)
         model = self
         if np.any(self.input_delay):
             if self.is_discrete:
@@ -460,7 +461,7 @@ class StateSpaceModel:
             except Exception as exc:  # python-control raises several types for what it cannot convert
                 raise ModelError(f"sys: expected a python-control StateSpace, "
                                  f"got {type(sys).__name__} ({exc})") from exc
-        rec = _recorded_names(sys)
+        rec = recorded_names(sys)
         dt = sys.dt
         if dt is True or (dt is not None and not isinstance(dt, (int, float, np.integer, np.floating))):
             raise ModelError(f"sys.dt: expected 0 (continuous) or a sample time > 0 s, got {dt!r} (unspecified)")
