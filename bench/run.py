@@ -6,7 +6,10 @@ atomically to ``bench/results/identification.json`` (the identified matrices bes
 benchmark (:mod:`bench.fit`, in-process, peers read from the identification results) to
 ``bench/results/fit.json``, and regenerates ``docs/benchmarks.md`` from both. ``--only fit``
 (or ``--only identification``) runs one part and regenerates the Markdown from both files;
-``--render`` only regenerates the Markdown from existing JSON files.
+``--render`` only regenerates the Markdown from existing JSON files. ``--only mpc`` runs the
+MPC benchmark (:mod:`bench.mpc`) alone and writes it to ``--out`` (default
+``bench/results/mpc.json``); its section of ``docs/benchmarks.md`` is rendered whenever that
+file exists.
 """
 
 from __future__ import annotations
@@ -24,11 +27,13 @@ from workbench.io import atomic_write, atomic_write_text
 from .fit import FitBenchConfig, fit_benchmark, render_fit_markdown
 from .identification import BenchConfig, Budgets, benchmark, to_json
 from .methods import METHODS
+from .mpc import mpc_benchmark, render_mpc_markdown
 from .report import render_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_JSON = ROOT / "bench" / "results" / "identification.json"
 DEFAULT_MD = ROOT / "docs" / "benchmarks.md"
+DEFAULT_MPC_JSON = ROOT / "bench" / "results" / "mpc.json"
 DATASETS = ("default", "noisy", "white", "robot_arm")
 
 
@@ -55,12 +60,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per fit")
     p.add_argument("--repeats", type=int, default=5,
                    help="time each fit up to this many times (while one takes under a minute); report the fastest")
-    p.add_argument("--out", type=Path, default=DEFAULT_JSON, help="results JSON")
+    p.add_argument("--out", type=Path, default=None,
+                   help="results JSON (default bench/results/identification.json; with --only mpc: mpc.json)")
     p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")
     p.add_argument("--fit-out", type=Path, default=None,
                    help="results JSON of the fit benchmark (default: fit.json beside --out)")
-    p.add_argument("--only", choices=("identification", "fit"), default=None,
-                   help="run only this benchmark (the Markdown is regenerated from both results files)")
+    p.add_argument("--only", choices=("identification", "fit", "mpc"), default=None,
+                   help="run only this benchmark (the Markdown is regenerated from the results files)")
+    p.add_argument("--mpc-model", choices=("fitted", "paper"), default="fitted",
+                   help="design model of the MPC benchmark (default: fitted to the default experiment)")
+    p.add_argument("--do-mpc-steps", type=_cap, default=None,
+                   help="replay only this many samples in do-mpc (default: the whole run)")
+    p.add_argument("--mpc-repeats", type=int, default=3,
+                   help="MPC benchmark: repeat every run, a step's time is its fastest (default 3)")
     p.add_argument("--render", action="store_true", help="only regenerate the Markdown from --out (and --fit-out)")
     return p
 
@@ -69,11 +81,13 @@ def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def compose_markdown(identification_doc: dict | None, fit_doc: dict | None) -> str:
-    """``docs/benchmarks.md``: the identification tables, then the fit section (each if present)."""
+def compose_markdown(identification_doc: dict | None, fit_doc: dict | None, mpc_doc: dict | None = None) -> str:
+    """``docs/benchmarks.md``: the identification tables, then the fit and MPC sections (each if present)."""
     text = render_markdown(identification_doc) if identification_doc else "# Benchmarks\n"
     if fit_doc:
         text += "\n" + render_fit_markdown(fit_doc)
+    if mpc_doc:
+        text += "\n" + render_mpc_markdown(mpc_doc)
     return text
 
 
@@ -96,13 +110,40 @@ def run_fit(args, progress=None) -> dict:
     return doc
 
 
+def run_mpc(args) -> dict:
+    """The MPC benchmark; writes ``args.out``."""
+    doc = mpc_benchmark(model=args.mpc_model, do_mpc_steps=args.do_mpc_steps, repeats=args.mpc_repeats,
+                        progress=lambda text: print(text, file=sys.stderr))
+    atomic_write_text(args.out, to_json(doc) + "\n")
+    print(f"wrote {args.out}")
+    for r in doc["rows"]:
+        fm = r.get("first_move_error")
+        print(f"{r['tool']:>22} N={r['horizon']:<3} median {r['median_us']:9.0f} us  p99 {r['p99_us']:9.0f} us  "
+              f"max {r['max_us']:9.0f} us  first move error {'-' if fm is None else f'{fm:.1e}'}")
+    for k, s in doc["scan"].items():
+        print(f"{k:>26}: MSD {s['msd']:.3g}  MA {s['ma']:.3g}  saturated {s['saturated_fraction']:.2f}  "
+              f"within bounds {s['within_bounds']}  stable {s['stable']}")
+    return doc
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    mpc_json = DEFAULT_MPC_JSON
+    if args.only == "mpc":
+        args.out = args.out or DEFAULT_MPC_JSON
+        run_mpc(args)
+        if args.out.resolve() == DEFAULT_MPC_JSON.resolve():   # the shipped results: refresh the tables
+            atomic_write_text(args.markdown, compose_markdown(_load(DEFAULT_JSON), _load(DEFAULT_JSON.with_name(
+                "fit.json")), _load(DEFAULT_MPC_JSON)))
+            print(f"wrote {args.markdown}")
+        return 0
+    args.out = args.out or DEFAULT_JSON
     if args.fit_out is None:
         args.fit_out = args.out.with_name("fit.json")
+    mpc_json = args.out.with_name("mpc.json")
     if args.render:
         doc = json.loads(args.out.read_text())
-        atomic_write_text(args.markdown, compose_markdown(doc, _load(args.fit_out)))
+        atomic_write_text(args.markdown, compose_markdown(doc, _load(args.fit_out), _load(mpc_json)))
         print(f"wrote {args.markdown}")
         return 0
     budgets = Budgets(olsims=args.olsims_samples, parsim=args.parsim_samples, nfoursid=args.nfoursid_samples)
@@ -141,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         run_fit(args, progress=progress)
     if bar is not None:
         bar.close()
-    atomic_write_text(args.markdown, compose_markdown(_load(args.out), _load(args.fit_out)))
+    atomic_write_text(args.markdown, compose_markdown(_load(args.out), _load(args.fit_out), _load(mpc_json)))
     print(f"wrote {args.markdown}")
     return 0
 

@@ -8,8 +8,10 @@ runs as a script::
     python designs/pole_placement.py --model MODEL.npz --out pp.npz [--target bandwidth_hz=180]
 
 or through ``workbench design designs/pole_placement.py --model MODEL.npz --out pp.npz``. The
-pole pattern (``TARGETS``) is the package's, tuned once on the paper's stage; see
-:mod:`workbench.designs.pole_placement` and ``docs/controller.md``.
+pole pattern is derived from the model and the targets (``crossover_hz``, ``s_max_db``,
+``flexible_damping``); ``TARGETS`` is the pattern tuned once on the paper's stage
+(``design(model, **TARGETS)``). See :mod:`workbench.designs.pole_placement` and
+``docs/controller.md``.
 """
 
 from __future__ import annotations
@@ -17,18 +19,25 @@ from __future__ import annotations
 import sys
 
 from workbench.controllers import LinearController
-from workbench.controllers.pole_placement import pole_placement
 from workbench.controllers.scripts import script_main
 from workbench.designs import pole_placement as shipped
 from workbench.models import ModalModel
 
-TARGETS = dict(shipped.TARGETS)   # e.g. bandwidth_hz=182.5, flexible_damping=0.272, ...
+TARGETS = dict(shipped.TARGETS)   # tuned on the paper's stage: bandwidth_hz=182.5, flexible_damping=0.272, ...
+SPECIFICATION = shipped.SPECIFICATION   # every target: unit, default, meaning
 
 
-def design(model: ModalModel, *, fs: float = 10_000.0, **targets) -> LinearController:
-    """Modal pole-placement controller for ``model`` at ``fs`` (``targets`` override TARGETS)."""
-    return pole_placement(model, fs, **{**TARGETS, **targets})
+def design_report(model: ModalModel, **targets) -> dict:
+    """The design with its targets and the design model's prediction (see the shipped design)."""
+    return shipped.design_report(model, **targets)
+
+
+def design(model: ModalModel, **targets) -> LinearController:
+    """Modal pole-placement controller for ``model`` (``fs``, ``crossover_hz``, ``s_max_db``,
+    ``flexible_damping`` or any pole-placement target)."""
+    return design_report(model, **targets)["controller"]
 
 
 if __name__ == "__main__":
-    sys.exit(script_main(design, "pole placement (modal state feedback + observer)", script=__file__))
+    sys.exit(script_main(design, "pole placement (modal state feedback + observer)", script=__file__,
+                         design_report=design_report))

@@ -216,3 +216,42 @@ def test_simulation_accepts_any_controller_protocol():
     assert np.abs(sat.uc).max() == pytest.approx(limit) and not np.allclose(sat.y, ref.y)
     with pytest.raises(ConfigError, match="controller: expected a Controller"):
         simulate_closed_loop(Stage(), object(), 10)
+
+
+def test_loop_margins_match_python_control():
+    """Per-loop gain / phase margins (loop at a time) and the disk margin: on a SISO loop they
+    are the classical margins python-control finds on the same frequency response."""
+    import control as ct
+
+    from workbench.models import ModalModel
+
+    plant = ModalModel([0.0], [0.0], [[2.0]], [[1.0]], [[0.0]])
+    K = baseline_controller(plant, FS, 80.0)
+    f = frequency_grid(FS, n=20000)
+    m = loop_metrics(plant, K, FS, f_hz=f)
+    L = loop_response(plant, K, FS, f_hz=f).L[:, 0, 0]
+    gm, pm, _, _, _, _ = ct.stability_margins(ct.frd(L, 2 * np.pi * f))
+    assert m.phase_margin_deg[0] == pytest.approx(pm, abs=0.05)
+    assert abs(m.gain_margin_db[0]) == pytest.approx(abs(20 * np.log10(gm)), abs=0.05)
+    S = 1 / (1 + L)
+    assert m.disk_margin[0] == pytest.approx(1 / np.max(np.abs(S - 0.5)), rel=1e-9)
+    assert m.disk_margin_mimo == pytest.approx(m.disk_margin[0], rel=1e-9)   # one loop: the same
+
+
+def test_flexible_bands_come_from_the_plants_own_modes():
+    from workbench.analysis import flexible_bands, flexible_modes_hz
+    from workbench.effects import ExtraMode
+
+    stage = Stage(effects=(ExtraMode(1400.0, 0.01, b=[1e4] * 6, c_q=[0.1] * 6),))
+    assert flexible_modes_hz(stage) == pytest.approx([918.4, 1031.5, 1400.0])
+    assert np.allclose(flexible_bands(flexible_modes_hz(stage)), [(918.4 * 0.8, 1680.0)])
+    K = baseline_controller(paper_model(), FS, 50.0)
+    m = loop_metrics(stage, K, FS)
+    assert np.allclose(m.flexible_bands_hz, [(918.4 * 0.8, 1680.0)])
+    assert np.any(np.abs(m.flexible_frequency_hz - 1400.0) < 5.0)   # the extra mode's pole is looked at
+    one = loop_metrics(stage, K, FS, flexible_band_hz=(750.0, 1250.0))
+    assert one.flexible_bands_hz == ((750.0, 1250.0),) and one.flexible_frequency_hz.max() < 1250.0
+    # a plain state-space model: the modes from its poles
+    assert flexible_modes_hz(paper_model().to_statespace().c2d(1 / FS)) == pytest.approx([918.4, 1031.5])
+    with pytest.raises(ControllerError, match="margin"):
+        flexible_bands([100.0], margin=1.5)

@@ -77,10 +77,18 @@ def test_demo_command_writes_report(tmp_path):
     assert "Paper criteria and exact PBH rank tests agree" in md
     assert load_dataset(out / "dataset.npz").n_experiments == 6
     # the controllers, designed on the fitted model, meet every control target on the stage
-    targets = md[md.index("## Control targets on the simulated stage"):]
-    met = re.findall(r"\| (yes|NO) \|", targets)
+    def section(title):
+        start = md.index(f"## {title}")
+        end = md.find("\n## ", start + 1)
+        return md[start:end if end > 0 else None]
+
+    met = re.findall(r"\| (yes|NO) \|", section("Control targets on the simulated stage"))
     assert len(met) == 7 and "NO" not in met, met
-    for name in ("controller_baseline.npz", "controller_pole_placement.npz"):
+    # the MPC's unconstrained equivalent meets the same targets; the bounded scan holds its bounds
+    met = re.findall(r"\| (yes|NO) \|", section("MPC designed on the fitted model: linear equivalent"))
+    assert len(met) == 5 and "NO" not in met, met
+    assert "NO" not in section("MPC designed on the fitted model: bounded scan")
+    for name in ("controller_baseline.npz", "controller_pole_placement.npz", "controller_mpc.npz"):
         assert (out / name).is_file()
     # the fitted model file round-trips into a modal model with the stage's flexible modes
     from workbench.fit import load_fitted_model

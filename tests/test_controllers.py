@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -101,8 +103,14 @@ def test_design_rejects_bad_targets():
         pole_placement_design(pm, FS, bandwidth_hz=150.0, flexible_damping=[0.2, 0.2, 0.2])
     with pytest.raises(ControllerError, match="model"):
         pole_placement_design(pm.to_statespace(), FS, bandwidth_hz=150.0)
+    # a model without rigid modes gets a loop that only damps its flexible modes; more rigid
+    # modes than inputs cannot be decoupled
+    flex = pole_placement_design(pm.select(pm.indices("flexible")), FS, bandwidth_hz=150.0)
+    assert flex.feedback_poles.size == 4 + pm.n_inputs
+    one_input = dataclasses.replace(pm, b=pm.b[:, :1], input_delay=np.zeros(1), D=pm.D[:, :1],
+                                    input_names=["u1"])
     with pytest.raises(ControllerError, match="rigid"):
-        pole_placement_design(pm.select(pm.indices("flexible")), FS, bandwidth_hz=150.0)
+        pole_placement_design(one_input, FS, bandwidth_hz=150.0)
 
 
 def test_targets_object_keywords_and_overrides_give_the_same_design(design):

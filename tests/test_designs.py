@@ -57,7 +57,9 @@ def baseline_edge(fitted):
 
 @pytest.fixture(scope="module")
 def pp(fitted):
-    return _script("pole_placement").design(fitted[0])
+    """The pole pattern tuned on the paper's stage (``TARGETS``), as the demo uses it."""
+    script = _script("pole_placement")
+    return script.design(fitted[0], **script.TARGETS)
 
 
 def test_fit_recovered_the_stage(fitted):
@@ -111,8 +113,9 @@ def test_scripts_and_cli_run(fitted, tmp_path):
     """Run one design script as a script, the other through `workbench design`, then validate."""
     model_file = str(fitted[1])
     out_pp = tmp_path / "pp.npz"
+    tuned = [a for k, v in _script("pole_placement").TARGETS.items() for a in ("--target", f"{k}={json.dumps(v)}")]
     subprocess.run([sys.executable, str(ROOT / "designs" / "pole_placement.py"), "--model", model_file,
-                    "--out", str(out_pp)], check=True, capture_output=True)
+                    "--out", str(out_pp), *tuned], check=True, capture_output=True)
     out_bl = tmp_path / "bl.npz"
     from workbench.cli import main
 

@@ -21,7 +21,11 @@ from .io import write_npz as write_npz_file
 SCHEMA = "workbench.dataset/1"
 SIGNALS = ("r", "u", "y")
 NAME_FIELDS = {"r": "reference_names", "u": "input_names", "y": "output_names"}
-_CSV_KEYS = ("schema", "fs", "period", "r_entry", "references", "inputs", "outputs", "metadata")
+_CSV_KEYS = ("schema", "fs", "period", "r_entry", "references", "inputs", "outputs", "metadata", "open_loop",
+             "experiment")
+#: The column that numbers the experiments of a CSV file holding several (any values; rows of
+#: one experiment together), unless a ``# experiment: NAME`` header line names another.
+EXPERIMENT_COLUMN = "experiment"
 _CSV_ROLES = {"references": "r", "inputs": "u", "outputs": "y"}
 
 
@@ -135,18 +139,29 @@ def _unsqueeze_mat(raw: dict[str, Any]) -> None:
 
 
 # -- CSV -----------------------------------------------------------------------------------
+def _is_open_loop(ds) -> bool:
+    """Whether ``ds`` is in the open-loop form of :meth:`Dataset.open_loop` (``r = u`` at the input)."""
+    return (ds.r_entry == "input" and ds.r.shape == ds.u.shape and tuple(ds.reference_names) == tuple(ds.input_names)
+            and bool(np.array_equal(ds.r, ds.u)))
+
+
 def csv_text(ds) -> str:
-    """The CSV text of a one-experiment dataset."""
+    """The CSV text of a one-experiment dataset (open-loop data without the copy of ``u`` as ``r``)."""
+    open_loop = _is_open_loop(ds)
     head = {"schema": SCHEMA, "fs": ds.fs, "period": ds.period, "r_entry": ds.r_entry,
             "references": list(ds.reference_names), "inputs": list(ds.input_names),
             "outputs": list(ds.output_names), "metadata": ds.metadata}
+    if open_loop:
+        head = {k: v for k, v in head.items() if k not in ("r_entry", "references")}
+        head["open_loop"] = True
     lines = [f"# {k}: {json.dumps(v)}" for k, v in head.items() if v is not None]
-    signals = list(ds.reference_names + ds.input_names + ds.output_names)
+    refs = () if open_loop else tuple(ds.reference_names)
+    signals = list(refs + ds.input_names + ds.output_names)
     cols = signals if "t" in signals else ["t"] + signals
     buf = io.StringIO()
     quoting = csv.QUOTE_ALL if cols[0].startswith("#") else csv.QUOTE_MINIMAL  # not a comment line
     csv.writer(buf, lineterminator="\n", quoting=quoting).writerow(cols)
-    data = np.concatenate([ds.r[0], ds.u[0], ds.y[0]], axis=1)
+    data = np.concatenate(([] if open_loop else [ds.r[0]]) + [ds.u[0], ds.y[0]], axis=1)
     if "t" not in signals:
         data = np.concatenate([ds.t[:, None], data], axis=1)
     np.savetxt(buf, data, fmt="%.17g", delimiter=",")
@@ -199,9 +214,14 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
         if not roles[key]:
             raise DatasetError(
                 f"{key}: expected the {key[:-1]} column names, got none for {src!r}; pass "
-                f"load_dataset(path, {key}=[...]) or add a '# {key}: [...]' header line (columns: {columns})"
+                f"load_dataset(path, {key}=[...]) (workbench: --{key} NAME,...) or add a '# {key}: [...]' "
+                f"header line (columns: {columns})"
             )
-    if kw.get("open_loop"):
+    head_ol = head.get("open_loop", False)
+    if not isinstance(head_ol, bool):
+        raise DatasetError(f"open_loop: expected true or false in the header of {src!r}, got {head_ol!r}")
+    open_loop = bool(kw.get("open_loop")) or head_ol
+    if open_loop:
         if roles["references"]:
             raise DatasetError(
                 f"open_loop: expected no reference columns with open_loop=True, got {roles['references']}"
@@ -211,7 +231,9 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
     elif not roles["references"]:
         raise DatasetError(
             f"references: expected the excitation (r) column names, got none for {src!r}; pass "
-            "references=[...] or a '# references: [...]' header line, or open_loop=True for open-loop data (r = u)"
+            "references=[...] (workbench: --references NAME,...) or a '# references: [...]' header line; for "
+            "open-loop data (no separate excitation, r = u) pass open_loop=True (workbench: --open-loop) or add "
+            "a '# open_loop: true' header line"
         )
     # rows
     rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:]), start=i + 1)
@@ -231,31 +253,69 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
             raise DatasetError(
                 f"{columns[bad]}: expected a number, got {row[bad]!r} on line {line_no} of {src!r}"
             ) from None
-    # columns per role: by position if the header lists them all in file order, else by name
+    # the experiment column (several experiments in one file)
+    exp_name = head.get(EXPERIMENT_COLUMN)
+    if exp_name is not None and not (isinstance(exp_name, str) and exp_name in columns):
+        raise DatasetError(f"experiment: column {exp_name!r} (from the header) not found in {src!r}; "
+                           f"columns are {columns}")
+    exp_name = exp_name or EXPERIMENT_COLUMN
     signals = [c for key in _CSV_ROLES for c in (roles[key] or [])]
-    t_col = 0 if columns[0] == "t" and "t" not in signals else None
-    rest = columns[1:] if t_col == 0 else columns
-    pick: dict[str, np.ndarray] = {}
+    exp_col = columns.index(exp_name) if columns.count(exp_name) == 1 and exp_name not in signals else None
+    body = [c for j, c in enumerate(columns) if j != exp_col]
+    # columns per role: by position if the header lists them all in file order, else by name
+    t_col = 0 if body and body[0] == "t" and "t" not in signals else None
+    rest = body[1:] if t_col == 0 else body
+    pick: dict[str, list[int]] = {}
+    index = [j for j in range(len(columns)) if j != exp_col]
     if rest == signals:
         start = 1 if t_col == 0 else 0
         for key in _CSV_ROLES:
             n = len(roles[key] or [])
-            pick[key] = data[:, start:start + n]
+            pick[key] = index[start:start + n]
             start += n
+        if t_col == 0:
+            t_col = index[0]
     else:
+        missing = [(key, c) for key in _CSV_ROLES for c in (roles[key] or []) if c not in columns]
+        if missing:
+            key, c = missing[0]
+            names = [name for _, name in missing]
+            raise DatasetError(f"{key}: column {c!r} not found in {src!r}; columns are {columns}"
+                               + (f" (missing: {names})" if len(names) > 1 else ""))
         for key in _CSV_ROLES:
             if roles[key]:
-                pick[key] = data[:, [_column(columns, c, key, src) for c in roles[key]]]
-        if "t" in columns and "t" not in signals:
-            t_col = columns.index("t")
-    fs = _csv_fs(opt["fs"], None if t_col is None else data[:, t_col], src)
+                pick[key] = [_column(columns, c, key, src) for c in roles[key]]
+        t_col = columns.index("t") if "t" in columns and "t" not in signals else None
+    groups = _experiments(data[:, exp_col], src, exp_name) if exp_col is not None else [np.arange(data.shape[0])]
+    fs = opt["fs"]
+    for g in groups:
+        fs = _csv_fs(opt["fs"] if fs is None else fs, None if t_col is None else data[g, t_col], src)
     period = 0 if opt["period"] is None else opt["period"]
     md = opt["metadata"] if opt["metadata"] is not None else {}
+
+    def stack(key: str) -> np.ndarray:
+        return np.stack([data[np.ix_(g, pick[key])] for g in groups])
+
     common = dict(fs=fs, period=period, input_names=roles["inputs"], output_names=roles["outputs"], metadata=md)
-    if kw.get("open_loop"):
-        return dict(common, u=pick["inputs"], y=pick["outputs"], open_loop=True)
-    return dict(common, r=pick["references"], u=pick["inputs"], y=pick["outputs"],
+    if open_loop:
+        return dict(common, u=stack("inputs"), y=stack("outputs"), open_loop=True)
+    return dict(common, r=stack("references"), u=stack("inputs"), y=stack("outputs"),
                 reference_names=roles["references"], r_entry=opt["r_entry"])
+
+
+def _experiments(values: np.ndarray, src: str, name: str) -> list[np.ndarray]:
+    """Row indices of each experiment (in order of first appearance); all of the same length."""
+    keys, first, inverse = np.unique(values, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    groups = [np.flatnonzero(inverse == k) for k in order]
+    sizes = {int(keys[k]) if float(keys[k]).is_integer() else float(keys[k]): g.size for k, g in zip(order, groups)}
+    if len(set(sizes.values())) != 1:
+        raise DatasetError(f"{name}: expected the same number of rows in every experiment of {src!r}, got {sizes}")
+    for g in groups:
+        if np.any(np.diff(g) != 1):
+            raise DatasetError(f"{name}: expected the rows of each experiment together in {src!r}, got "
+                               f"experiment {values[g[0]]:g} interleaved with others")
+    return groups
 
 
 def _is_float(text: str) -> bool:

@@ -12,7 +12,27 @@ and the process sensitivity (disturbance force to position) is ``S G``. They are
 by the closed-loop simulator's module (:func:`workbench.simulate.closed_loop_response`, the
 one evaluation of the loop; :func:`loop_response` adds the default frequency grid);
 this module turns them into numbers (:func:`loop_metrics`) and searches designs.
-Everything is evaluated on the stage, not on a design model.
+The plant is the simulated stage by default; any model (a fitted or identified model, a
+user's own ``workbench.model/1`` file) can take its place.
+
+Flexible band
+-------------
+The damping check looks at the closed-loop poles near the plant's *own* flexible modes: each
+mode ``f_i`` contributes the band ``f_i (1 +/- FLEXIBLE_BAND_MARGIN)`` (20 %), overlapping
+bands are merged (:func:`flexible_bands`). The flexible modes are those of a modal model (the
+stage's with its effects, e.g. an extra mode), or, for a plain state-space model, its
+complex pole pairs above 2 Hz with damping below 0.3 (:func:`flexible_modes_hz`).
+
+Margins
+-------
+Per loop, with the other loops closed (loop at a time): the loop's own sensitivity is
+``S_ii``, so its loop gain is ``l_i = 1 / S_ii - 1``; the gain margin is the smallest
+``|20 log10 |l_i||`` where ``l_i`` crosses the negative real axis, the phase margin the
+smallest ``180 deg - |arg l_i|`` where ``|l_i| = 1``. The disk margin ``alpha`` (balanced,
+skew 0) of loop ``i`` is ``1 / max_f |S_ii - 1/2|`` and the multiloop one (all loops
+perturbed at once, conservative) ``1 / max_f sigma_max(S - I/2)``; a disk margin ``alpha``
+guarantees the gain range ``[(1 - alpha/2) / (1 + alpha/2), (1 + alpha/2) / (1 - alpha/2)]``
+and the phase ``+/- 2 atan(alpha / 2)``.
 
 python-control's ``bandwidth`` only handles SISO continuous systems, so the crossover and
 bandwidth searches are done here on a dense frequency grid with log interpolation.
@@ -26,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ControllerError, WorkbenchError
-from .models import LinearController, ModalModel
+from .models import LinearController, ModalModel, StateSpaceModel
 from .simulate import LoopResponse, closed_loop_matrix, closed_loop_response, plant_model
 
 __all__ = [
@@ -36,12 +56,18 @@ __all__ = [
     "loop_response",
     "closed_loop_matrix",
     "closed_loop_poles",
+    "FLEXIBLE_BAND_MARGIN",
+    "flexible_modes_hz",
+    "flexible_bands",
+    "disk_margin_range",
     "pole_damping",
     "loop_metrics",
     "frequency_grid",
     "BandwidthSearch",
     "search_bandwidth",
     "compare_controllers",
+    "shifted_plant",
+    "check_targets",
 ]
 
 
@@ -70,8 +96,24 @@ def loop_response(stage_or_model, controller: LinearController, fs: float, f_hz=
 
 # -- time domain (state matrix: workbench.simulate.closed_loop_matrix) ----------------------
 def closed_loop_poles(stage_or_model, controller: LinearController, fs: float) -> np.ndarray:
-    """Closed-loop z-plane poles (see :func:`closed_loop_matrix`)."""
-    return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))
+    """Closed-loop z-plane poles (see :func:`closed_loop_matrix`).
+
+    A plant with a feedthrough ``D`` (e.g. an identified model) makes no algebraic loop here:
+    the controller's output is applied one sample later, so ``y = C x + D u_a`` with the
+    applied input ``u_a`` a state of the loop.
+    """
+    G = plant_model(stage_or_model, fs)
+    if not np.any(G.D):
+        return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))
+    if not np.isclose(G.dt, controller.dt, rtol=1e-9) or controller.n_inputs != G.n_outputs \
+            or controller.n_outputs != G.n_inputs:
+        return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))   # its error names it
+    n, m, K = G.n_states, G.n_inputs, controller
+    A = np.zeros((n + m + K.n_states,) * 2)
+    A[:n, :n], A[:n, n:n + m] = G.A, G.B
+    A[n:n + m, :n], A[n:n + m, n:n + m], A[n:n + m, n + m:] = K.Dk @ G.C, K.Dk @ G.D, K.Ck
+    A[n + m:, :n], A[n + m:, n:n + m], A[n + m:, n + m:] = K.Bk @ G.C, K.Bk @ G.D, K.Ak
+    return np.linalg.eigvals(A)
 
 
 def pole_damping(z: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -101,20 +143,125 @@ def _first_crossing(f: np.ndarray, mag: np.ndarray, level: float, falling: bool)
     return float(np.exp(x0 + t * (x1 - x0)))
 
 
-def _flexible_hz(plant) -> list[float]:
+#: Half-width of the damping band around each flexible mode, relative to its frequency.
+FLEXIBLE_BAND_MARGIN = 0.2
+
+
+def flexible_modes_hz(plant, min_hz: float = 2.0) -> list[float]:
+    """Natural frequencies (Hz) of the plant's flexible modes, ascending.
+
+    A stage (its linear modal model with every modal effect, e.g. an extra mode), a
+    :class:`~workbench.models.ModalModel` (its ``"flexible"`` modes), or a
+    :class:`~workbench.models.StateSpaceModel` (continuous or discrete; its complex pole pairs
+    above ``min_hz`` (2 Hz; e.g. an identified model's rigid tolerance) with damping below 0.3).
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> [round(f, 1) for f in flexible_modes_hz(paper_model())]
+    [918.4, 1031.5]
+    >>> [round(f, 1) for f in flexible_modes_hz(paper_model().to_statespace())]
+    [918.4, 1031.5]
+    """
     model = None
     if hasattr(plant, "linear_modal"):
         try:
             model = plant.linear_modal()
         except WorkbenchError:  # effects that leave the modal class (e.g. a low-pass)
             model = getattr(plant, "model", None)
-    elif hasattr(plant, "model"):
+    elif hasattr(plant, "model") and isinstance(plant.model, ModalModel):
         model = plant.model
     elif isinstance(plant, ModalModel):
         model = plant
+    elif isinstance(plant, StateSpaceModel):
+        p = plant.poles()
+        if plant.is_discrete:
+            p = p[np.abs(p) > 1e-12]
+            p = np.log(p) / plant.dt
+        p = p[p.imag > 0]
+        fn = np.abs(p) / (2 * np.pi)
+        zeta = -p.real / np.maximum(np.abs(p), 1e-300)
+        keep = (fn > max(float(min_hz), 0.0)) & (zeta < 0.3)
+        return sorted(float(f) for f in fn[keep])
     if model is None:
         return []
-    return [float(f) for f, k in zip(model.frequency_hz, model.kinds) if k == "flexible"]
+    return sorted(float(f) for f, k in zip(model.frequency_hz, model.kinds) if k == "flexible")
+
+
+_flexible_hz = flexible_modes_hz
+
+
+def flexible_bands(modes_hz, margin: float = FLEXIBLE_BAND_MARGIN) -> tuple[tuple[float, float], ...]:
+    """The bands ``f (1 - margin) .. f (1 + margin)`` of the modes ``modes_hz``, merged where they overlap.
+
+    Examples
+    --------
+    >>> flexible_bands([918.4, 1031.5, 1400.0])
+    ((734.72, 1680.0),)
+    >>> flexible_bands([100.0, 1000.0], margin=0.1)
+    ((90.0, 110.0), (900.0, 1100.0))
+    """
+    if not (isinstance(margin, (int, float, np.floating)) and 0 <= margin < 1):
+        raise ControllerError(f"margin: expected a relative band half-width in [0, 1), got {margin!r}")
+    out: list[list[float]] = []
+    for f in sorted(float(x) for x in modes_hz):
+        lo, hi = f * (1 - margin), f * (1 + margin)
+        if out and lo <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], hi)
+        else:
+            out.append([lo, hi])
+    return tuple((round(a, 10), round(b, 10)) for a, b in out)
+
+
+def disk_margin_range(alpha: float) -> tuple[float, float, float]:
+    """Gain range ``(low, high)`` (factors) and phase (deg) a balanced disk margin ``alpha`` guarantees.
+
+    Examples
+    --------
+    >>> [round(v, 3) for v in disk_margin_range(0.5)]
+    [0.6, 1.667, 28.072]
+    """
+    a = float(alpha)
+    if not np.isfinite(a) or a <= 0:
+        return 1.0, 1.0, 0.0
+    if a >= 2:
+        return 0.0, float("inf"), 90.0
+    return (1 - a / 2) / (1 + a / 2), (1 + a / 2) / (1 - a / 2), float(np.degrees(2 * np.arctan(a / 2)))
+
+
+def _loop_margins(f: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per loop (others closed): gain margin (dB), its frequency, phase margin (deg), disk margin."""
+    l = S.shape[1]
+    gm, gm_f, pm, dm = (np.full(l, np.nan) for _ in range(4))
+    for i in range(l):
+        s = S[:, i, i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            li = 1.0 / s - 1.0
+        dm[i] = 1.0 / np.max(np.abs(s - 0.5))
+        im = li.imag
+        k = np.nonzero((np.sign(im[:-1]) != np.sign(im[1:])) & (np.sign(im[:-1]) != 0))[0]
+        best = np.inf
+        for j in k:
+            t = im[j] / (im[j] - im[j + 1])
+            re = li[j].real + t * (li[j + 1].real - li[j].real)
+            if re < 0:
+                g = -20 * np.log10(-re)
+                if abs(g) < abs(best):
+                    best, gm_f[i] = g, np.exp(np.log(f[j]) + t * (np.log(f[j + 1]) - np.log(f[j])))
+        gm[i] = best if np.isfinite(best) else np.inf
+        mag = np.abs(li)
+        k = np.nonzero((mag[:-1] - 1) * (mag[1:] - 1) < 0)[0]
+        if k.size:
+            ph = []
+            for j in k:
+                t = (1 - mag[j]) / (mag[j + 1] - mag[j])
+                a0, a1 = np.angle(li[j]), np.angle(li[j + 1])
+                da = np.angle(np.exp(1j * (a1 - a0)))
+                ph.append(180.0 - abs(np.degrees(np.angle(np.exp(1j * (a0 + t * da))))))
+            pm[i] = min(ph)
+        else:
+            pm[i] = np.inf
+    return gm, gm_f, pm, dm
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,13 +276,19 @@ class LoopMetrics:
     S_peak_hz: float
     spectral_radius: float
     stable: bool
-    flexible_band_hz: tuple[float, float]
-    flexible_poles: np.ndarray      # closed-loop z-poles in the band (upper half plane)
+    flexible_band_hz: tuple[float, float]  # envelope of flexible_bands_hz (nan, nan without modes)
+    flexible_poles: np.ndarray      # closed-loop z-poles in the bands (upper half plane)
     flexible_frequency_hz: np.ndarray
     flexible_damping: np.ndarray
     min_flexible_damping: float
-    flexible_mode_hz: np.ndarray    # the stage's flexible frequencies
+    flexible_mode_hz: np.ndarray    # the plant's flexible frequencies
     SG_peak_db: np.ndarray          # peak sigma_max(S G) within +/-5 % of each of them
+    flexible_bands_hz: tuple[tuple[float, float], ...] = ()
+    gain_margin_db: np.ndarray = None       # per loop, others closed (inf: no phase crossover)
+    gain_margin_hz: np.ndarray = None
+    phase_margin_deg: np.ndarray = None     # per loop, others closed (inf: no unity crossing)
+    disk_margin: np.ndarray = None          # per loop, balanced disk margin alpha
+    disk_margin_mimo: float = float("nan")  # all loops at once (conservative, sigma_max)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``workbench validate --json`` keys)."""
@@ -154,13 +307,24 @@ class LoopMetrics:
             "flexible_poles": [{"frequency_hz": float(f), "damping": float(d)}
                                for f, d in zip(self.flexible_frequency_hz, self.flexible_damping)],
             "SG_peak_db": {f"{f:.1f}": fl(v) for f, v in zip(self.flexible_mode_hz, self.SG_peak_db)},
+            "flexible_bands_hz": [list(b) for b in self.flexible_bands_hz],
+            "gain_margin_db": _per_axis(self.axes, self.gain_margin_db),
+            "phase_margin_deg": _per_axis(self.axes, self.phase_margin_deg),
+            "disk_margin": _per_axis(self.axes, self.disk_margin),
+            "disk_margin_mimo": fl(self.disk_margin_mimo),
         }
 
 
+def _per_axis(axes, values) -> dict:
+    if values is None:
+        return {}
+    return {a: (None if np.isnan(v) else (float(v) if np.isfinite(v) else "inf")) for a, v in zip(axes, values)}
+
+
 def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
-                 flexible_band_hz: tuple[float, float] = (750.0, 1250.0), f_hz=None,
-                 response: LoopResponse | None = None) -> LoopMetrics:
-    """Close ``controller`` on the stage at ``fs`` and summarise the loop.
+                 flexible_band_hz: tuple[float, float] | None = None, band_margin: float = FLEXIBLE_BAND_MARGIN,
+                 f_hz=None, response: LoopResponse | None = None, modes_hz=None) -> LoopMetrics:
+    """Close ``controller`` on the plant at ``fs`` and summarise the loop.
 
     Parameters
     ----------
@@ -170,8 +334,13 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
         Discrete controller at ``dt = 1/fs`` (feedback sign inside).
     fs : float
         Sample rate in Hz.
-    flexible_band_hz : (float, float)
-        Band whose closed-loop poles (observer poles included) must be damped.
+    flexible_band_hz : (float, float), optional
+        One band whose closed-loop poles (observer poles included) must be damped; default
+        the plant's own flexible modes, each ``+/- band_margin`` (:func:`flexible_bands`).
+    band_margin : float
+        Relative half-width of each mode's band (default :data:`FLEXIBLE_BAND_MARGIN`).
+    modes_hz : sequence of float, optional
+        The plant's flexible frequencies (default :func:`flexible_modes_hz`).
     f_hz : array_like, optional
         Frequency grid; default a dense log grid refined around the stage's flexible modes.
 
@@ -192,11 +361,25 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
     z = closed_loop_poles(stage_or_model, controller, fs)
     rho = float(np.max(np.abs(z))) if z.size else 0.0
     fn, zeta = pole_damping(z, fs)
-    lo, hi = flexible_band_hz
-    sel = (fn >= lo) & (fn <= hi) & (z.imag >= 0)
+    modes = np.array(flexible_modes_hz(stage_or_model) if modes_hz is None else sorted(modes_hz), float)
+    if flexible_band_hz is not None:
+        lo, hi = (float(v) for v in flexible_band_hz)
+        if not 0 <= lo < hi:
+            raise ControllerError(f"flexible_band_hz: expected (low, high) in Hz with 0 <= low < high, "
+                                  f"got {flexible_band_hz}")
+        bands = ((lo, hi),)
+    else:
+        bands = flexible_bands(modes, band_margin)
+    inband = np.zeros(z.shape, bool)
+    for b_lo, b_hi in bands:
+        inband |= (fn >= b_lo) & (fn <= b_hi)
+    sel = inband & (z.imag >= 0)
     order = np.argsort(fn[sel])
     fz, dz = fn[sel][order], zeta[sel][order]
-    modes = np.array(_flexible_hz(stage_or_model), float)
+    lo, hi = (bands[0][0], bands[-1][1]) if bands else (float("nan"), float("nan"))
+    gm, gm_f, pm, dm = _loop_margins(f, resp.S)
+    half = resp.S - 0.5 * np.eye(l)[None]
+    dm_mimo = 1.0 / float(np.max(np.linalg.svd(half, compute_uv=False)[:, 0]))
     sg = np.linalg.svd(resp.SG, compute_uv=False)[:, 0]
     pk = []
     for fm in modes:
@@ -209,7 +392,8 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
         spectral_radius=rho, stable=bool(rho < 1.0), flexible_band_hz=(float(lo), float(hi)),
         flexible_poles=z[sel][order], flexible_frequency_hz=fz, flexible_damping=dz,
         min_flexible_damping=float(dz.min()) if dz.size else float("nan"),
-        flexible_mode_hz=modes, SG_peak_db=np.array(pk, float),
+        flexible_mode_hz=modes, SG_peak_db=np.array(pk, float), flexible_bands_hz=bands,
+        gain_margin_db=gm, gain_margin_hz=gm_f, phase_margin_deg=pm, disk_margin=dm, disk_margin_mimo=dm_mimo,
     )
 
 
@@ -228,12 +412,15 @@ class BandwidthSearch:
 
 
 def search_bandwidth(make, stage_or_model, fs: float, *, s_max_db: float = 6.0, lo: float = 10.0,
-                     hi: float = 400.0, step: float = 10.0, tol: float = 0.5, f_hz=None) -> BandwidthSearch:
+                     hi: float = 400.0, step: float = 10.0, tol: float = 0.5, f_hz=None,
+                     growth: float | None = None) -> BandwidthSearch:
     """Highest bandwidth parameter whose loop is stable with ``||S||inf <= s_max_db``.
 
-    Scans ``make(bandwidth) -> LinearController`` upwards from ``lo`` in ``step`` until the
-    first failure, then bisects between the last pass and that failure down to ``tol``.
-    Raises :class:`ControllerError` if ``lo`` already fails.
+    Scans ``make(bandwidth) -> LinearController`` upwards from ``lo`` in ``step`` (or by the
+    factor ``growth`` when given) until the first failure or ``hi``, then bisects between the
+    last pass and that failure down to ``tol``. The plant can be the stage or a model (a
+    design searching on its own design model). Raises :class:`ControllerError` if ``lo``
+    already fails.
     """
     if f_hz is None:
         f_hz = frequency_grid(fs, n=1500, dense=_flexible_hz(stage_or_model))
@@ -250,14 +437,14 @@ def search_bandwidth(make, stage_or_model, fs: float, *, s_max_db: float = 6.0, 
         raise ControllerError(f"lo: expected a passing design at {lo:g}, got ||S||inf = {best.S_peak_db:.2f} dB "
                               f"(stable: {best.stable})")
     a, b = lo, None
-    x = lo + step
+    x = lo * growth if growth else lo + step
     while x <= hi:
         g, m = ok(x)
         if not g:
             b = x
             break
         a, best = x, m
-        x += step
+        x = x * growth if growth else x + step
     if b is not None:
         while b - a > tol:
             mid = 0.5 * (a + b)
@@ -287,3 +474,92 @@ def compare_controllers(stage_or_model, controllers: dict, fs: float, *, scan_mo
 
             scans[name] = simulate_scan(stage_or_model, K, scan_model, rng=rng)
     return designs, scans
+
+
+def shifted_plant(plant, scale: float):
+    """``plant`` with every flexible frequency scaled by ``scale`` (a stage through
+    :class:`~workbench.effects.ModeShift`, a modal model directly); ``None`` for a plain
+    state-space model (its modes are not separable)."""
+    import dataclasses
+
+    if hasattr(plant, "with_effects") and hasattr(plant, "model"):
+        from .effects import ModeShift
+
+        n = plant.model.indices("flexible").size
+        return plant.with_effects(*(ModeShift(i, frequency_scale=scale) for i in range(n)))
+    if isinstance(plant, ModalModel):
+        fl = plant.indices("flexible")
+        omega = np.array(plant.omega, float)
+        omega[fl] *= scale
+        return dataclasses.replace(plant, omega=omega)
+    return None
+
+
+def check_targets(plant, controller: LinearController, fs: float, specification: dict,
+                  metrics: LoopMetrics | None = None) -> list[dict]:
+    """Each target a controller was designed for, measured on ``plant``: met or not.
+
+    ``specification`` holds the verifiable targets (written by ``workbench design`` into the
+    controller file): ``crossover_hz`` (lowest crossover of the loops ``crossover_axes``,
+    default all, at least ``(1 - crossover_tolerance)`` times it), ``s_max_db`` (stable and ``||S||inf`` at most it),
+    ``flexible_damping`` (every closed-loop pole in the flexible bands at least this damped),
+    ``robust_shift`` with ``robust_s_max_db`` (all flexible frequencies scaled by ``1 -/+
+    robust_shift``: stable with ``||S||inf`` at most ``robust_s_max_db``). Missing or ``None``
+    targets are skipped.
+
+    Returns
+    -------
+    list of dict
+        ``{"target", "required", "measured", "met"}`` per target (``met`` is ``None`` when it
+        cannot be evaluated on this plant).
+
+    Examples
+    --------
+    >>> from workbench.baseline import baseline_controller
+    >>> from workbench.models import paper_model
+    >>> K = baseline_controller(paper_model(), 1e4, 30.0)
+    >>> rows = check_targets(paper_model(), K, 1e4, {"crossover_hz": 30.0, "s_max_db": 6.0})
+    >>> [(r["target"], r["met"]) for r in rows]
+    [('crossover_hz', True), ('s_max_db', False)]
+    """
+    spec = dict(specification or {})
+    m = metrics if metrics is not None else loop_metrics(plant, controller, fs)
+    rows = []
+    xo = spec.get("crossover_hz")
+    if xo is not None:
+        tol = float(spec.get("crossover_tolerance", 0.05))
+        axes = spec.get("crossover_axes") or list(m.axes)
+        unknown = [a for a in axes if a not in m.axes]
+        if unknown:
+            raise ControllerError(f"crossover_axes: expected loops among {list(m.axes)}, got {unknown}")
+        xs = np.array([m.crossover_hz[list(m.axes).index(a)] for a in axes], float)
+        got = float(np.nanmin(xs)) if np.any(np.isfinite(xs)) else float("nan")
+        which = "lowest loop" if len(axes) == len(m.axes) else "lowest of " + ", ".join(axes)
+        rows.append(dict(target="crossover_hz", required=f">= {(1 - tol) * xo:.1f} Hz ({xo:.1f} Hz - {tol:.0%})",
+                         measured=f"{got:.1f} Hz ({which})", met=bool(np.isfinite(got) and got >= (1 - tol) * xo)))
+    smax = spec.get("s_max_db")
+    if smax is not None:
+        rows.append(dict(target="s_max_db", required=f"stable, ||S||inf <= {smax:.2f} dB",
+                         measured=f"{'stable' if m.stable else 'UNSTABLE'}, {m.S_peak_db:.2f} dB",
+                         met=bool(m.stable and m.S_peak_db <= smax + 1e-9)))
+    zt = spec.get("flexible_damping")
+    if zt is not None:
+        got = m.min_flexible_damping
+        rows.append(dict(target="flexible_damping", required=f">= {zt:.3f} in the flexible bands",
+                         measured=f"{got:.3f}" if np.isfinite(got) else "no poles in the bands",
+                         met=bool(np.isfinite(got) and got >= zt) if np.isfinite(got) else None))
+    shift = spec.get("robust_shift")
+    if shift:
+        limit = float(spec.get("robust_s_max_db", (smax if smax is not None else 6.0) + 1.5))
+        parts, ok = [], True
+        for scale in (1 - shift, 1 + shift):
+            other = shifted_plant(plant, scale)
+            if other is None or not flexible_modes_hz(plant):
+                parts, ok = ["not evaluated (no separable flexible modes)"], None
+                break
+            ms = loop_metrics(other, controller, fs)
+            parts.append(f"{scale:.2f}: {'stable' if ms.stable else 'UNSTABLE'} {ms.S_peak_db:.2f} dB")
+            ok = ok and bool(ms.stable and ms.S_peak_db <= limit + 1e-9)
+        rows.append(dict(target="robustness", required=f"modes x (1 +/- {shift:g}): stable, ||S||inf <= {limit:.2f} dB",
+                         measured="; ".join(parts), met=ok))
+    return rows

@@ -381,7 +381,7 @@ def save_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
 
 
 def load_dataset(
-    path: str | os.PathLike,
+    path: str | os.PathLike | Sequence[str | os.PathLike],
     *,
     fs: float | None = None,
     period: int | None = None,
@@ -391,13 +391,31 @@ def load_dataset(
     r_entry: REntry | None = None,
     open_loop: bool = False,
 ) -> Dataset:
-    """Read a dataset from a .npz, .mat or .csv file (see ``docs/dataset.md``).
+    """Read a dataset from a .npz, .mat or .csv file, or from several (see ``docs/dataset.md``).
 
     The keyword arguments apply to CSV files only and take precedence over the CSV's
     ``# key: value`` header lines: ``fs`` (Hz), ``period`` (samples), the column names of
     ``inputs`` (``u``), ``outputs`` (``y``) and ``references`` (``r``), ``r_entry``, and
     ``open_loop=True`` for a file without excitation columns (then ``r = u``,
-    ``r_entry="input"``).
+    ``r_entry="input"``; the header line ``# open_loop: true`` says the same). A CSV file with
+    an ``experiment`` column holds one experiment per value of that column.
+
+    Several files (a list of paths) are the experiments of one dataset, in the order given:
+    they must agree on ``fs``, ``period``, the signal names and ``r_entry``; the keyword
+    arguments apply to each. ``metadata`` is the first file's, with ``"files"`` listing them.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> t = np.arange(8) / 100.0
+    >>> for e in (1, 2):
+    ...     np.savetxt(d / f"run{e}.csv", np.c_[t, np.sin(e * t), np.cos(e * t)], delimiter=",",
+    ...                header="t,force,pos", comments="")
+    >>> ds = load_dataset([d / "run1.csv", d / "run2.csv"], inputs=["force"], outputs=["pos"],
+    ...                   open_loop=True, period=4)
+    >>> ds.n_experiments, ds.n_samples, ds.fs, ds.r_entry
+    (2, 8, 100.0, 'input')
 
     Raises
     ------
@@ -406,6 +424,14 @@ def load_dataset(
         is missing or malformed, or the data fail :class:`Dataset` validation. The
         message starts with the name of the offending field.
     """
+    if isinstance(path, (list, tuple)):
+        if not path:
+            raise DatasetError("path: expected one or more dataset files, got an empty list")
+        kw_all = dict(fs=fs, period=period, inputs=inputs, outputs=outputs, references=references,
+                      r_entry=r_entry, open_loop=open_loop)
+        if len(path) == 1:
+            return load_dataset(path[0], **kw_all)
+        return _merge([load_dataset(p, **kw_all) for p in path], [str(p) for p in path])
     path = Path(path)
     fmt = _format(path)
     if not path.is_file():
@@ -449,3 +475,23 @@ def _from_fields(raw: dict[str, Any], src: str) -> Dataset:
         return Dataset(**kw, metadata=metadata)
     except DatasetError as exc:
         raise DatasetError(f"{exc} (in {src!r})") from exc
+
+
+def _merge(parts: list[Dataset], sources: list[str]) -> Dataset:
+    """The experiments of several datasets as one (they must agree on rate, period and names)."""
+    first = parts[0]
+    for src, ds in zip(sources[1:], parts[1:]):
+        checks = (("fs", first.fs, ds.fs), ("period", first.period, ds.period),
+                  ("input_names", first.input_names, ds.input_names),
+                  ("output_names", first.output_names, ds.output_names),
+                  ("reference_names", first.reference_names, ds.reference_names),
+                  ("r_entry", first.r_entry, ds.r_entry), ("n_samples", first.n_samples, ds.n_samples))
+        for name, want, got in checks:
+            same = np.isclose(want, got, rtol=1e-9) if name == "fs" else want == got
+            if not same:
+                raise DatasetError(f"{name}: expected the same in every file ({want!r} in {sources[0]!r}), "
+                                   f"got {got!r} in {src!r}")
+    md = dict(first.metadata)
+    md["files"] = sources
+    return dataclasses.replace(first, r=np.concatenate([d.r for d in parts]), u=np.concatenate([d.u for d in parts]),
+                               y=np.concatenate([d.y for d in parts]), metadata=md)

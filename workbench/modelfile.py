@@ -31,7 +31,7 @@ from .errors import ModelError
 from .io import load_npz, save_npz
 from .models import StateSpaceModel
 
-__all__ = ["SCHEMA", "save_model", "load_model", "load_model_file"]
+__all__ = ["SCHEMA", "save_model", "load_model", "load_model_file", "model_fs"]
 
 SCHEMA = "workbench.model/1"
 _CORE = ("A", "B", "C", "D", "dt", "input_delay", "input_names", "output_names")
@@ -43,6 +43,8 @@ def save_model(
     model: StateSpaceModel,
     extras: Mapping[str, Any] | None = None,
     metadata: Mapping[str, Any] | None = None,
+    *,
+    fs: float | None = None,
 ) -> Path:
     """Write ``model`` (plus optional extra arrays and JSON metadata) to ``path`` atomically.
 
@@ -56,6 +58,10 @@ def save_model(
         Extra named arrays (numeric, boolean or strings; no objects).
     metadata : mapping, optional
         JSON-serialisable information.
+    fs : float, optional
+        Sample rate (Hz) of the data the model describes, stored as ``metadata["fs"]`` (read
+        it back with :func:`model_fs`). Default: ``metadata["fs"]`` if given, else ``1 / dt``
+        of a discrete model; a continuous model without it stores none.
 
     Returns
     -------
@@ -63,6 +69,14 @@ def save_model(
     """
     if not isinstance(model, StateSpaceModel):
         raise ModelError(f"model: expected a StateSpaceModel, got {type(model).__name__}")
+    meta = dict(metadata or {})
+    if fs is None:
+        fs = meta.get("fs", 1.0 / model.dt if model.is_discrete else None)
+    if fs is not None:
+        fs = _check_fs(fs, "fs")
+        if model.is_discrete and not np.isclose(fs * model.dt, 1.0, rtol=1e-9):
+            raise ModelError(f"fs: expected 1/dt = {1.0 / model.dt:g} Hz for a discrete model, got {fs:g}")
+        meta["fs"] = fs
     arrays: dict[str, np.ndarray] = {
         "A": model.A, "B": model.B, "C": model.C, "D": model.D,
         "dt": np.array(float(model.dt)),
@@ -77,7 +91,49 @@ def save_model(
         if arr.dtype.kind not in "biufcUS":
             raise ModelError(f"extras[{name!r}]: expected a numeric, boolean or string array, got dtype {arr.dtype}")
         arrays[_EXTRA + name] = arr
-    return save_npz(path, arrays, schema=SCHEMA, metadata=metadata, error=ModelError)
+    return save_npz(path, arrays, schema=SCHEMA, metadata=meta, error=ModelError)
+
+
+def _check_fs(fs: Any, what: str) -> float:
+    try:
+        value = float(fs)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what}: expected a sample rate > 0 Hz, got {fs!r}") from None
+    if isinstance(fs, bool) or not (np.isfinite(value) and value > 0):
+        raise ModelError(f"{what}: expected a sample rate > 0 Hz, got {fs!r}")
+    return value
+
+
+def model_fs(source: str | os.PathLike | Mapping[str, Any], model: StateSpaceModel | None = None) -> float | None:
+    """The sample rate (Hz) stored with a model: a model file's ``metadata["fs"]``, else
+    ``1 / dt`` of its discrete model, else None (a continuous model saved without one).
+
+    Parameters
+    ----------
+    source : str, PathLike or mapping
+        A ``workbench.model/1`` file, or the metadata read from one (then pass ``model``
+        for the ``1 / dt`` fallback).
+    model : StateSpaceModel, optional
+        The file's model, when ``source`` is metadata.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> m = StateSpaceModel([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=1 / 2000)
+    >>> path = save_model(os.path.join(tempfile.mkdtemp(), "d.npz"), m)
+    >>> model_fs(path)
+    2000.0
+    """
+    if isinstance(source, Mapping):
+        meta = source
+    else:
+        model, _, meta = load_model_file(source)
+    fs = (meta or {}).get("fs")
+    if fs is not None:
+        return _check_fs(fs, "metadata['fs']")
+    if model is not None and model.is_discrete:
+        return 1.0 / model.dt
+    return None
 
 
 def _get(raw, key: str, src: str) -> np.ndarray:

@@ -4,8 +4,8 @@ Layer 13 (above everything it runs, below the command line). Each step is a func
 ``step(state) -> None`` that reads what earlier steps left in the state, adds its results (and
 a report section) and returns. :data:`DEMO_STEPS` lists them in order: the experiment, the one
 identify -> modal -> fit orchestration (:func:`workbench.fit.fit_dataset`), one report step per
-result it produced, the controllers (the designs shipped in :mod:`workbench.designs`) and the
-report. Other steps go before :func:`step_write_report`::
+result it produced, the controllers (the designs shipped in :mod:`workbench.designs`), the
+MPC with its bounded scan and the report. Other steps go before :func:`step_write_report`::
 
     steps = DEMO_STEPS[:-1] + (my_step,) + DEMO_STEPS[-1:]
     run_demo("out/demo", steps=steps)
@@ -26,7 +26,7 @@ from .report import Report
 from .stage import Stage
 
 __all__ = ["DemoState", "DEMO_STEPS", "run_demo", "step_experiment", "step_fit_dataset", "step_frf", "step_identify",
-           "step_modal", "step_fit", "step_control", "step_write_report", "frf_quality"]
+           "step_modal", "step_fit", "step_control", "step_mpc", "step_write_report", "frf_quality"]
 
 
 @dataclass
@@ -83,8 +83,9 @@ def step_experiment(state: DemoState) -> None:
         f"at {cfg.fs:g} Hz (the first {cfg.n_transient} hold the transient). Measurement noise "
         f"{cfg.noise:g} x the output rms. Data: `{path.name}`.",
         table={
-            "setting": ["band [Hz]", "excited lines", "detection lines", "amplitude (rms per channel)",
-                        "predicted output rms", "runtime [s]"],
+            "setting": ["band [Hz]", "excited lines [1]", "detection lines [1]",
+                        "amplitude (rms per channel) [input units]", "predicted output rms [output units]",
+                        "runtime [s]"],
             "value": [f"{cfg.band[0]:g} - {cfg.band[1]:g}", md["n_excited_lines"], md["n_detection_lines"],
                       f"{cfg.amplitude:g}", ", ".join(f"{v:.3g}" for v in md["predicted_y_rms"]),
                       f"{elapsed:.2f}"],
@@ -113,7 +114,8 @@ def step_frf(state: DemoState) -> None:
     ratio = frf.detection_level.mean() / max(frf.detection_floor.mean(), np.finfo(float).tiny)
     q["detection_over_floor"] = float(ratio)
     state.results["frf"] = {"frf": frf, "quality": q}
-    fig = bode_grid(frf, model=G_model, title="Measured FRF (band: +-2 sigma) over the ZOH model")
+    fig = bode_grid(frf, model=G_model, phase=True,
+                    title="Measured FRF (band: +-2 sigma) over the ZOH model; |G| in dB re 1 output unit / input unit")
     fig2 = distortion_plot(frf, title="Output level on the non-excited lines against the noise floor")
     state.report.add_section(
         "Nonparametric FRF",
@@ -121,29 +123,31 @@ def step_frf(state: DemoState) -> None:
         "periods, with the element variances from the period-to-period spread. The model is the "
         "stage's linear model discretized with a zero-order hold.",
         table={
-            "quantity": ["median relative error", "max relative error", "lines within 1 % (2 Hz - 3 kHz)",
-                         "rms z-score", "detection level / noise floor"],
+            "quantity": ["median relative error [1]", "max relative error [1]", "lines within 1 % (2 Hz - 3 kHz)",
+                         "rms z-score [1]", "detection level / noise floor [1]"],
             "value": [f"{q['median_rel_error']:.3g}", f"{q['max_rel_error']:.3g}",
                       f"{q['fraction_within_1pct']:.1%}", f"{q['z_rms']:.3f}", f"{ratio:.3f}"],
         },
         figures=[fig, fig2],
-        captions=["6x6 Bode magnitude: measured FRF over the model", "Nonlinear-distortion detection lines"],
+        captions=[f"{frf.G.shape[1]}x{frf.G.shape[2]} Bode magnitude and phase: measured FRF over the model "
+                  "(grey: noise-dominated band, u SNR < 3)", "Nonlinear-distortion detection lines"],
     )
 
 
 def _truth_rows(model, reference) -> dict:
     """Flexible modes of ``model`` next to those of ``reference`` (matched by frequency)."""
-    rows = {"mode": [], "f [Hz]": [], "f true [Hz]": [], "f error": [], "zeta": [], "zeta true": [], "zeta error": []}
+    rows = {"mode": [], "f [Hz]": [], "f true [Hz]": [], "f error [1]": [], "zeta [1]": [], "zeta true [1]": [],
+            "zeta error [%]": []}
     fr, zr = reference.frequency_hz[reference.indices("flexible")], reference.zeta[reference.indices("flexible")]
     for i in model.indices("flexible"):
         j = int(np.argmin(np.abs(fr - model.frequency_hz[i])))
         rows["mode"].append(model.mode_names[i])
         rows["f [Hz]"].append(f"{model.frequency_hz[i]:.4f}")
         rows["f true [Hz]"].append(f"{fr[j]:.4f}")
-        rows["f error"].append(f"{model.frequency_hz[i] / fr[j] - 1:+.2e}")
-        rows["zeta"].append(f"{model.zeta[i]:.5f}")
-        rows["zeta true"].append(f"{zr[j]:.5f}")
-        rows["zeta error"].append(f"{model.zeta[i] / zr[j] - 1:+.2%}")
+        rows["f error [1]"].append(f"{model.frequency_hz[i] / fr[j] - 1:+.2e}")
+        rows["zeta [1]"].append(f"{model.zeta[i]:.5f}")
+        rows["zeta true [1]"].append(f"{zr[j]:.5f}")
+        rows["zeta error [%]"].append(f"{model.zeta[i] / zr[j] - 1:+.2%}")
     return rows
 
 
@@ -170,7 +174,7 @@ def step_identify(state: DemoState) -> None:
         f"({2 * n_rigid} of the {res.order} poles). Model: `{path.name}`.",
         table={"mode": [f"flexible {k + 1}" for k in range(len(flex))],
                "frequency [Hz]": [f"{m['frequency_hz']:.3f}" for m in flex],
-               "damping ratio": [f"{m['damping_ratio']:.5f}" for m in flex]},
+               "damping ratio [1]": [f"{m['damping_ratio']:.5f}" for m in flex]},
         figures=[singular_values(res)], captions=["Singular values of the weighted projection"],
     )
 
@@ -222,7 +226,7 @@ def step_fit(state: DemoState) -> None:
     table = _truth_rows(result.model, truth)
     fl = result.model.indices("flexible")
     table["f std [Hz]"] = [f"{result.frequency_hz_std[i]:.2e}" for i in fl]
-    table["zeta std"] = [f"{result.damping_ratio_std[i]:.2e}" for i in fl]
+    table["zeta std [1]"] = [f"{result.damping_ratio_std[i]:.2e}" for i in fl]
     state.report.add_section("Fitted model against the stage", text, table=table)
 
 
@@ -236,7 +240,7 @@ def _designs(state: DemoState) -> dict:
     for name in ("baseline", "pole_placement"):
         if state.designs_dir is not None:
             path = Path(state.designs_dir) / f"{name}.py"
-            out[name] = (load_design_script(path), str(path))
+            out[name] = (load_design_script(path), _relative(path))
         else:
             module = load_design(name)
             out[name] = (module, module.__name__)
@@ -261,11 +265,16 @@ def step_control(state: DemoState) -> None:
     edge = search_bandwidth(lambda bw: base_script.design(model, fs=fs, bandwidth_hz=bw), state.stage, fs,
                             s_max_db=6.0, lo=40.0, step=10.0, tol=0.25)
     controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
-                   "pole placement": pp_script.design(model, fs=fs)}
+                   "pole placement": pp_script.design(model, fs=fs, **getattr(pp_script, "TARGETS", {}))}
+    # the verifiable targets stored with each controller (`workbench validate --check`)
+    specs = {"baseline": {"s_max_db": 6.0},
+             "pole placement": {"crossover_hz": 200.0, "crossover_tolerance": 0.0, "crossover_axes": ["x", "y", "z"],
+                                "s_max_db": 6.0,
+                                "flexible_damping": 0.1, "robust_shift": 0.03, "robust_s_max_db": 7.5}}
     paths = {}
     for (name, K), ref in zip(controllers.items(), (base_ref, pp_ref)):
         paths[name] = write_design(state.out_dir / f"controller_{name.replace(' ', '_')}.npz", K, model,
-                                   script=ref, model_spec="fitted_model.npz")
+                                   script=ref, model_spec="fitted_model.npz", specification=specs[name])
     designs, scans = compare_controllers(state.stage, controllers, fs, scan_model=model, rng=state.rng)
     shifted = {}
     for scale in (0.97, 1.03):
@@ -305,6 +314,10 @@ def step_control(state: DemoState) -> None:
                 _yes({"baseline", "pole placement"} <= set(scans)
                      and scans["pole placement"].msd_max < scans["baseline"].msd_max)],
     }
+    state.results["control"]["verdicts"] = [
+        ("baseline", "stable with ||S||inf <= 6 dB at its highest crossover", bool(mb.stable and mb.S_peak_db <= 6.0))
+    ] + [(target.split(":")[0], target.split(": ", 1)[-1], met == "yes")
+         for target, met in zip(rows["target"], rows["met"]) if met != "-"]
     state.report.add_section(
         "Control targets on the simulated stage",
         "Both controllers are designed from the fitted model only (designs "
@@ -319,14 +332,133 @@ def _yes(ok: bool) -> str:
     return "yes" if ok else "NO"
 
 
+def step_mpc(state: DemoState) -> None:
+    """The modal MPC (:mod:`workbench.designs.mpc_modal`, or ``state.designs_dir``'s
+    ``mpc_modal.py``) on the fitted model: its unconstrained linear equivalent on the stage
+    (the pole-placement targets, +/-3 % mode shifts), the bounded aggressive scan beside the
+    demo's pole placement clipped and with anti-windup, and the MPC's step times."""
+    from .analysis import loop_metrics
+    from .controllers.mpc_qp import have_daqp
+    from .controllers.saturation import BoundedController, aggressive_setpoint, saturated_scans
+    from .controllers.scripts import load_design_script, write_design
+    from .designs import load_design
+    from .effects import ModeShift
+    from .plots.mpc import add_mpc_section
+
+    fs = state.results["experiment"]["dataset"].fs
+    model = state.results["fit"]["result"].model
+    script = Path(state.designs_dir) / "mpc_modal.py" if state.designs_dir is not None else None
+    module = load_design_script(script) if script is not None and script.is_file() else load_design("mpc_modal")
+    mpc = module.design(model, fs=fs)
+    path = write_design(state.out_dir / "controller_mpc.npz", mpc, model,
+                        script=str(script) if script is not None and script.is_file() else module.__name__,
+                        model_spec="fitted_model.npz")
+    metrics = loop_metrics(state.stage, mpc, fs)
+    shifted = {}
+    for scale in (0.97, 1.03):
+        st = state.stage.with_effects(*(ModeShift(i, frequency_scale=scale)
+                                        for i in range(state.stage.model.indices("flexible").size)))
+        shifted[scale] = loop_metrics(st, mpc, fs)
+    pp = state.results["control"]["controllers"]["pole placement"]
+    um, dm = mpc.u_max, mpc.du_max
+    sp = aggressive_setpoint(model, fs, um)
+    controllers = {"mpc": mpc, "pole_placement_clipped": BoundedController(pp, um, dm),
+                   "pole_placement_antiwindup": BoundedController(pp, um, dm, antiwindup=True)}
+    scans = saturated_scans(state.stage, controllers, model, u_max=um, du_max=dm, setpoint=sp, rng=0)
+    reference_error = None
+    if have_daqp():   # the same scan with the exact reference solver: the first moves must coincide
+        exact = saturated_scans(state.stage, {"mpc": mpc.with_solver("daqp")}, model, u_max=um, du_max=dm,
+                                setpoint=sp, rng=0)["mpc"]
+        reference_error = float(np.max(np.abs(exact.scan.u - scans["mpc"].scan.u) / (2 * um)))
+    state.results["mpc"] = {"controller": mpc, "path": path, "metrics": metrics, "shifted": shifted, "scans": scans,
+                            "reference_error": reference_error}
+    add_mpc_section(state.report, mpc, metrics, shifted, scans, state.out_dir, reference_error=reference_error,
+                    title="MPC designed on the fitted model")
+
+
+def _relative(path) -> str:
+    """``path`` relative to the working directory when below it, else as given."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(p)
+
+
+def demo_summary(state: DemoState) -> tuple[str, dict | None]:
+    """The report's summary: what was identified, the fitted modes with their standard
+    deviations and each controller's targets met / not met (markdown text and a table).
+
+    A step adds its controller's verdicts as ``state.results[step]["verdicts"]``, a list of
+    ``(controller, target, met)``; each step may add ``state.results[step]["summary"]``, a
+    list of markdown lines.
+    """
+    lines = []
+    ident = state.results.get("identify", {}).get("identified")
+    if ident is not None:
+        modes = ident.modes()
+        n_r = sum(m["kind"] == "rigid" for m in modes)
+        n_f = sum(m["kind"] == "flexible" and m["frequency_hz"] > 100 for m in modes)
+        lines.append(f"- **Identified** (ORT, closed loop): order {ident.order} (automatic {ident.order_auto}), "
+                     f"{n_r} rigid and {n_f} flexible modes above 100 Hz.")
+    fit = state.results.get("fit", {}).get("result")
+    if fit is not None:
+        fl = fit.model.indices("flexible")
+        modes = "; ".join(f"{fit.model.mode_names[i]} {fit.model.frequency_hz[i]:.3f} +/- "
+                          f"{fit.frequency_hz_std[i]:.1e} Hz, zeta {fit.model.zeta[i]:.5f} +/- "
+                          f"{fit.damping_ratio_std[i]:.1e}" for i in fl)
+        lines.append(f"- **Fitted modes** (+/- 1 sigma; {'converged' if fit.converged else 'NOT converged'}): "
+                     f"{modes}.")
+    table = {"controller": [], "targets met": [], "not met": []}
+    for res in state.results.values():
+        if isinstance(res, dict):
+            lines += list(res.get("summary", ()))
+            groups: dict[str, list] = {}
+            for controller, target, met in res.get("verdicts", ()):
+                groups.setdefault(controller, []).append((target, met))
+            for controller, items in groups.items():
+                table["controller"].append(controller)
+                table["targets met"].append(f"{sum(m for _, m in items)} of {len(items)}")
+                table["not met"].append("; ".join(t for t, m in items if not m) or "-")
+    if table["controller"]:
+        lines.append("- **Controllers on the simulated stage** (targets: see *Control targets on the simulated "
+                     "stage*):")
+    return "\n".join(lines), (table if table["controller"] else None)
+
+
 def step_write_report(state: DemoState) -> None:
-    """Write ``index.md`` / ``index.html`` and the figures to the output directory."""
+    """Write ``index.md`` / ``index.html`` and the figures to the output directory, with the
+    summary (:func:`demo_summary`) at the top."""
+    text, table = demo_summary(state)
+    if text or table:
+        state.report.set_summary(text, table=table)
     state.results["report"] = {"path": state.report.write(state.out_dir)}
 
 
 DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (
-    step_experiment, step_fit_dataset, step_frf, step_identify, step_modal, step_fit, step_control,
+    step_experiment, step_fit_dataset, step_frf, step_identify, step_modal, step_fit, step_control, step_mpc,
     step_write_report)
+
+
+def _run_header(state: DemoState, seed) -> dict[str, str]:
+    """Date, workbench version, seed, command and the stage's effects for the report's header."""
+    import datetime
+    import importlib.metadata
+    import sys
+
+    try:
+        version = importlib.metadata.version("workbench")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    argv = [Path(sys.argv[0]).name] + sys.argv[1:] if sys.argv and sys.argv[0] else []
+    if argv and argv[0] == "__main__.py":
+        argv[0] = "workbench"
+    command = " ".join(argv) if argv and argv[0] in ("workbench", "__main__.py") else (
+        f"run_demo({str(state.out_dir)!r}, rng={seed!r})")
+    effects = ", ".join(type(e).__name__ for e in state.stage.effects) or "none (the paper's stage)"
+    return {"date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+            "workbench": version, "seed": str(seed if not isinstance(seed, np.random.Generator) else "generator"),
+            "command": f"`{command}`", "stage effects": effects}
 
 
 def run_demo(out_dir="out/demo", rng: np.random.Generator | int | None = 0, progress: bool = True,
@@ -346,6 +478,7 @@ def run_demo(out_dir="out/demo", rng: np.random.Generator | int | None = 0, prog
     """
     state = DemoState(out_dir=Path(out_dir), rng=np.random.default_rng(rng), progress=progress)
     state.out_dir.mkdir(parents=True, exist_ok=True)
+    state.report.header.update(_run_header(state, rng))
     steps = DEMO_STEPS if steps is None else tuple(steps)
     bar = None
     if progress:

@@ -5,6 +5,12 @@ of the pipeline adds its own section; :meth:`Report.write` renders the report as
 ``index.md`` and ``index.html`` (plus one PNG per figure) in an output directory, each file
 written atomically. The report knows nothing about the numbers it shows.
 
+Layout: the title, a header (``Report.header``: e.g. date, version, seed, command), the
+summary (:meth:`Report.set_summary`, with links to every section), then the sections.
+Figures are numbered through the report ("Figure 3: ..."); a PNG that already lies in the
+output directory is referenced where it is, not copied. Links and image sources are relative
+to the output directory.
+
 Examples
 --------
 >>> import tempfile, pathlib
@@ -114,9 +120,35 @@ class Report:
         Report title (first heading).
     """
 
-    def __init__(self, title: str) -> None:
+    def __init__(self, title: str, header: Mapping[str, Any] | None = None) -> None:
         self.title = str(title)
         self.sections: list[Section] = []
+        self.header: dict[str, str] = {str(k): str(v) for k, v in (header or {}).items()}
+        self.summary: Section | None = None
+
+    def set_summary(self, text: str = "", table: Table | None = None) -> Section:
+        """The summary shown right after the header (before the sections), with links to every section.
+
+        Examples
+        --------
+        >>> rep = Report("r")
+        >>> _ = rep.add_section("Fit", "done")
+        >>> _ = rep.set_summary("All targets met.")
+        >>> "[Fit](#fit)" in rep.to_markdown()
+        True
+        """
+        header, rows = _table(table)
+        self.summary = Section("Summary", str(text), header, rows)
+        return self.summary
+
+    def _slugs(self) -> list[str]:
+        """One unique anchor per section (repeated titles get -2, -3, ...)."""
+        out, seen = [], {"summary": 1}
+        for sec in self.sections:
+            base = _slug(sec.title)
+            seen[base] = seen.get(base, 0) + 1
+            out.append(base if seen[base] == 1 else f"{base}-{seen[base]}")
+        return out
 
     def add_section(self, title: str, text: str = "", table: Table | None = None,
                     figures: Sequence[Any] = (), captions: Sequence[str] = ()) -> Section:
@@ -149,6 +181,14 @@ class Report:
         for si, sec in enumerate(self.sections):
             sec_names = []
             for fi, fig in enumerate(sec.figures):
+                if not hasattr(fig, "savefig"):
+                    src = Path(fig)
+                    if not src.is_file():
+                        raise ConfigError(f"figures: expected an existing PNG file, got {str(src)!r}")
+                    if src.resolve().parent == out.resolve():   # already there: no copy
+                        used.add(src.name)
+                        sec_names.append(src.name)
+                        continue
                 name = f"fig{si + 1:02d}-{fi + 1}-{_slug(sec.title)}.png"
                 while name in used:
                     name = "x" + name
@@ -157,50 +197,92 @@ class Report:
                 if hasattr(fig, "savefig"):
                     save_figure(fig, path)
                 else:
-                    src = Path(fig)
-                    if not src.is_file():
-                        raise ConfigError(f"figures: expected an existing PNG file, got {str(src)!r}")
                     atomic_write(path, lambda fh, src=src: fh.write(src.read_bytes()))
                 sec_names.append(name)
             names.append(sec_names)
         return names
 
+    def _captions(self) -> list[list[str]]:
+        """Every figure's caption, numbered through the report."""
+        out, k = [], 0
+        for sec in self.sections:
+            caps = []
+            for fi in range(len(sec.figures)):
+                k += 1
+                caps.append(f"Figure {k}: {sec.captions[fi] if sec.captions else sec.title}")
+            out.append(caps)
+        return out
+
     def to_markdown(self, figure_names: list[list[str]] | None = None) -> str:
         """The report as markdown (figure names as written by :meth:`write`)."""
         out = [f"# {self.title}", ""]
+        if self.header:
+            out += [" · ".join(f"**{k}**: {v}" for k, v in self.header.items()), ""]
+        slugs, caps = self._slugs(), self._captions()
+        if self.summary is not None:
+            out += ["## Summary", ""]
+            out += self._md_body(self.summary)
+            out += ["Sections: " + " · ".join(f"[{sec.title}](#{sl})" for sec, sl in zip(self.sections, slugs)), ""]
         for si, sec in enumerate(self.sections):
-            out += [f"## {sec.title}", ""]
-            if sec.text.strip():
-                out += [sec.text.strip(), ""]
-            if sec.header:
-                out.append("| " + " | ".join(sec.header) + " |")
-                out.append("|" + "|".join("---" for _ in sec.header) + "|")
-                out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in sec.rows]
-                out.append("")
+            out += [f'<a id="{slugs[si]}"></a>', "", f"## {sec.title}", ""]
+            out += self._md_body(sec)
             for fi, name in enumerate((figure_names or [[]] * len(self.sections))[si]):
-                cap = sec.captions[fi] if sec.captions else sec.title
-                out += [f"![{cap}]({name})", ""]
+                alt = sec.captions[fi] if sec.captions else sec.title
+                out += [f"![{alt}]({name})", "", f"*{caps[si][fi]}*", ""]
         return "\n".join(out)
+
+    @staticmethod
+    def _md_body(sec: Section) -> list[str]:
+        out = []
+        if sec.text.strip():
+            out += [sec.text.strip(), ""]
+        if sec.header:
+            out.append("| " + " | ".join(sec.header) + " |")
+            out.append("|" + "|".join("---" for _ in sec.header) + "|")
+            out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in sec.rows]
+            out.append("")
+        return out
+
+    @staticmethod
+    def _html_body(sec: Section) -> list[str]:
+        esc = html.escape
+        body = []
+        if sec.text.strip():
+            body.append(_markdown_to_html(sec.text))
+        if sec.header:
+            head = "".join(f"<th>{esc(h)}</th>" for h in sec.header)
+            rows = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in sec.rows)
+            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+        return body
 
     def to_html(self, figure_names: list[list[str]] | None = None) -> str:
         """The report as a standalone HTML page."""
         esc = html.escape
         body = [f"<h1>{esc(self.title)}</h1>"]
+        if self.header:
+            body.append('<p class="meta">' + " &middot; ".join(
+                f"<b>{esc(k)}</b>: {_inline(v)}" for k, v in self.header.items()) + "</p>")
+        slugs, caps = self._slugs(), self._captions()
+        if self.summary is not None:
+            body.append('<section id="summary"><h2>Summary</h2>')
+            body += self._html_body(self.summary)
+            body.append('<p class="toc">Sections: ' + " &middot; ".join(
+                f'<a href="#{sl}">{esc(sec.title)}</a>' for sec, sl in zip(self.sections, slugs)) + "</p></section>")
         for si, sec in enumerate(self.sections):
-            body.append(f'<h2 id="{_slug(sec.title)}">{esc(sec.title)}</h2>')
-            if sec.text.strip():
-                body.append(_markdown_to_html(sec.text))
-            if sec.header:
-                head = "".join(f"<th>{esc(h)}</th>" for h in sec.header)
-                rows = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in sec.rows)
-                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+            body.append(f'<h2 id="{slugs[si]}">{esc(sec.title)}</h2>')
+            body += self._html_body(sec)
             for fi, name in enumerate((figure_names or [[]] * len(self.sections))[si]):
-                cap = sec.captions[fi] if sec.captions else sec.title
+                cap = caps[si][fi]
                 body.append(f'<figure><img src="{esc(name)}" alt="{esc(cap)}">'
                             f'<figcaption>{esc(cap)}</figcaption></figure>')
-        style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
-                 "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
-                 "img{max-width:100%}code{background:#f2f2f2}")
+        style = ("body{font-family:sans-serif;max-width:1200px;margin:1.5em auto;padding:0 1em;line-height:1.4}"
+                 "h1{margin-bottom:0.2em}.meta{color:#444;font-size:0.9em;margin-top:0}"
+                 "#summary{background:#f6f8fa;border:1px solid #d0d7de;padding:0.2em 1em 0.5em}"
+                 "#summary h2{margin-top:0.5em}.toc{font-size:0.9em}"
+                 "table{border-collapse:collapse;margin:0.5em 0}"
+                 "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
+                 "th{background:#eee}img{max-width:100%}figcaption{font-size:0.9em;color:#333}"
+                 "code{background:#f2f2f2}")
         return ("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\">"
                 f"<title>{esc(self.title)}</title><style>{style}</style></head>\n<body>\n"
                 + "\n".join(body) + "\n</body></html>\n")

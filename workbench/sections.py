@@ -50,7 +50,7 @@ def add_modal_section(report, conversion: ModalConversion, criteria: Criteria | 
                                 "Poles of the modal model over those of the converted model")}
     if frf is not None:
         figs["modal_bode.png"] = (bode_grid(frf, model=modal, model_label="modal model"),
-                                  "Modal model over the measured FRF")
+                                  "Modal model over the measured FRF, magnitude (noise-dominated band shaded)")
     paths = []
     for name, (fig, _) in figs.items():
         paths.append(save_figure(fig, out_dir / name))
@@ -67,12 +67,13 @@ def add_modal_section(report, conversion: ModalConversion, criteria: Criteria | 
     report.add_section(title, text=text, table=mode_columns(modal, crit, conversion.complexity),
                        figures=tuple(paths), captions=tuple(c for _, c in figs.values()))
     b_cols = {"mode": list(modal.mode_names)}
-    b_cols.update({u: [f"{v:.4g}" for v in modal.b[:, j]] for j, u in enumerate(modal.input_names)})
+    b_cols.update({f"{u} [output units / (input units s^2)]": [f"{v:.4g}" for v in modal.b[:, j]]
+                   for j, u in enumerate(modal.input_names)})
     report.add_section(f"{title}: modal input rows b_i (eq. (24))", table=b_cols)
     c_cols = {"output": list(modal.output_names)}
     for i, name in enumerate(modal.mode_names):
-        c_cols[f"c_q {name}"] = [f"{v:.4g}" for v in modal.c_q[:, i]]
-        c_cols[f"c_v {name}"] = [f"{v:.4g}" for v in modal.c_v[:, i]]
+        c_cols[f"c_q {name} [1]"] = [f"{v:.4g}" for v in modal.c_q[:, i]]
+        c_cols[f"c_v {name} [s]"] = [f"{v:.4g}" for v in modal.c_v[:, i]]
     report.add_section(f"{title}: modal output columns (eqs. (20), (25))", table=c_cols)
     return paths
 
@@ -99,10 +100,13 @@ def fit_figures(result: FitResult, frf, *, start=None, first=None, titles: bool 
     f, G = np.asarray(frf.f_hz, float), np.asarray(frf.G)
     resp = responses if responses is not None else fit_responses(result, frf, start=start, first=first)
     errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
-    over = dict(title="Diagonal elements: measured vs models") if titles else {}
+    every = G.shape[1] * G.shape[2] <= 64
+    over = dict(title=("Every element" if every else "Diagonal elements") + ": measured vs models") if titles else {}
     err = dict(title="Relative FRF error per line") if titles else {}
+    shade = frf.low_snr_bands_hz() if callable(getattr(frf, "low_snr_bands_hz", None)) else None
     return {"fit_bode.png": fit_overlay(f, G, resp, output_names=list(result.model.output_names),
-                                        input_names=list(result.model.input_names), **over),
+                                        input_names=list(result.model.input_names), pairs="all" if every else None,
+                                        shade=shade, **over),
             "fit_error.png": fit_error_plot(f, errs, **err)}
 
 
@@ -129,7 +133,8 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     f, G = np.asarray(frf.f_hz, float), np.asarray(frf.G)
     resp = fit_responses(result, frf, start=start, first=first)
     errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
-    bands = {"1-20 Hz": (f >= 1) & (f <= 20), "20 Hz-3 kHz": (f > 20) & (f <= 3000)}
+    top = min(3000.0, 0.5 * float(frf.fs))
+    bands = {"1-20 Hz": (f >= 1) & (f <= 20), f"20 Hz-{top / 1000:g} kHz": (f > 20) & (f <= top)}
     err_lines = []
     for k, e in errs.items():
         parts = [f"{b} {np.median(e[s]):.2e}" for b, s in bands.items() if np.any(s)]
@@ -145,7 +150,7 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     if not result.converged:
         lines.append("")
         lines.append("**The fit did not converge; the model shown is the best found, flagged unconverged.**")
-    table = [["mode", "kind", "frequency [Hz]", "std [Hz]", "damping ratio", "std"]]
+    table = [["mode", "kind", "frequency [Hz]", "frequency std [Hz]", "damping ratio [1]", "damping std [1]"]]
     for mode in summary["modes"]:
         if mode["kind"] == "rigid":
             continue
@@ -154,4 +159,5 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     text = "\n".join(lines) + "\n\n" + "\n".join(err_lines)
     figs = fit_figures(result, frf, responses=resp)
     return report.add_section("Structured modal fit", text=text, table=table, figures=list(figs.values()),
-                              captions=["Bode overlay (diagonal)", "Relative FRF error before/after the fits"])
+                              captions=["Bode overlay, magnitude and phase, every element (noise-dominated band "
+                                        "shaded)", "Relative FRF error before/after the fits"])

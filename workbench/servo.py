@@ -181,8 +181,10 @@ def simulate_scan(stage, controller: LinearController, model: ModalModel | np.nd
     ----------
     stage : Stage
         The simulated stage (its effects act in the simulation).
-    controller : LinearController
-        Feedback controller (rate ``1 / dt``).
+    controller : Controller
+        Feedback controller (rate ``1 / dt``): a :class:`~workbench.models.LinearController`
+        or any :class:`~workbench.models.Controller`; one with a ``with_feedforward(r1)``
+        method (a constrained controller that bounds the total input) is given the feedforward.
     model : ModalModel or ndarray
         Design model (or its rigid gain ``C_r B_r``) that sets the feedforward.
     axis : str or int
@@ -209,6 +211,8 @@ def simulate_scan(stage, controller: LinearController, model: ModalModel | np.nd
         raise ConfigError(f"setpoint: expected the controller's rate {fs:g} Hz, got {sp.fs:g} Hz")
     window = int(round(window_s * fs))
     r1 = feedforward(model, sp, ax)
+    if callable(getattr(controller, "with_feedforward", None)):  # a controller that bounds u + r1 needs r1
+        controller = controller.with_feedforward(r1)
     r2 = np.zeros((sp.n_samples, len(names)))
     r2[:, ax] = sp.p
     res = simulate_closed_loop(stage, controller, sp.n_samples, r1=r1[None], r2=r2[None], rng=rng, progress=progress)

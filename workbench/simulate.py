@@ -176,8 +176,10 @@ def simulate_closed_loop(
     uc = np.empty((n, n_exp, m))
     r1t = np.ascontiguousarray(r1a.transpose(1, 0, 2))
     r2t = np.ascontiguousarray(r2a.transpose(1, 0, 2))
-    linear = isinstance(controller, LinearController)
-    if linear:  # the controller step, unrolled with pre-transposed matrices for speed
+    # a LinearController's own step, unrolled with pre-transposed matrices for speed; a subclass
+    # with its own step (e.g. a constrained controller that is also its linear equivalent) runs it
+    linear = isinstance(controller, LinearController) and type(controller).step is LinearController.step
+    if linear:
         AkT, BkT, CkT, DkT = (np.ascontiguousarray(M.T) for M in (controller.Ak, controller.Bk, controller.Ck,
                                                                    controller.Dk))
         xk = np.zeros((n_exp, controller.n_states))

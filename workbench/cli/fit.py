@@ -10,6 +10,8 @@ import time
 import warnings
 from pathlib import Path
 
+from ._data_options import add_data_arguments, load
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -17,19 +19,50 @@ def register(subparsers) -> None:
         help="fit the modal model (CasADi) to a dataset: identify, modal conversion, two fits",
         description=(
             "Identify a subspace model (ORT) from DATA, convert it to the paper's modal form, fit the "
-            "symbolic modal structure to the estimate's response, then refine it on the nonparametric "
-            "FRF weighted by its inverse variance. Writes the continuous-time fitted model "
-            "(workbench.model/1) with the modal parameters and their standard deviations as extras."
+            "symbolic modal structure to the estimate's response, then refine it on the measured data: "
+            "the nonparametric FRF weighted by its inverse variance (--refine frf) or the sample "
+            "maximum-likelihood fit on the period means with the joint (y, u) noise covariance "
+            "(--refine sml; consistent when u's SNR is low, e.g. under a force disturbance in closed loop). "
+            "Either way the fit checks itself: its SML cost against the cost's distribution for a right "
+            "model (consistent, cost per degree of freedom, p-value; docs/fit.md). Writes the "
+            "continuous-time fitted model (workbench.model/1) with the modal parameters and their "
+            "standard deviations as extras."
         ),
     )
-    p.add_argument("data", help="dataset file (workbench.dataset/1: .npz, .mat or .csv)")
+    add_data_arguments(p)
     p.add_argument("--out", required=True, help="output model file (.npz)")
     p.add_argument("--json", action="store_true", help="print modes, rigid_b and fit diagnostics as JSON")
     p.add_argument("--plots", metavar="DIR", help="write the Bode overlay and error figures (PNG) to DIR")
-    p.add_argument("--order", type=int, default=None, help="subspace model order (default: automatic)")
+    g = p.add_argument_group("the subspace estimate (identified here unless --from gives one)")
+    g.add_argument("--from", dest="estimate", metavar="IDENTIFIED.npz",
+                   help="start from this estimate of DATA (the file of 'workbench identify') instead of identifying")
+    g.add_argument("--order", type=int, default=None,
+                   help="subspace model order (default: automatic, at most what the data support)")
+    g.add_argument("--method", choices=("auto", "periodic", "projection", "raw"), default=None,
+                   help="projection onto r, as 'workbench identify --method' (default auto)")
+    g.add_argument("--horizon", type=int, default=None, metavar="I", help="block rows of past and future")
+    g.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default=None,
+                   help="subspace weighting (default moesp)")
+    g = p.add_argument_group("the starting model and the structure")
+    g.add_argument("--rigid", default=None, metavar="N|none",
+                   help="number of rigid-body modes (default: from the data, the estimate's poles within its "
+                        "rigid tolerance; 'none' for a plant without rigid modes)")
+    g.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz", metavar="HZ",
+                   help="poles below this |s|/2pi are rigid (default: the estimate's tolerance)")
+    g.add_argument("--fit-delay", nargs="?", type=float, const=0.0, default=None, dest="fit_delay", metavar="SECONDS",
+                   help="fit one input delay common to all inputs (e.g. a computation or amplifier delay), "
+                        "starting at SECONDS (default 0; the fit stays within the sample interval that holds it)")
+    g.add_argument("--fit-feedthrough", action="store_true", dest="fit_feedthrough",
+                   help="fit the feedthrough D (held at zero otherwise: a force-driven plant is strictly proper)")
+    g.add_argument("--parasitic-stiffness", nargs="?", const="all", default=None, dest="parasitic",
+                   metavar="MODE,...",
+                   help="fit a parasitic stiffness and damping on every rigid mode, or on the named ones "
+                        "(e.g. a cable slab)")
     p.add_argument("--solver", choices=("gauss-newton", "ipopt"), default="gauss-newton",
                    help="nonlinear least-squares solver (default: gauss-newton)")
     p.add_argument("--max-iter", type=int, default=100, help="iteration limit of each fit (default 100)")
+    p.add_argument("--refine", choices=("frf", "sml"), default="frf",
+                   help="refinement: output error on the FRF (default) or sample maximum likelihood")
     p.add_argument("--rigid-outputs", choices=("unit", "fixed", "free"), default="unit",
                    help="rigid output columns: unit vectors (default), as converted, or fitted")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
@@ -38,41 +71,155 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..data import load_dataset
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
+    from ..fit.sml import SMLSettings
 
     t0 = time.perf_counter()
-    ds = load_dataset(args.data)
+    ds = load(args)
     settings = FitSettings(method=args.solver, max_iter=args.max_iter)
-    options = StructureOptions(rigid_outputs=args.rigid_outputs)
+    options = StructureOptions(rigid_outputs=args.rigid_outputs, fit_delay=args.fit_delay is not None,
+                               fit_feedthrough=args.fit_feedthrough, parasitic=_parasitic(args.parasitic))
+    start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
-        out = fit_dataset(ds, order=args.order, options=options, settings=settings,
-                          progress=not args.no_progress and not args.json)
-    res = out.result
+        out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
+                          progress=not args.no_progress and not args.json, refine=args.refine,
+                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine == "sml" else None)
+        res = out.result
+        check, check_note = _self_check(res, out.frf, ds.fs)
     errors = {"start": frf_errors(res.start, out.frf, ds.fs)}
     if len(res.history) > 1:
         errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs)
     errors["refined"] = frf_errors(res.model, out.frf, ds.fs)
-    meta = {"source": str(args.data), "order": int(out.identified.order), "frf_errors": errors}
+    low_snr = out.frf.low_snr_bands_hz() if hasattr(out.frf, "low_snr_bands_hz") else ()
+    trusted = _trusted_lines(out.frf)
+    if trusted is not None:  # bands without such lines: None
+        ok = frf_errors(res.model, trusted, ds.fs)
+        errors["refined_snr_ok"] = {k: (v if v == v else None) for k, v in ok.items()}
+    else:
+        errors["refined_snr_ok"] = None
+    meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
+            "frf_errors": errors, "start_notes": list(out.start_notes), "rigid_evidence": out.rigid_evidence,
+            "estimate": args.estimate}
+    if check is not None:
+        meta["self_check"] = check.as_dict()
     save_fitted_model(args.out, res, metadata=meta)
     if args.plots:
         _plots(Path(args.plots), res, out.frf)
     seconds = dict(out.timings, wall=time.perf_counter() - t0)
     for w in caught:
         print(f"workbench fit: warning: {w.message}", file=sys.stderr)
+    delay_note = _delay_note(res, ds.fs) if options.fit_delay else ""
+    if delay_note:
+        print(f"workbench fit: warning: {delay_note}", file=sys.stderr)
     if args.json:
         summary = fit_summary(res)
-        summary.update(order=int(out.identified.order), frf_errors=errors, seconds=seconds, out=str(args.out))
+        summary.update(order=int(out.identified.order), frf_errors=errors, seconds=seconds, out=str(args.out),
+                       fs=float(ds.fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
+                       identify_notes=_identify_notes(out.identified), delay_note=delay_note or None,
+                       identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
+                                                                                "method")})
+        summary.update(consistent=None if check is None else bool(check.consistent),
+                       cost_per_dof=None if check is None else float(check.cost_per_dof),
+                       p_value=None if check is None else float(check.p_value),
+                       self_check=None if check is None else check.as_dict(),
+                       low_snr_bands_hz=[list(b) for b in low_snr])
+        if check_note:
+            summary["self_check_note"] = check_note
         print(json.dumps(summary, indent=2))
     else:
+        for note in _identify_notes(out.identified) + list(out.start_notes):
+            print(f"start: {note}")
         for row in res.parameter_table():
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
         status = "converged" if res.converged else "NOT CONVERGED"
-        print(f"fit {status}; FRF error (median, 20 Hz-3 kHz) {errors['refined']['band_20hz_3khz']:.2e}; "
-              f"{seconds['wall']:.1f} s; wrote {args.out}")
+        if check is not None:
+            quality = (f"self-check {check.summary()}; normalised residual {check.normalised_residual:.3g} "
+                       "(1 expected)")
+        else:
+            quality = f"self-check unavailable ({check_note})"
+        print(f"fit {status}; {quality}; {seconds['wall']:.1f} s; wrote {args.out}")
     return 0 if res.converged else 1
+
+
+def _parasitic(text):
+    """``--parasitic-stiffness``: None (off), "all" (every rigid mode) or mode names."""
+    if text is None:
+        return False
+    if text.strip().lower() == "all":
+        return True
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def _start_options(args: argparse.Namespace) -> dict:
+    """``fit_dataset``'s keywords for the estimate and the start (``--from``, ``--rigid``, ...)."""
+    from ..errors import ConfigError
+
+    kw: dict = {"rigid": args.rigid, "rigid_tol_hz": args.rigid_tol_hz}
+    if args.fit_delay:
+        kw["start_delay"] = args.fit_delay
+    ident = {k: getattr(args, k) for k in ("method", "horizon", "weighting") if getattr(args, k) is not None}
+    if args.estimate is not None:
+        from ..identify import load_identified
+
+        given = [f"--{k}" for k in ident] + (["--order"] if args.order is not None else [])
+        if given:
+            raise ConfigError(f"{given[0]}: expected no identification option with --from {args.estimate} (the "
+                              f"estimate is made already), got {given}")
+        kw["identified"] = load_identified(args.estimate)
+    elif ident:
+        kw["identify_options"] = ident
+    return kw
+
+
+def _delay_note(res, fs: float) -> str:
+    """A fitted delay at an end of its sample interval: the start was in the wrong interval."""
+    import numpy as np
+
+    tau = float(np.mean(res.model.input_delay)) * fs
+    start = float(np.mean(res.start.input_delay)) * fs
+    lo = np.floor(start + 1e-9)
+    if min(abs(tau - lo), abs(tau - lo - 1)) > 1e-3 or (abs(tau) <= 1e-3 and lo == 0 and start <= 1e-3):
+        return ""
+    return (f"the fitted input delay {tau:.4g} samples is at an end of the sample interval [{lo:g}, {lo + 1:g}] the "
+            f"fit may search from its start; start it nearer the delay, e.g. --fit-delay {(tau + 0.5) / fs:.3g} "
+            f"(seconds) if it is longer")
+
+
+def _identify_notes(identified) -> list[str]:
+    """What the identification decided on its own (horizon, order cap), for the printed notes."""
+    return list((getattr(identified, "diagnostics", None) or {}).get("notes", []))
+
+
+def _self_check(res, frf, fs):
+    """The fit's self-check (its own after an SML refinement), or None and why not."""
+    from ..errors import FitError
+    from ..fit.sml import check_fit
+
+    if getattr(res, "check", None) is not None:  # an SML refinement (which has warned already)
+        return res.check, ""
+    try:
+        return check_fit(res, frf, fs=fs, warn=True), ""
+    except FitError as exc:
+        return None, str(exc)
+
+
+def _trusted_lines(frf):
+    """The FRF restricted to lines where u's SNR makes ``Y U^-1`` meaningful (None if none)."""
+    import types
+
+    import numpy as np
+
+    snr = getattr(frf, "u_snr", None)
+    if snr is None:
+        return frf
+    from ..frf import U_SNR_MIN
+
+    keep = np.asarray(snr) >= U_SNR_MIN
+    if not np.any(keep):
+        return None
+    return types.SimpleNamespace(f_hz=np.asarray(frf.f_hz)[keep], G=np.asarray(frf.G)[keep], fs=frf.fs)
 
 
 def _plots(out_dir: Path, res, frf) -> None:

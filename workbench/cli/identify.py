@@ -6,11 +6,13 @@ import argparse
 import json
 import sys
 
+from ._data_options import add_data_arguments, load
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "identify",
-        help="identify a discrete state-space model from closed-loop data (orthogonal decomposition)",
+        help="identify a discrete state-space model from closed- or open-loop data (orthogonal decomposition)",
         description=(
             "Project u and y onto the exogenous excitation r (period average for periodic r, "
             "least-squares projection on the past of r otherwise), then run a deterministic "
@@ -18,38 +20,47 @@ def register(subparsers) -> None:
             "the discrete model (dt = 1/fs)."
         ),
     )
-    p.add_argument("data", metavar="DATA", help="dataset file (workbench.dataset/1: .npz, .mat or .csv)")
+    add_data_arguments(p)
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
-    p.add_argument("--order", type=int, default=None, metavar="N", help="model order (default: automatic)")
+    p.add_argument("--order", type=int, default=None, metavar="N",
+                   help="model order (default: automatic, at most what the data support)")
     p.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default="moesp",
                    help="subspace weighting (default moesp)")
-    p.add_argument("--horizon", type=int, default=None, metavar="I", help="block rows of past and future")
+    p.add_argument("--horizon", type=int, default=None, metavar="I",
+                   help="block rows of past and future (default max(8, ceil(96 / outputs)), "
+                        "fewer when the record is too short)")
     p.add_argument("--method", choices=("auto", "periodic", "projection", "raw"), default="auto",
                    help="projection onto r (default auto: periodic when r is periodic, raw when r is u, "
                         "i.e. open-loop data, else projection)")
+    p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz", metavar="HZ",
+                   help="poles below this |s|/2pi are rigid-body modes (default: 5 x the lowest excited line, "
+                        "at least min(0.5 Hz, 5e-5 fs)); recorded in the model file for 'modal' and 'fit'")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object: order, singular_values, seconds, modes")
+                   help="print one JSON object: order, order_auto, singular_values, seconds, rigid_tol_hz, fs, "
+                        "method, notes, modes, fit_percent (simulation VAF per output, on the data identified from)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write singular_values.png and poles.png to DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..data import load_dataset
     from ..identify import identify_ort
     from ..modelfile import save_model
 
-    data = load_dataset(args.data)
+    data = load(args)
     res = identify_ort(data, args.order, weighting=args.weighting, horizon=args.horizon, method=args.method,
-                       progress=not (args.quiet or args.json))
+                       rigid_tol_hz=args.rigid_tol_hz, progress=not (args.quiet or args.json))
     modes = res.modes()
     meta = {
-        "kind": "identified (ORT)", "dataset": str(args.data), "order": res.order, "order_auto": res.order_auto,
+        "kind": "identified (ORT)", "dataset": args.data[0] if len(args.data) == 1 else list(args.data),
+        "order": res.order, "order_auto": res.order_auto,
         "horizon": res.horizon, "weighting": res.weighting, "method": res.method, "seconds": res.seconds,
         "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
-    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta)
+    notes = list(res.diagnostics.get("notes", []))
+    meta["notes"] = notes
+    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta, fs=data.fs)
     if args.plots:
         from pathlib import Path
 
@@ -60,11 +71,18 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in (("singular_values.png", singular_values(res)), ("poles.png", poles(res))):
             save_figure(fig, out / name)
     if args.json:
-        print(json.dumps({"order": res.order, "singular_values": res.singular_values.tolist(),
-                          "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "modes": modes}))
+        print(json.dumps({"order": res.order, "order_auto": res.order_auto,
+                          "singular_values": res.singular_values.tolist(),
+                          "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "fs": data.fs,
+                          "method": res.method, "notes": notes, "modes": modes,
+                          "fit_percent": res.fit_percent.tolist()}))
     else:
         flex = [m for m in modes if m["kind"] == "flexible"]
+        n_rigid = sum(m["kind"] == "rigid" for m in modes)
         print(f"order {res.order} ({res.weighting}, {res.method}), {res.seconds:.2f} s -> {args.out}", file=sys.stderr)
+        for note in notes:
+            print(f"  note: {note}", file=sys.stderr)
+        print(f"  rigid {n_rigid} (poles within {res.rigid_tol_hz:.3g} Hz)", file=sys.stderr)
         for m in flex:
             print(f"  flexible {m['frequency_hz']:.2f} Hz  zeta {m['damping_ratio']:.4f}", file=sys.stderr)
     return 0

@@ -27,11 +27,14 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModalWarning)  # reported below instead
         conv = to_modal(model, rigid_tol_hz=tol)
-    crit = modal_criteria(conv.modal)
+    crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None)
     if args.json:
         print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
     else:
-        print(f"conversion error (relative FRF): {conv.conversion_error:.3g}\n")
+        how = "exact: the model is in the modal class" if conv.exact else "see the warnings"
+        print(f"conversion error (largest relative FRF error over {conv.f_hz.min():.3g}-{conv.f_hz.max():.3g} Hz): "
+              f"{conv.conversion_error:.3g} ({how}); rigid modes: {conv.modal.indices('rigid').size} "
+              f"(poles within {conv.rigid_tol_hz:.3g} Hz)\n")
         print(modal_table(conv.modal, crit, conv.complexity))
         for w in conv.warnings:
             print(f"warning: {w}", file=sys.stderr)
@@ -69,4 +72,6 @@ def register(subparsers) -> None:
     p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz",
                    help="poles below this |s|/2pi (Hz) are rigid (default: the tolerance recorded by "
                         "'workbench identify' in the model file, else 1e-3 x the largest pole)")
+    p.add_argument("--band-hz", type=float, nargs=2, default=None, dest="band_hz", metavar=("LO", "HI"),
+                   help="band of the per-mode H2 norms in Hz (default: 1 Hz to the lowest non-rigid mode)")
     p.set_defaults(func=run)

@@ -1,4 +1,10 @@
-"""``workbench validate CONTROLLER.npz``: close the controller on the simulated stage."""
+"""``workbench validate CONTROLLER.npz [--plant MODEL.npz]``: close the controller on a plant.
+
+The plant is the simulated stage (default, with ``--effect``) or any model file
+(``--plant``: a fitted model, an identified one or a user's own ``workbench.model/1``, any
+number of channels). The metrics are per loop; the targets stored in the controller file are
+printed as met / not met and ``--check`` turns a missed one into exit status 1.
+"""
 
 from __future__ import annotations
 
@@ -12,46 +18,127 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser(
         "validate",
-        help="loop metrics and a scan of a controller on the simulated stage",
+        help="loop metrics, targets met / not met and a scan of a controller on the stage or a model",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Close CONTROLLER on the simulated stage (ZOH at the controller's rate, one sample of "
-            "computation delay, the stage's effects) and report per-axis crossover and -3 dB "
-            "bandwidth, ||S||inf, stability, the damping of the closed-loop poles in 750-1250 Hz, the "
-            "process sensitivity S*G at the flexible modes, and the scan error's MA / MSD "
-            "(docs/controller.md).\n\neffects (--effect NAME:key=value,...):\n" + describe_effects()
+            "Close CONTROLLER on the plant (ZOH at the controller's rate, one sample of computation "
+            "delay): the simulated stage with its effects (default) or the model in --plant MODEL.npz. "
+            "Reports per loop the crossover, -3 dB bandwidth, gain and phase margin (loop at a time) "
+            "and disk margin; ||S||inf and the multiloop disk margin; stability; the damping of the "
+            "closed-loop poles near the plant's own flexible modes (each mode +/- --band-margin, "
+            "default 20 %); S*G at the modes; the scan error's MA / MSD (stage only). Every target "
+            "stored in the controller file by 'workbench design' (crossover, ||S||inf, damping, "
+            "robustness) is printed as met / not met; --check exits 1 when one is not met "
+            "(docs/controller.md). A controller made for another sample rate than the plant "
+            "model's is refused.\n\neffects (--effect NAME:key=value,...; stage only):\n" + describe_effects()
         ),
     )
     p.add_argument("controller", help="controller file (workbench.controller/1, .npz)")
+    p.add_argument("--plant", default=None, metavar="MODEL.npz",
+                   help="plant model file (workbench.model/1: fitted, identified or your own); default the stage")
     p.add_argument("--effect", action="append", default=[], metavar="SPEC",
                    help="stage effect, e.g. mode_shift:mode=m1,frequency_scale=0.97 (repeatable)")
     p.add_argument("--model", default=None,
                    help="model for the scan's feedforward (default: the rigid gain stored with the controller)")
+    p.add_argument("--band-margin", type=float, default=None, metavar="R",
+                   help="relative half-width of the damping band around each flexible mode (default 0.2)")
+    p.add_argument("--scan-axis", default="y", metavar="AXIS", help="scan axis: an output name or index (default y)")
+    p.add_argument("--window-ms", type=float, default=2.0, metavar="MS",
+                   help="exposure window of MA / MSD in ms (default 2)")
+    p.add_argument("--check", action="store_true", help="exit 1 when a stored target is not met")
     p.add_argument("--json", action="store_true",
                    help="print crossover_hz, bandwidth_hz, S_peak_db, stable, flexible_damping, SG_peak_db, "
-                        "ma, msd as JSON")
+                        "margins, targets, ma, msd as JSON")
     p.add_argument("--plots", metavar="DIR", help="write Bode (L, S, T), sigma(S), pole map and scan figures")
     p.add_argument("--no-scan", action="store_true", help="skip the scan simulation (ma, msd = null)")
     p.set_defaults(func=run)
 
 
+def load_plant(spec: str):
+    """The plant of ``--plant``: a modal model when the file holds modal parameters, else the
+    state-space model; with the file's metadata."""
+    from ..errors import ModelError
+    from ..fit.files import load_model
+    from ..modelfile import load_model_file
+
+    path = Path(spec)
+    if not path.is_file():
+        raise ModelError(f"--plant: expected a model file (workbench.model/1, .npz), no such file {spec!r}")
+    meta = load_model_file(path)[2] or {}
+    return load_model(path), meta
+
+
+def _fmt(v, spec=".1f", unit=""):
+    if v is None:
+        return "-"
+    if v == "inf" or v == float("inf"):
+        return "inf"
+    return f"{v:{spec}}{unit}"
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..analysis import closed_loop_poles, loop_metrics, loop_response
+    from ..analysis import (
+        FLEXIBLE_BAND_MARGIN,
+        check_targets,
+        closed_loop_poles,
+        flexible_modes_hz,
+        frequency_grid,
+        loop_metrics,
+        loop_response,
+    )
     from ..controllers.files import load_controller_file
-    from ..controllers.scripts import load_design_model
+    from ..controllers.scripts import load_design_model, model_rate
     from ..effects import parse_effect
+    from ..errors import ConfigError, ControllerError
     from ..stage import Stage
 
     K, meta = load_controller_file(args.controller)
     fs = 1.0 / K.dt
-    stage = Stage(effects=tuple(parse_effect(e) for e in args.effect))
-    resp = loop_response(stage, K, fs)
-    m = loop_metrics(stage, K, fs, response=resp)
+    stored = meta.get("fs")
+    if isinstance(stored, (int, float)) and not np.isclose(stored, fs, rtol=1e-9):
+        raise ControllerError(f"{args.controller}: expected dt = 1/fs for its stored fs = {stored:g} Hz, "
+                              f"got dt = {K.dt:g} s")
+    if args.plant:
+        if args.effect:
+            raise ConfigError("--effect: expected no stage effects with --plant (they act on the simulated stage), "
+                              f"got {args.effect}")
+        plant, pmeta = load_plant(args.plant)
+        if K.n_inputs != plant.n_outputs or K.n_outputs != plant.n_inputs:
+            raise ControllerError(f"controller: expected {plant.n_outputs} inputs and {plant.n_inputs} outputs to "
+                                  f"match the plant {args.plant}, got {K.n_inputs} inputs and {K.n_outputs} outputs")
+        rate = model_rate(pmeta)
+        dt = getattr(plant, "dt", 0.0)
+        if dt:
+            rate = 1.0 / dt
+        if rate and not np.isclose(rate, fs, rtol=1e-6):
+            raise ControllerError(f"controller: expected the plant model's sample rate {rate:g} Hz, got a controller "
+                                  f"at {fs:g} Hz (design it at the model's rate: workbench design ... --target "
+                                  f"fs={rate:g})")
+        plant_name = str(args.plant)
+    else:
+        plant = Stage(effects=tuple(parse_effect(e) for e in args.effect))
+        plant_name = "stage" + (f" ({', '.join(args.effect)})" if args.effect else "")
+    margin = FLEXIBLE_BAND_MARGIN if args.band_margin is None else args.band_margin
+    if not 0 <= margin < 1:
+        raise ConfigError(f"--band-margin: expected a relative half-width in [0, 1), got {margin}")
+    if not args.window_ms > 0:
+        raise ConfigError(f"--window-ms: expected a window > 0 ms, got {args.window_ms}")
+    modes = None
+    if args.plant and not hasattr(plant, "kinds"):   # a state-space model: modes above its rigid tolerance
+        tol = pmeta.get("rigid_tol_hz")
+        modes = flexible_modes_hz(plant, min_hz=max(2.0, float(tol))) if isinstance(tol, (int, float)) else None
+    f_hz = frequency_grid(fs, dense=modes) if modes is not None else None
+    resp = loop_response(plant, K, fs, f_hz)
+    m = loop_metrics(plant, K, fs, response=resp, band_margin=margin, modes_hz=modes)
     out = m.to_dict()
+    spec = meta.get("specification") or {}
+    targets = check_targets(plant, K, fs, spec, metrics=m)   # (robustness re-evaluates shifted plants)
+    out["targets"] = targets
+    out["targets_met"] = all(t["met"] is not False for t in targets)
     scan = None
-    if not args.no_scan and m.stable:
+    if not args.no_scan and m.stable and hasattr(plant, "simulator"):
         from ..servo import simulate_scan
 
         if args.model:
@@ -59,27 +146,50 @@ def run(args: argparse.Namespace) -> int:
         elif "rigid_gain" in meta:
             ff = np.asarray(meta["rigid_gain"], float)
         else:
-            ff = stage.model
-        scan = simulate_scan(stage, K, ff, rng=0)
+            ff = plant.model
+        axis = int(args.scan_axis) if str(args.scan_axis).isdigit() else args.scan_axis
+        scan = simulate_scan(plant, K, ff, axis=axis, window_s=args.window_ms * 1e-3, rng=0)
         out["ma"], out["msd"] = scan.ma_max, scan.msd_max
+        out["scan_axis"], out["window_samples"] = scan.axis_name, scan.window
     else:
         out["ma"] = out["msd"] = None
     out["controller"] = K.name
+    out["plant"] = plant_name
+    out["fs"] = fs
     out["effects"] = list(args.effect)
     if args.plots:
-        _plots(Path(args.plots), resp, closed_loop_poles(stage, K, fs), fs, m, scan)
+        _plots(Path(args.plots), resp, closed_loop_poles(plant, K, fs), fs, m, scan)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        xo = ", ".join(f"{a} {v:.0f}" if v is not None else f"{a} -" for a, v in out["crossover_hz"].items())
-        print(f"{K.name}: {'stable' if m.stable else 'UNSTABLE'} (spectral radius {m.spectral_radius:.6f})")
-        print(f"  crossover [Hz]: {xo}")
-        print(f"  ||S||inf {m.S_peak_db:.2f} dB at {m.S_peak_hz:.0f} Hz; flexible damping (750-1250 Hz) "
-              f"{m.min_flexible_damping:.3f}")
-        print("  S*G peaks: " + ", ".join(f"{f:.0f} Hz {v:.1f} dB" for f, v in zip(m.flexible_mode_hz, m.SG_peak_db)))
+        print(f"{K.name} on {plant_name} at {fs:g} Hz: {'stable' if m.stable else 'UNSTABLE'} "
+              f"(spectral radius {m.spectral_radius:.6f})")
+        w = max(len(a) for a in m.axes)
+        print(f"  {'loop':<{w}}  crossover [Hz]  bandwidth [Hz]  gain margin [dB]  phase margin [deg]  disk margin")
+        for a in m.axes:
+            print(f"  {a:<{w}}  {_fmt(out['crossover_hz'][a]):>14}  {_fmt(out['bandwidth_hz'][a]):>14}  "
+                  f"{_fmt(out['gain_margin_db'][a]):>16}  {_fmt(out['phase_margin_deg'][a]):>18}  "
+                  f"{_fmt(out['disk_margin'][a], '.3f'):>11}")
+        bands = ", ".join(f"{lo:.0f}-{hi:.0f}" for lo, hi in m.flexible_bands_hz) or "none (no flexible modes)"
+        print(f"  ||S||inf {m.S_peak_db:.2f} dB at {m.S_peak_hz:.0f} Hz; multiloop disk margin "
+              f"{m.disk_margin_mimo:.3f}")
+        print(f"  flexible damping (bands {bands} Hz): "
+              + (f"{m.min_flexible_damping:.3f}" if np.isfinite(m.min_flexible_damping) else "no poles in the bands"))
+        if m.flexible_mode_hz.size:
+            print("  S*G peaks: " + ", ".join(f"{f:.0f} Hz {v:.1f} dB"
+                                            for f, v in zip(m.flexible_mode_hz, m.SG_peak_db)))
         if scan is not None:
             print(f"  scan ({scan.axis_name}): MA {scan.ma_max:.3g}, MSD {scan.msd_max:.3g} "
                   f"(window {scan.window} samples)")
+        if targets:
+            print("  targets:")
+            for t in targets:
+                verdict = {True: "met", False: "NOT MET", None: "not evaluated"}[t["met"]]
+                print(f"    {t['target']}: {verdict} (required {t['required']}; measured {t['measured']})")
+        else:
+            print("  targets: none stored in the controller file")
+    if args.check and not out["targets_met"]:
+        return 1
     return 0 if m.stable else 1
 
 
@@ -92,8 +202,9 @@ def _plots(out_dir: Path, resp, poles, fs, metrics, scan) -> None:
     from ..plots import control as pc
     from ..plots import save_figure
 
+    band = metrics.flexible_bands_hz or None
     figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp),
-            "pole_map.png": pc.damping_map(poles, fs, band_hz=metrics.flexible_band_hz)}
+            "pole_map.png": pc.damping_map(poles, fs, band_hz=band)}
     if scan is not None:
         figs["scan_error.png"] = pc.scan_error(scan)
     for name, fig in figs.items():

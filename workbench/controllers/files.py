@@ -2,7 +2,9 @@
 
 Arrays ``Ak, Bk, Ck, Dk`` (float), ``dt`` (scalar, s), ``input_names`` / ``output_names``
 (string arrays), ``name`` and ``schema`` (scalar strings); optionally ``metadata`` (a JSON
-string). Files are written atomically by the package's one NPZ container
+string) and a controller's own arrays beside them (``file_arrays()``, e.g. the ``mpc_*``
+arrays of :class:`~workbench.controllers.mpc.ModalMPC`, read by
+:func:`~workbench.controllers.mpc.load_mpc`). Files are written atomically by the package's one NPZ container
 (:func:`workbench.io.save_npz` / :func:`workbench.io.load_npz`).
 """
 
@@ -44,6 +46,9 @@ def save_controller(path: str | os.PathLike, controller: LinearController, metad
         dt=np.array(controller.dt), input_names=np.array(controller.input_names, dtype=str),
         output_names=np.array(controller.output_names, dtype=str), name=np.array(controller.name),
     )
+    extra = getattr(controller, "file_arrays", None)   # a controller's own data beside Ak..Dk (e.g. an MPC's)
+    if callable(extra):
+        arrays.update({k: v for k, v in extra().items() if k not in arrays})
     return save_npz(path, arrays, schema=SCHEMA, metadata=metadata, error=ControllerError)
 
 

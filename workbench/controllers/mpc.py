@@ -44,6 +44,8 @@ protocol); when the LQR prediction already respects every bound the QP is skippe
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -53,9 +55,9 @@ import scipy.linalg
 
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
-from .mpc_qp import Bounds, CondensedQP, make_solver
+from .mpc_qp import Bounds, CondensedOSQP, CondensedQP, make_solver
 
-__all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc"]
+__all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc", "load_mpc"]
 
 
 def _number(value, name: str, *, low: float | None = None, positive: bool = False, allow_inf: bool = False) -> float:
@@ -129,9 +131,7 @@ class MPCTargets:
     solver : str
         ``"osqp"`` or the exact reference ``"daqp"`` (optional package). Default ``"osqp"``.
     eps : float
-        OSQP's absolute and relative tolerance (> 0). Default 1e-5.
-    polish : bool
-        OSQP's solution polishing (exact active set when it succeeds). Default True.
+        OSQP's absolute and relative tolerance (> 0) before the exact active-set step. Default 1e-3.
 
     Examples
     --------
@@ -158,8 +158,7 @@ class MPCTargets:
     y_max: float | tuple[float, ...] = float("inf")
     slack_weight: float = 1e3
     solver: str = "osqp"
-    eps: float = 1e-5
-    polish: bool = True
+    eps: float = 1e-3
 
     def __post_init__(self):
         def put(name, value):
@@ -182,8 +181,6 @@ class MPCTargets:
         put("horizon", int(h))
         if self.solver not in ("osqp", "daqp"):
             raise ControllerError(f"solver: expected 'osqp' or 'daqp', got {self.solver!r}")
-        if not isinstance(self.polish, (bool, np.bool_)):
-            raise ControllerError(f"polish: expected True or False, got {self.polish!r}")
 
     @classmethod
     def fields(cls) -> tuple[str, ...]:
@@ -392,7 +389,7 @@ def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None =
 
 def _linear_equivalent(d: MPCDesign):
     """``Ak, Bk, Ck, Dk`` of observer + LQR, state ``[xhat(k|k-1), dhat(k|k-1), u_a]``, input ``e``."""
-    n, m, l = d.n_states, d.n_inputs, d.n_outputs
+    n, m = d.n_states, d.n_inputs
     Mx, Md = d.M[:n], d.M[n:]
     Kx, Kw = d.K[:, :n], d.K[:, n:]
     I = np.eye
@@ -426,6 +423,10 @@ class MPCState:
         Loop-samples in which a bound was active (the QP was solved).
     iterations : list of int
         Solver iterations of each solved QP.
+    uncertified : int
+        Solved QPs whose OSQP solution did not pass the exactness check.
+    failed : int
+        QPs without a solution (then the LQR move clipped to the first step's bounds is applied).
     """
 
     x: np.ndarray
@@ -435,6 +436,8 @@ class MPCState:
     times: list = field(default_factory=list)
     qp_solved: int = 0
     iterations: list = field(default_factory=list)
+    uncertified: int = 0
+    failed: int = 0
 
 
 class ModalMPC(LinearController):
@@ -460,7 +463,7 @@ class ModalMPC(LinearController):
     >>> s = mpc.reset(1)
     >>> s, u = mpc.step(s, np.full((1, 6), 1e-5))      # a 10 um error on every axis
     >>> bool(np.all(np.abs(u) <= 1e-4 + 1e-12)), mpc.n_states
-    (True, 34)
+    (True, 28)
     """
 
     def __init__(self, design: MPCDesign, feedforward=None, name: str | None = None):
@@ -483,7 +486,17 @@ class ModalMPC(LinearController):
         put(self, "qp", CondensedQP(design.A, design.B, design.K, design.W, t.horizon, design.u_scale, rate=rate,
                                     C_soft=Cs, y_scale=y_max[soft] if soft.size else None,
                                     slack_weight=t.slack_weight))
+        put(self, "_bounded", bool(np.any(np.isfinite(self.u_max)) or np.any(np.isfinite(self.du_max)) or soft.size))
         put(self, "feedforward", None if feedforward is None else self._schedule(feedforward))
+        # the schedule padded by the horizon (last value held) and its increments, for bounds()
+        N = t.horizon
+        if self.feedforward is None:
+            pad = np.zeros((1, N + 2, m))
+        else:
+            f = self.feedforward
+            pad = np.concatenate([f, np.repeat(f[:, -1:], N + 1, axis=1)], axis=1)
+        put(self, "_ff_pad", pad)
+        put(self, "_dff_pad", np.diff(pad, axis=1))
 
     def _schedule(self, r1) -> np.ndarray:
         a = np.asarray(r1, float)
@@ -497,16 +510,15 @@ class ModalMPC(LinearController):
     @property
     def bounded(self) -> bool:
         """``True`` when any bound is finite (else the MPC is its linear equivalent)."""
-        return bool(np.any(np.isfinite(self.u_max)) or np.any(np.isfinite(self.du_max)) or self._soft.size)
+        return self._bounded
 
     def with_feedforward(self, r1) -> ModalMPC:
         """The same MPC knowing the force ``r1`` that the loop adds at the plant input."""
         return ModalMPC(self.design, r1, self.name)
 
-    def with_solver(self, solver: str, **settings) -> ModalMPC:
-        """The same MPC with another QP solver (``"osqp"`` or the exact ``"daqp"``) or OSQP settings."""
-        kw = {"solver": solver}
-        kw.update({k: v for k, v in settings.items() if k in ("eps", "polish")})
+    def with_solver(self, solver: str, eps: float | None = None) -> ModalMPC:
+        """The same MPC with another QP solver (``"osqp"`` or the exact ``"daqp"``) or OSQP tolerance."""
+        kw = {"solver": solver} if eps is None else {"solver": solver, "eps": eps}
         d = dataclasses.replace(self.design, targets=dataclasses.replace(self.targets, **kw))
         out = ModalMPC(d, None, self.name)
         object.__setattr__(out, "feedforward", self.feedforward)
@@ -515,32 +527,29 @@ class ModalMPC(LinearController):
     def _new_solver(self):
         t = self.targets
         if t.solver == "osqp":
-            return make_solver("osqp", self.qp.qp, eps=t.eps, polish=t.polish)
+            return CondensedOSQP(self.qp, eps=t.eps)
         return make_solver("daqp", self.qp.qp)
 
     # -- the Controller protocol -------------------------------------------------------------
     def reset(self, n_batch: int = 1) -> MPCState:
-        """Zero state of ``n_batch`` parallel loops (solvers are set up on their first active bound)."""
-        return MPCState(x=np.zeros((n_batch, self.n_states)), solvers=[None] * n_batch, warm=[None] * n_batch)
+        """Zero state of ``n_batch`` parallel loops; each loop's QP solver is set up (factorized) here, once."""
+        solvers = [self._new_solver() if self.bounded else None for _ in range(n_batch)]
+        return MPCState(x=np.zeros((n_batch, self.n_states)), solvers=solvers, warm=[None] * n_batch)
 
     def initial_state(self, n_batch: int = 1) -> MPCState:
         return self.reset(n_batch)
 
-    def _ff(self, b: int, k: int) -> np.ndarray:
-        """Feedforward of loop ``b`` at samples ``k .. k + N`` (the last value held), ``(N + 1, m)``."""
-        N, m = self.targets.horizon, self.n_outputs
-        if self.feedforward is None:
-            return np.zeros((N + 1, m))
-        f = self.feedforward[min(b, self.feedforward.shape[0] - 1)]
-        idx = np.minimum(np.arange(k, k + N + 1), f.shape[0] - 1)
-        return f[idx]
-
     def bounds(self, b: int, k: int, d_hat: np.ndarray) -> Bounds:
-        """The bounds on the shifted inputs ``v`` of the QP at sample ``k`` of loop ``b``."""
-        ff = self._ff(b, k)
-        fut, dff = ff[1:], np.diff(ff, axis=0)
+        """The bounds on the shifted inputs ``v`` of the QP at sample ``k`` of loop ``b`` (the
+        feedforward at samples ``k + 1 .. k + N``, its last value held beyond the schedule)."""
+        N = self.targets.horizon
+        pad = self._ff_pad[min(b, self._ff_pad.shape[0] - 1)]
+        k = min(k, pad.shape[0] - N - 1)
+        fut = pad[k + 1:k + N + 1]
+        dff = self._dff_pad[min(b, self._dff_pad.shape[0] - 1)][k:k + N]
         du = self.du_max * self.dt
-        return Bounds(v_lo=-self.u_max - fut + d_hat, v_hi=self.u_max - fut + d_hat, dv_lo=-du - dff, dv_hi=du - dff)
+        shift = d_hat - fut
+        return Bounds(v_lo=shift - self.u_max, v_hi=shift + self.u_max, dv_lo=-du - dff, dv_hi=du - dff)
 
     def problem(self, state: MPCState, e: np.ndarray, b: int = 0):
         """The QP data of loop ``b`` at this sample: ``(z0, d_hat, l, u)`` (no state change)."""
@@ -570,18 +579,26 @@ class ModalMPC(LinearController):
                 if state.solvers[b] is None:
                     state.solvers[b] = self._new_solver()
                 sol = state.solvers[b]
-                x = sol.solve(l, u, warm=state.warm[b])
-                v0 = self.qp.first_move(x, z0)
-                state.warm[b] = self.qp.shift(x)
                 state.qp_solved += 1
-                state.iterations.append(sol.iterations)
+                try:
+                    x = sol.solve(l, u, warm=state.warm[b], z0=z0)
+                except ControllerError:   # no solution (e.g. bounds that contradict): the LQR move, clipped
+                    state.failed += 1
+                    state.warm[b] = None
+                    bnd = self.bounds(b, state.k, dc)
+                    lo = np.maximum(bnd.v_lo[0], bnd.dv_lo[0] + z0[n:])
+                    hi = np.minimum(bnd.v_hi[0], bnd.dv_hi[0] + z0[n:])
+                    v0 = np.clip(v0, np.minimum(lo, hi), hi)
+                else:
+                    v0 = self.qp.first_move(x, z0)
+                    state.warm[b] = self.qp.shift(x)
+                    state.iterations.append(sol.iterations)
+                    state.uncertified += not getattr(sol, "certified", True)
             else:
                 state.warm[b] = None
             uk = v0 - dc
-            xk = state.x[b]
             xc = z0[:n]
             state.x[b] = np.concatenate([self.design.Ad @ xc + self.design.Bd @ z0[n:], dc, uk])
-            del xk
             U[b] = uk
             state.times.append(time.perf_counter() - t0)
         state.k += 1
@@ -594,8 +611,21 @@ class ModalMPC(LinearController):
         if l is None or (np.all(l <= 1e-12) and np.all(u >= -1e-12)):
             return -self.design.K @ z0 - dc
         solver = solver or make_solver("daqp", self.qp.qp)
-        x = solver.solve(l, u)
+        x = solver.solve(l, u, z0=z0)
         return self.qp.first_move(x, z0) - dc
+
+    def file_arrays(self) -> dict[str, np.ndarray]:
+        """The MPC's own data for the controller file (beside ``Ak .. Dk``): its targets
+        (weights, bounds, horizon, solver) as JSON, the modal design model and the prediction
+        model, cost, LQR and observer matrices (:class:`MPCDesign`)."""
+        d, m = self.design, self.design.model
+        out = {"mpc_targets": np.array(json.dumps(self.info())), "mpc_model_kinds": np.array(m.kinds, dtype=str),
+               "mpc_model_mode_names": np.array(m.mode_names, dtype=str)}
+        for k in ("omega", "zeta", "b", "c_q", "c_v", "input_delay"):
+            out[f"mpc_model_{k}"] = np.asarray(getattr(m, k), float)
+        for k in ("Ad", "Bd", "C", "A", "B", "Q", "R", "S", "P", "K", "W", "M"):
+            out[f"mpc_{k}"] = np.asarray(getattr(d, k), float)
+        return out
 
     def info(self) -> dict[str, Any]:
         """The MPC's own data as plain values (weights, bounds, horizon, solver)."""
@@ -615,3 +645,29 @@ def modal_mpc(model: ModalModel, fs: float, targets: MPCTargets | dict | None = 
     (6, 6, False)
     """
     return ModalMPC(mpc_design(model, fs, targets, **kwargs))
+
+
+def load_mpc(path: str | os.PathLike) -> ModalMPC:
+    """The MPC stored in a controller file (:func:`~workbench.controllers.files.save_controller`
+    of a :class:`ModalMPC`): designed again from the stored model and targets and checked
+    against the stored ``Ak .. Dk``. Plain linear tools read the same file with
+    :func:`~workbench.controllers.files.load_controller` (the unconstrained equivalent).
+    """
+    from ..io import load_npz
+    from .files import SCHEMA
+
+    data = load_npz(path, schema=SCHEMA, error=ControllerError, what="controller file").arrays
+    if "mpc_targets" not in data:
+        raise ControllerError(f"{path}: expected the arrays of an MPC (mpc_targets, mpc_model_*), got a plain "
+                              "linear controller (load it with load_controller)")
+    g = {k[len("mpc_model_"):]: data[k] for k in data if k.startswith("mpc_model_")}
+    model = ModalModel(g["omega"], g["zeta"], g["b"], g["c_q"], g["c_v"], input_delay=g["input_delay"],
+                       kinds=[str(x) for x in g["kinds"]], input_names=[str(x) for x in data["output_names"]],
+                       output_names=[str(x) for x in data["input_names"]],
+                       mode_names=[str(x) for x in g["mode_names"]])
+    targets = json.loads(str(data["mpc_targets"]))
+    mpc = ModalMPC(mpc_design(model, 1.0 / float(data["dt"]), **targets), name=str(data["name"]))
+    if not np.allclose(mpc.Ak, data["Ak"], rtol=1e-8, atol=1e-12 * np.abs(data["Ak"]).max()):
+        raise ControllerError(f"{path}: the MPC designed from the stored model and targets does not reproduce "
+                              "the stored Ak (the file was changed or written by another version)")
+    return mpc

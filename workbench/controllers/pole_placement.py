@@ -63,7 +63,12 @@ from ..errors import ControllerError
 from ..models import ModalModel, StateSpaceModel
 from .base import LinearController
 
-__all__ = ["pole_placement", "PolePlacementDesign", "PolePlacementTargets", "pole_placement_design"]
+__all__ = ["pole_placement", "PolePlacementDesign", "PolePlacementTargets", "pole_placement_design",
+           "DesignWarning", "controllability_weights", "controllability_damping", "TARGET_HELP"]
+
+
+class DesignWarning(UserWarning):
+    """A design was made but its own design model predicts that a target is missed."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -128,8 +133,13 @@ def _per_mode(value, n: int, name: str) -> np.ndarray:
 
 def _least_rigid(b_i: np.ndarray, Br: np.ndarray) -> np.ndarray:
     """Force pattern ``g`` that drives a mode (``b_i g = const``) with the least rigid-body
-    acceleration ``|B_r g|``: ``g ~ (B_r^T B_r)^-1 b_i^T``."""
-    return np.linalg.solve(Br.T @ Br, b_i)
+    acceleration ``|B_r g|``: ``g ~ (B_r^T B_r)^-1 b_i^T``; with fewer rigid modes than inputs
+    (or none) the part of ``b_i`` that moves no rigid mode, ``(I - B_r^+ B_r) b_i^T``."""
+    m = b_i.size
+    if Br.shape[0] >= m and np.linalg.matrix_rank(Br) == m:
+        return np.linalg.solve(Br.T @ Br, b_i)
+    g = b_i - (np.linalg.pinv(Br) @ (Br @ b_i) if Br.size else 0.0)
+    return g if np.linalg.norm(g) > 1e-9 * max(np.linalg.norm(b_i), 1e-300) else b_i
 
 
 def _place_siso(A: np.ndarray, b: np.ndarray, poles, what: str) -> np.ndarray:
@@ -223,9 +233,10 @@ class PolePlacementTargets:
     Attributes
     ----------
     bandwidth_hz : float
-        Required. Natural frequency (Hz) of the placed rigid-body pole pairs of the state
-        feedback, i.e. ``|s| / 2 pi`` of each rigid pair, not the loop crossover (which lands
-        near ``1.3 - 1.5`` times this for ``rigid_damping = 0.7``). Must be below ``fs / 8``.
+        Required unless ``rigid_poles`` is given. Natural frequency (Hz) of the placed
+        rigid-body pole pairs of the state feedback, i.e. ``|s| / 2 pi`` of each rigid pair, not
+        the loop crossover (which lands near ``1.1 - 1.5`` times this, depending on
+        ``rigid_damping``). Must be below ``fs / 8``.
     flexible_damping : float or tuple of float
         Damping ratio in (0, 1) of each placed flexible pair (state feedback; the pair keeps
         the mode's natural frequency): one value for all flexible modes or one per flexible
@@ -249,6 +260,18 @@ class PolePlacementTargets:
     axis_bandwidth_scale : tuple of float or None
         Per rigid axis factor (> 0) on ``bandwidth_hz``, one per rigid mode in the model's
         order. Default None: all ones.
+    rigid_poles : sequence of (float, float) or None
+        Explicit state-feedback pair of every rigid axis as ``(frequency_hz, damping)``, one per
+        rigid mode in the model's order; replaces ``bandwidth_hz`` x ``axis_bandwidth_scale``
+        and ``rigid_damping`` (the integrator and the rigid observer pair follow each axis's
+        frequency). Default None.
+    flexible_poles : sequence of (float, float) or None
+        Explicit state-feedback pair of every flexible mode as ``(frequency_hz, damping)``, in
+        the model's order; replaces ``flexible_damping`` (and may move the frequency). Default
+        None.
+    observer_poles : sequence of (float, float) or None
+        Explicit observer pair of every flexible mode as ``(frequency_hz, damping)``; replaces
+        ``observer_damping``. Default None.
 
     Examples
     --------
@@ -259,9 +282,11 @@ class PolePlacementTargets:
     Traceback (most recent call last):
     ...
     workbench.errors.ControllerError: bandwidth_hz: expected a number, got 'abc'
+    >>> PolePlacementTargets(rigid_poles=[(150, 0.8), (160, 0.8)]).bandwidth_hz
+    150.0
     """
 
-    bandwidth_hz: float
+    bandwidth_hz: float | None = None
     flexible_damping: float | tuple[float, ...] = 0.15
     rigid_damping: float = 0.7
     integral_ratio: float = 4.0
@@ -270,11 +295,21 @@ class PolePlacementTargets:
     observer_damping: float | tuple[float, ...] | None = None
     observer_rigid_damping: float | None = None
     axis_bandwidth_scale: tuple[float, ...] | None = None
+    rigid_poles: tuple[tuple[float, float], ...] | None = None
+    flexible_poles: tuple[tuple[float, float], ...] | None = None
+    observer_poles: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
         def put(name, value):
             object.__setattr__(self, name, value)
 
+        for name, zmax in (("rigid_poles", 2.0), ("flexible_poles", 1.0), ("observer_poles", 1.0)):
+            if getattr(self, name) is not None:
+                put(name, _pole_pairs(getattr(self, name), name, zmax))
+        if self.bandwidth_hz is None:
+            if self.rigid_poles is None:
+                raise ControllerError("bandwidth_hz: expected the rigid poles' natural frequency in Hz, got nothing")
+            put("bandwidth_hz", min(f for f, _ in self.rigid_poles))
         put("bandwidth_hz", _number(self.bandwidth_hz, "bandwidth_hz"))
         if not self.bandwidth_hz > 0:
             raise ControllerError(f"bandwidth_hz: expected a frequency > 0 Hz, got {self.bandwidth_hz}")
@@ -327,6 +362,24 @@ def _numbers(value, name: str) -> tuple[tuple[float, ...], bool]:
     return tuple(_number(v, name) for v in values), many
 
 
+def _pole_pairs(value, name: str, zeta_max: float) -> tuple[tuple[float, float], ...]:
+    """``[(frequency_hz, damping), ...]`` checked: frequencies > 0, damping in (0, zeta_max)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ControllerError(f"{name}: expected a list of [frequency_hz, damping] pairs, got {value!r}")
+    out = []
+    for item in value:
+        if isinstance(item, (str, bytes)) or not hasattr(item, "__len__") or len(item) != 2:
+            raise ControllerError(f"{name}: expected a list of [frequency_hz, damping] pairs, got the item {item!r}")
+        f, z = _number(item[0], name), _number(item[1], name)
+        if not f > 0 or not 0 < z < zeta_max + (1e-12 if zeta_max == 2.0 else 0.0):
+            raise ControllerError(f"{name}: expected frequency_hz > 0 and damping in (0, {zeta_max:g}"
+                                  f"{']' if zeta_max == 2.0 else ')'}, got {[f, z]}")
+        out.append((f, z))
+    if not out:
+        raise ControllerError(f"{name}: expected at least one [frequency_hz, damping] pair, got none")
+    return tuple(out)
+
+
 def _ratios(value, name: str) -> float | tuple[float, ...]:
     """One damping ratio in (0, 1) (a float) or several (a tuple); counts are checked by the design."""
     out, many = _numbers(value, name)
@@ -351,7 +404,7 @@ def _resolve_targets(targets, overrides: dict) -> PolePlacementTargets:
     unknown = sorted(set(merged) - set(known))
     if unknown:
         raise ControllerError(f"{unknown[0]}: not a pole-placement target; expected one of {', '.join(known)}")
-    if "bandwidth_hz" not in merged:
+    if merged.get("bandwidth_hz") is None and merged.get("rigid_poles") is None:
         raise ControllerError("bandwidth_hz: expected the rigid poles' natural frequency in Hz, got nothing")
     return PolePlacementTargets(**merged)
 
@@ -475,14 +528,28 @@ def _check_design_inputs(model, fs, targets: PolePlacementTargets) -> None:
     if model.indices("real").size:
         raise ControllerError("model: real (overdamped) modes are not supported by the modal design")
     n_rigid = model.indices("rigid").size
-    if n_rigid == 0:
-        raise ControllerError("model: expected rigid-body modes, found none")
+    if n_rigid > model.n_inputs:
+        raise ControllerError(f"model: expected at most {model.n_inputs} rigid-body modes (one per input), "
+                              f"got {n_rigid}")
     scale = targets.axis_bandwidth_scale
     if scale is not None and len(scale) != n_rigid:
         raise ControllerError(f"axis_bandwidth_scale: expected {n_rigid} positive factors (one per rigid axis), "
                               f"got {list(scale)}")
     if np.any(model.D):
         raise ControllerError("model: expected a strictly proper model (D = 0)")
+    n_flex = model.indices("flexible").size
+    for name, n in (("rigid_poles", n_rigid), ("flexible_poles", n_flex), ("observer_poles", n_flex)):
+        pairs = getattr(targets, name)
+        if pairs is None:
+            continue
+        if len(pairs) != n:
+            raise ControllerError(f"{name}: expected {n} [frequency_hz, damping] pairs (one per "
+                                  f"{'rigid' if name == 'rigid_poles' else 'flexible'} mode), got {len(pairs)}")
+        top = max(f for f, _ in pairs)
+        limit = fs / 8 if name == "rigid_poles" else fs / 2
+        if not top < limit:
+            raise ControllerError(f"{name}: expected frequencies below {limit:g} Hz "
+                                  f"({'fs/8' if name == 'rigid_poles' else 'Nyquist'}), got {top:g} Hz")
 
 
 def _flexible_damping(model: ModalModel, targets: PolePlacementTargets) -> _FlexibleDamping:
@@ -539,6 +606,11 @@ def _delay_poles(targets: PolePlacementTargets, plant: _DesignPlant, chain: _Axi
 
 def _axis_bandwidths(targets: PolePlacementTargets, n_rigid: int) -> np.ndarray:
     """Per rigid axis bandwidth (Hz), repeated targets spread by 1 % per axis (simple poles)."""
+    if targets.rigid_poles is not None:
+        f = np.array([p[0] for p in targets.rigid_poles], float)
+        for k in range(f.size):   # a repeated pair is spread by 1 % per repetition (simple poles)
+            f[k] *= 1.0 + 1e-2 * sum(np.isclose(f[k], f[j]) for j in range(k))
+        return f
     scale = np.ones(n_rigid) if targets.axis_bandwidth_scale is None else np.asarray(targets.axis_bandwidth_scale)
     return targets.bandwidth_hz * scale * (1.0 + 1e-2 * np.arange(n_rigid))
 
@@ -558,8 +630,10 @@ def _place_rigid_axes(model: ModalModel, plant: _DesignPlant, chain: _AxisChain,
     Fv = np.zeros((rigid.size, plant.n_states))
     Lr = np.zeros((n, rigid.size))
     fb, ob = [], []
+    zr = ([p[1] for p in targets.rigid_poles] if targets.rigid_poles is not None
+          else [targets.rigid_damping] * rigid.size)
     for k, (i, wb) in enumerate(zip(rigid, _axis_bandwidths(targets, rigid.size))):
-        pk = _pair(wb, targets.rigid_damping, dt) + list(delay_poles[k * per_axis:(k + 1) * per_axis])
+        pk = _pair(wb, zr[k], dt) + list(delay_poles[k * per_axis:(k + 1) * per_axis])
         if plant.n_integrators:
             pk.append(np.exp(-2 * np.pi * wb / targets.integral_ratio * dt))
         f = _place_siso(chain.A, chain.b, pk, "state feedback")[0]
@@ -587,14 +661,19 @@ def _add_remaining_delay_states(feedback: _PoleList, plant: _DesignPlant, chain:
 
 
 def _add_flexible_pairs(feedback: _PoleList, observer: _PoleList, model: ModalModel, damping: _FlexibleDamping,
-                        dt: float) -> None:
-    """Step 3: each flexible pair at its frequency, with a chosen eigenvector direction: the force
-    pattern with the least rigid-body acceleration (feedback) and the output shape (observer)."""
+                        dt: float, targets: PolePlacementTargets | None = None) -> None:
+    """Step 3: each flexible pair at its frequency (or the explicit pair), with a chosen eigenvector
+    direction: the force pattern with the least rigid-body acceleration (feedback) and the output
+    shape (observer)."""
     Br = model.b[model.indices("rigid")]
+    fp = getattr(targets, "flexible_poles", None)
+    op = getattr(targets, "observer_poles", None)
     for j, i in enumerate(model.indices("flexible")):
         f_i = model.frequency_hz[i]
-        feedback.add(_pair(f_i, damping.feedback[j], dt), _least_rigid(model.b[i], Br))
-        observer.add(_pair(f_i, damping.observer[j], dt), model.c_q[:, i] + 1j * model.omega[i] * model.c_v[:, i])
+        f_fb, z_fb = fp[j] if fp is not None else (f_i, damping.feedback[j])
+        f_ob, z_ob = op[j] if op is not None else (f_i, damping.observer[j])
+        feedback.add(_pair(f_fb, z_fb, dt), _least_rigid(model.b[i], Br))
+        observer.add(_pair(f_ob, z_ob, dt), model.c_q[:, i] + 1j * model.omega[i] * model.c_v[:, i])
 
 
 def _controller(plant: _DesignPlant, F: np.ndarray, M: np.ndarray, model: ModalModel, name: str) -> LinearController:
@@ -668,7 +747,7 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
     rigid = _place_rigid_axes(model, plant, chain, targets, delay_poles)
     feedback, observer = _PoleList(rigid.feedback_poles), _PoleList(rigid.observer_poles)
     _add_remaining_delay_states(feedback, plant, chain, n_rigid, delay_poles)
-    _add_flexible_pairs(feedback, observer, model, damping, plant.dt)
+    _add_flexible_pairs(feedback, observer, model, damping, plant.dt, targets)
     # Step 4: exact placement of everything together, starting from the decoupled rigid design
     # (parametric Sylvester method), which removes the small couplings the steps above neglect.
     Br = model.b[model.indices("rigid")]
@@ -695,3 +774,80 @@ def pole_placement(model: ModalModel, fs: float, targets: PolePlacementTargets |
     (6, 6)
     """
     return pole_placement_design(model, fs, targets, **kwargs).controller
+
+
+# ---------------------------------------------------------------------------------------------
+# a pole pattern derived from the model
+# ---------------------------------------------------------------------------------------------
+#: A flexible mode whose controllability weight is at least this gets the full requested damping.
+FULL_WEIGHT = 0.25
+
+
+def controllability_weights(model: ModalModel) -> np.ndarray:
+    """Per flexible mode (model order): its Hankel measure over the largest flexible mode's, in (0, 1].
+
+    The Hankel measure is the approximate Hankel singular value of
+    :func:`workbench.modal.modal_criteria` (``||b_i|| sqrt(||c_qi||^2 / w_i^2 + ||c_vi||^2) /
+    (4 zeta_i w_i)``): how strongly the loop can drive and see the mode.
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> [round(float(w), 3) for w in controllability_weights(paper_model())]
+    [0.856, 1.0]
+    """
+    from ..modal import modal_criteria
+
+    fl = model.indices("flexible")
+    if fl.size == 0:
+        return np.zeros(0)
+    h = np.asarray(modal_criteria(model).hankel, float)[fl]
+    h = np.where(np.isfinite(h) & (h > 0), h, 0.0)
+    top = h.max()
+    return h / top if top > 0 else np.ones(fl.size)
+
+
+def controllability_damping(model: ModalModel, damping: float, *, full_weight: float = FULL_WEIGHT) -> tuple:
+    """Per flexible mode, the requested ``damping`` scaled by the mode's controllability.
+
+    ``zeta_i = zeta0_i + (damping - zeta0_i) min(1, w_i / full_weight)`` with ``zeta0_i`` the
+    mode's own (open-loop) damping and ``w_i`` its weight (:func:`controllability_weights`):
+    the modes the loop drives and sees well get the full damping, a weakly controllable one
+    proportionally less (damping it fully would take large gains for little effect). Never
+    less than the mode's own damping.
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> controllability_damping(paper_model(), 0.27)
+    (0.27, 0.27)
+    """
+    d = _number(damping, "flexible_damping")
+    if not 0 < d < 1:
+        raise ControllerError(f"flexible_damping: expected a damping ratio in (0, 1), got {d}")
+    fl = model.indices("flexible")
+    w = controllability_weights(model)
+    z0 = np.asarray(model.zeta, float)[fl]
+    out = z0 + (d - z0) * np.minimum(1.0, w / full_weight)
+    out = np.clip(np.maximum(out, z0), 1e-4, 0.99)
+    return tuple(round(float(v), 12) for v in out)
+
+
+#: Every pole-placement target: (unit, default, meaning), for ``workbench design --list-targets``.
+TARGET_HELP = {
+    "bandwidth_hz": ("Hz", "required (or rigid_poles)", "natural frequency of the rigid-body pole pairs (not the "
+                     "crossover); < fs/8"),
+    "flexible_damping": ("1", "0.15", "damping ratio of each flexible pair of the state feedback: one value or one "
+                         "per flexible mode"),
+    "rigid_damping": ("1", "0.7", "damping ratio of the rigid-body pairs, in (0, 2]"),
+    "integral_ratio": ("1", "4.0", "integrator pole at bandwidth / integral_ratio; 0: no integral action"),
+    "delay_pole_hz": ("Hz", "2000.0", "real pole of every delayed-input state (computation delay, input delay)"),
+    "observer_ratio": ("1", "3.0", "rigid observer pairs at observer_ratio x bandwidth"),
+    "observer_damping": ("1", "flexible_damping", "damping ratio of the flexible observer pairs: one value or one "
+                         "per flexible mode"),
+    "observer_rigid_damping": ("1", "rigid_damping", "damping ratio of the rigid observer pairs, in (0, 2]"),
+    "axis_bandwidth_scale": ("1", "all 1", "per rigid axis factor on bandwidth_hz (one per rigid mode)"),
+    "rigid_poles": ("[Hz, 1]", "none", "explicit [frequency_hz, damping] of every rigid axis's pair"),
+    "flexible_poles": ("[Hz, 1]", "none", "explicit [frequency_hz, damping] of every flexible mode's feedback pair"),
+    "observer_poles": ("[Hz, 1]", "none", "explicit [frequency_hz, damping] of every flexible mode's observer pair"),
+}

@@ -14,6 +14,7 @@ import importlib.util
 import json
 import os
 import sys
+import types
 from collections.abc import Callable
 from pathlib import Path
 
@@ -25,7 +26,8 @@ from .base import LinearController
 from .baseline import rigid_gain
 from .files import save_controller
 
-__all__ = ["load_design_model", "load_design_script", "parse_targets", "write_design", "script_main"]
+__all__ = ["load_design_model", "load_design_model_file", "model_rate", "load_design_script", "parse_targets",
+           "write_design", "script_main"]
 
 
 def load_design_model(spec: str | os.PathLike) -> ModalModel:
@@ -42,6 +44,25 @@ def load_design_model(spec: str | os.PathLike) -> ModalModel:
     from ..fit.files import load_fitted_model
 
     return load_fitted_model(path)
+
+
+def model_rate(metadata: dict | None) -> float | None:
+    """The sample rate (Hz) a model file records (``fs`` or ``fs_hz`` in its metadata), if any."""
+    for key in ("fs", "fs_hz", "sample_rate_hz"):
+        value = (metadata or {}).get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
+            return float(value)
+    return None
+
+
+def load_design_model_file(spec: str | os.PathLike) -> tuple[ModalModel, dict]:
+    """The design model and its file's metadata (``{}`` for ``"paper"``); see :func:`load_design_model`."""
+    if str(spec) == "paper":
+        return paper_model(), {}
+    model = load_design_model(spec)
+    from ..modelfile import load_model_file
+
+    return model, load_model_file(spec)[2] or {}
 
 
 def load_design_script(path: str | os.PathLike):
@@ -75,34 +96,93 @@ def parse_targets(items) -> dict:
 
 
 def write_design(path, controller: LinearController, model: ModalModel, *, script: str = "", model_spec: str = "",
-                 targets: dict | None = None):
-    """Save a designed controller with what validation needs (the design model's rigid gain)."""
+                 targets: dict | None = None, specification: dict | None = None, predicted: dict | None = None):
+    """Save a designed controller with what validation needs: the design model's rigid gain
+    (the scan's feedforward), the rate ``fs`` and the verifiable targets ``specification``
+    (``crossover_hz``, ``s_max_db``, ``flexible_damping``, ``robust_shift``, ...; checked by
+    ``workbench validate``), and optionally the design model's own metrics ``predicted``."""
     if not isinstance(controller, LinearController):
         raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
-    meta = dict(script=str(script), model=str(model_spec), targets=targets or {},
-                rigid_gain=np.asarray(rigid_gain(model)).tolist())
+    meta = dict(script=_relative(script), model=_relative(model_spec), targets=_json(targets or {}),
+                fs=1.0 / controller.dt)
+    if model.indices("rigid").size:   # the scan's feedforward needs the rigid gain
+        meta["rigid_gain"] = np.asarray(rigid_gain(model)).tolist()
+    if specification:
+        meta["specification"] = _json(specification)
+    if predicted:
+        meta["predicted"] = _json(predicted)
     return save_controller(path, controller, meta)
 
 
-def script_main(design: Callable[..., LinearController], description: str, argv=None, *, script: str = "") -> int:
+def _relative(path) -> str:
+    """A path relative to the working directory when it lies below it (file names stay portable)."""
+    text = str(path)
+    try:
+        p = Path(text)
+        if p.is_absolute():
+            return str(p.relative_to(Path.cwd()))
+    except (ValueError, OSError):
+        pass
+    return text
+
+
+def _json(value):
+    """``value`` with tuples and numpy scalars turned into JSON types."""
+    if isinstance(value, dict):
+        return {str(k): _json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_json(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    return value
+
+
+def run_design(module, model: ModalModel, targets: dict) -> dict:
+    """``module.design_report(model, **targets)`` when the design has one, else ``{"controller":
+    module.design(model, **targets), "targets": targets}``; a rejected keyword becomes a
+    :class:`ControllerError` naming the targets."""
+    fn = getattr(module, "design_report", None)
+    try:
+        if callable(fn):
+            out = dict(fn(model, **targets))
+        else:
+            out = {"controller": module.design(model, **targets), "targets": dict(targets)}
+    except TypeError as exc:
+        raise ControllerError(f"--target: the design rejected the targets {sorted(targets)} ({exc})") from exc
+    if not isinstance(out.get("controller"), LinearController):
+        raise ControllerError(f"design: expected a LinearController from the design, got "
+                              f"{type(out.get('controller')).__name__}")
+    return out
+
+
+def script_main(design: Callable[..., LinearController], description: str, argv=None, *, script: str = "",
+                design_report: Callable[..., dict] | None = None) -> int:
     """Command line of a design script: ``--model MODEL.npz --out C.npz [--target K=V ...]``.
 
-    ``script`` (the script's ``__file__``) is recorded in the controller file's metadata.
+    ``script`` (the script's ``__file__``) is recorded in the controller file's metadata; with
+    ``design_report`` (returning ``{"controller", "targets", "specification", "predicted"}``)
+    the verifiable targets are stored too. The controller runs at the model file's rate unless
+    ``--target fs=...`` is given.
     """
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--model", default="paper", help="fitted model file (workbench fit) or 'paper' (default)")
     p.add_argument("--out", required=True, help="controller file to write (.npz, workbench.controller/1)")
     p.add_argument("--target", action="append", default=[], metavar="KEY=VALUE",
-                   help="design target passed to design() (repeatable), e.g. bandwidth_hz=200")
+                   help="design target passed to design() (repeatable), e.g. crossover_hz=150")
     args = p.parse_args(argv)
     try:
-        model = load_design_model(args.model)
+        model, meta = load_design_model_file(args.model)
         targets = parse_targets(args.target)
-        try:
-            K = design(model, **targets)
-        except TypeError as exc:
-            raise ControllerError(f"--target: design() rejected the targets {sorted(targets)} ({exc})") from exc
-        write_design(args.out, K, model, script=script or description, model_spec=args.model, targets=targets)
+        if "fs" not in targets and model_rate(meta):
+            targets["fs"] = model_rate(meta)
+        if design_report is not None:
+            out = run_design(types.SimpleNamespace(design=design, design_report=design_report), model, targets)
+        else:
+            out = run_design(types.SimpleNamespace(design=design), model, targets)
+        K = out["controller"]
+        write_design(args.out, K, model, script=script or description, model_spec=args.model,
+                     targets=out.get("targets", targets), specification=out.get("specification"),
+                     predicted=out.get("predicted"))
     except WorkbenchError as exc:
         print(f"{p.prog}: error: {exc}", file=sys.stderr)
         return 2

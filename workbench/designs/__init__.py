@@ -1,11 +1,12 @@
 """Designs shipped with the package, and loading a design by name or by script path.
 
 Layer 11 (the design layer). A design is a module with ``design(model, **targets) ->
-LinearController``. Two ship here: :mod:`workbench.designs.baseline` (rigid-body decoupling,
-PID-lead, low-pass; one bandwidth) and :mod:`workbench.designs.pole_placement` (modal state
-feedback with an observer). The ``designs/`` folder of the source tree holds the same two as
-example scripts to copy; :func:`load_design` takes either a built-in name or such a script's
-path.
+LinearController``. Three ship here: :mod:`workbench.designs.baseline` (rigid-body decoupling,
+PID-lead, low-pass; one bandwidth), :mod:`workbench.designs.pole_placement` (modal state
+feedback with an observer) and :mod:`workbench.designs.mpc_modal` (a constrained modal MPC,
+itself a LinearController: its unconstrained equivalent). The ``designs/`` folder of the
+source tree holds the same three as example scripts to copy; :func:`load_design` takes
+either a built-in name or such a script's path.
 
 Examples
 --------
@@ -14,7 +15,7 @@ Examples
 >>> K.name
 'baseline 60 Hz'
 >>> sorted(BUILTIN)
-['baseline', 'pole_placement']
+['baseline', 'mpc_modal', 'pole_placement']
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ from pathlib import Path
 from types import ModuleType
 
 from ..controllers.base import LinearController
-from ..controllers.scripts import load_design_model, load_design_script
+from ..controllers.scripts import load_design_model, load_design_model_file, load_design_script, model_rate
 from ..errors import ConfigError, ControllerError
 from ..models import ModalModel
 
 __all__ = ["BUILTIN", "load_design", "design", "design_model"]
 
 #: Built-in design name -> its module.
-BUILTIN = {"baseline": f"{__name__}.baseline", "pole_placement": f"{__name__}.pole_placement"}
+BUILTIN = {"baseline": f"{__name__}.baseline", "pole_placement": f"{__name__}.pole_placement",
+           "mpc_modal": f"{__name__}.mpc_modal"}
 
 
 def load_design(spec: str | os.PathLike) -> ModuleType:
@@ -79,7 +81,9 @@ def design(spec: str | os.PathLike, model, **targets) -> LinearController:
     model : ModalModel, fit result, "paper" or path
         The design model (see :func:`design_model`).
     **targets
-        Passed to the design's ``design(model, **targets)`` (e.g. ``fs``, ``bandwidth_hz``).
+        Passed to the design's ``design(model, **targets)`` (e.g. ``fs``, ``crossover_hz``,
+        ``s_max_db``, ``flexible_damping``; ``workbench design DESIGN --list-targets`` lists
+        them). A model file's sample rate (its metadata ``fs``) is the default ``fs``.
 
     Returns
     -------
@@ -87,6 +91,10 @@ def design(spec: str | os.PathLike, model, **targets) -> LinearController:
     """
     module = load_design(spec)
     m = design_model(model)
+    if isinstance(model, (str, os.PathLike)) and "fs" not in targets:
+        rate = model_rate(load_design_model_file(model)[1])
+        if rate:
+            targets = {**targets, "fs": rate}
     try:
         K = module.design(m, **targets)
     except TypeError as exc:

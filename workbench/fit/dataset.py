@@ -10,21 +10,26 @@ the demo and the command line report about the result.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..data import load_dataset
+from ..errors import ConfigError, FitError
 from ..frf import FRF, estimate_frf
 from ..identify import Identified, identify_ort
 from ..modal import ModalConversion
-from ..models import ModalModel
+from ..models import ModalModel, StateSpaceModel
 from .files import modal_std_arrays
-from .fitting import FitResult, FitSettings, fit_modal, relative_frf_error
-from .start import default_start
+from .fitting import FitResult, FitSettings, fit_modal, fit_to_frf, relative_frf_error
+from .sml import fit_sml
+from .start import default_start, rigid_evidence
 from .structure import StructureOptions
 
 __all__ = ["DatasetFit", "fit_dataset", "frf_errors", "fit_summary"]
@@ -52,6 +57,9 @@ class DatasetFit:
         The two fits; ``result.model`` is the fitted continuous-time modal model.
     timings : dict of str -> float
         Seconds per step (``frf``, ``identify``, ``modal``, ``fit``) and ``total``.
+    rigid_evidence : dict
+        What the estimate says about its rigid modes
+        (:func:`workbench.fit.start.rigid_evidence`).
     """
 
     frf: FRF
@@ -61,6 +69,7 @@ class DatasetFit:
     start_notes: tuple[str, ...]
     result: FitResult
     timings: dict[str, float] = field(default_factory=dict)
+    rigid_evidence: dict = field(default_factory=dict)
 
     @property
     def model(self) -> ModalModel:
@@ -69,29 +78,63 @@ class DatasetFit:
 
 
 def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions | None = None,
-                settings: FitSettings | None = None, progress: bool = False) -> DatasetFit:
+                settings: FitSettings | None = None, progress: bool = False, rigid=None,
+                identified: Identified | StateSpaceModel | None = None, rigid_tol_hz: float | None = None,
+                identify_options: Mapping[str, Any] | None = None, start_delay: float | None = None,
+                refine: str = "frf",
+                sml_settings=None) -> DatasetFit:
     """Identify (ORT), convert to modal form, fit to the estimate, refine on the FRF.
 
     Parameters
     ----------
     dataset : workbench.data.Dataset or path
-        Periodic closed-loop data (the FRF needs whole periods), or a dataset file
-        (:func:`workbench.data.load_dataset`).
+        Periodic data, open or closed loop (the FRF needs whole periods and as many
+        experiments as inputs), or a dataset file (:func:`workbench.data.load_dataset`).
     order : int, optional
         Subspace model order (default: the automatic choice).
     options : StructureOptions, optional
-        What the fits may change (default :class:`StructureOptions`).
+        What the fits may change (default :class:`StructureOptions`). With
+        ``rigid_outputs="unit"`` (the default) and fewer rigid modes than outputs, the rigid
+        output columns of the start (unit vectors on the outputs that carry them) are kept
+        (``"fixed"``), which is said in ``start_notes``.
     settings : FitSettings, optional
         Solver settings of both fits.
     progress : bool
         Show a progress bar over the steps (for the command line).
+    rigid : None, int or "none"
+        Number of rigid modes of the start; default: from the data (the estimate's poles
+        within its rigid tolerance, :func:`workbench.fit.start.starting_model`).
+    identified : Identified or StateSpaceModel, optional
+        A subspace estimate of these data made before (e.g. the model of ``workbench
+        identify``'s file): the fit starts from it instead of identifying again.
+    rigid_tol_hz : float, optional
+        Rigid tolerance of the modal conversion (default: the estimate's own).
+    identify_options : mapping, optional
+        Identification settings (:class:`workbench.identify.IdentifySettings` fields, e.g.
+        ``method``, ``horizon``, ``weighting``) when the estimate is made here.
+    start_delay : float, optional
+        Input delay of the start in seconds (all inputs): where ``options.fit_delay`` starts,
+        within the sample interval that holds it (default: the conversion's, usually 0).
+    refine : {"frf", "sml"}
+        The refinement (:func:`workbench.fit.fit_modal`): output error on the FRF, or the
+        sample maximum-likelihood fit with its self-check (:func:`workbench.fit.sml.fit_sml`,
+        ``docs/fit.md``).
+    sml_settings : SMLSettings, optional
+        Settings of the SML refinement.
 
     Returns
     -------
     DatasetFit
+        ``start_notes`` holds every decision about the start (the rigid modes first);
+        ``rigid_evidence`` the numbers behind the rigid one.
     """
     if isinstance(dataset, (str, os.PathLike)):
         dataset = load_dataset(dataset)
+    if identified is not None and order is not None:
+        raise FitError(f"order: expected no order with a given estimate (it has order "
+                       f"{getattr(identified, 'order', '?')}), got {order}")
+    if identified is not None and identify_options:
+        raise FitError(f"identify_options: expected none with a given estimate, got {sorted(identify_options)}")
     bar = None
     if progress:
         from tqdm import tqdm
@@ -112,17 +155,101 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
     try:
         frf = estimate_frf(dataset)
         done("frf")
-        identified = identify_ort(dataset, order) if order is not None else identify_ort(dataset)
+        if identified is None:
+            identified = identify_ort(dataset, order, **dict(identify_options or {}))
+        else:
+            _check_estimate(identified, dataset)
         done("identify")
-        start, notes, conversion = default_start(identified, frf, dataset.fs)
+        start, notes, conversion = default_start(identified, frf, dataset.fs, rigid=rigid, rigid_tol_hz=rigid_tol_hz)
+        options = options or StructureOptions()
+        if start_delay is not None:
+            if not (np.isfinite(start_delay) and start_delay >= 0):
+                raise FitError(f"start_delay: expected an input delay >= 0 s, got {start_delay!r}")
+            start = dataclasses.replace(start, input_delay=float(start_delay))
+            notes.append(f"input delay of the start: {start_delay:.4g} s ({start_delay * dataset.fs:.3g} samples)"
+                         + ("" if options.fit_delay else ", held fixed (fit it with StructureOptions(fit_delay=True))"))
+        n_rigid = start.indices("rigid").size
+        if options.rigid_outputs == "unit" and 0 < n_rigid != start.n_outputs:
+            options = dataclasses.replace(options, rigid_outputs="fixed")
+            notes.append(f"rigid output columns: {n_rigid} rigid mode(s) for {start.n_outputs} outputs, so the "
+                         f"start's unit columns on {[start.mode_names[i] for i in start.indices('rigid')]} are "
+                         f"kept (rigid_outputs='fixed') and the rigid b rows fitted")
         done("modal")
-        result = fit_modal(identified, frf, start=start, fs=dataset.fs, options=options, settings=settings)
+        result = fit_modal(identified, frf, start=start, fs=dataset.fs, options=options, settings=settings,
+                           refine=_refinement(refine, sml_settings))
+        if options.fit_delay:
+            result = _follow_delay(result, identified, frf, dataset.fs, options, settings,
+                                   _refinement(refine, sml_settings), notes)
         done("fit")
     finally:
         if bar is not None:
             bar.close()
     timings["total"] = sum(timings.values())
-    return DatasetFit(frf, identified, conversion, start, tuple(notes), result, timings)
+    evidence = rigid_evidence(conversion)
+    return DatasetFit(frf, identified, conversion, start, tuple(notes), result, timings, evidence)
+
+
+#: How many neighbouring sample intervals a fitted input delay may walk into (see :func:`_follow_delay`).
+DELAY_RESTARTS = 4
+
+
+def _follow_delay(result: FitResult, identified, frf, fs: float, options, settings, refine, notes: list) -> FitResult:
+    """Follow a fitted input delay that ends at an end of its sample interval into the next one.
+
+    The sampled structure holds the delay within one sample interval (the one that holds the
+    start); a refinement that ends at its end is run again from its own model with the delay
+    in the middle of the next interval, while that lowers the cost (at most
+    :data:`DELAY_RESTARTS` times). Each restart is a note.
+    """
+    for _ in range(DELAY_RESTARTS):
+        tau = float(np.mean(result.model.input_delay)) * fs
+        began = float(np.mean(result.start.input_delay)) * fs
+        k = round(tau)
+        if abs(tau - k) > 1e-3 or (k == 0 and tau <= began + 1e-3):
+            break
+        new = k + 0.5 if tau > began else k - 0.5
+        if new < 0:
+            break
+        # the refinement again, from the refined model with the delay moved (after the same first fit)
+        moved = dataclasses.replace(result, model=dataclasses.replace(result.model, input_delay=new / fs),
+                                    reports=result.reports[:1], history=result.history[:1])
+        try:
+            if refine == "frf":
+                again = fit_to_frf(moved, frf, fs=fs, options=options, settings=settings)
+            else:
+                again = refine(moved, frf, fs=fs, options=options)
+        except FitError:
+            break
+        if not again.report.cost < result.report.cost:
+            break
+        notes.append(f"input delay: the fit ended at {tau:.4g} samples, the end of the sample interval it could "
+                     f"search; restarted from its model at {new:g} samples, ending at "
+                     f"{float(np.mean(again.model.input_delay)) * fs:.4g} samples")
+        result = again
+    return result
+
+
+def _refinement(refine: str, sml_settings):
+    """``fit_modal``'s ``refine`` for the name ``"frf"`` or ``"sml"``."""
+    if refine == "frf":
+        return "frf"
+    if refine == "sml":
+        return functools.partial(fit_sml, settings=sml_settings)
+    raise ConfigError(f"refine: expected 'frf' or 'sml', got {refine!r}")
+
+
+def _check_estimate(identified, dataset) -> None:
+    """A given estimate must be a discrete model at the data's rate with the data's channels."""
+    model = getattr(identified, "model", identified)
+    if not isinstance(model, StateSpaceModel):
+        raise FitError(f"identified: expected an Identified result or a StateSpaceModel, "
+                       f"got {type(identified).__name__}")
+    if not model.is_discrete or not np.isclose(model.dt * dataset.fs, 1.0, rtol=1e-9):
+        raise FitError(f"identified: expected a discrete estimate at the data's rate (dt = 1/{dataset.fs:g} s), "
+                       f"got dt = {model.dt:g} s")
+    if (model.n_outputs, model.n_inputs) != (dataset.n_outputs, dataset.n_inputs):
+        raise FitError(f"identified: expected {dataset.n_outputs} outputs and {dataset.n_inputs} inputs (as the "
+                       f"data), got {model.n_outputs} and {model.n_inputs}")
 
 
 def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None) -> dict[str, float]:
@@ -141,7 +268,7 @@ def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None) -> d
 
 def fit_summary(result: FitResult) -> dict[str, Any]:
     """JSON-ready summary: ``modes``, ``rigid_b`` and the fits' diagnostics (``fits``, one per
-    fit step)."""
+    fit step; ``self_check`` after an SML refinement, see :class:`workbench.fit.sml.SMLCheck`)."""
     m = result.model
     std = modal_std_arrays(result)
     modes = []
@@ -152,7 +279,10 @@ def fit_summary(result: FitResult) -> dict[str, Any]:
             c_v=m.c_v[:, i].tolist(), frequency_hz_std=float(std["omega"][i] / (2 * np.pi)),
             damping_ratio_std=float(std["zeta"][i])))
     rig = m.indices("rigid")
-    return dict(
+    out = dict(
         modes=modes, rigid_b=m.b[rig].tolist(), rigid_b_std=std["b"][rig].tolist(),
         converged=bool(result.converged), fits=[r.as_dict() for r in result.reports],
     )
+    if getattr(result, "check", None) is not None:
+        out["self_check"] = result.check.as_dict()
+    return out

@@ -66,8 +66,12 @@ def _modal_extras(m: ModalModel) -> dict[str, np.ndarray]:
     )
 
 
-def save_fitted_model(path, result: FitResult, metadata: dict | None = None):
-    """Write the fitted model (continuous time) with its modal parameters and std (atomic)."""
+def save_fitted_model(path, result: FitResult, metadata: dict | None = None, *, fs: float | None = None):
+    """Write the fitted model (continuous time) with its modal parameters and std (atomic).
+
+    The sample rate of the data it was fitted to (``fs``, default ``1 / dt`` of the fit's
+    sampled structure) is stored as ``metadata["fs"]`` (:func:`workbench.modelfile.model_fs`).
+    """
     m = result.model
     std = modal_std_arrays(result)
     extras = _modal_extras(m)
@@ -76,10 +80,12 @@ def save_fitted_model(path, result: FitResult, metadata: dict | None = None):
     meta = dict(metadata or {})
     meta.update(modal_mode_names=list(m.mode_names), fit=[r.as_dict() for r in result.reports],
                 converged=bool(result.converged))
-    return modelfile.save_model(path, m.to_statespace(), extras=extras, metadata=meta)
+    if fs is None and result.structure.dt > 0:
+        fs = 1.0 / result.structure.dt
+    return modelfile.save_model(path, m.to_statespace(), extras=extras, metadata=meta, fs=fs)
 
 
-def save_model(path, model, metadata: dict | None = None):
+def save_model(path, model, metadata: dict | None = None, *, fs: float | None = None):
     """Write any model of the pipeline to a ``workbench.model/1`` file (atomic).
 
     Parameters
@@ -93,6 +99,9 @@ def save_model(path, model, metadata: dict | None = None):
         as it is.
     metadata : dict, optional
         JSON-serialisable information stored with it.
+    fs : float, optional
+        Sample rate (Hz) of the data the model describes, stored as ``metadata["fs"]``
+        (default: the fit's rate, or ``1 / dt`` of a discrete model).
 
     Returns
     -------
@@ -102,15 +111,15 @@ def save_model(path, model, metadata: dict | None = None):
     if isinstance(inner, FitResult):
         model = inner
     if isinstance(model, FitResult):
-        return save_fitted_model(path, model, metadata)
+        return save_fitted_model(path, model, metadata, fs=fs)
     if isinstance(model, ModalModel):
         meta = dict(metadata or {})
         meta.update(modal_mode_names=list(model.mode_names))
-        return modelfile.save_model(path, model.to_statespace(), extras=_modal_extras(model), metadata=meta)
+        return modelfile.save_model(path, model.to_statespace(), extras=_modal_extras(model), metadata=meta, fs=fs)
     if not isinstance(model, StateSpaceModel) and isinstance(getattr(model, "model", None), StateSpaceModel):
         model = model.model
     if isinstance(model, StateSpaceModel):
-        return modelfile.save_model(path, model, metadata=metadata)
+        return modelfile.save_model(path, model, metadata=metadata, fs=fs)
     raise ModelError(f"model: expected a FitResult, ModalModel or StateSpaceModel (or a result holding one), "
                      f"got {type(model).__name__}")
 

@@ -129,6 +129,10 @@ class FitResult:
         All fits converged.
     history : tuple of ModalModel
         The model after each fit, in order (the last is ``model``).
+    check : SMLCheck or None
+        The self-check of a sample maximum-likelihood refinement
+        (:class:`workbench.fit.sml.SMLCheck`: ``consistent``, ``cost_per_dof``, ``p_value``),
+        else None.
     """
 
     model: ModalModel
@@ -140,6 +144,7 @@ class FitResult:
     start: ModalModel
     converged: bool
     history: tuple[ModalModel, ...] = ()
+    check: Any = None
 
     @property
     def report(self) -> FitReport:
@@ -519,8 +524,8 @@ def _convert(identified, frf, fs: float) -> ModalModel:
 
 def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | None = None,
               options: StructureOptions | None = None, settings: FitSettings | None = None,
-              refine_settings: FitSettings | None = None) -> FitResult:
-    """Both fits: the subspace estimate's response, then the FRF (see the module docstring).
+              refine_settings: FitSettings | None = None, refine="frf") -> FitResult:
+    """Both fits: the subspace estimate's response, then the measured data (module docstring).
 
     Parameters
     ----------
@@ -534,7 +539,15 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
         cleaned by :func:`workbench.fit.start.starting_model` against ``frf`` -- the start
         :func:`workbench.fit.dataset.fit_dataset` uses.
     settings, refine_settings : FitSettings, optional
-        Settings of the first fit and the refinement (default: the same).
+        Settings of the first fit and the output-error refinement (default: the same).
+    refine : "frf" or callable
+        The refinement: ``"frf"``, the output error on ``G_hat`` weighted by its inverse
+        variance (:func:`fit_to_frf`), or a function called as
+        ``refine(first, frf, fs=fs, options=options)`` that returns a :class:`FitResult`, e.g.
+        :func:`workbench.fit.sml.fit_sml`, the sample maximum-likelihood fit on the period means
+        and the joint (y, u) noise covariance (``docs/fit.md``): consistent where ``u``'s SNR is
+        low and checked against its own distribution (``result.check``).
+        :func:`workbench.fit.fit_dataset` takes ``refine="sml"`` for it.
 
     Returns
     -------
@@ -542,12 +555,17 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
         The refined model; ``reports`` holds both fits; ``converged`` is False (with a
         :class:`FitWarning`) when either did not converge.
     """
+    if not (refine == "frf" or callable(refine)):
+        raise ConfigError(f"refine: expected 'frf' or a refinement function (e.g. workbench.fit.sml.fit_sml), "
+                          f"got {refine!r}")
     settings = settings or FitSettings()
     model = _as_discrete(identified)
     fs = _fs(fs, model if model.is_discrete else None, frf)
     if start is None:
         start = _convert(identified, frf, fs)
     first = fit_to_model(identified, start, fs=fs, options=options, settings=settings)
+    if callable(refine):
+        return refine(first, frf, fs=fs, options=options)
     return fit_to_frf(first, frf, fs=fs, options=options, settings=refine_settings or settings)
 
 

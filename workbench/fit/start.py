@@ -12,12 +12,13 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
-from ..errors import FitError
-from ..modal import to_modal
+from ..errors import FitError, ModalError
+from ..modal import LIGHT_DAMPING, ModalConversion, to_modal
 from ..models import ModalModel, StateSpaceModel
 
-__all__ = ["starting_model", "default_start"]
+__all__ = ["starting_model", "default_start", "rigid_evidence"]
 
 
 @dataclass(frozen=True)
@@ -28,19 +29,77 @@ class _Response:
     G: np.ndarray
 
 
-def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = 0.2,
-                   rigid_band_hz: tuple[float, float] = (1.0, 20.0)) -> tuple[ModalModel, list[str]]:
-    """A usable start for the fits from a modal conversion, with notes on what was changed.
+RigidChoice = int | str | None
+
+
+def _rigid_count(rigid: RigidChoice) -> int | None:
+    """``None`` (decide from the data), or the number of rigid modes (``"none"`` is 0)."""
+    if rigid is None or (isinstance(rigid, str) and rigid.strip().lower() == "auto"):
+        return None
+    if isinstance(rigid, str) and rigid.strip().lower() == "none":
+        return 0
+    if isinstance(rigid, str) and rigid.strip().isdigit():
+        return int(rigid.strip())
+    if isinstance(rigid, (bool, np.bool_)) or not isinstance(rigid, (int, np.integer)) or rigid < 0:
+        raise FitError(f"rigid: expected None (from the data), 'none' or a number of rigid modes >= 0, got {rigid!r}")
+    return int(rigid)
+
+
+def rigid_evidence(conversion: ModalConversion) -> dict:
+    """What the estimate says about its rigid-body modes (JSON-ready).
+
+    ``tol_hz``: the rigid tolerance of the conversion; ``poles_within``: the number of
+    continuous-time poles of the estimate with ``|s| / 2 pi <= tol_hz``; ``max_within_hz``:
+    the largest of them; ``lowest_other_hz``: the lowest pole outside; ``conversion``: the rigid
+    modes the conversion made of them (the rank of the cluster's double-integrator terms).
+    """
+    poles = np.asarray(conversion.continuous.poles(), complex)
+    f = np.abs(poles) / (2 * np.pi)
+    tol = float(conversion.rigid_tol_hz)
+    inside = f <= tol * (1 + 1e-12)
+    return {
+        "tol_hz": tol, "poles_within": int(np.count_nonzero(inside)),
+        "max_within_hz": float(f[inside].max()) if np.any(inside) else None,
+        "lowest_other_hz": float(f[~inside].min()) if np.any(~inside) else None,
+        "conversion": int(conversion.modal.indices("rigid").size),
+    }
+
+
+def _evidence_text(ev: dict | None) -> str:
+    if not ev:
+        return ""
+    within = ev["poles_within"]
+    text = f"{within} pole{'s' if within != 1 else ''} of the estimate within the rigid tolerance {ev['tol_hz']:.3g} Hz"
+    if within:
+        text += f" (up to {ev['max_within_hz']:.3g} Hz)"
+    if ev["lowest_other_hz"] is not None:
+        text += f", the next pole at {ev['lowest_other_hz']:.4g} Hz"
+    return text
+
+
+def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LIGHT_DAMPING,
+                   rigid_band_hz: tuple[float, float] = (1.0, 20.0), rigid: RigidChoice = None,
+                   evidence: dict | None = None) -> tuple[ModalModel, list[str]]:
+    """A usable start for the fits from a modal conversion, with notes on every decision.
 
     The estimate's feedthrough is set to zero (it is held fixed unless fitted, and a subspace
     estimate's small ``D`` is not physical for a force-driven stage).
 
     Keeps the rigid modes and the lightly damped resonances (``0 < zeta <= max_damping``,
-    below Nyquist); drops unstable, overdamped or real-pole modes (typically fragments of a
-    badly identified rigid cluster). If the rigid modes are not one per output, they are
-    replaced by one per output with unit output columns and ``b`` rows from a linear least
-    squares fit of the FRF over ``rigid_band_hz`` (after removing the kept resonances), using
-    the exact ZOH response ``T^2 (z + 1) / (2 (z - 1)^2)`` of ``1/s^2``.
+    below Nyquist); drops unstable, overdamped or real-pole modes below the lowest kept
+    resonance as *fragments* of a badly identified rigid cluster, and the others as spurious.
+    Modes keep the names of the conversion.
+
+    **How many rigid modes.** ``rigid=None`` decides from the data: one per pair of poles of
+    the estimate within its rigid tolerance (``evidence["poles_within"]``, default: the
+    conversion's rigid modes) and per pair of dropped fragments, at most ``min(l, m)`` (the
+    rank ``C_r B_r`` can have) and not fewer than the conversion's rigid modes. An integer (or
+    ``"none"`` for 0) overrides it. When the number differs from the conversion's, the rigid
+    modes are rebuilt: output columns that are unit vectors
+    on the outputs that carry the rigid response (all outputs when there are as many rigid
+    modes as outputs) and ``b`` rows from a linear least-squares fit of the FRF over
+    ``rigid_band_hz`` (after removing the kept resonances), using the exact ZOH response
+    ``T^2 (z + 1) / (2 (z - 1)^2)`` of ``1/s^2``.
 
     Parameters
     ----------
@@ -50,63 +109,130 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = 0.
         Anything with ``f_hz`` (n_freq,) and ``G`` (n_freq, l, m): the measured FRF.
     fs : float
         Sample rate of the data in Hz.
+    max_damping : float
+        Largest damping ratio of a kept resonance.
+    rigid_band_hz : (float, float)
+        Band of the least-squares fit of rebuilt rigid modes.
+    rigid : None, int or "none"
+        Number of rigid modes (None: from the data).
+    evidence : dict, optional
+        :func:`rigid_evidence` of the conversion, quoted in the notes.
 
     Returns
     -------
     (ModalModel, list of str)
-        The start and one note per change.
+        The start and one note per decision (the rigid modes' always comes first).
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> pm = paper_model()
+    >>> class Line:  # the model's own response at a few low lines
+    ...     f_hz = np.array([2.0, 5.0, 10.0])
+    ...     G = pm.to_statespace().c2d(1e-4).frequency_response(f_hz)
+    >>> start, notes = starting_model(pm, Line, 1e4, rigid="none")
+    >>> start.kinds, notes[0]
+    (('flexible', 'flexible'), 'rigid modes: 0 as given (rigid=none); the conversion has 6')
     """
+    wanted = _rigid_count(rigid)
     notes = []
-    keep = []
+    keep, fragments = [], []
     for i in range(modal.n_modes):
         kind, f, z = modal.kinds[i], modal.frequency_hz[i], modal.zeta[i]
         if kind == "rigid" or (kind == "flexible" and 0 < z <= max_damping and 0 < f < 0.5 * fs):
             keep.append(i)
-        else:
-            notes.append(f"dropped mode {modal.mode_names[i]} ({kind}, {f:.4g} Hz, zeta {z:.3g})")
+    kept_flex = [modal.frequency_hz[i] for i in keep if modal.kinds[i] != "rigid"]
+    f_low = min(kept_flex) if kept_flex else 0.5 * fs
+    for i in range(modal.n_modes):
+        if i in keep:
+            continue
+        kind, f, z = modal.kinds[i], modal.frequency_hz[i], modal.zeta[i]
+        frag = f < f_low and (kind == "real" or z <= 0 or z > max_damping)
+        if frag:
+            fragments.append(i)
+        why = "a fragment of the rigid cluster" if frag else "not a lightly damped resonance below Nyquist"
+        notes.append(f"dropped mode {modal.mode_names[i]} ({kind}, {f:.4g} Hz, zeta {z:.3g}): {why}")
     start = modal.select(keep)
     if np.any(start.D):
         notes.append(f"feedthrough of the estimate (max |D| {np.max(np.abs(start.D)):.3g}) set to 0: a force-driven "
-                     "stage is strictly proper (fit it with StructureOptions(fit_feedthrough=True))")
+                     "plant is strictly proper (fit it with StructureOptions(fit_feedthrough=True), "
+                     "workbench fit --fit-feedthrough)")
         start = dataclasses.replace(start, D=np.zeros_like(start.D))
-    n_out = start.n_outputs
     rig = start.indices("rigid")
-    if rig.size != n_out:
-        start = _replace_rigid(start, frf, fs, rigid_band_hz)
-        notes.append(f"rigid modes: {rig.size} from the conversion, replaced by {n_out} with unit output columns "
-                     f"and b rows from the FRF over {rigid_band_hz[0]:g}-{rigid_band_hz[1]:g} Hz")
+    n_conv = rig.size
+    l, m = start.n_outputs, start.n_inputs
+    if wanted is None:
+        # a lone real pole is a critically damped block with a cancelled pole (|zeta| = 1): one pole
+        n_poles = sum(1 if modal.kinds[i] == "real" and abs(modal.zeta[i]) == 1 else 2 for i in fragments)
+        # one rigid mode per pole pair within the tolerance, and per pair of fragments of the cluster
+        # outside it (a badly identified cluster), as far as C_r B_r can have that rank
+        within = int(evidence["poles_within"]) if evidence else 2 * n_conv
+        n = max(n_conv, min((within + n_poles) // 2, l, m))
+        how = f"from the data: {_evidence_text(evidence) or f'{n_conv} in the conversion'}"
+        if fragments:
+            how += (f"; {len(fragments)} dropped fragment(s) of the rigid cluster below {f_low:.4g} Hz "
+                    f"({n_poles} pole{'s' if n_poles != 1 else ''})")
+        how += "; override with rigid=N or rigid='none' (workbench fit --rigid)"
+    else:
+        n = wanted
+        how = f"as given (rigid={'none' if n == 0 else n}); the conversion has {n_conv}"
+    notes.insert(0, f"rigid modes: {n} {how}")
+    if n != n_conv:
+        if n > min(l, m) and n > 0:
+            raise FitError(f"rigid: expected at most min(outputs, inputs) = {min(l, m)} rigid modes (only C_r B_r "
+                           f"of rank <= {min(l, m)} is identifiable), got {n}")
+        start, outs = _replace_rigid(start, frf, fs, rigid_band_hz, n)
+        if n:
+            notes.append(f"rigid modes: {n_conv} from the conversion, rebuilt as {n} with unit output columns on "
+                         f"{outs} and b rows from the FRF over {rigid_band_hz[0]:g}-{rigid_band_hz[1]:g} Hz")
+        else:
+            notes.append(f"rigid modes: the conversion's {n_conv} removed")
     return start, notes
 
 
-def _replace_rigid(start: ModalModel, frf, fs: float, rigid_band_hz: tuple[float, float]) -> ModalModel:
-    """One rigid mode per output (unit ``c_q``), ``b`` rows by least squares on the FRF."""
+def _replace_rigid(start: ModalModel, frf, fs: float, rigid_band_hz: tuple[float, float],
+                   n_rigid: int) -> tuple[ModalModel, list[str]]:
+    """``n_rigid`` rigid modes with unit ``c_q`` on the outputs carrying the rigid response
+    (all of them when ``n_rigid`` is the number of outputs), ``b`` rows by least squares on
+    the FRF; returns the model and those outputs' names."""
     n_out = start.n_outputs
-    flex = start.select(start.indices("flexible"))
+    others = start.select([i for i in range(start.n_modes) if start.kinds[i] != "rigid"])
+    if n_rigid == 0:
+        return others, []
     f = np.asarray(frf.f_hz, float)
     sel = (f >= rigid_band_hz[0]) & (f <= rigid_band_hz[1])
     if not np.any(sel):
         sel = np.argsort(f)[: max(3, min(10, f.size))]
     f = f[sel]
     G = np.asarray(frf.G)[sel]
-    if flex.n_modes:
-        G = G - flex.to_statespace().c2d(1 / fs).frequency_response(f)
+    if others.n_modes:
+        G = G - others.to_statespace().c2d(1 / fs).frequency_response(f)
     T = 1 / fs
     z = np.exp(2j * np.pi * f * T)
     h = T**2 * (z + 1) / (2 * (z - 1) ** 2)
     B = np.real(np.einsum("f,fij->ij", np.conj(h), G)) / np.sum(np.abs(h) ** 2)
-    names = list(start.output_names)
-    rigid = ModalModel(np.zeros(n_out), np.zeros(n_out), B, np.eye(n_out), np.zeros((n_out, n_out)),
-                       input_names=start.input_names, output_names=start.output_names, mode_names=names,
-                       kinds=["rigid"] * n_out)
-    flex_names = [n if n not in names else f"{n}_flex" for n in flex.mode_names]
+    if n_rigid == n_out:
+        rows, Cq, b = list(range(n_out)), np.eye(n_out), B
+    else:  # the best rank-n_rigid C_q b of B, with unit columns on the best-conditioned outputs
+        U, s, Vt = np.linalg.svd(B, full_matrices=False)
+        Cq0, b0 = U[:, :n_rigid] * s[:n_rigid], Vt[:n_rigid]
+        _, _, piv = scipy.linalg.qr(Cq0.T, pivoting=True, mode="economic")
+        rows = sorted(int(k) for k in piv[:n_rigid])
+        Mt = np.linalg.inv(Cq0[rows])
+        Cq, b = Cq0 @ Mt, np.linalg.solve(Mt, b0)
+        Cq[np.abs(Cq) < 1e-13 * max(np.abs(Cq).max(), 1e-300)] = 0.0
+        Cq[rows] = np.eye(n_rigid)
+    names = [start.output_names[k] for k in rows]
+    flex_names = [nm if nm not in names else f"{nm}_flex" for nm in others.mode_names]
     return ModalModel(
-        np.concatenate([rigid.omega, flex.omega]), np.concatenate([rigid.zeta, flex.zeta]),
-        np.vstack([rigid.b, flex.b]), np.hstack([rigid.c_q, flex.c_q]), np.hstack([rigid.c_v, flex.c_v]),
-        start.D, start.input_delay, ["rigid"] * n_out + list(flex.kinds), start.input_names, start.output_names,
-        names + flex_names)
+        np.concatenate([np.zeros(n_rigid), others.omega]), np.concatenate([np.zeros(n_rigid), others.zeta]),
+        np.vstack([b, others.b]), np.hstack([Cq, others.c_q]), np.hstack([np.zeros((n_out, n_rigid)), others.c_v]),
+        start.D, start.input_delay, ["rigid"] * n_rigid + list(others.kinds), start.input_names,
+        start.output_names, names + flex_names), names
 
 
-def default_start(identified, frf=None, fs: float | None = None):
+def default_start(identified, frf=None, fs: float | None = None, *, rigid: RigidChoice = None,
+                  rigid_tol_hz: float | None = None):
     """The default start of the fits, with the modal conversion it came from.
 
     Parameters
@@ -119,6 +245,11 @@ def default_start(identified, frf=None, fs: float | None = None):
         estimate's own response over 1-20 Hz.
     fs : float, optional
         Sample rate; default ``1/dt`` of the discrete estimate, else ``frf.fs``.
+    rigid : None, int or "none"
+        Number of rigid modes (default: from the data, see :func:`starting_model`).
+    rigid_tol_hz : float, optional
+        Rigid tolerance of the conversion (default: the estimate's ``rigid_tol_hz``, e.g. the
+        one ``workbench identify`` records in its model file).
 
     Returns
     -------
@@ -133,10 +264,33 @@ def default_start(identified, frf=None, fs: float | None = None):
         fs = 1.0 / model.dt if model.is_discrete else getattr(frf, "fs", None)
     if not fs or not fs > 0:
         raise FitError(f"fs: expected a sample rate > 0 Hz (the estimate is continuous and no FRF fs), got {fs}")
-    conversion = to_modal(model, rigid_tol_hz=getattr(identified, "rigid_tol_hz", None), warn=False)
+    tol = rigid_tol_hz if rigid_tol_hz is not None else getattr(identified, "rigid_tol_hz", None)
+    conversion, fold_note = _convert_estimate(model, tol)
     if frf is None:
         f = np.geomspace(1.0, 20.0, 40)
         G = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
         frf = _Response(f, G)
-    start, notes = starting_model(conversion.modal, frf, float(fs))
+    start, notes = starting_model(conversion.modal, frf, float(fs), rigid=rigid, evidence=rigid_evidence(conversion))
+    if fold_note:
+        notes.append(fold_note)
     return start, notes, conversion
+
+
+def _convert_estimate(model: StateSpaceModel, tol: float | None) -> tuple[ModalConversion, str]:
+    """The estimate's modal conversion; poles of a discrete estimate on the negative real axis
+    (no continuous-time equivalent: noise at the Nyquist frequency) are folded into ``D`` with
+    the fast poles, which is noted."""
+    try:
+        return to_modal(model, rigid_tol_hz=tol, warn=False), ""
+    except ModalError:
+        if not model.is_discrete:
+            raise
+        z = model.poles()
+        neg = np.abs(z[(np.abs(z.imag) < 1e-9 * np.maximum(1.0, np.abs(z))) & (z.real <= 0)])
+        if not neg.size or neg.max() >= 0.99:
+            raise
+        fold = float(min(max(0.05, 1.01 * neg.max()), 0.995))
+        conv = to_modal(model, rigid_tol_hz=tol, warn=False, fast_pole_tol=fold)
+        return conv, (f"estimate: {neg.size} pole(s) on the negative real axis of the z-plane (|z| up to "
+                      f"{neg.max():.3g}, no continuous-time equivalent) folded into D with all poles of "
+                      f"|z| < {fold:.3g}")

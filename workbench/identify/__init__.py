@@ -59,18 +59,21 @@ from ._core import (
     Weighting,
     identify_open_loop,
     identify_ort,
+    load_identified,
     modes_from_poles,
 )
 from ._projection import CG_MAX_ITERATIONS, CG_TOLERANCE, DIRECT_FIR_PARAMETERS, project_onto_excitation
-from ._subspace import BD_REWEIGHTING_PASSES, N4SID_TRUNCATION, select_order
+from ._subspace import BD_REWEIGHTING_PASSES, N4SID_TRUNCATION, select_order, simulation_vaf
 
 __all__ = [
     "Identified",
     "IdentifySettings",
     "identify_ort",
     "identify_open_loop",
+    "load_identified",
     "project_onto_excitation",
     "select_order",
+    "simulation_vaf",
     "modes_from_poles",
     "Weighting",
     "Method",

@@ -60,8 +60,13 @@ class Identified:
     order_auto : int
         Order the automatic rule found (reported even if ``order`` was given).
     fit_percent : ndarray, shape (l,)
-        ``100 (1 - ||y_d - y_model|| / ||y_d||)`` per output, on the deterministic data the
-        model was estimated from.
+        Simulation VAF per output in percent, ``100 (1 - ||y_d - y_sim||^2 / ||y_d||^2)``
+        (``y_d`` mean-free), on the data the model was estimated from (the deterministic
+        data: the raw record for open-loop data, the averaged period for periodic data): a
+        time-domain simulation from an initial state fitted by least squares
+        (:func:`~workbench.identify.simulation_vaf`); for periodic data the
+        steady-state periodic response. An unstable model's simulation diverges and scores
+        low (``-inf`` on overflow).
     seconds : float
         Wall-clock time of the identification.
     diagnostics : dict
@@ -95,6 +100,13 @@ class Identified:
         fs = float(self.diagnostics.get("fs", 0.0) or 0.0) or 1.0 / self.model.dt
         return max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
 
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """What the identification chose on its own and why (``diagnostics["notes"]``): a default
+        horizon reduced to what the record holds, an automatic order capped at what the data
+        support."""
+        return tuple(self.diagnostics.get("notes", ()))
+
     def modes(self, rigid_tol_hz: float | None = None) -> list[dict]:
         """Mode summary of the identified model (see :func:`modes_from_poles`); the rigid
         tolerance defaults to :attr:`rigid_tol_hz`."""
@@ -105,6 +117,19 @@ class Identified:
         from ..plots.identify import singular_values
 
         return singular_values(self, ax=ax)
+
+
+#: Open-loop records: poles of the estimate outside the unit circle are kept only this close to
+#: ``z = 1`` (in Hz, ``|ln z| fs / 2 pi``) and reflected into it otherwise. Zero: an open-loop
+#: record is taken to come from a stable plant (a bounded response to a bounded input).
+OPEN_LOOP_UNSTABLE_TOLERANCE_HZ = 0.0
+
+
+def _open_loop_options() -> dict:
+    """The :func:`subspace_step` options for open-loop records: ``B``, ``D`` minimising the
+    simulation error (what the VAF measures), and a stable model (unstable poles reflected into
+    the unit circle, see :data:`OPEN_LOOP_UNSTABLE_TOLERANCE_HZ`)."""
+    return dict(bd_weighting="output-error", stable_beyond_hz=OPEN_LOOP_UNSTABLE_TOLERANCE_HZ)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -219,6 +244,37 @@ def _check_excitation(r: np.ndarray, m: int) -> None:
         )
 
 
+def _check_experiments_differ(r: np.ndarray, m: int, period: int) -> None:
+    """Raise when a periodic multi-experiment ``r`` is the same in every experiment (up to scale).
+
+    At every excited line the excitation vectors of the experiments (``n_r x n_exp``) must span
+    ``min(m, n_r, n_exp)`` directions somewhere; rank 1 at every line means the experiments
+    repeat one another and the inputs' directions cannot be separated (the estimate would
+    invent dynamics in the unexcited directions).
+    """
+    n_exp, n, n_r = r.shape
+    need = min(m, n_r, n_exp)
+    if period <= 0 or need < 2 or n % period:
+        return
+    R = np.fft.rfft(r.reshape(n_exp, n // period, period, n_r).mean(axis=1), axis=1)  # (n_exp, bins, n_r)
+    amp = np.abs(R).max(axis=(0, 2))
+    amp[0] = 0.0
+    if period % 2 == 0:
+        amp[-1] = 0.0
+    lines = np.flatnonzero(amp > 1e-8 * amp.max()) if amp.max() > 0 else np.zeros(0, int)
+    if lines.size == 0:
+        return
+    sv = np.linalg.svd(R[:, lines, :].transpose(1, 2, 0), compute_uv=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        independent = sv[:, need - 1] / sv[:, 0] > 1e-10
+    if not np.any(independent):
+        raise IdentificationError(
+            f"r: expected excitations that differ between the {n_exp} experiments (rank {need} across the "
+            f"experiments at the excited lines, e.g. the orthogonal multisines of workbench.excitation), got rank 1 "
+            f"at all {lines.size} excited lines: every experiment has the same r up to scale"
+        )
+
+
 def _choice(value, allowed, name):
     if value not in allowed:
         raise IdentificationError(f"{name}: expected one of {', '.join(map(repr, allowed))}, got {value!r}")
@@ -288,6 +344,14 @@ class IdentifySettings:
         :attr:`Identified.rigid_tol_hz`).
     progress : bool
         Show a progress bar (tqdm). Default False.
+    noise_compensation : bool
+        Periodic method: remove the expected contribution of the noise left in the averaged
+        period from the Gram matrix of the subspace step, with the noise covariance per line
+        estimated from the period-to-period spread (needs at least two steady-state
+        periods; see ``subspace_step``). Without it the noise biases the poles (damping up,
+        frequency down) in proportion to the noise power per excited line: small for the
+        project's default experiment, not for a full multisine (the excitation power spread
+        over every line) with 8-10 % measurement noise at 12 kHz. Default False.
 
     Examples
     --------
@@ -309,13 +373,14 @@ class IdentifySettings:
     feedthrough: bool = True
     rigid_tol_hz: float | None = None
     progress: bool = False
+    noise_compensation: bool = False
 
     def __post_init__(self):
         _choice(self.weighting, _WEIGHTINGS, "weighting")
         _choice(self.method, _METHODS, "method")
         for name, low in (("order", 1), ("max_order", 1), ("horizon", 2), ("transient_periods", 0), ("past", 1)):
             object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
-        for name in ("feedthrough", "progress"):
+        for name in ("feedthrough", "progress", "noise_compensation"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise IdentificationError(f"{name}: expected True or False, got {value!r}")
@@ -405,7 +470,7 @@ def _periodic_data(sig: _Signals, i: int, settings: IdentifySettings) -> _Prepar
         if isinstance(tp, (int, np.integer)) and 0 <= tp < sig.n_samples // period:
             transient_periods = int(tp)
     proj = project_periodic(sig.r, sig.u, sig.y, period, transient_periods)
-    excited = ExcitedLines(lines=proj.lines, period=period, U=proj.U, Y=proj.Y)
+    excited = ExcitedLines(lines=proj.lines, period=period, U=proj.U, Y=proj.Y, noise=proj.noise)
     diagnostics = {**proj.info, "lowest_excited_hz": proj.lines[0] * sig.fs / period}
     return _Prepared(DeterministicData(proj.u, proj.y, sig.input_names, sig.output_names, excited), diagnostics)
 
@@ -434,6 +499,11 @@ def _projected_data(sig: _Signals, i: int, settings: IdentifySettings) -> _Prepa
 
 def _identified(fit: SubspaceFit, horizon: int, settings: IdentifySettings, method: str, seconds: float,
                 diagnostics: dict) -> Identified:
+    if fit.order_note:
+        diagnostics = {**diagnostics, "order_note": fit.order_note}
+    notes = [diagnostics[k] for k in ("horizon_note", "order_note") if diagnostics.get(k)]
+    if notes:
+        diagnostics = {**diagnostics, "notes": notes}
     return Identified(model=fit.model, singular_values=fit.singular_values, order=fit.order, horizon=horizon,
                       weighting=settings.weighting, method=method, order_auto=fit.order_auto,
                       fit_percent=fit.fit_percent, seconds=seconds, diagnostics=diagnostics, settings=settings)
@@ -442,7 +512,8 @@ def _identified(fit: SubspaceFit, horizon: int, settings: IdentifySettings, meth
 def _subspace_options(settings: IdentifySettings) -> dict:
     """The keyword arguments of :func:`subspace_step` that come from the settings."""
     return dict(order=settings.order, max_order=settings.max_order, weighting=settings.weighting,
-                feedthrough=settings.feedthrough, progress=settings.progress)
+                feedthrough=settings.feedthrough, progress=settings.progress,
+                noise_compensation=settings.noise_compensation)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -482,25 +553,54 @@ def identify_ort(data, order: int | None = None, *, settings: IdentifySettings |
     -----
     The steps: read and check the data, choose the projection (:class:`IdentifySettings`
     ``method``), project onto ``r`` (periodic average at the excited lines, FIR projection
-    onto the past of ``r``, or none), then the deterministic subspace step.
+    onto the past of ``r``, or none), then the deterministic subspace step. On open-loop data
+    (``r`` is ``u``, ``diagnostics["open_loop"]``) the plant is taken to be stable: ``B`` and
+    ``D`` minimise the simulation error, and a pole of the estimate outside the unit circle
+    is reflected into it (``z -> 1 / conj(z)``: same frequency, mirrored decay) before ``B``
+    and ``D`` are estimated; a note in ``notes`` says when that happened.
     """
     t0 = time.perf_counter()
     settings = _resolve_settings(order, settings, options)
     sig = _read(data, need_r=True)
     _check_excitation(sig.r, sig.n_inputs)
-    i = default_horizon(sig.n_outputs) if settings.horizon is None else settings.horizon
+    _check_experiments_differ(sig.r, sig.n_inputs, sig.period)
     open_loop = _is_open_loop(sig.r, sig.u)
     method = _method_for(settings, sig, open_loop)
+    i, horizon_note = (settings.horizon, "") if settings.horizon is not None else _horizon_for(sig, method, settings)
     if method == "periodic":
         prepared = _periodic_data(sig, i, settings)
     elif method == "projection":
         prepared = _projected_data(sig, i, settings)
     else:
         prepared = _raw_data(sig, i)
-    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings))
+    extra = _open_loop_options() if method == "raw" and open_loop else {}
+    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings), **extra)
     diagnostics: dict[str, Any] = {"n_experiments": sig.n_experiments, "fs": sig.fs,
                                    "open_loop": open_loop, **prepared.diagnostics}
+    if horizon_note:
+        diagnostics["horizon_note"] = horizon_note
     return _identified(fit, i, settings, method, time.perf_counter() - t0, diagnostics)
+
+
+def _horizon_for(sig: _Signals, method: str, settings: IdentifySettings) -> tuple[int, str]:
+    """The default horizon (:func:`default_horizon`), reduced to what the record holds, and a note
+    when it was reduced."""
+    i0 = default_horizon(sig.n_outputs)
+    E, N, m, l = sig.n_experiments, sig.n_samples, sig.n_inputs, sig.n_outputs
+    k = 4 * (m + l)  # Hankel columns needed per block row
+    if method == "periodic":
+        i_max = min(sig.period // 4, E * sig.period // k)
+    else:
+        p = 0
+        if method == "projection":
+            p = settings.past if settings.past is not None else max(1, min(int(round(PAST_SECONDS * sig.fs)), N // 8))
+        n = N - p  # E (n - 2 i + 1) >= k i
+        i_max = (E * (n + 1)) // (2 * E + k)
+    if i_max >= i0:
+        return i0, ""
+    i = max(i_max, 2)
+    return i, (f"horizon: the default {i0} block rows need a longer record; using {i}, the most the "
+               f"{E} record(s) of {sig.period if method == 'periodic' else N} samples support")
 
 
 #: The settings :func:`identify_open_loop` takes (it has no projection).
@@ -513,7 +613,10 @@ def identify_open_loop(data, order: int | None = None, *, experiments: Sequence[
 
     The same deterministic subspace step as :func:`identify_ort`, applied directly to the
     measured signals. On closed-loop data the noise that feedback feeds into ``u`` biases
-    it; it exists as a reference to show what the projection removes.
+    it; it exists as a reference to show what the projection removes. As for open-loop data
+    in :func:`identify_ort` (``method="raw"`` with ``r = u``), ``B`` and ``D`` minimise the
+    simulation error and poles outside the unit circle are reflected into it (with a note in
+    ``notes``). The default horizon is reduced to what a short record holds (with a note).
 
     Parameters
     ----------
@@ -539,10 +642,13 @@ def identify_open_loop(data, order: int | None = None, *, experiments: Sequence[
             raise IdentificationError(f"experiments: expected indices in 0..{sig.n_experiments - 1}, "
                                       f"got {idx.tolist()}")
         sig = dataclasses.replace(sig, u=sig.u[idx], y=sig.y[idx], r=None if sig.r is None else sig.r[idx])
-    i = default_horizon(sig.n_outputs) if settings.horizon is None else settings.horizon
+    i, horizon_note = (settings.horizon, "") if settings.horizon is not None else _horizon_for(sig, "raw", settings)
     prepared = _raw_data(sig, i)
-    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings))
+    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings),
+                        **_open_loop_options())
     diagnostics = {"n_experiments": sig.n_experiments, "fs": sig.fs, **prepared.diagnostics}
+    if horizon_note:
+        diagnostics["horizon_note"] = horizon_note
     return _identified(fit, i, settings, "raw", time.perf_counter() - t0, diagnostics)
 
 
@@ -563,8 +669,17 @@ def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERAN
     geometric mean ``sqrt(|s1 s2|) / 2 pi`` and ``damping_ratio`` None. Each remaining complex
     pair is one *flexible* mode, ``frequency_hz = |s| / 2 pi`` and ``damping_ratio = -Re(s)/|s|``;
     each remaining real pole is a *real* mode with ``frequency_hz = |s| / 2 pi`` and
-    ``damping_ratio = +1`` (stable) or ``-1`` (unstable). Sorted by kind (rigid first), then
-    frequency.
+    ``damping_ratio = +1`` (stable) or ``-1`` (unstable). A negative real discrete pole
+    (``ln z`` then has the imaginary part ``pi / dt``, with no conjugate: no continuous-time
+    oscillation) is a *real* pole too, never a flexible mode. Sorted by kind (rigid first),
+    then frequency.
+
+    Examples
+    --------
+    >>> A = np.diag([-0.6, 0.9])
+    >>> disc = StateSpaceModel(A, np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1.0)
+    >>> [m["kind"] for m in modes_from_poles(disc, rigid_tol_hz=0.0)]
+    ['real', 'real']
 
     Parameters
     ----------
@@ -583,10 +698,13 @@ def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERAN
     if not rigid_tol_hz >= 0:
         raise ModelError(f"rigid_tol_hz: expected a tolerance >= 0 Hz, got {rigid_tol_hz}")
     p = model.poles().astype(complex)
+    negative_real = np.zeros(0, complex)
     if model.is_discrete:
         if np.any(p == 0):
             raise ModelError("model: a pole at z = 0 has no continuous-time equivalent")
-        p = np.log(p) / model.dt
+        neg = (np.abs(p.imag) <= 1e-9 * np.abs(p)) & (p.real < 0)
+        negative_real = np.log(p[neg]) / model.dt
+        p = np.log(p[~neg]) / model.dt
     tol = 2 * np.pi * rigid_tol_hz
     rigid = p[np.abs(p) < tol]
     rest = p[np.abs(p) >= tol]
@@ -602,5 +720,43 @@ def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERAN
              for s in flex]
     modes += [{"kind": "real", "frequency_hz": float(abs(s)) / (2 * np.pi),
                "damping_ratio": 1.0 if s.real < 0 else -1.0} for s in real]
+    modes += [{"kind": "real", "frequency_hz": float(abs(s)) / (2 * np.pi),
+               "damping_ratio": 1.0 if s.real < 0 else -1.0} for s in negative_real]
     out += sorted(modes, key=lambda d: (d["kind"] != "flexible", d["frequency_hz"]))
     return out
+
+
+def load_identified(path) -> Identified:
+    """The :class:`Identified` result stored by ``workbench identify`` (a ``workbench.model/1``
+    file with the discrete model, ``extra.singular_values`` and the metadata of the run).
+
+    The recorded rigid tolerance (``metadata["rigid_tol_hz"]``) is kept as the result's
+    ``rigid_tol_hz``, so the modal conversion and the fit see the same rigid modes as the
+    identification did. A model file without that metadata (any discrete ``workbench.model/1``
+    file) gives an estimate with the defaults.
+
+    Raises
+    ------
+    IdentificationError
+        The file's model is not discrete (an estimate has ``dt = 1/fs``).
+    """
+    from ..modelfile import load_model_file
+
+    model, extras, meta = load_model_file(path)
+    meta = meta or {}
+    if not model.is_discrete:
+        raise IdentificationError(f"{path}: expected a discrete subspace estimate (dt = 1/fs > 0), got a "
+                                  f"continuous model")
+    tol = meta.get("rigid_tol_hz")
+    tol = float(tol) if isinstance(tol, (int, float)) and not isinstance(tol, bool) and tol >= 0 else None
+    sv = np.asarray(extras.get("singular_values", np.zeros(0)), float).reshape(-1)
+    order = int(meta.get("order", model.n_states) or model.n_states)
+    weighting = meta.get("weighting", "moesp")
+    settings = IdentifySettings(rigid_tol_hz=tol, weighting=weighting if weighting in _WEIGHTINGS else "moesp")
+    diagnostics = dict(meta.get("diagnostics") or {})
+    diagnostics.setdefault("fs", 1.0 / model.dt)
+    return Identified(model=model, singular_values=sv, order=order, horizon=int(meta.get("horizon", 0) or 0),
+                      weighting=settings.weighting, method=str(meta.get("method", "unknown")),
+                      order_auto=int(meta.get("order_auto", order) or order),
+                      fit_percent=np.asarray(meta.get("fit_percent", []), float), seconds=0.0,
+                      diagnostics=diagnostics, settings=settings)

@@ -40,6 +40,12 @@ class PeriodicProjection:
         The DFTs of the averaged periods at those lines.
     info : dict
         Diagnostics: periods averaged, transient periods, number of lines, period, lowest line.
+    noise : ndarray, shape (n_lines, m + l, m + l), or None
+        Covariance ``E[N N^H]`` of the noise left in the averaged spectra ``[U; Y]`` at each
+        line, from the period-to-period spread pooled over the experiments (the noise does not
+        depend on ``r``): ``sum_e sum_p D D^H / (n_exp P (P - 1))`` with ``D`` a period's
+        spectrum minus the experiment's mean and ``P`` the periods averaged. None with a
+        single steady-state period.
     """
 
     u: np.ndarray
@@ -48,6 +54,7 @@ class PeriodicProjection:
     U: np.ndarray
     Y: np.ndarray
     info: dict
+    noise: np.ndarray | None = None
 
 
 def is_periodic(r: np.ndarray, period: int) -> bool:
@@ -95,7 +102,21 @@ def project_periodic(r, u, y, period: int, transient_periods: int | None) -> Per
     yd = np.fft.irfft(np.fft.rfft(yb, axis=1) * mask[None, :, None], n=period, axis=1)
     info = {"periods_averaged": n_per - transient_periods, "transient_periods": transient_periods,
             "n_lines": int(lines.size), "period": period, "lowest_excited_line": int(lines[0])}
-    return PeriodicProjection(u=ud, y=yd, lines=lines, U=Uk, Y=Yk, info=info)
+    return PeriodicProjection(u=ud, y=yd, lines=lines, U=Uk, Y=Yk, info=info,
+                              noise=_averaged_noise(u[:, sl], y[:, sl], period, lines))
+
+
+def _averaged_noise(u: np.ndarray, y: np.ndarray, period: int, lines: np.ndarray) -> np.ndarray | None:
+    """Covariance of the noise in the period-averaged spectra of ``[u, y]`` at ``lines``
+    (see :attr:`PeriodicProjection.noise`); None with fewer than two periods."""
+    E, n, _ = u.shape
+    P = n // period
+    if P < 2:
+        return None
+    z = np.concatenate([u, y], axis=2).reshape(E, P, period, -1)
+    Z = np.fft.rfft(z, axis=2)[:, :, lines]  # (E, P, K, c)
+    D = Z - Z.mean(axis=1, keepdims=True)
+    return np.einsum("epka,epkb->kab", D, D.conj()) / (E * P * (P - 1))
 
 
 def project_onto_excitation(r, z, past: int, *, ridge: float = 1e-10) -> tuple[np.ndarray, dict]:

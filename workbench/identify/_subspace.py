@@ -13,7 +13,7 @@ from ..errors import IdentificationError
 from ..models import StateSpaceModel
 
 __all__ = ["DeterministicData", "ExcitedLines", "SubspaceFit", "subspace_step", "default_horizon", "select_order",
-           "N4SID_TRUNCATION", "BD_REWEIGHTING_PASSES", "BD_WEIGHT_LINES", "GRAM_MIN_DIAGONAL_RATIO",
+           "simulation_vaf", "N4SID_TRUNCATION", "BD_REWEIGHTING_PASSES", "BD_WEIGHT_LINES", "GRAM_MIN_DIAGONAL_RATIO",
            "RESOLVENT_EIG_MAX_CONDITION"]
 
 N4SID_TRUNCATION = 3.0
@@ -35,6 +35,7 @@ class ExcitedLines:
     period: int  # samples
     U: np.ndarray  # (n_exp, n_lines, m)
     Y: np.ndarray  # (n_exp, n_lines, l)
+    noise: np.ndarray | None = None  # (n_lines, m + l, m + l): covariance of the noise left in [U; Y]
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +64,7 @@ class SubspaceFit:
     order: int
     order_auto: int
     fit_percent: np.ndarray
+    order_note: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +78,7 @@ class _Scaled:
 class _OrderChoice:
     order: int
     order_auto: int
+    note: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +131,26 @@ def _circulant_hankel_gram(x: np.ndarray, rows: int) -> np.ndarray:
     for lag in range(rows):
         F[lag] = x.T @ xp[lag : lag + T]  # sum_s x(s) x((s + lag) mod T)^T
     return _toeplitz_blocks(F)
+
+
+def _noise_hankel_gram(noise: np.ndarray, lines: np.ndarray, period: int, rows: int,
+                       scale: np.ndarray) -> np.ndarray:
+    """Expected contribution of the noise left in one averaged period to its circulant Hankel
+    Gram matrix (:func:`_circulant_hankel_gram`).
+
+    A periodic ``x`` with DFT ``X_k`` has the circular lag correlation
+    ``sum_s x(s) x(s + lag)^T = (1 / T) sum_k conj(X_k) X_k^T e^{2 pi j k lag / T}``, so noise
+    with covariance ``C_k = E[N_k N_k^H]`` at the positive lines ``k`` adds
+    ``(2 / T) Re sum_k C_k^T e^{2 pi j k lag / T}`` (``1 / T`` at the Nyquist line) at every lag.
+    ``noise`` is ``C_k`` ``(K, c, c)`` in data units, ``scale`` the channel scaling of the
+    Hankel data (``w = x / scale``).
+    """
+    T = period
+    C = noise / np.outer(scale, scale)[None]
+    wk = np.where(2 * lines == T, 1.0 / T, 2.0 / T)
+    ph = np.exp(2j * np.pi * np.outer(np.arange(rows), lines) / T) * wk[None, :]  # (rows, K)
+    F = np.einsum("lk,kba->lab", ph, C).real
+    return _toeplitz_blocks(np.ascontiguousarray(F))
 
 
 def _hankel_gram_from_spectra(w: np.ndarray, Wf: np.ndarray, rows: int) -> np.ndarray:
@@ -189,7 +212,7 @@ def _hankel_edge_terms(x: np.ndarray, rows: int) -> np.ndarray:
 
 
 def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool,
-        spectra: np.ndarray | None = None) -> np.ndarray:
+        spectra: np.ndarray | None = None, noise_gram: np.ndarray | None = None) -> np.ndarray:
     """Lower-triangular L of ``[U_f; U_p; Y_p; Y_f] = L Q^T``, experiments' columns stacked.
 
     ``w`` is ``(n_exp, n_samples, m + l)``: the inputs in the first ``m`` columns, then the
@@ -203,6 +226,12 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool,
     experiment at a time: a second Cholesky-QR pass on ``H R^-1`` (CholeskyQR2, as accurate
     as a Householder QR while the condition number is below ~1e7), or for a Hankel matrix
     closer to rank deficient (noise-free data) an incremental Householder QR.
+
+    ``noise_gram`` (circulant data only) is subtracted from the Gram matrix first: the expected
+    contribution of the noise left in the data (:func:`_noise_hankel_gram`), so that ``L`` is
+    that of the noise-free Hankel matrix. The corrected Gram matrix is made positive
+    semi-definite by clipping its eigenvalues at ``1e-13`` of the largest (the excitation's
+    band limit leaves near-null directions) before its Cholesky factor is taken.
     """
     E, _, c = w.shape
     l = c - m
@@ -222,6 +251,14 @@ def _lq(w: np.ndarray, m: int, i: int, circulant: bool, progress: bool,
         G = np.zeros((rows, rows))
         for e in it:
             G += _circulant_hankel_gram(w[e], 2 * i)
+        if noise_gram is not None and np.trace(noise_gram) > 1e-10 * np.trace(G):
+            G = G - noise_gram
+            G = 0.5 * (G + G.T)
+            ev, V = np.linalg.eigh(G)
+            ev = np.maximum(ev, 1e-13 * max(ev.max(), 1e-300))
+            G = (V * ev) @ V.T
+            G = G[np.ix_(perm, perm)]
+            return scipy.linalg.cholesky(0.5 * (G + G.T), lower=True, check_finite=False)
     else:
         G = _hankel_gram_from_spectra(w, scipy.fft.rfft(w, axis=1) if spectra is None else spectra, 2 * i)
     G = G[np.ix_(perm, perm)]
@@ -304,7 +341,9 @@ def _weighted_svd(L: np.ndarray, m: int, l: int, i: int, weighting: str):
 def select_order(singular_values, max_order: int | None = None) -> int:
     """Automatic model order from the singular values of the weighted projection.
 
-    Rule: the noise floor is the median of ``log10(s)`` over the lower half of the values;
+    Rule: values at rounding level (at or below ``1e-12 n s_1`` for ``n`` values: a rank the
+    data cannot have, e.g. beyond twice the excited lines of a periodic record) are left out;
+    the noise floor is the median of ``log10(s)`` over the lower half of the others;
     only values more than a decade above it count as signal. Among the gaps
     ``log10(s_k / s_{k+1})`` of those values, the order is the *last* one that is at least
     half as large (in decades) as the largest gap. Taking the last large gap rather than the
@@ -325,6 +364,8 @@ def select_order(singular_values, max_order: int | None = None) -> int:
     """
     s = np.asarray(singular_values, float)
     s = s[s > 0]
+    if s.size:  # values at rounding level are rank the data do not have (e.g. beyond 2 x the excited lines)
+        s = s[s > s[0] * 1e-12 * s.size]
     if s.size < 2:
         return int(s.size)
     ls = np.log10(s)
@@ -571,6 +612,11 @@ def _choose_order(s: np.ndarray, weighting: str, horizon: int, l: int, order: in
     n_max = l * (horizon - 1)
     n_auto = select_order(s_rank, max_order=n_max if max_order is None else max_order)
     supported = int(np.sum(s > s[0] * 1e-12 * s.size))
+    note = ""
+    if order is None and n_auto > supported:  # the automatic order never exceeds what the data hold
+        note = (f"order: the automatic choice {n_auto} is capped at {supported}, the states the data support "
+                f"(singular values above numerical zero)")
+        n_auto = supported
     n = n_auto if order is None else order
     if n > n_max:
         raise IdentificationError(
@@ -580,20 +626,28 @@ def _choose_order(s: np.ndarray, weighting: str, horizon: int, l: int, order: in
         raise IdentificationError(
             f"order: the data support at most {supported} states (singular values above numerical zero), got {n}"
         )
-    return _OrderChoice(order=n, order_auto=n_auto)
+    return _OrderChoice(order=n, order_auto=n_auto, note=note)
 
 
-def _estimate_bd(A: np.ndarray, C: np.ndarray, lines: _LineData, n_transient: int, feedthrough: bool) -> _BDFit:
+def _estimate_bd(A: np.ndarray, C: np.ndarray, lines: _LineData, n_transient: int, feedthrough: bool,
+                 bd_weighting: str = "relative") -> _BDFit:
     """``B``, ``D`` (and the transient states) by weighted least squares over the lines.
 
-    The first pass weights every line by the inverse output rms around it, the next
-    :data:`BD_REWEIGHTING_PASSES` by the inverse rms of the previous residual; passes before
-    the last only set the weights (residual power smoothed over a relative band), so they use
-    at most :data:`BD_WEIGHT_LINES` evenly spread lines.
+    ``bd_weighting="relative"``: the first pass weights every line by the inverse output rms
+    around it, the next :data:`BD_REWEIGHTING_PASSES` by the inverse rms of the previous
+    residual; passes before the last only set the weights (residual power smoothed over a
+    relative band), so they use at most :data:`BD_WEIGHT_LINES` evenly spread lines.
+    ``bd_weighting="output-error"``: one unweighted pass over all lines, which by Parseval
+    minimises the time-domain output (simulation) error of the record, its initial state
+    included through the transient term.
     """
     z, Uf, Yf = lines.z, lines.U, lines.Y
-    w = _line_weights(z, Yf)
     M = _resolvent_rows(A, C, z)
+    if bd_weighting == "output-error":
+        B, D, X = _bd_least_squares(M, z, Uf, Yf, np.ones(z.size), n_transient, feedthrough)
+        _, fit = _residuals(M, B, D, X, z, Uf, Yf)
+        return _BDFit(B=B, D=D, fit_percent=fit)
+    w = _line_weights(z, Yf)
     for k in range(BD_REWEIGHTING_PASSES + 1):
         last = k == BD_REWEIGHTING_PASSES
         sl = slice(None) if last or z.size <= BD_WEIGHT_LINES else slice(None, None, -(-z.size // BD_WEIGHT_LINES))
@@ -604,9 +658,89 @@ def _estimate_bd(A: np.ndarray, C: np.ndarray, lines: _LineData, n_transient: in
     return _BDFit(B=B, D=D, fit_percent=fit)
 
 
+def simulation_vaf(model: StateSpaceModel, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Simulation VAF per output (percent) of ``model`` on records, the initial state estimated.
+
+    Each experiment is simulated from ``u`` ``(n_exp, n_samples, m)`` with its initial state
+    chosen by least squares against ``y`` ``(n_exp, n_samples, l)`` (the free response
+    ``C A^t x0`` is linear in ``x0``); the result is
+    ``100 (1 - sum (y - y_sim)^2 / sum (y - mean y)^2)`` per output over all experiments
+    and samples. A model whose simulation diverges scores ``-inf``.
+
+    Examples
+    --------
+    >>> A, B, C = np.array([[0.9]]), np.array([[1.0]]), np.array([[1.0]])
+    >>> model = StateSpaceModel(A, B, C, np.zeros((1, 1)), 1.0)
+    >>> u = np.random.default_rng(0).standard_normal((1, 200, 1))
+    >>> x, y = 3.0, np.empty((1, 200, 1))
+    >>> for t in range(200):
+    ...     y[0, t, 0] = x
+    ...     x = 0.9 * x + u[0, t, 0]
+    >>> bool(abs(simulation_vaf(model, u, y)[0] - 100.0) < 1e-9)
+    True
+    """
+    A, B, C, D = model.A, model.B, model.C, model.D
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    E, N, _ = u.shape
+    l, n = C.shape
+    with np.errstate(over="ignore", invalid="ignore"):
+        Bu = u @ B.T  # (E, N, n)
+        x = np.zeros((E, n))
+        xs = np.empty((N, E, n))
+        O = np.empty((N, l, n))  # free response C A^t
+        Ct = C.copy()
+        At = A.T
+        for t in range(N):
+            xs[t] = x
+            x = x @ At + Bu[:, t]
+            O[t] = Ct
+            Ct = Ct @ A
+        r = y - (xs.transpose(1, 0, 2) @ C.T + u @ D.T)  # (E, N, l)
+        ok = bool(np.all(np.isfinite(O)) and np.all(np.isfinite(r)))
+        if ok:
+            Phi = O.reshape(N * l, n)
+            R = r.transpose(1, 2, 0).reshape(N * l, E)
+            x0 = np.linalg.lstsq(Phi, R, rcond=None)[0]
+            r = (R - Phi @ x0).reshape(N, l, E).transpose(2, 0, 1)
+            ok = bool(np.all(np.isfinite(r)))
+    yc = y - y.mean(axis=(0, 1))
+    den = np.maximum(np.einsum("etc,etc->c", yc, yc), 1e-300)
+    if not ok:
+        return np.full(l, -np.inf)
+    return 100.0 * (1.0 - np.einsum("etc,etc->c", r, r) / den)
+
+
+def _reflect_unstable(A: np.ndarray, fs: float, beyond_hz: float) -> tuple[np.ndarray, int, float]:
+    """``A`` with its poles outside the unit circle reflected into it, ``z -> 1 / conj(z)``.
+
+    Only poles with ``|ln z| fs / 2 pi >= beyond_hz`` are moved (those closer to ``z = 1`` are
+    rigid-body poles, which scatter to both sides). Each moved pole keeps its angle (its
+    frequency) and gets the mirror-image decay, ``|z| -> 1 / |z|``. The reflection is done on
+    the real Schur form ``A = Z T Z^T``: a ``1 x 1`` block ``t`` becomes ``1 / t``, a ``2 x 2``
+    block of a complex pair with modulus ``rho`` is divided by ``rho^2``; the quasi-triangular
+    structure, and so the other poles, are kept. Returns the new ``A``, the number of poles
+    moved and the largest modulus before.
+    """
+    T, Z = scipy.linalg.schur(A, output="real")
+    n = A.shape[0]
+    thr = 2 * np.pi * beyond_hz / fs
+    moved, rho_max, k = 0, float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0, 0
+    while k < n:
+        size = 2 if k + 1 < n and T[k + 1, k] != 0.0 else 1
+        blk = T[k : k + size, k : k + size]
+        lam = np.linalg.eigvals(blk).astype(complex)
+        rho = float(np.max(np.abs(lam)))
+        if rho > 1.0 and np.min(np.abs(np.log(lam))) >= thr:
+            T[k : k + size, k : k + size] = 1.0 / blk if size == 1 else blk / rho**2
+            moved += size
+        k += size
+    return (Z @ T @ Z.T if moved else A), moved, rho_max
+
+
 def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: int | None = None,
                   max_order: int | None = None, weighting: str = "moesp", feedthrough: bool = True,
-                  progress: bool = False) -> SubspaceFit:
+                  progress: bool = False, bd_weighting: str = "relative",
+                  stable_beyond_hz: float | None = None, noise_compensation: bool = False) -> SubspaceFit:
     """Deterministic subspace step (step 2 of the ORT method) on projected or raw data.
 
     The channels are scaled to unit rms, ``w = [u / su, y / sy]``; then the LQ factor of the
@@ -625,6 +759,27 @@ def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: in
         Block rows ``i`` of past and future.
     order, max_order, weighting, feedthrough, progress
         As the fields of :class:`workbench.identify.IdentifySettings`.
+    bd_weighting : {"relative", "output-error"}
+        Line weights of the ``B``, ``D`` least squares (see :func:`_estimate_bd`):
+        ``"output-error"`` minimises the simulation error of the record (open-loop data).
+    stable_beyond_hz : float, optional
+        The model is made stable: poles outside the unit circle farther than this from
+        ``s = 0`` (Hz; rigid-body poles closer to it are kept) are reflected into it before
+        ``B`` and ``D`` are estimated (:func:`_reflect_unstable`), and ``order_note`` says so.
+        Default None: the poles are kept as estimated.
+    noise_compensation : bool
+        Periodic data with ``data.excited.noise`` (the covariance of the noise left in the
+        averaged spectra): remove the noise's expected contribution from the Gram matrix of
+        the Hankel data (:func:`_noise_hankel_gram`, :func:`_lq`). The noise left after
+        averaging a few periods is not small where the excitation's power per line is low
+        (a full multisine spreads it over every line), and in closed loop it is correlated
+        between ``u`` and ``y``; left in, it biases the poles (damping up, frequency down,
+        growing with the noise power and with a horizon that is short against the modes'
+        periods). Default False.
+
+    The result's ``fit_percent`` is the simulation VAF per output on ``data``
+    (:func:`simulation_vaf`; for periodic data the steady-state response at the excited
+    lines, which is the simulation of the periodic record).
     """
     ud = data.u
     E, _, m = ud.shape
@@ -633,7 +788,12 @@ def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: in
     scaled = _scale_channels(data)
     circulant = data.excited is not None
     spectra = None if circulant else scipy.fft.rfft(scaled.w, axis=1)
-    L = _lq(scaled.w, m, i, circulant, progress, spectra)
+    noise_gram = None
+    if circulant and noise_compensation and data.excited.noise is not None:
+        ex = data.excited
+        scale = np.concatenate([scaled.su, scaled.sy])
+        noise_gram = E * _noise_hankel_gram(ex.noise, ex.lines, ex.period, 2 * i, scale)
+    L = _lq(scaled.w, m, i, circulant, progress, spectra, noise_gram)
     Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
     chosen = _choose_order(s, weighting, i, l, order, max_order)
     n = chosen.order
@@ -641,18 +801,29 @@ def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: in
     if W1inv is not None:
         Gam = W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
+    if stable_beyond_hz is not None:
+        A, moved, rho = _reflect_unstable(A, fs, stable_beyond_hz)
+        if moved:
+            note = (f"stability: {moved} pole(s) of the order-{n} estimate lay outside the unit circle (max |z| "
+                    f"{rho:.4g}); reflected into it (z -> 1/conj(z), frequency kept) before B and D were estimated")
+            chosen = _OrderChoice(order=chosen.order, order_auto=chosen.order_auto,
+                                  note="; ".join(x for x in (chosen.note, note) if x))
     # B, D by least squares in the frequency domain on the scaled data
     if circulant:
         ex = data.excited
         lines = _LineData(z=np.exp(2j * np.pi * ex.lines / ex.period), U=ex.U / scaled.su, Y=ex.Y / scaled.sy)
     else:
         lines = _dft_lines(scaled.w, m, spectra=spectra)
-    bd = _estimate_bd(A, Cs, lines, 0 if circulant else E, feedthrough)
+    bd = _estimate_bd(A, Cs, lines, 0 if circulant else E, feedthrough, bd_weighting)
     su, sy = scaled.su, scaled.sy
     model = StateSpaceModel(A, bd.B / su[None, :], Cs * sy[:, None], sy[:, None] * bd.D / su[None, :], 1.0 / fs,
                             input_names=data.input_names, output_names=data.output_names)
+    if circulant:  # periodic steady state: the line residual is the simulation error (Parseval)
+        vaf = 100.0 * (1.0 - (1.0 - bd.fit_percent / 100.0) ** 2)
+    else:
+        vaf = simulation_vaf(StateSpaceModel(A, bd.B, Cs, bd.D, 1.0 / fs), scaled.w[..., :m], scaled.w[..., m:])
     return SubspaceFit(model=model, singular_values=s, order=n, order_auto=chosen.order_auto,
-                       fit_percent=bd.fit_percent)
+                       fit_percent=vaf, order_note=chosen.note)
 
 
 def default_horizon(l: int) -> int:

@@ -61,7 +61,7 @@ from .._checks import as_real_array
 from ..errors import ModalError, ModelError
 from ..models import ModalModel, StateSpaceModel
 
-__all__ = ["ModalConversion", "ModalWarning", "to_modal", "default_grid"]
+__all__ = ["ModalConversion", "ModalWarning", "to_modal", "default_grid", "LIGHT_DAMPING"]
 
 Normalization = Literal["output", "input"]
 
@@ -395,6 +395,14 @@ def _split_rigid_cluster(cont: StateSpaceModel, rigid_tol_hz: float | None) -> _
         scale = float(np.abs(poles).max()) if n else 0.0
         a_bal = np.linalg.norm(scipy.linalg.matrix_balance(A, permute=False)[0], 1) if n else 0.0
         tol = max(1e-3 * scale, 1e-6 * a_bal)
+        w = np.sort(np.abs(poles))
+        floor_only = w[(w > 1e-3 * scale) & (w <= tol)]
+        if floor_only.size:  # a badly scaled A inflates the floor: never let it swallow a separate pole group
+            inside = w[w <= tol]
+            ratio = inside[1:] / np.maximum(inside[:-1], np.finfo(float).tiny)
+            k = int(np.argmax(ratio)) if ratio.size else -1
+            if k >= 0 and ratio[k] > 1e3:
+                tol = float(np.sqrt(max(inside[k], np.finfo(float).tiny) * inside[k + 1]))
     else:
         tol = 2 * np.pi * float(rigid_tol_hz)
     split = _split_poles(A, cont.B, cont.C, lambda re, im: np.hypot(re, im) <= tol)
@@ -407,7 +415,7 @@ def _rigid_basis(cluster: _Part, rank_tol: float, w_ref: float) -> _RigidBasis:
     """Rigid-mode parameters from the cluster's Markov terms (see the module docstring).
 
     The number of rigid modes is the rank of ``[M2; w_ref M1]`` (the two terms compared at the
-    reference frequency ``w_ref``, rad/s).
+    reference frequency ``w_ref``, rad/s), at most half the cluster's states.
     """
     Ar, Br, Cr = cluster.A, cluster.B, cluster.C
     l, m = Cr.shape[0], Br.shape[1]
@@ -420,7 +428,10 @@ def _rigid_basis(cluster: _Part, rank_tol: float, w_ref: float) -> _RigidBasis:
     if not np.any(stack):
         return none
     _, s, Vt = np.linalg.svd(stack, full_matrices=False)
-    r = int(np.sum(s > rank_tol * s[0]))
+    r_all = int(np.sum(s > rank_tol * s[0]))
+    r = min(r_all, Ar.shape[0] // 2)  # a rigid mode takes two states
+    if r < r_all:  # an identified cluster's velocity term is partly noise: take the rows of the position term
+        Vt = np.linalg.svd(M2, full_matrices=False)[2]
     b0 = Vt[:r]  # orthonormal basis of the joint row space (r, m)
     Cq0, Cv0 = M2 @ b0.T, M1 @ b0.T
     rows = None
@@ -585,16 +596,26 @@ def _non_rigid_modes(rest: _Part, how: Normalization, real_pair_tol: float) -> _
     return _NonRigidModes(tuple(modes), tuple(notes))
 
 
-def _mode_names(modes) -> list[str]:
-    """``m1, m2, ...`` for flexible modes and ``r1, r2, ...`` for real ones, in order."""
-    names, i_f, i_re = [], 0, 0
+#: Flexible modes with ``0 < zeta <=`` this are the lightly damped resonances named ``m1, m2, ...``
+#: (the modes a fit starts from, :func:`workbench.fit.start.starting_model`); the others
+#: (unstable or heavily damped, typically fragments of a badly identified cluster) are
+#: ``s1, s2, ...``, so that they do not shift the numbers of the physical modes.
+LIGHT_DAMPING = 0.2
+
+
+def _mode_names(modes, taken=()) -> list[str]:
+    """``m1, m2, ...`` for lightly damped flexible modes (``0 < zeta <=`` :data:`LIGHT_DAMPING`),
+    ``s1, s2, ...`` for the other flexible modes and ``r1, r2, ...`` for real ones, in order;
+    a name already ``taken`` (by a rigid mode named after an output) gets a ``mode_`` prefix."""
+    names, count = [], {"m": 0, "s": 0, "r": 0}
     for mode in modes:
         if mode.kind == "flexible":
-            i_f += 1
-            names.append(f"m{i_f}")
+            key = "m" if 0 < mode.zeta <= LIGHT_DAMPING else "s"
         else:
-            i_re += 1
-            names.append(f"r{i_re}")
+            key = "r"
+        count[key] += 1
+        name = f"{key}{count[key]}"
+        names.append(f"mode_{name}" if name in taken else name)
     return names
 
 
@@ -648,12 +669,16 @@ def _measure_errors(model: StateSpaceModel, inp: _ContinuousInput, split: _Rigid
     conversion = _rel_error(modal.frequency_response(grid), cont.frequency_response(grid))
     fold = fold_hz = None
     if model.dt > 0:  # against the discrete input's own response (includes the folded poles)
-        G_in = model.frequency_response(grid)
+        # a fractional input delay of a discrete model means the ZOH of the delayed continuous
+        # input (delays_as_states), which is what the modal model re-discretised is compared with
+        ref = model.delays_as_states() if np.any(model.input_delay) else model
+        G_in = ref.frequency_response(grid)
         G_d = modal.to_statespace().c2d(model.dt).frequency_response(grid)
         conversion = max(conversion, _rel_error(G_d, G_in))
         if inp.fast_poles.size:
-            e_f = np.linalg.norm(inp.slow.frequency_response(grid) - G_in, axis=(1, 2)) / np.maximum(
-                np.linalg.norm(G_in, axis=(1, 2)), 1e-300)
+            G_own = model.frequency_response(grid)  # the slow part carries the same delay attribute
+            e_f = np.linalg.norm(inp.slow.frequency_response(grid) - G_own, axis=(1, 2)) / np.maximum(
+                np.linalg.norm(G_own, axis=(1, 2)), 1e-300)
             k = int(np.argmax(e_f))
             fold, fold_hz = e_f[k], grid[k]
     rigid = 0.0
@@ -751,7 +776,7 @@ def to_modal(
     split = _split_rigid_cluster(cont, rigid_tol_hz)
     rigid = _rigid_modes(split, cont.output_names, rank_tol)
     non_rigid = _non_rigid_modes(split.rest, normalize, real_pair_tol)
-    names = _mode_names(non_rigid.modes)
+    names = _mode_names(non_rigid.modes, rigid.names)
     modal = _assemble(cont, rigid, non_rigid.modes, names)
     complexity = np.concatenate([np.zeros(rigid.n_modes), [t.complexity for t in non_rigid.modes]]) \
         if modal.n_modes else np.zeros(0)

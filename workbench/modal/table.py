@@ -12,7 +12,7 @@ from ..models import ModalModel
 from .conversion import ModalConversion
 from .criteria import Criteria, modal_criteria
 
-__all__ = ["modal_table", "modal_dict", "mode_columns"]
+__all__ = ["modal_table", "modal_dict", "mode_columns", "verdict_notes", "band_note"]
 
 
 def _g(x: float) -> str:
@@ -21,6 +21,44 @@ def _g(x: float) -> str:
 
 def _yn(x) -> str:
     return "yes" if bool(x) else "no"
+
+
+def band_note(modal: ModalModel, criteria: Criteria) -> str:
+    """What the band of the H2 norms is and why (one sentence for the table and the JSON)."""
+    lo, hi = criteria.band_hz
+    nonrigid = modal.frequency_hz[[i for i in range(modal.n_modes) if modal.kinds[i] != "rigid"]]
+    text = f"Band of the H2 norms: {lo:.4g}-{hi:.4g} Hz"
+    if nonrigid.size and np.isclose(hi, nonrigid.min(), rtol=1e-12):
+        text += (f", from {lo:.4g} Hz up to the lowest non-rigid mode ({hi:.4g} Hz): the band below the "
+                 "resonances, where the rigid modes act; each mode's 'band H2' is its response's H2 norm over it")
+        if not modal.indices("rigid").size:
+            text += " (without rigid modes it ranks the modes' quasi-static contributions)"
+    else:
+        text += ": each mode's 'band H2' is its response's H2 norm over it"
+    return text + " (set it with modal_criteria(band_hz=...) or workbench modal --band-hz LO HI)."
+
+
+def verdict_notes(modal: ModalModel, criteria: Criteria) -> list[str]:
+    """Why the paper's criteria and the exact PBH test disagree, when they do (else empty)."""
+    out = []
+    paper_c, pbh_c = criteria.paper_verdict["controllable"], criteria.controllable
+    n_flex = sum(k != "rigid" for k in modal.kinds)
+    if pbh_c and not paper_c:
+        text = ("The paper's controllability verdict differs from PBH because Lemma 1 assumes the flexible "
+                "input rows b_i linearly independent (read pairwise: no two parallel); that is the lemma's "
+                "assumption, not a condition of controllability. PBH (exact) needs independence only among "
+                "modes that share an eigenvalue, so modes with distinct frequencies are controllable even "
+                "with parallel rows")
+        if modal.n_inputs < n_flex:
+            text += (f"; with {modal.n_inputs} input{'s' if modal.n_inputs != 1 else ''} and {n_flex} flexible "
+                     f"modes the rows cannot be independent (with one input every row is a multiple of every "
+                     f"other)")
+        out.append(text + ".")
+    if criteria.paper_verdict["observable"] and not criteria.observable:
+        out.append("The paper's observability verdict differs from PBH because Lemma 2 asks only for nonzero "
+                   "output columns; PBH (exact) also finds a rigid mode seen in velocity only, or a block with a "
+                   "cancelled pole, unobservable.")
+    return out
 
 
 def modal_table(modal: ModalModel, criteria: Criteria | None = None,
@@ -53,10 +91,10 @@ def modal_table(modal: ModalModel, criteria: Criteria | None = None,
             f"{_yn(crit.paper_controllable[i])} / {_yn(crit.pbh_controllable[i])} | "
             f"{_yn(crit.paper_observable[i])} / {_yn(crit.pbh_observable[i])} |"
         )
-    lines += ["", f"Band of the H2 norms: {crit.band_hz[0]:.4g}-{crit.band_hz[1]:.4g} Hz. "
-              f"Paper criteria: controllable {_yn(crit.paper_verdict['controllable'])}, observable "
-              f"{_yn(crit.paper_verdict['observable'])}. PBH: controllable {_yn(crit.controllable)}, "
-              f"observable {_yn(crit.observable)}.", ""]
+    lines += ["", f"Paper criteria (Lemmas 1, 2): controllable {_yn(crit.paper_verdict['controllable'])}, "
+              f"observable {_yn(crit.paper_verdict['observable'])}. PBH (exact rank test): controllable "
+              f"{_yn(crit.controllable)}, observable {_yn(crit.observable)}."]
+    lines += [*verdict_notes(modal, crit), "", band_note(modal, crit), ""]
     lines += ["Modal input rows b_i (eq. (24)):", "",
               "| mode | " + " | ".join(modal.input_names) + " |",
               "|---|" + "---|" * modal.n_inputs]
@@ -103,7 +141,7 @@ def modal_dict(modal: ModalModel, criteria: Criteria | None = None,
         "conversion_error": None if conversion is None else float(conversion.conversion_error),
         "band_hz": list(crit.band_hz),
         "input_names": list(modal.input_names), "output_names": list(modal.output_names),
-        "notes": list(crit.notes),
+        "notes": list(crit.notes), "verdict_notes": verdict_notes(modal, crit), "band_note": band_note(modal, crit),
     }
     if conversion is not None:
         out["conversion"] = conversion.to_dict()

@@ -30,7 +30,7 @@ def loop_bode(resp, fig=None, *, labels=None):
     named by ``labels``).
     """
     rs = _responses(resp)
-    labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
+    labels = labels or ([""] if len(rs) == 1 else [f"controller {i + 1}" for i in range(len(rs))])
     l = rs[0].L.shape[1]
     fig = fig or Figure(figsize=(11, 6.5))
     fig.clear()
@@ -40,15 +40,15 @@ def loop_bode(resp, fig=None, *, labels=None):
         ls = styles[k % len(styles)]
         for i in range(l):
             ax = axes[i]
-            ax.semilogx(r.f_hz, db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}" if i == 0 else None)
-            ax.semilogx(r.f_hz, db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}" if i == 0 else None)
-            ax.semilogx(r.f_hz, db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}" if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}".strip() if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}".strip() if i == 0 else None)
+            ax.semilogx(r.f_hz, db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}".strip() if i == 0 else None)
     for i in range(l):
         ax = axes[i]
         name = rs[0].output_names[i] if rs[0].output_names else f"y{i + 1}"
         ax.set_title(name)
         ax.axhline(0, color="k", lw=0.5)
-        ax.axhline(6, color="0.6", lw=0.5, ls="--")
+        ax.axhline(6, color="0.6", lw=0.5, ls="--", label="6 dB limit" if i == 0 else None)
         ax.set_ylim(-60, 40)
         ax.grid(True, which="both", lw=0.3)
     for ax in axes[l:]:
@@ -63,13 +63,13 @@ def loop_bode(resp, fig=None, *, labels=None):
 def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     """Singular values of ``S`` over frequency, with the ``limit_db`` line."""
     rs = _responses(resp)
-    labels = labels or [f"loop {i + 1}" for i in range(len(rs))]
+    labels = labels or (["S"] if len(rs) == 1 else [f"controller {i + 1}" for i in range(len(rs))])
     fig, ax = figure_axes(ax)
     for k, (r, lab) in enumerate(zip(rs, labels)):
         sv = r.sigma_S
         ax.semilogx(r.f_hz, db(sv[:, 0]), color=f"C{k}", label=f"{lab} sigma_max")
         ax.semilogx(r.f_hz, db(sv[:, 1:]), color=f"C{k}", lw=0.5, alpha=0.6)
-    ax.axhline(limit_db, color="k", ls="--", lw=0.7, label=f"{limit_db:g} dB")
+    ax.axhline(limit_db, color="k", ls="--", lw=0.7, label=f"{limit_db:g} dB limit")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("singular values of S [dB]")
     ax.set_ylim(-60, 20)
@@ -86,15 +86,18 @@ def damping_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=No
     with negative imaginary part are left out.
     """
     sets = pole_sets(poles)
-    labels = labels or [f"loop {i + 1}" for i in range(len(sets))]
+    labels = labels or (["closed-loop poles"] if len(sets) == 1 else [f"controller {i + 1}" for i in range(len(sets))])
     fig, ax = figure_axes(ax)
     for k, (z, lab) in enumerate(zip(sets, labels)):
         s = continuous_poles(z[(z.imag >= 0) & (np.abs(z) > 1e-12)], fs)
         wn = np.abs(s)
         zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1.0), 1.0)
         ax.semilogx(wn / (2 * np.pi), zeta, "x" if k == 0 else "+", color=f"C{k}", label=lab)
-    ax.axvspan(*band_hz, color="C1", alpha=0.12, label=f"{band_hz[0]:g}-{band_hz[1]:g} Hz")
-    ax.axhline(min_damping, color="k", ls="--", lw=0.7)
+    bands = () if band_hz is None else (tuple(band_hz) if np.ndim(band_hz) == 2 else (tuple(band_hz),))
+    band_label = "flexible band " + ", ".join(f"{a:.0f}-{b:.0f}" for a, b in bands) + " Hz"
+    for j, (lo, hi) in enumerate(bands):
+        ax.axvspan(lo, hi, color="C1", alpha=0.12, label=band_label if j == 0 else None)
+    ax.axhline(min_damping, color="k", ls="--", lw=0.7, label=f"damping limit {min_damping:g}")
     ax.set_xlabel("natural frequency [Hz]")
     ax.set_ylabel("damping ratio")
     ax.set_ylim(-0.05, 1.05)
@@ -149,23 +152,30 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
         K, resp, m, _ = designs[name]
         xo = m.crossover_hz
         s = (scans or {}).get(name)
-        rows.append([name, f"{np.nanmin(xo[:3]):.0f}", f"{m.S_peak_db:.2f}", "yes" if m.stable else "NO",
+        pm = getattr(m, "phase_margin_deg", None)
+        dm = getattr(m, "disk_margin_mimo", float("nan"))
+        rows.append([name, f"{np.nanmin(xo[:3]):.0f}", f"{m.S_peak_db:.2f}",
+                     f"{np.nanmin(pm):.1f}" if pm is not None else "-", f"{dm:.3f}", "yes" if m.stable else "NO",
                      f"{m.min_flexible_damping:.3f}", ", ".join(f"{v:.1f}" for v in m.SG_peak_db),
                      f"{s.msd_max:.3g}" if s is not None else "-", f"{s.ma_max:.3g}" if s is not None else "-"])
-    header = ["controller", "min crossover x,y,z [Hz]", "S peak [dB]", "stable", "damping 750-1250 Hz",
-              "S*G peaks [dB]", "scan MSD", "scan MA"]
+    bands = getattr(designs[names[0]][2], "flexible_bands_hz", None) or (designs[names[0]][2].flexible_band_hz,)
+    band_text = ", ".join(f"{lo:.0f}-{hi:.0f}" for lo, hi in bands)
+    header = ["controller", "min crossover x,y,z [Hz]", "S peak [dB]", "min phase margin [deg]",
+              "disk margin (all loops) [1]", "stable", f"damping {band_text} Hz [1]",
+              "S*G peaks [dB]", "scan MSD [stage units]", "scan MA [stage units]"]
     figs = {
         "control_loop_bode": loop_bode([designs[n][1] for n in names], labels=names),
         "control_sigma_S": sensitivity_sigma([designs[n][1] for n in names], labels=names),
         "control_poles": damping_map([designs[n][3] for n in names], fs or 1.0 / designs[names[0]][0].dt,
-                                     labels=names),
+                                     labels=names, band_hz=bands),
     }
     if scans:
         figs["control_scan"] = scan_error([scans[n] for n in names if n in scans],
                                           labels=[n for n in names if n in scans])
     text = ("Controllers closed on the simulated stage (ZOH, one sample of computation delay). "
             "Crossover: first `|L_ii| = 1`; S peak: `||S||inf`, the largest singular value of S; damping: smallest "
-            "damping ratio of the closed-loop poles in 750-1250 Hz (observer poles included); "
+            f"damping ratio of the closed-loop poles in {band_text} Hz (the stage's flexible modes +/- 20 %, "
+            "observer poles included); phase margin: loop at a time; disk margin: balanced, all loops at once; "
             "S*G: process sensitivity peaks at the flexible modes; MA / MSD: scan error on y over the "
             "exposure window (docs/controller.md).")
     figures = list(figs.values())

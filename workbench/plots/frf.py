@@ -8,16 +8,18 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from ..errors import ConfigError
-from ._common import db
+from ._common import db, phase_deg, phase_near_deg, shade_bands
 
 __all__ = ["bode_grid", "distortion_plot"]
 
 
 def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, input_names=None,
               output_names=None, title: str | None = None, model_label: str = "model",
-              data_label: str = "measured"):
+              data_label: str = "measured", phase: bool = False, shade=None,
+              shade_label: str = "noise-dominated (u SNR < 3)", unit: str | None = None):
     """An ``l x m`` grid of Bode magnitudes (dB), measured over model, with an uncertainty band.
 
     Parameters
@@ -31,6 +33,14 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
         ``|G| +- n_sigma * sigma``.
     fig : matplotlib Figure, optional
         Figure to draw on (cleared); a new one otherwise.
+    phase : bool
+        Draw the phase (degrees) under each magnitude; with a model, the measurement is drawn
+        on the model's unwrapped branch (the model's phase plus the wrapped difference).
+    shade : sequence of (f_lo, f_hi), optional
+        Frequency bands to shade (default for an FRF: its noise-dominated bands,
+        ``frf.low_snr_bands_hz()``); ``()`` for none.
+    unit : str, optional
+        Unit of the magnitude, e.g. ``"dB re 1 m/N"`` (default ``"dB"``).
 
     Returns
     -------
@@ -41,6 +51,8 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
         var = frf.var if var is None else var
         input_names = input_names or frf.input_names
         output_names = output_names or frf.output_names
+        if shade is None and callable(getattr(frf, "low_snr_bands_hz", None)):
+            shade = frf.low_snr_bands_hz()
     else:
         try:
             f, G = (np.asarray(a) for a in frf)
@@ -61,40 +73,58 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
             raise ConfigError(f"var: expected shape {G.shape}, got {sigma.shape}")
     input_names = list(input_names or [f"u{j + 1}" for j in range(m)])
     output_names = list(output_names or [f"y{i + 1}" for i in range(l)])
+    rows = 2 * l if phase else l
+    unit = unit or "dB"
     if fig is None:
-        fig = Figure(figsize=(2.3 * m + 1, 1.9 * l + 1))
+        fig = Figure(figsize=(2.6 * m + 1.2, (1.6 if phase else 2.1) * rows + 1.2))
         # a fixed layout: constrained layout doubles the drawing time of a 36-axes grid
-        fig.subplots_adjust(left=0.07, right=0.99, bottom=0.06, top=0.92, wspace=0.38, hspace=0.22)
+        fig.subplots_adjust(left=0.08, right=0.99, bottom=0.05, top=0.93, wspace=0.42,
+                            hspace=0.12 if phase else 0.22)
     else:
         fig.clear()
-    axes = fig.subplots(l, m, sharex=True, squeeze=False)
+    axes = fig.subplots(rows, m, sharex=True, squeeze=False)
     for i in range(l):
         for j in range(m):
-            ax = axes[i, j]
+            ax = axes[2 * i if phase else i, j]
             mag = np.abs(G[:, i, j])
+            shade_bands(ax, shade, label=shade_label)
             if sigma is not None:
                 lo = np.maximum(mag - n_sigma * sigma[:, i, j], mag * 1e-3)
                 ax.fill_between(f, db(lo), db(mag + n_sigma * sigma[:, i, j]), color="C0", alpha=0.3, lw=0)
             ax.semilogx(f, db(mag), color="C0", lw=0.7, label=data_label)
             if Gm is not None:
                 ax.semilogx(f, db(Gm[:, i, j]), color="C3", lw=0.8, ls="--", label=model_label)
-            ax.tick_params(labelsize=6)
-            ax.grid(True, which="both", lw=0.2)
+            ax.tick_params(labelsize=8)
+            ax.xaxis.set_minor_locator(NullLocator())   # decades only: a 36-cell grid draws twice as fast
+            ax.grid(True, lw=0.3)
             if i == 0:
-                ax.set_title(input_names[j], fontsize=8)
+                ax.set_title(f"from {input_names[j]}", fontsize=10)
             if j == 0:
-                ax.set_ylabel(f"{output_names[i]} [dB]", fontsize=7)
-            if i == l - 1:
-                ax.set_xlabel("f [Hz]", fontsize=7)
+                ax.set_ylabel(f"{output_names[i]}\n|G| [{unit}]", fontsize=9)
+            if phase:
+                axp = axes[2 * i + 1, j]
+                shade_bands(axp, shade)
+                if Gm is not None:   # the measurement on the model's branch
+                    axp.semilogx(f, phase_near_deg(G[:, i, j], Gm[:, i, j]), color="C0", lw=0.7)
+                    axp.semilogx(f, phase_deg(Gm[:, i, j]), color="C3", lw=0.8, ls="--")
+                else:
+                    axp.semilogx(f, phase_deg(G[:, i, j]), color="C0", lw=0.7)
+                axp.tick_params(labelsize=8)
+                axp.xaxis.set_minor_locator(NullLocator())
+                axp.grid(True, lw=0.3)
+                if j == 0:
+                    axp.set_ylabel("phase [deg]", fontsize=9)
+            last = axes[-1, j]
+            last.set_xlabel("frequency [Hz]", fontsize=9)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if sigma is not None:
         from matplotlib.patches import Patch
 
         handles.append(Patch(color="C0", alpha=0.3))
         labels.append(f"+-{n_sigma:g} sigma")
-    fig.legend(handles, labels, loc="upper right", fontsize=7, ncols=len(labels), frameon=False)
+    fig.legend(handles, labels, loc="upper right", fontsize=9, ncols=len(labels), frameon=False)
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=12, x=0.02, ha="left")
     return fig
 
 
@@ -133,11 +163,11 @@ def distortion_plot(frf, fig=None, *, title: str | None = None):
                         alpha=0.6, label="even lines")
         ax.semilogx(fd, 10 * np.log10(np.maximum(frf.detection_floor[:, i], 1e-300)), "-", lw=0.6, color="k",
                     label="noise floor")
-        ax.set_ylabel(f"{frf.output_names[i]} [dB]", fontsize=7)
-        ax.tick_params(labelsize=6)
+        ax.set_ylabel(f"{frf.output_names[i]}\nlevel [dB]", fontsize=9)
+        ax.tick_params(labelsize=8)
         ax.grid(True, which="both", lw=0.2)
-    axes[-1].set_xlabel("f [Hz]", fontsize=7)
-    axes[0].legend(fontsize=6, ncols=3, loc="upper right")
+    axes[-1].set_xlabel("frequency [Hz]", fontsize=9)
+    axes[0].legend(fontsize=8, ncols=3, loc="upper right")
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=12)
     return fig
