@@ -377,7 +377,8 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
     assert len(flex) == 2 and abs(flex[0]["frequency_hz"] / 918.4 - 1) < 1e-4 and flex[0]["frequency_hz_std"] > 0
     assert np.shape(summary["rigid_b"]) == (6, 6) and summary["converged"]
     assert len(list((tmp_path / "plots").glob("*.png"))) == 2
-    assert [f["step"] for f in summary["fits"]] == ["subspace", "frf"]
+    # periodic data with enough periods: the refinement is the SML fit, which checks itself
+    assert [f["step"] for f in summary["fits"]] == ["subspace", "sml"] and summary["consistent"]
 
 
 def test_default_start_works_on_the_default_experiment_with_noise():
@@ -405,7 +406,7 @@ def test_default_start_works_on_the_default_experiment_with_noise():
     start, notes, conv = default_start(est, frf)
     assert start.indices("rigid").size == 6 and conv.modal.n_modes >= start.n_modes
     np.testing.assert_array_equal(res.start.omega, start.omega)
-    np.testing.assert_array_equal(res.p, fit_dataset(ds).result.p)
+    np.testing.assert_array_equal(res.p, fit_dataset(ds, refine="frf").result.p)
 
 
 @pytest.mark.parametrize("settings", [

@@ -252,7 +252,8 @@ def test_cli_reports_the_self_check(data_b, tmp_path, capsys):
 
     ds, _ = data_b
     save_dataset(tmp_path / "b.npz", ds)
-    assert main(["fit", str(tmp_path / "b.npz"), "--out", str(tmp_path / "frf.npz"), "--json", "--quiet"]) == 0
+    assert main(["fit", str(tmp_path / "b.npz"), "--out", str(tmp_path / "frf.npz"), "--json", "--quiet",
+                 "--refine", "frf"]) == 0
     cap = capsys.readouterr()
     js = json.loads(cap.out)
     assert js["consistent"] is False and js["p_value"] < 1e-6 and js["cost_per_dof"] > 1.2, js["self_check"]

@@ -61,8 +61,9 @@ def register(subparsers) -> None:
     p.add_argument("--solver", choices=("gauss-newton", "ipopt"), default="gauss-newton",
                    help="nonlinear least-squares solver (default: gauss-newton)")
     p.add_argument("--max-iter", type=int, default=100, help="iteration limit of each fit (default 100)")
-    p.add_argument("--refine", choices=("frf", "sml"), default="frf",
-                   help="refinement: output error on the FRF (default) or sample maximum likelihood")
+    p.add_argument("--refine", choices=("auto", "sml", "frf"), default="auto",
+                   help="refinement: sample maximum likelihood (auto: whenever the data have the periods "
+                        "for its noise covariance) or output error on the FRF")
     p.add_argument("--rigid-outputs", choices=("unit", "fixed", "free"), default="unit",
                    help="rigid output columns: unit vectors (default), as converted, or fitted")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", FitWarning)
         out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
                           progress=not args.no_progress and not args.json, refine=args.refine,
-                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine == "sml" else None)
+                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
         res = out.result
         check, check_note = _self_check(res, out.frf, ds.fs)
     errors = {"start": frf_errors(res.start, out.frf, ds.fs)}

@@ -28,7 +28,7 @@ from ..modal import ModalConversion
 from ..models import ModalModel, StateSpaceModel
 from .files import modal_std_arrays
 from .fitting import FitResult, FitSettings, fit_modal, fit_to_frf, relative_frf_error
-from .sml import fit_sml
+from .sml import fit_sml, sml_applicable
 from .start import default_start, rigid_evidence
 from .structure import StructureOptions
 
@@ -81,7 +81,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
                 settings: FitSettings | None = None, progress: bool = False, rigid=None,
                 identified: Identified | StateSpaceModel | None = None, rigid_tol_hz: float | None = None,
                 identify_options: Mapping[str, Any] | None = None, start_delay: float | None = None,
-                refine: str = "frf",
+                refine: str = "auto",
                 sml_settings=None) -> DatasetFit:
     """Identify (ORT), convert to modal form, fit to the estimate, refine on the FRF.
 
@@ -115,10 +115,13 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
     start_delay : float, optional
         Input delay of the start in seconds (all inputs): where ``options.fit_delay`` starts,
         within the sample interval that holds it (default: the conversion's, usually 0).
-    refine : {"frf", "sml"}
-        The refinement (:func:`workbench.fit.fit_modal`): output error on the FRF, or the
-        sample maximum-likelihood fit with its self-check (:func:`workbench.fit.sml.fit_sml`,
-        ``docs/fit.md``).
+    refine : {"auto", "sml", "frf"}
+        The refinement (:func:`workbench.fit.fit_modal`): the sample maximum-likelihood fit
+        with its self-check (:func:`workbench.fit.sml.fit_sml`, ``docs/fit.md``), or output
+        error on the FRF weighted by its variance at ``G_hat`` (biased toward the inverse
+        controller where u's SNR is low). ``"auto"`` (default): SML whenever the FRF carries
+        the period means and enough periods for the noise covariance, else ``"frf"`` with a
+        note saying why.
     sml_settings : SMLSettings, optional
         Settings of the SML refinement.
 
@@ -175,6 +178,11 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
                          f"start's unit columns on {[start.mode_names[i] for i in start.indices('rigid')]} are "
                          f"kept (rigid_outputs='fixed') and the rigid b rows fitted")
         done("modal")
+        if refine == "auto":
+            why = sml_applicable(frf)
+            refine = "sml" if why is None else "frf"
+            if why is not None:
+                notes.append(f"refinement: output error on the FRF, not SML ({why})")
         result = fit_modal(identified, frf, start=start, fs=dataset.fs, options=options, settings=settings,
                            refine=_refinement(refine, sml_settings))
         if options.fit_delay:
@@ -235,7 +243,7 @@ def _refinement(refine: str, sml_settings):
         return "frf"
     if refine == "sml":
         return functools.partial(fit_sml, settings=sml_settings)
-    raise ConfigError(f"refine: expected 'frf' or 'sml', got {refine!r}")
+    raise ConfigError(f"refine: expected 'auto', 'sml' or 'frf', got {refine!r}")
 
 
 def _check_estimate(identified, dataset) -> None:

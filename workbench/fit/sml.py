@@ -57,7 +57,8 @@ from ..models import ModalModel
 from .fitting import FitReport, FitResult, FitWarning
 from .structure import ModalStructure, StructureOptions
 
-__all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "CHECK_BANDS_HZ"]
+__all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "sml_applicable",
+           "CHECK_BANDS_HZ"]
 
 #: Band edges (Hz) of the self-check's residual cells (the last band runs to Nyquist).
 CHECK_BANDS_HZ = (0.0, 20.0, 100.0, 300.0, 700.0, 1500.0, 3000.0)
@@ -171,6 +172,15 @@ def _need_sml_data(frf) -> None:
     if nu - l < 2:
         raise FitError(f"frf.noise_dof: the SML cost needs nu = n_exp (n_periods - 1) >= l + 2 = {l + 2} degrees "
                        f"of freedom for the noise covariance, got {nu}")
+
+
+def sml_applicable(frf) -> str | None:
+    """None when ``frf`` carries what the SML fit needs, else the reason it does not."""
+    try:
+        _need_sml_data(frf)
+    except FitError as exc:
+        return str(exc)
+    return None
 
 
 class SMLProblem:
