@@ -7,6 +7,8 @@ STAMP := $(VENV)/.installed
 # spends more time synchronizing its threads than computing. Override on the command line.
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
+# Test processes (pytest-xdist; the test files are spread over them whole, so a file's fixtures run once).
+TEST_WORKERS ?= 2
 
 .PHONY: demo lint test quick bench clean
 
@@ -23,10 +25,10 @@ lint: $(STAMP)
 	$(BIN)/python -m ruff check .
 
 test: lint
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 quick: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m "not slow"
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 $(VENV)/.bench-installed: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

@@ -470,3 +470,26 @@ def test_start_folds_poles_of_an_estimate_on_the_negative_real_axis():
     start, notes, _ = default_start(est)
     np.testing.assert_allclose(start.frequency_hz, OPEN.frequency_hz, rtol=1e-9)
     assert any(n.startswith("estimate: 1 pole(s) on the negative real axis") for n in notes)
+
+
+def test_a_resonance_at_the_rigid_tolerance_is_a_fragment_of_the_cluster():
+    """A square plant with fewer rigid pole pairs than inputs and a 'resonance' within twice the
+    rigid tolerance: the resonance is a fragment of the rigid cluster (dropped, counted as a
+    rigid mode), and the modes after it are numbered from m1 again."""
+    from workbench.fit import starting_model
+
+    truth = modal([0.0, 0.0, 300.0], [0.0, 0.0, 0.01], [[1.0, 0.2], [0.1, 0.9], [0.5, 0.5]],
+                  [[1.0, 0.0, 0.3], [0.0, 1.0, -0.4]], output_names=["x", "y"])
+    conv = modal([0.0, 13.0, 300.0], [0.0, 0.03, 0.01], [[1.0, 0.2], [0.05, 0.4], [0.5, 0.5]],
+                 [[1.0, 0.1, 0.3], [0.0, 0.8, -0.4]], output_names=["x", "y"], mode_names=["x", "m1", "m2"])
+
+    class Lines:
+        f_hz = np.geomspace(1.0, 800.0, 60)
+        G = truth.to_statespace().c2d(1 / 2000).frequency_response(f_hz)
+
+    evidence = dict(tol_hz=10.0, poles_within=2, max_within_hz=0.1, lowest_other_hz=13.0, conversion=1)
+    start, notes = starting_model(conv, Lines, 2000.0, evidence=evidence)
+    assert start.kinds == ("rigid", "rigid", "flexible") and start.mode_names == ("x", "y", "m1")
+    assert notes[0].startswith("rigid modes: 2 from the data: 2 poles of the estimate within the rigid tolerance 10 Hz")
+    assert "modes renumbered after the dropped fragment: m2 -> m1" in notes
+    np.testing.assert_allclose(start.c_q[:, :2] @ start.b[:2], truth.c_q[:, :2] @ truth.b[:2], rtol=0.05, atol=0.02)

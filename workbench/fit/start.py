@@ -135,24 +135,34 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
     (('flexible', 'flexible'), 'rigid modes: 0 as given (rigid=none); the conversion has 6')
     """
     wanted = _rigid_count(rigid)
-    notes = []
-    keep, fragments = [], []
-    for i in range(modal.n_modes):
-        kind, f, z = modal.kinds[i], modal.frequency_hz[i], modal.zeta[i]
-        if kind == "rigid" or (kind == "flexible" and 0 < z <= max_damping and 0 < f < 0.5 * fs):
-            keep.append(i)
+    keep = [i for i in range(modal.n_modes) if modal.kinds[i] == "rigid" or (
+        modal.kinds[i] == "flexible" and 0 < modal.zeta[i] <= max_damping and 0 < modal.frequency_hz[i] < 0.5 * fs)]
+    near: list[int] = []
+    if wanted is None and evidence:
+        # too few rigid modes for a square plant and a resonance within twice the rigid tolerance:
+        # that resonance is a fragment of the cluster (the data cannot tell it from a rigid mode)
+        if evidence["poles_within"] // 2 < min(modal.n_outputs, modal.n_inputs):
+            near = [i for i in keep if modal.kinds[i] == "flexible" and modal.frequency_hz[i] < 2 * evidence["tol_hz"]]
+        keep = [i for i in keep if i not in near]
+    notes, fragments = [], []
     kept_flex = [modal.frequency_hz[i] for i in keep if modal.kinds[i] != "rigid"]
     f_low = min(kept_flex) if kept_flex else 0.5 * fs
     for i in range(modal.n_modes):
         if i in keep:
             continue
         kind, f, z = modal.kinds[i], modal.frequency_hz[i], modal.zeta[i]
-        frag = f < f_low and (kind == "real" or z <= 0 or z > max_damping)
+        frag = i in near or (f < f_low and (kind == "real" or z <= 0 or z > max_damping))
         if frag:
             fragments.append(i)
-        why = "a fragment of the rigid cluster" if frag else "not a lightly damped resonance below Nyquist"
+        why = "not a lightly damped resonance below Nyquist"
+        if frag:
+            why = "a fragment of the rigid cluster" + (" (a resonance within twice the rigid tolerance)" * (i in near))
         notes.append(f"dropped mode {modal.mode_names[i]} ({kind}, {f:.4g} Hz, zeta {z:.3g}): {why}")
     start = modal.select(keep)
+    if near:  # the resonances keep their order: m1, m2, ... again after a dropped m-named fragment
+        start, renamed = _renumber(start)
+        if renamed:
+            notes.append("modes renumbered after the dropped fragment: " + ", ".join(f"{a} -> {b}" for a, b in renamed))
     if np.any(start.D):
         notes.append(f"feedthrough of the estimate (max |D| {np.max(np.abs(start.D)):.3g}) set to 0: a force-driven "
                      "plant is strictly proper (fit it with StructureOptions(fit_feedthrough=True), "
@@ -188,6 +198,18 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
         else:
             notes.append(f"rigid modes: the conversion's {n_conv} removed")
     return start, notes
+
+
+def _renumber(model: ModalModel) -> tuple[ModalModel, list[tuple[str, str]]]:
+    """Flexible modes named ``m<k>`` renamed ``m1, m2, ...`` in order; the renamings."""
+    names, renamed, k = list(model.mode_names), [], 0
+    for i, name in enumerate(names):
+        if model.kinds[i] == "flexible" and name.startswith("m") and name[1:].isdigit():
+            k += 1
+            if name != f"m{k}":
+                renamed.append((name, f"m{k}"))
+                names[i] = f"m{k}"
+    return dataclasses.replace(model, mode_names=names), renamed
 
 
 def _replace_rigid(start: ModalModel, frf, fs: float, rigid_band_hz: tuple[float, float],
