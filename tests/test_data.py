@@ -171,6 +171,23 @@ def test_round_trip_binary(tmp_path, suffix):
     _same(load_dataset(out), ds)
 
 
+def test_npz_is_stored_uncompressed_at_full_precision(tmp_path):
+    """The choice is explicit (``NPZ_COMPRESSED``, docs/dataset.md): deflate saves ~4 % on
+    measured signals at ~50x the writing time; the signals stay float64; a compressed archive
+    is read as well."""
+    import zipfile
+
+    ds = _ds(n_exp=2)
+    out = save_dataset(tmp_path / "d.npz", ds)
+    assert _dataset_files.NPZ_COMPRESSED is False
+    with zipfile.ZipFile(out) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    with np.load(out, allow_pickle=False) as f:
+        assert {f[k].dtype for k in ("r", "u", "y")} == {np.dtype(np.float64)}
+        np.savez_compressed(tmp_path / "c.npz", **{k: f[k] for k in f.files})
+    _same(load_dataset(tmp_path / "c.npz"), ds)
+
+
 @pytest.mark.parametrize("suffix", [".npz", ".mat"])
 def test_round_trip_without_r_entry_single_signal(tmp_path, suffix):
     ds = _ds(n_exp=2, m=1, l=1, n_r=1, period=0, r_entry=None, metadata={})

@@ -56,8 +56,17 @@ def run(out_dir) -> dict[str, list[float]]:
 
 
 @pytest.fixture(scope="module")
-def numbers(tmp_path_factory):
-    return run(tmp_path_factory.mktemp("demo"))
+def demo_dir(tmp_path_factory):
+    """The demo's output directory (run once for this module's tests) and its numbers."""
+    from workbench.pipeline import run_demo
+
+    out = tmp_path_factory.mktemp("demo")
+    return out, demo_numbers(run_demo(out, rng=0, progress=False))
+
+
+@pytest.fixture(scope="module")
+def numbers(demo_dir):
+    return demo_dir[1]
 
 
 def test_demo_numbers_unchanged(numbers):
@@ -67,6 +76,31 @@ def test_demo_numbers_unchanged(numbers):
         got = numbers[key]
         assert len(got) == len(want), key
         np.testing.assert_allclose(got, want, rtol=RTOL, atol=0, err_msg=key)
+
+
+#: Table columns of the report that hold names, verdicts or free text (every other column is
+#: a quantity and names its unit in brackets, ``[1]`` when it has none).
+NOT_QUANTITIES = {"mode", "kind", "controller", "output", "setting", "quantity", "value", "target",
+                  "target (linear equivalent on the stage)", "measured", "met", "not met", "targets met", "stable",
+                  "within bounds", "controllable (paper / PBH)", "observable (paper / PBH)"}
+
+
+def table_headers(markdown: str) -> list[str]:
+    """Every column header of the Markdown tables in ``markdown``."""
+    import re
+
+    lines = markdown.splitlines()
+    rule = re.compile(r"^\|(\s*:?-+:?\s*\|)+$")
+    return [c.strip() for head, below in zip(lines, lines[1:]) if head.startswith("|") and rule.match(below)
+            for c in head.strip().strip("|").split("|")]
+
+
+def test_every_table_column_of_the_report_has_a_unit(demo_dir):
+    heads = table_headers((demo_dir[0] / "index.md").read_text())
+    assert {"norm b [output units / (input units s^2)]", "MSD [stage units]", "MA [stage units]",
+            "complexity [1]"} <= set(heads)
+    missing = sorted({h for h in heads if "[" not in h} - NOT_QUANTITIES)
+    assert not missing, f"table columns without a unit: {missing}"
 
 
 if __name__ == "__main__":

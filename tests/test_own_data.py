@@ -3,7 +3,8 @@
 Three plants, each built as a :class:`workbench.models.ModalModel`, simulated exactly (the
 periodic steady state of the zero-order-hold plant, in or out of a loop closed with
 :func:`workbench.baseline.baseline_controller`), written as CSV and run through
-``workbench identify -> modal -> fit`` with :func:`workbench.cli.main`:
+``workbench identify -> modal -> fit -> design -> validate --plant`` (the true plant) with
+:func:`workbench.cli.main`:
 
 * ``open2x3``: a 2-input 3-output structure on springs, three flexible modes, no rigid mode,
   open loop at 2 kHz, one CSV file per experiment with no header lines;
@@ -190,14 +191,39 @@ def _check_modes(fit: dict, truth: ModalModel) -> None:
 
 
 # -- the three systems, identify -> modal -> fit from CSV ----------------------------------------
-def test_open_loop_2x3_without_rigid_modes(open2x3):
+@pytest.fixture(scope="module")
+def open2x3_fit(open2x3):
+    """``identify -> modal -> fit`` of the 2x3 open-loop data: ``(dir, identified, modal, fit)`` JSON."""
     d, files, opts = open2x3
     ident = run_json("identify", *files, *opts, "--out", d / "identified.npz")
+    mod = run_json("modal", d / "identified.npz")
+    fit = run_json("fit", *files, *opts, "--from", d / "identified.npz", "--out", d / "fitted.npz")
+    return d, ident, mod, fit
+
+
+@pytest.fixture(scope="module")
+def siso_fit(siso):
+    d, path = siso
+    ident = run_json("identify", path, "--out", d / "identified.npz")
+    mod = run_json("modal", d / "identified.npz")
+    fit = run_json("fit", path, "--out", d / "fitted.npz")
+    return d, ident, mod, fit
+
+
+@pytest.fixture(scope="module")
+def stage3_fit(stage3):
+    d, path = stage3
+    ident = run_json("identify", path, "--out", d / "identified.npz")
+    mod = run_json("modal", d / "identified.npz")
+    fit = run_json("fit", path, "--from", d / "identified.npz", "--out", d / "fitted.npz")
+    return d, ident, mod, fit
+
+
+def test_open_loop_2x3_without_rigid_modes(open2x3_fit):
+    d, ident, mod, fit = open2x3_fit
     assert ident["method"] == "periodic"
     assert ident["fs"] == 2000.0 and not [m for m in ident["modes"] if m["kind"] == "rigid"]
-    mod = run_json("modal", d / "identified.npz")
     assert [m["kind"] for m in mod["modes"]] == ["flexible"] * 3 and mod["conversion_error"] < 0.05, mod["conversion"]
-    fit = run_json("fit", *files, *opts, "--from", d / "identified.npz", "--out", d / "fitted.npz")
     _check_modes(fit, OPEN)
     assert fit["start_notes"][0].startswith("rigid modes: 0 from the data: 0 poles of the estimate within")
     assert fit["rigid_evidence"]["poles_within"] == 0 and fit["rigid_b"] == []
@@ -209,32 +235,96 @@ def test_open_loop_2x3_without_rigid_modes(open2x3):
     assert model_fs(d / "identified.npz") == 2000.0 and model_fs(d / "fitted.npz") == 2000.0
 
 
-def test_siso_mass_with_one_rigid_and_one_flexible_mode(siso):
-    d, path = siso
-    ident = run_json("identify", path, "--out", d / "identified.npz")
+def test_siso_mass_with_one_rigid_and_one_flexible_mode(siso, siso_fit):
+    d, ident, mod, fit = siso_fit
     assert [m["kind"] for m in ident["modes"]].count("rigid") == 1
-    mod = run_json("modal", d / "identified.npz")
     assert [m["kind"] for m in mod["modes"]] == ["rigid", "flexible"]
-    fit = run_json("fit", path, "--out", d / "fitted.npz")
     _check_modes(fit, SISO)
     assert fit["start_notes"][0].startswith("rigid modes: 1 from the data: 2 poles of the estimate within")
     np.testing.assert_allclose(fit["rigid_b"], SISO.b[:1] * SISO.c_q[0, 0], rtol=0.01)
-    code, text, _ = run("fit", path, "--out", d / "fitted_text.npz", "--quiet")
+    code, text, _ = run("fit", siso[1], "--out", d / "fitted_text.npz", "--quiet")
     assert code == 0 and "start: rigid modes: 1 from the data" in text
 
 
-def test_3x3_closed_loop_stage_with_two_rigid_and_two_flexible_modes(stage3):
-    d, path = stage3
-    ds = load_dataset(path)
+def test_3x3_closed_loop_stage_with_two_rigid_and_two_flexible_modes(stage3, stage3_fit):
+    d, ident, mod, fit = stage3_fit
+    ds = load_dataset(stage3[1])
     assert (ds.n_experiments, ds.n_inputs, ds.n_outputs, ds.fs) == (3, 3, 3, 2000.0)
-    run_json("identify", path, "--out", d / "identified.npz")
-    mod = run_json("modal", d / "identified.npz")
     assert [m["kind"] for m in mod["modes"]] == ["rigid", "rigid", "flexible", "flexible"]
-    fit = run_json("fit", path, "--from", d / "identified.npz", "--out", d / "fitted.npz")
     _check_modes(fit, STAGE3)
     assert fit["start_notes"][0].startswith("rigid modes: 2 from the data: 4 poles of the estimate within")
     assert any("rigid_outputs='fixed'" in n for n in fit["start_notes"])
     assert [m["name"] for m in fit["modes"] if m["kind"] == "rigid"] == ["x", "y"]
+
+
+# -- the whole path: CSV -> identify -> modal -> fit -> design -> validate on the true plant -------
+SYSTEMS = {"open2x3": (OPEN, 2000.0), "siso": (SISO, 5000.0), "stage3": (STAGE3, 2000.0)}
+
+
+@pytest.mark.parametrize("name", list(SYSTEMS))
+def test_design_on_the_fitted_model_meets_its_targets_on_the_true_plant(name, request):
+    """The built-in pole placement designed on the fitted model file (at the data's rate), then
+    ``validate --plant TRUE.npz --check`` on the true plant (a ``workbench.model/1`` file):
+    every target stored in the controller is met and the check passes."""
+    from workbench.controllers.files import load_controller_file
+    from workbench.fit import save_model
+
+    truth, fs = SYSTEMS[name]
+    d, _, _, fit = request.getfixturevalue(f"{name}_fit")
+    _check_modes(fit, truth)   # modes within 0.01 % / 2 %, no invented rigid modes
+    design = run_json("design", "pole_placement", "--model", d / "fitted.npz", "--out", d / "pp.npz")
+    assert design["fs"] == fs and load_controller_file(d / "pp.npz")[1]["fs"] == fs
+    true = save_model(d / "true.npz", truth, fs=fs)
+    out = run_json("validate", d / "pp.npz", "--plant", true, "--check")
+    assert out["stable"] and out["targets_met"] and out["S_peak_db"] <= 6.0
+    assert {t["target"] for t in out["targets"]} >= {"crossover_hz", "s_max_db", "robustness"}
+    assert all(t["met"] for t in out["targets"]), out["targets"]
+
+
+def test_validate_check_fails_on_a_true_plant_where_the_target_cannot_be_met(siso_fit):
+    """The same controller on a mass four times heavier: stable, but its crossover target is
+    missed; ``--check`` exits 1."""
+    from workbench.fit import save_model
+
+    d, _, _, _ = siso_fit
+    if not (d / "pp.npz").exists():
+        assert run("design", "pole_placement", "--model", d / "fitted.npz", "--out", d / "pp.npz")[0] == 0
+    heavy = save_model(d / "heavy.npz", dataclasses.replace(SISO, b=SISO.b * 0.25), fs=5000.0)
+    out = run_json("validate", d / "pp.npz", "--plant", heavy, "--check", codes=(1,))
+    assert not out["targets_met"]
+    assert "crossover_hz" in {t["target"] for t in out["targets"] if t["met"] is False}
+    assert run("validate", d / "pp.npz", "--plant", heavy)[0] == 0   # without --check: reported only
+
+
+def readme_own_data_commands() -> list[list[str]]:
+    """The ``sh`` block of the README's "Your own data" section, one argument list per command."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("\n## Your own data\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"^```sh\n(.*?)^```", section, flags=re.S | re.M)
+    assert len(blocks) == 1, "README.md, Your own data: expected one ```sh block"
+    return [shlex.split(line, comments=True) for line in blocks[0].splitlines() if line.strip()]
+
+
+def test_readme_own_data_path_in_five_commands(siso, tmp_path, monkeypatch):
+    """The README's own-data path (CSV -> identify -> modal -> fit -> design -> validate) runs as
+    written on a generated CSV file."""
+    import shutil
+
+    commands = readme_own_data_commands()
+    assert len(commands) == 5 and all(c[0] == "workbench" for c in commands)
+    assert [c[1] for c in commands] == ["identify", "modal", "fit", "design", "validate"]
+    csv = {a for c in commands for a in c if a.endswith(".csv")}
+    assert len(csv) == 1
+    shutil.copy(siso[1], tmp_path / csv.pop())
+    monkeypatch.chdir(tmp_path)
+    for argv in commands:
+        code, out, err = run(*argv[1:])
+        assert code == 0, (argv, out[-2000:], err[-2000:])
+    assert "s_max_db: met" in out and "NOT MET" not in out
 
 
 # -- row by row ---------------------------------------------------------------------------------
@@ -372,6 +462,57 @@ def test_structure_switches_on_the_command_line(tmp_path, siso):
     named = run_json("fit", path, "--parasitic-stiffness", "pos", "--out", d / "named.npz", "--max-iter", "3",
                      codes=(0, 1))
     assert named["fits"][0]["n_params"] == base["fits"][0]["n_params"] + 2
+
+
+def test_fit_error_bands_follow_the_data(open2x3_fit, siso, siso_fit):
+    """Row 9: the fit's FRF-error bands are capped below Nyquist and named by their edges (2 kHz
+    data: 1-20 Hz and 20 Hz-1 kHz; 5 kHz: 20 Hz-2.5 kHz); at 10 kHz they stay 1-20 Hz and 20 Hz-3 kHz."""
+    from workbench.fit.dataset import band_lines, error_bands
+
+    assert list(error_bands(10_000.0)) == ["rigid_1_20hz", "band_20hz_3khz"]
+    assert [b["hz"] for b in error_bands(10_000.0).values()] == [(1.0, 20.0), (20.0, 3000.0)]
+    assert [b["label"] for b in error_bands(2000.0).values()] == ["1-20 Hz", "20 Hz-1 kHz"]
+    assert band_lines([999.0, 1000.0], error_bands(2000.0)["band_20hz_1khz"]).tolist() == [True, False]
+    assert band_lines([3000.0], error_bands(10_000.0)["band_20hz_3khz"]).tolist() == [True]
+    fit = open2x3_fit[3]
+    for errors in (fit["frf_errors"]["start"], fit["frf_errors"]["refined"]):
+        assert list(errors) == ["rigid_1_20hz", "band_20hz_1khz"] and all(np.isfinite(list(errors.values())))
+    assert fit["frf_errors"]["refined"]["band_20hz_1khz"] < 0.05
+    assert list(siso_fit[3]["frf_errors"]["refined"]) == ["rigid_1_20hz", "band_20hz_2.5khz"]
+    code, text, _ = run("fit", siso[1], "--out", siso_fit[0] / "bands.npz", "--quiet", "--max-iter", "3")
+    assert "FRF error against the measured FRF (median): 1-20 Hz " in text and ", 20 Hz-2.5 kHz " in text
+
+
+def test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay(tmp_path):
+    """Row 6 on the paper's stage: a 1.5-sample input delay (the ``delay`` effect), short periods
+    (0.2 s, 2 kept per experiment), identified and fitted by ``workbench fit --fit-delay``: six
+    rigid modes, the two flexible modes right, no spurious (unstable or overdamped) poles kept
+    as modes, the delay recovered. The first fit (to the subspace estimate) stops at its
+    iteration limit here as with 100 iterations; the refinement on the FRF converges."""
+    from workbench.data import save_dataset
+    from workbench.effects import InputDelay
+    from workbench.experiment import ExperimentConfig, run_experiment
+    from workbench.fit import load_model
+    from workbench.models import paper_model
+    from workbench.stage import Stage
+
+    fs = 10_000.0
+    config = ExperimentConfig(fs=fs, period=2000, n_periods=4, band=(5.0, 4000.0))
+    path = save_dataset(tmp_path / "delayed.npz", run_experiment(Stage(effects=(InputDelay(1.5 / fs),)), config, rng=0))
+    fit = run_json("fit", path, "--fit-delay", "--max-iter", "30", "--out", tmp_path / "fit.npz", codes=(0, 1))
+    assert fit["fits"][-1]["step"] == "frf" and fit["fits"][-1]["converged"], fit["fits"]
+    truth = paper_model()
+    assert [m["kind"] for m in fit["modes"]] == ["rigid"] * 6 + ["flexible"] * 2
+    assert [m["name"] for m in fit["modes"]] == list(truth.mode_names)
+    flex = [m for m in fit["modes"] if m["kind"] == "flexible"]
+    fl = truth.indices("flexible")
+    np.testing.assert_allclose([m["frequency_hz"] for m in flex], truth.frequency_hz[fl], rtol=1e-4)
+    np.testing.assert_allclose([m["damping_ratio"] for m in flex], truth.zeta[fl], rtol=0.02)
+    model = load_model(tmp_path / "fit.npz")
+    np.testing.assert_allclose(model.input_delay * fs, 1.5, rtol=0.02)
+    poles = model.to_statespace().poles()
+    assert np.all(poles.real <= 1e-9 * np.maximum(np.abs(poles), 1.0)), poles[poles.real > 0]
+    assert fit["delay_note"] is None
 
 
 def test_automatic_order_and_horizon_fit_the_data(tmp_path):

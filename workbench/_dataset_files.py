@@ -29,17 +29,25 @@ EXPERIMENT_COLUMN = "experiment"
 _CSV_ROLES = {"references": "r", "inputs": "u", "outputs": "y"}
 
 
+#: Dataset NPZ archives are stored uncompressed, in float64. Measured on the demo's dataset
+#: (6 experiments x 70,000 samples x 6 channels for each of r, u, y): 60.5 MB stored, 58.1 MB
+#: deflated (4 % smaller: the noise in the last bits of every sample does not compress), written
+#: in 0.06 s stored against 2.9 s deflated, read in 0.08 s against 0.7 s (docs/dataset.md).
+NPZ_COMPRESSED = False
+
+
 def write_npz(fh, fields: dict[str, Any]) -> None:
     """Write ``fields`` (strings and name lists as unicode arrays) as an NPZ archive.
 
     ``fields["schema"]`` and ``fields["metadata"]`` (a dict) become the container's schema tag
-    and JSON metadata entry (:func:`workbench.io.write_npz`). Not compressed: measured signals
-    (noise in the last bits) shrink by a few percent only, at ten times the writing time.
+    and JSON metadata entry (:func:`workbench.io.write_npz`). Stored uncompressed and at full
+    precision (:data:`NPZ_COMPRESSED`): deflate saves about 4 % on measured signals at about
+    50 times the writing time.
     """
     arrays = {k: np.asarray(v, dtype=str) if isinstance(v, (str, list)) else np.asarray(v)
               for k, v in fields.items() if k not in ("schema", "metadata")}
     write_npz_file(fh, arrays, schema=fields["schema"], metadata=fields.get("metadata"),
-                   compressed=False, error=DatasetError)
+                   compressed=NPZ_COMPRESSED, error=DatasetError)
 
 
 def write_mat(fh, fields: dict[str, Any]) -> None:

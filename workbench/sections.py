@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fit.dataset import fit_summary
+from .fit.dataset import band_lines, error_bands, fit_summary
 from .fit.fitting import FitResult
 from .modal import Criteria, ModalConversion, modal_criteria, mode_columns
 from .plots import save_figure
@@ -133,8 +133,7 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     f, G = np.asarray(frf.f_hz, float), np.asarray(frf.G)
     resp = fit_responses(result, frf, start=start, first=first)
     errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
-    top = min(3000.0, 0.5 * float(frf.fs))
-    bands = {"1-20 Hz": (f >= 1) & (f <= 20), f"20 Hz-{top / 1000:g} kHz": (f > 20) & (f <= top)}
+    bands = {b["label"]: band_lines(f, b) for b in error_bands(frf.fs).values()}
     err_lines = []
     for k, e in errs.items():
         parts = [f"{b} {np.median(e[s]):.2e}" for b, s in bands.items() if np.any(s)]

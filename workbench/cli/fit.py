@@ -73,6 +73,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
+    from ..fit.dataset import error_bands
     from ..fit.sml import SMLSettings
 
     t0 = time.perf_counter()
@@ -134,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
         for row in res.parameter_table():
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
+        labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}
+        print("FRF error against the measured FRF (median): " + ", ".join(
+            f"{labels[k]} {v:.2e}" for k, v in errors["refined"].items() if v == v))
         status = "converged" if res.converged else "NOT CONVERGED"
         if check is not None:
             quality = (f"self-check {check.summary()}; normalised residual {check.normalised_residual:.3g} "

@@ -32,7 +32,7 @@ from .sml import fit_sml, sml_applicable
 from .start import default_start, rigid_evidence
 from .structure import StructureOptions
 
-__all__ = ["DatasetFit", "fit_dataset", "frf_errors", "fit_summary"]
+__all__ = ["DatasetFit", "fit_dataset", "frf_errors", "error_bands", "band_lines", "fit_summary"]
 
 STEPS = ("frf", "identify", "modal", "fit")
 
@@ -260,16 +260,85 @@ def _check_estimate(identified, dataset) -> None:
                        f"data), got {model.n_outputs} and {model.n_inputs}")
 
 
+#: Nominal edges (Hz) of the two error bands: the rigid band and the flexible band above it.
+ERROR_BANDS_HZ = ((1.0, 20.0), (20.0, 3000.0))
+
+
+def _edge_name(hz: float) -> str:
+    return f"{hz / 1000:g}khz" if hz >= 1000 else f"{hz:g}hz"
+
+
+def _edge_text(hz: float) -> str:
+    return f"{hz / 1000:g} kHz" if hz >= 1000 else f"{hz:g} Hz"
+
+
+def error_bands(fs: float) -> dict[str, dict[str, Any]]:
+    """The bands :func:`frf_errors` takes its medians over, for data sampled at ``fs``.
+
+    The nominal bands (:data:`ERROR_BANDS_HZ`: 1-20 Hz, the rigid band, and 20 Hz-3 kHz) with
+    each upper edge capped at Nyquist (a capped band holds the lines below ``fs / 2``). Each is
+    named by its actual edges.
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate of the data in Hz.
+
+    Returns
+    -------
+    dict
+        ``key -> {"hz": (lo, hi), "label": text, "below_nyquist": bool}``, in band order; the key
+        (a JSON key of ``workbench fit --json``'s ``frf_errors``) and the label name the edges.
+
+    Examples
+    --------
+    >>> list(error_bands(10_000.0))
+    ['rigid_1_20hz', 'band_20hz_3khz']
+    >>> b = error_bands(2000.0)["band_20hz_1khz"]
+    >>> b["hz"], b["label"]
+    ((20.0, 1000.0), '20 Hz-1 kHz')
+    """
+    nyquist = 0.5 * float(fs)
+    out = {}
+    for k, (lo, hi) in enumerate(ERROR_BANDS_HZ):
+        capped = hi >= nyquist
+        hi = min(hi, nyquist)
+        if lo >= hi:
+            continue
+        if k == 0:
+            key, label = f"rigid_{lo:g}_{hi:g}hz", f"{lo:g}-{hi:g} Hz"
+        else:
+            key, label = f"band_{_edge_name(lo)}_{_edge_name(hi)}", f"{_edge_text(lo)}-{_edge_text(hi)}"
+        out[key] = {"hz": (lo, hi), "label": label, "below_nyquist": capped}
+    return out
+
+
+def band_lines(f_hz, band: Mapping[str, Any]) -> np.ndarray:
+    """Boolean mask of the lines ``f_hz`` inside one band of :func:`error_bands`: both edges
+    included, except an upper edge capped at Nyquist (only lines below ``fs / 2``).
+
+    Examples
+    --------
+    >>> band_lines([1.0, 20.0, 21.0, 1000.0], error_bands(2000.0)["band_20hz_1khz"]).tolist()
+    [False, True, True, False]
+    """
+    f = np.asarray(f_hz, float)
+    lo, hi = band["hz"]
+    return (f >= lo) & ((f < hi) if band["below_nyquist"] else (f <= hi))
+
+
 def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None) -> dict[str, float]:
     """Relative error ``||G_model - G_ref||_F / ||G_ref||_F`` per line at the FRF's lines:
-    median over the rigid band (1-20 Hz) and over 20 Hz - 3 kHz. ``G_ref`` defaults to the
-    measured ``frf.G`` (pass a true model's response at ``frf.f_hz`` to compare with it)."""
+    the median over each band of :func:`error_bands` (1-20 Hz and 20 Hz-3 kHz, capped at
+    Nyquist), keyed by the band's edges (e.g. ``rigid_1_20hz``, ``band_20hz_3khz``, or
+    ``band_20hz_1khz`` for data at 2 kHz; NaN for a band without lines). ``G_ref`` defaults
+    to the measured ``frf.G`` (pass a true model's response at ``frf.f_hz`` to compare with it)."""
     fs = fs or frf.fs
     f = np.asarray(frf.f_hz, float)
     e = relative_frf_error(model, np.asarray(frf.G if G_ref is None else G_ref), f, fs)
     out = {}
-    for key, (lo, hi) in (("rigid_1_20hz", (1.0, 20.0)), ("band_20hz_3khz", (20.0, 3000.0))):
-        sel = (f >= lo) & (f <= hi)
+    for key, band in error_bands(fs).items():
+        sel = band_lines(f, band)
         out[key] = float(np.median(e[sel])) if np.any(sel) else float("nan")
     return out
 

@@ -15,6 +15,18 @@ from .criteria import Criteria, modal_criteria
 __all__ = ["modal_table", "modal_dict", "mode_columns", "verdict_notes", "band_note"]
 
 
+#: The mode table's quantities with their units (``b_i`` maps the inputs to the modal
+#: acceleration, ``q'' = b u``, in output units per input unit and s^2; a mode's Hankel measure
+#: is a gain, its band H2 norm ``sqrt(int |G_i|^2 dw / pi)`` a gain times sqrt(rad/s)).
+UNITS = {
+    "damping ratio": "damping ratio [1]",
+    "norm b": "norm b [output units / (input units s^2)]",
+    "Hankel gamma": "Hankel gamma [output units / input units]",
+    "band H2": "band H2 [output units / (input units sqrt(s))]",
+    "complexity": "complexity [1]",
+}
+
+
 def _g(x: float) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.4g}"
 
@@ -77,8 +89,8 @@ def modal_table(modal: ModalModel, criteria: Criteria | None = None,
     crit = criteria if criteria is not None else modal_criteria(modal)
     comp = np.zeros(modal.n_modes) if complexity is None else np.asarray(complexity, float)
     lines = [
-        "| mode | kind | frequency [Hz] | damping ratio | norm b | Hankel gamma | band H2 | complexity "
-        "| controllable (paper / PBH) | observable (paper / PBH) |",
+        "| mode | kind | frequency [Hz] | " + " | ".join(UNITS[k] for k in UNITS)
+        + " | controllable (paper / PBH) | observable (paper / PBH) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     nb = np.linalg.norm(modal.b, axis=1)
@@ -155,11 +167,11 @@ def mode_columns(modal: ModalModel, criteria: Criteria, complexity=None) -> dict
     return {
         "mode": list(modal.mode_names), "kind": list(modal.kinds),
         "frequency [Hz]": ["0" if r else _g(f) for r, f in zip(rigid, modal.frequency_hz)],
-        "damping ratio": ["-" if r else _g(z) for r, z in zip(rigid, modal.zeta)],
-        "norm b": [f"{v:.3g}" for v in np.linalg.norm(modal.b, axis=1)],
-        "Hankel gamma": [_g(h) for h in criteria.hankel],
-        "band H2": [f"{h:.4g}" for h in criteria.h2_band],
-        "complexity": [f"{c:.2g}" for c in comp],
+        UNITS["damping ratio"]: ["-" if r else _g(z) for r, z in zip(rigid, modal.zeta)],
+        UNITS["norm b"]: [f"{v:.3g}" for v in np.linalg.norm(modal.b, axis=1)],
+        UNITS["Hankel gamma"]: [_g(h) for h in criteria.hankel],
+        UNITS["band H2"]: [f"{h:.4g}" for h in criteria.h2_band],
+        UNITS["complexity"]: [f"{c:.2g}" for c in comp],
         "controllable (paper / PBH)": [f"{_yn(a)} / {_yn(b)}" for a, b in
                                        zip(criteria.paper_controllable, criteria.pbh_controllable)],
         "observable (paper / PBH)": [f"{_yn(a)} / {_yn(b)}" for a, b in

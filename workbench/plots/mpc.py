@@ -95,12 +95,13 @@ def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=No
                 _yes(metrics.min_flexible_damping >= 0.1),
                 *[_yes(m.stable and m.S_peak_db <= 7.5) for m in shifted.values()]],
     }
-    scan_rows = {"controller": [], "MSD": [], "MA": [], "saturated fraction": [], "within bounds": [], "stable": []}
+    msd, ma, sat = "MSD [stage units]", "MA [stage units]", "saturated fraction [1]"
+    scan_rows = {"controller": [], msd: [], ma: [], sat: [], "within bounds": [], "stable": []}
     for name, r in scans.items():
         scan_rows["controller"].append(name)
-        scan_rows["MSD"].append(f"{r.msd:.3g}")
-        scan_rows["MA"].append(f"{r.ma:.3g}")
-        scan_rows["saturated fraction"].append(f"{r.saturated_fraction:.2f}")
+        scan_rows[msd].append(f"{r.msd:.3g}")
+        scan_rows[ma].append(f"{r.ma:.3g}")
+        scan_rows[sat].append(f"{r.saturated_fraction:.2f}")
         scan_rows["within bounds"].append(_yes(r.within_bounds))
         scan_rows["stable"].append(_yes(r.stable))
     state = scans["mpc"].state if "mpc" in scans else None
