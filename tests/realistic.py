@@ -35,9 +35,17 @@ CONFIGS = {
 }
 
 
-def config(kind: str = "a", *, n_periods: int = 5, noise: float = NOISE) -> ExperimentConfig:
-    """The :class:`ExperimentConfig` of condition ``kind`` (``"a"`` or ``"b"``)."""
-    return ExperimentConfig(n_periods=n_periods, n_transient=1, noise=noise, **CONFIGS[kind])
+#: Shorter periods (4 Hz lines on "a", 8 Hz on "b") at the same rates, grids, loops, noise,
+#: disturbance and excitation shape: the conditions of ``CONFIGS`` at a fraction of the cost (for
+#: statistics over many realizations; ``tests/test_sml.py`` checks that the conditions hold).
+SHORT_PERIODS = {"a": 2000, "b": 1500}
+
+
+def config(kind: str = "a", *, n_periods: int = 5, noise: float = NOISE, period: int | None = None) -> ExperimentConfig:
+    """The :class:`ExperimentConfig` of condition ``kind`` (``"a"`` or ``"b"``), optionally with
+    another ``period`` (samples)."""
+    settings = dict(CONFIGS[kind], **({} if period is None else dict(period=int(period))))
+    return ExperimentConfig(n_periods=n_periods, n_transient=1, noise=noise, **settings)
 
 
 def stage(*effects, disturbance: float = DISTURBANCE_STD) -> Stage:
@@ -49,10 +57,10 @@ def stage(*effects, disturbance: float = DISTURBANCE_STD) -> Stage:
 
 
 def dataset(kind: str = "a", seed: int = 0, *effects, n_periods: int = 5, noise: float = NOISE,
-            disturbance: float = DISTURBANCE_STD):
+            disturbance: float = DISTURBANCE_STD, period: int | None = None):
     """A realistic closed-loop dataset of condition ``kind`` (see the module docstring)."""
-    return run_experiment(stage(*effects, disturbance=disturbance), config(kind, n_periods=n_periods, noise=noise),
-                          rng=seed)
+    return run_experiment(stage(*effects, disturbance=disturbance),
+                          config(kind, n_periods=n_periods, noise=noise, period=period), rng=seed)
 
 
 def true_response(f_hz, fs: float, true_stage: Stage | None = None) -> np.ndarray:

@@ -89,3 +89,12 @@ def test_noise_free_periodic_data_are_unchanged_by_compensation():
     on = identify_ort(ds, noise_compensation=True)
     off = identify_ort(ds, noise_compensation=False)
     np.testing.assert_allclose(np.sort(np.abs(on.model.poles())), np.sort(np.abs(off.model.poles())), rtol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_default_raw_estimate_on_a_full_multisine_at_realistic_noise(seed):
+    """Condition (b) at its own noise (about 9 % of the output rms), default settings: the raw
+    ORT estimate holds the two flexible modes within 0.02 % in frequency and 5 % in damping."""
+    res = identify_ort(R.dataset("b", seed=seed))
+    df, dz = _mode_errors(res)
+    assert np.all(df < 2e-4) and np.all(dz < 0.05), (df, dz)

@@ -480,7 +480,9 @@ def test_fit_error_bands_follow_the_data(open2x3_fit, siso, siso_fit):
     assert fit["frf_errors"]["refined"]["band_20hz_1khz"] < 0.05
     assert list(siso_fit[3]["frf_errors"]["refined"]) == ["rigid_1_20hz", "band_20hz_2.5khz"]
     code, text, _ = run("fit", siso[1], "--out", siso_fit[0] / "bands.npz", "--quiet", "--max-iter", "3")
-    assert "FRF error against the measured FRF (median): 1-20 Hz " in text and ", 20 Hz-2.5 kHz " in text
+    line = next(t for t in text.splitlines() if t.startswith("FRF error against the measured FRF (median, "))
+    # the bands are named by their edges; a band is shown only where the FRF is the plant's response
+    assert " 20 Hz-2.5 kHz " in line and "5 kHz" not in line.replace("2.5 kHz", ""), line
 
 
 def test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay(tmp_path):

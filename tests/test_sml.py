@@ -223,17 +223,57 @@ def test_sml_needs_the_period_means_and_covariance(data_a):
 
 
 # -- honest standard deviations over realizations ---------------------------------------------
+def _conditions(kind: str, seed: int = 100) -> dict:
+    """The conditions of a realistic dataset with :data:`realistic.SHORT_PERIODS`: measurement
+    noise over the output's rms, per-period SNR of y and of u below 20 Hz, excitation levels."""
+    period = R.SHORT_PERIODS[kind]
+    noisy = R.dataset(kind, seed, period=period)
+    clean = R.dataset(kind, seed, period=period, noise=0.0, disturbance=0.0)
+    meas = R.dataset(kind, seed, period=period, disturbance=0.0)
+    steady = slice(period, None)
+    y0 = clean.y[:, steady]
+    noise = np.std(meas.y[:, steady] - y0, axis=(0, 1)) / np.sqrt(np.mean(noisy.y[:, steady] ** 2, axis=(0, 1)))
+    frf, frf0 = estimate_frf(noisy), estimate_frf(clean)
+    low = frf.f_hz < 20
+    snr_y = np.mean(np.abs(frf0.Y_lines) ** 2, axis=2) / frf.noise_y          # per period, (n, l)
+    R1 = np.abs(np.fft.rfft(noisy.r[0, :period], axis=0)).max(axis=1)
+    f_r = np.arange(R1.size) * noisy.fs / period
+    on = R1 > 1e-8 * R1.max()
+    level = [np.median(R1[on & (f_r >= lo) & (f_r < hi)]) for lo, hi in ((0, 100), (100, 1000), (1000, 4000))]
+    return dict(fs=noisy.fs, spacing=noisy.fs / period, noise=noise, low_lines=frf.f_hz[low],
+                snr_y_low=np.median(snr_y[low]), u_snr_low=np.max(frf.u_snr[low]), level=level,
+                detection=noisy.metadata["n_detection_lines"], loop=noisy.metadata["config"]["bandwidth_hz"],
+                grid=noisy.metadata["config"]["grid"])
+
+
+@pytest.mark.parametrize("kind", ["a", "b"])
+def test_short_realistic_datasets_keep_the_conditions(kind):
+    """The shorter periods of the statistics below keep the conditions: fs, loop and grid of the
+    dataset; measurement noise 8-10 % of the output rms; per-period SNR of y about 1 and of u
+    far below 1 under 20 Hz; the excitation rising with frequency."""
+    c = _conditions(kind)
+    assert c["fs"] == R.CONFIGS[kind]["fs"] and c["spacing"] == {"a": 4.0, "b": 8.0}[kind], c
+    assert c["loop"] == R.CONFIGS[kind]["bandwidth_hz"] and c["grid"] == R.CONFIGS[kind]["grid"], c
+    assert np.all((c["noise"] > 0.075) & (c["noise"] < 0.1)), c["noise"]
+    assert c["low_lines"].size >= 1 and 0.3 < c["snr_y_low"] < 3, c
+    assert c["u_snr_low"] < 1, c
+    assert c["level"][0] < 0.1 * c["level"][1] < 0.01 * c["level"][2], c["level"]
+    assert (c["detection"] > 0) == (kind == "a"), c
+
+
 @pytest.mark.slow
-def test_standard_deviations_are_honest_over_20_seeds():
-    """Over 20 noise realizations of dataset (a) (band to 1.5 kHz to keep it short; SML started
-    at the true model): the truth within 2 sigma in >= 85 % of the cases for f, zeta of each
-    mode and the six diagonal entries of rigid b, and no error above 4 sigma."""
+@pytest.mark.parametrize("kind", ["a", "b"])
+def test_standard_deviations_are_honest_over_20_seeds(kind):
+    """Over 20 noise realizations of each dataset condition (full band; periods of
+    ``realistic.SHORT_PERIODS``, the conditions checked above), fitted the way ``fit_dataset``
+    does it (ORT estimate, modal conversion, fit to the estimate, SML): the truth within 2 sigma
+    in >= 85 % of the cases for f and zeta of each mode and each of the six diagonal entries of
+    rigid b, and no error above 4 sigma."""
     zs = []
     for seed in range(100, 120):
-        ds = R.dataset("a", seed)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FitWarning)
-            res = fit_sml(paper_model(), estimate_frf(ds), settings=SMLSettings(band_hz=(1.0, 1500.0)))
+        ds = R.dataset(kind, seed, period=R.SHORT_PERIODS[kind])
+        res = _pipeline(ds).result
+        assert res.report.step == "sml" and res.converged, res.report
         m = R.measure(res.model, modal_std_arrays(res), ds.fs)
         zs.append(np.concatenate([m["f_z"], m["zeta_z"], m["b_diag_z"]]))
     zs = np.abs(np.array(zs))

@@ -136,8 +136,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
         labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}
-        print("FRF error against the measured FRF (median): " + ", ".join(
-            f"{labels[k]} {v:.2e}" for k, v in errors["refined"].items() if v == v))
+        # relative errors only where G_hat is the plant's response (u's SNR >= 3), when known
+        shown, where = ((errors["refined_snr_ok"], "lines with u SNR >= 3") if errors.get("refined_snr_ok")
+                        else (errors["refined"], "all lines"))
+        parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None and v == v]
+        if parts:
+            print(f"FRF error against the measured FRF (median, {where}): " + ", ".join(parts))
         status = "converged" if res.converged else "NOT CONVERGED"
         if check is not None:
             quality = (f"self-check {check.summary()}; normalised residual {check.normalised_residual:.3g} "

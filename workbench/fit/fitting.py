@@ -38,7 +38,7 @@ from .structure import ModalStructure, StructureOptions
 
 __all__ = [
     "FitSettings", "FitReport", "FitResult", "FitWarning", "ResponseProblem",
-    "fit_to_model", "fit_to_frf", "fit_modal", "relative_frf_error", "subspace_fit_grid",
+    "fit_to_model", "fit_to_frf", "fit_modal", "relative_frf_error", "subspace_fit_grid", "continued_start",
 ]
 
 
@@ -448,6 +448,19 @@ def _frf_lines(frf, band_hz):
     return keep
 
 
+def continued_start(start) -> tuple[ModalModel, tuple, tuple, ModalModel | None]:
+    """What a refinement continues from: ``(model, earlier reports, earlier models, first start)``.
+
+    ``start`` is a :class:`ModalModel` (a fresh start) or the :class:`FitResult` of an earlier
+    fit, whose reports and history the refinement's result carries on.
+    """
+    if isinstance(start, FitResult):
+        return start.model, start.reports, start.history, start.start
+    if isinstance(start, ModalModel):
+        return start, (), (), None
+    raise FitError(f"start: expected a ModalModel or FitResult, got {type(start).__name__}")
+
+
 def fit_to_frf(start, frf, *, fs: float | None = None, options: StructureOptions | None = None,
                settings: FitSettings | None = None, problem: ResponseProblem | None = None) -> FitResult:
     """Refine a modal model on a nonparametric FRF (inverse-variance weighted output error).
@@ -463,13 +476,7 @@ def fit_to_frf(start, frf, *, fs: float | None = None, options: StructureOptions
         A problem built earlier on the same structure and lines (reused: no rebuild).
     """
     settings = settings or FitSettings()
-    previous, history, first_start = (), (), None
-    if isinstance(start, FitResult):
-        previous, history, start_model, first_start = start.reports, start.history, start.model, start.start
-    elif isinstance(start, ModalModel):
-        start_model = start
-    else:
-        raise FitError(f"start: expected a ModalModel or FitResult, got {type(start).__name__}")
+    start_model, previous, history, first_start = continued_start(start)
     fs = _fs(fs, None, frf)
     keep = _frf_lines(frf, settings.band_hz)
     f = np.asarray(frf.f_hz, float)[keep]

@@ -54,7 +54,7 @@ import scipy.stats
 from .._checks import as_real_array
 from ..errors import ConfigError, FitError
 from ..models import ModalModel
-from .fitting import FitReport, FitResult, FitWarning
+from .fitting import FitReport, FitResult, FitWarning, continued_start
 from .structure import ModalStructure, StructureOptions
 
 __all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "sml_applicable",
@@ -520,13 +520,7 @@ def fit_sml(start, frf, *, fs: float | None = None, options: StructureOptions | 
     settings = settings or SMLSettings()
     if not isinstance(settings, SMLSettings):
         raise ConfigError(f"settings: expected SMLSettings, got {type(settings).__name__}")
-    previous, history, first_start = (), (), None
-    if isinstance(start, FitResult):
-        previous, history, start_model, first_start = start.reports, start.history, start.model, start.start
-    elif isinstance(start, ModalModel):
-        start_model = start
-    else:
-        raise FitError(f"start: expected a ModalModel or FitResult, got {type(start).__name__}")
+    start_model, previous, history, first_start = continued_start(start)
     fs = float(fs if fs is not None else getattr(frf, "fs", 0.0) or 0.0)
     if not fs > 0:
         raise FitError(f"fs: expected a sample rate > 0 Hz (pass fs= or an FRF with fs), got {fs}")
