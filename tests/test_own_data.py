@@ -489,8 +489,8 @@ def test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay(tmp_pat
     """Row 6 on the paper's stage: a 1.5-sample input delay (the ``delay`` effect), short periods
     (0.2 s, 2 kept per experiment), identified and fitted by ``workbench fit --fit-delay``: six
     rigid modes, the two flexible modes right, no spurious (unstable or overdamped) poles kept
-    as modes, the delay recovered. The first fit (to the subspace estimate) stops at its
-    iteration limit here as with 100 iterations; the refinement on the FRF converges."""
+    as modes, the delay recovered, both fits converged (the first one stops at the end of the
+    sample interval it searches and is restarted in the next one, a note says so)."""
     from workbench.data import save_dataset
     from workbench.effects import InputDelay
     from workbench.experiment import ExperimentConfig, run_experiment
@@ -501,8 +501,9 @@ def test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay(tmp_pat
     fs = 10_000.0
     config = ExperimentConfig(fs=fs, period=2000, n_periods=4, band=(5.0, 4000.0))
     path = save_dataset(tmp_path / "delayed.npz", run_experiment(Stage(effects=(InputDelay(1.5 / fs),)), config, rng=0))
-    fit = run_json("fit", path, "--fit-delay", "--max-iter", "30", "--out", tmp_path / "fit.npz", codes=(0, 1))
-    assert fit["fits"][-1]["step"] == "frf" and fit["fits"][-1]["converged"], fit["fits"]
+    fit = run_json("fit", path, "--fit-delay", "--max-iter", "30", "--out", tmp_path / "fit.npz", codes=(0,))
+    assert fit["converged"] and [f["converged"] for f in fit["fits"]] == [True, True], fit["fits"]
+    assert any("both fits restarted" in n for n in fit["start_notes"]), fit["start_notes"]
     truth = paper_model()
     assert [m["kind"] for m in fit["modes"]] == ["rigid"] * 6 + ["flexible"] * 2
     assert [m["name"] for m in fit["modes"]] == list(truth.mode_names)

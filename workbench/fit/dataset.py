@@ -188,6 +188,8 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         if options.fit_delay:
             result = _follow_delay(result, identified, frf, dataset.fs, options, settings,
                                    _refinement(refine, sml_settings), notes)
+            result = _restart_first_fit(result, identified, frf, dataset.fs, options, settings,
+                                        _refinement(refine, sml_settings), notes)
         done("fit")
     finally:
         if bar is not None:
@@ -199,6 +201,35 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
 
 #: How many neighbouring sample intervals a fitted input delay may walk into (see :func:`_follow_delay`).
 DELAY_RESTARTS = 4
+
+
+def _restart_first_fit(result: FitResult, identified, frf, fs: float, options, settings, refine,
+                       notes: list) -> FitResult:
+    """Run both fits again when the first one stopped with its delay at the end of its interval.
+
+    The fit to the subspace estimate searches the delay within the sample interval of the
+    start; a delay of more than that ends at the interval's end, where the first fit cannot
+    converge. Both fits are then run from the start with the delay in the middle of the next
+    interval; the new result is kept when it converged and its refinement's cost is not higher.
+    """
+    first, start = result.reports[0], result.start
+    if first.converged or len(result.history) < 2:
+        return result
+    tau = float(np.mean(result.history[0].input_delay)) * fs
+    began = float(np.mean(start.input_delay)) * fs
+    k = round(tau)
+    if abs(tau - k) > 1e-3 or tau <= began + 1e-3:
+        return result
+    try:
+        again = fit_modal(identified, frf, start=dataclasses.replace(start, input_delay=(k + 0.5) / fs), fs=fs,
+                          options=options, settings=settings, refine=refine)
+    except FitError:
+        return result
+    if not (again.converged and again.report.cost <= result.report.cost * (1 + 1e-6)):
+        return result
+    notes.append(f"input delay: the first fit stopped at {tau:.4g} samples, the end of the sample interval it "
+                 f"could search; both fits restarted from the start at {k + 0.5:g} samples")
+    return again
 
 
 def _follow_delay(result: FitResult, identified, frf, fs: float, options, settings, refine, notes: list) -> FitResult:
