@@ -343,7 +343,7 @@ def step_mpc(state: DemoState) -> None:
     from .controllers.scripts import load_design_script, write_design
     from .designs import load_design
     from .effects import ModeShift
-    from .plots.mpc import add_mpc_section
+    from .plots.mpc import add_mpc_section, mpc_targets
 
     fs = state.results["experiment"]["dataset"].fs
     model = state.results["fit"]["result"].model
@@ -370,8 +370,15 @@ def step_mpc(state: DemoState) -> None:
         exact = saturated_scans(state.stage, {"mpc": mpc.with_solver("daqp")}, model, u_max=um, du_max=dm,
                                 setpoint=sp, rng=0)["mpc"]
         reference_error = float(np.max(np.abs(exact.scan.u - scans["mpc"].scan.u) / (2 * um)))
+    verdicts = [("mpc", target, met) for target, _, met in mpc_targets(metrics, shifted)]
+    if {"mpc", "pole_placement_clipped", "pole_placement_antiwindup"} <= set(scans):
+        m = scans["mpc"]
+        verdicts.append(("mpc", "bounded scan: stable, within bounds, MSD and MA below both pole-placement variants",
+                         bool(m.stable and m.within_bounds and all(
+                             m.msd < scans[k].msd and m.ma < scans[k].ma
+                             for k in ("pole_placement_clipped", "pole_placement_antiwindup")))))
     state.results["mpc"] = {"controller": mpc, "path": path, "metrics": metrics, "shifted": shifted, "scans": scans,
-                            "reference_error": reference_error}
+                            "reference_error": reference_error, "verdicts": verdicts}
     add_mpc_section(state.report, mpc, metrics, shifted, scans, state.out_dir, reference_error=reference_error,
                     title="MPC designed on the fitted model")
 

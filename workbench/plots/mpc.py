@@ -47,6 +47,24 @@ def _yes(ok) -> str:
     return "yes" if ok else "NO"
 
 
+def mpc_targets(metrics, shifted: dict) -> list[tuple[str, str, bool]]:
+    """The MPC's linear targets on the stage: ``(target, measured, met)`` per row.
+
+    ``metrics`` are the unconstrained equivalent's loop metrics on the stage, ``shifted`` the
+    same at scaled flexible frequencies (``{scale: LoopMetrics}``).
+    """
+    xo = np.asarray(metrics.crossover_hz)[:3]
+    rows = [("crossover on x, y, z >= 200 Hz", ", ".join(f"{v:.1f}" for v in xo) + " Hz",
+             bool(np.all(xo >= 200.0))),
+            ("||S||inf <= 6 dB", f"{metrics.S_peak_db:.2f} dB", bool(metrics.S_peak_db <= 6.0)),
+            ("damping of every closed-loop pole in 750-1250 Hz >= 0.1", f"{metrics.min_flexible_damping:.3f}",
+             bool(metrics.min_flexible_damping >= 0.1))]
+    rows += [(f"flexible frequencies {100 * (s - 1):+.0f} %: stable, ||S||inf <= 7.5 dB",
+              f"stable {m.stable}, {m.S_peak_db:.2f} dB", bool(m.stable and m.S_peak_db <= 7.5))
+             for s, m in shifted.items()]
+    return rows
+
+
 def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=None, *, reference_error=None,
                     title: str = "MPC on the fitted model"):
     """Add the MPC's design, linear metrics, bounded scan and step times to a report.
@@ -82,19 +100,9 @@ def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=No
                   f"{mpc.qp.qp.n_constraints} rows), OSQP eps {t.eps:g} + exact active-set step",
                   str(mpc.n_states)],
     }
-    xo = metrics.crossover_hz
-    targets = {
-        "target (linear equivalent on the stage)": [
-            "crossover on x, y, z >= 200 Hz", "||S||inf <= 6 dB",
-            "damping of every closed-loop pole in 750-1250 Hz >= 0.1",
-            *[f"flexible frequencies {100 * (s - 1):+.0f} %: stable, ||S||inf <= 7.5 dB" for s in shifted]],
-        "measured": [", ".join(f"{v:.1f}" for v in xo[:3]) + " Hz", f"{metrics.S_peak_db:.2f} dB",
-                     f"{metrics.min_flexible_damping:.3f}",
-                     *[f"stable {m.stable}, {m.S_peak_db:.2f} dB" for m in shifted.values()]],
-        "met": [_yes(np.all(xo[:3] >= 200.0)), _yes(metrics.S_peak_db <= 6.0),
-                _yes(metrics.min_flexible_damping >= 0.1),
-                *[_yes(m.stable and m.S_peak_db <= 7.5) for m in shifted.values()]],
-    }
+    rows = mpc_targets(metrics, shifted)
+    targets = {"target (linear equivalent on the stage)": [r[0] for r in rows],
+               "measured": [r[1] for r in rows], "met": [_yes(r[2]) for r in rows]}
     msd, ma, sat = "MSD [stage units]", "MA [stage units]", "saturated fraction [1]"
     scan_rows = {"controller": [], msd: [], ma: [], sat: [], "within bounds": [], "stable": []}
     for name, r in scans.items():
