@@ -191,32 +191,35 @@ def _check_modes(fit: dict, truth: ModalModel) -> None:
 
 
 # -- the three systems, identify -> modal -> fit from CSV ----------------------------------------
-@pytest.fixture(scope="module")
-def open2x3_fit(open2x3):
-    """``identify -> modal -> fit`` of the 2x3 open-loop data: ``(dir, identified, modal, fit)`` JSON."""
-    d, files, opts = open2x3
+def _cli_chain(d, files, opts=(), *, from_identified=True):
+    """``workbench identify -> modal -> fit`` on ``files``: ``(dir, identified, modal, fit)`` JSON.
+
+    ``from_identified=False`` lets ``fit`` identify again instead of starting from the file.
+    """
     ident = run_json("identify", *files, *opts, "--out", d / "identified.npz")
     mod = run_json("modal", d / "identified.npz")
-    fit = run_json("fit", *files, *opts, "--from", d / "identified.npz", "--out", d / "fitted.npz")
+    start = ("--from", d / "identified.npz") if from_identified else ()
+    fit = run_json("fit", *files, *opts, *start, "--out", d / "fitted.npz")
     return d, ident, mod, fit
+
+
+@pytest.fixture(scope="module")
+def open2x3_fit(open2x3):
+    """The chain on the 2x3 open-loop data (two CSV files)."""
+    d, files, opts = open2x3
+    return _cli_chain(d, files, opts)
 
 
 @pytest.fixture(scope="module")
 def siso_fit(siso):
     d, path = siso
-    ident = run_json("identify", path, "--out", d / "identified.npz")
-    mod = run_json("modal", d / "identified.npz")
-    fit = run_json("fit", path, "--out", d / "fitted.npz")
-    return d, ident, mod, fit
+    return _cli_chain(d, [path], from_identified=False)
 
 
 @pytest.fixture(scope="module")
 def stage3_fit(stage3):
     d, path = stage3
-    ident = run_json("identify", path, "--out", d / "identified.npz")
-    mod = run_json("modal", d / "identified.npz")
-    fit = run_json("fit", path, "--from", d / "identified.npz", "--out", d / "fitted.npz")
-    return d, ident, mod, fit
+    return _cli_chain(d, [path])
 
 
 def test_open_loop_2x3_without_rigid_modes(open2x3_fit):
