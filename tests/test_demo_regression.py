@@ -82,7 +82,8 @@ def test_demo_numbers_unchanged(numbers):
 #: a quantity and names its unit in brackets, ``[1]`` when it has none).
 NOT_QUANTITIES = {"mode", "kind", "controller", "output", "setting", "quantity", "value", "target",
                   "target (linear equivalent on the stage)", "measured", "met", "not met", "targets met", "stable",
-                  "within bounds", "controllable (paper / PBH)", "observable (paper / PBH)"}
+                  "within bounds", "controllable (paper / PBH)", "observable (paper / PBH)", "candidate",
+                  "significant"}
 
 
 def table_headers(markdown: str) -> list[str]:
@@ -101,6 +102,17 @@ def test_every_table_column_of_the_report_has_a_unit(demo_dir):
             "complexity [1]"} <= set(heads)
     missing = sorted({h for h in heads if "[" not in h} - NOT_QUANTITIES)
     assert not missing, f"table columns without a unit: {missing}"
+
+
+def test_the_demo_gap_step_names_the_hidden_lowpass(demo_dir):
+    """The report's gap section: the hidden 1.5 kHz amplifier low-pass is named and its cut-off
+    recovered (the summary line carries the fitted effect)."""
+    import re
+
+    text = (demo_dir[0] / "index.md").read_text()
+    m = re.search(r"named `(\w+)` \(lowpass:cutoff_hz=([0-9.]+)\)", text)
+    assert m and m.group(1) == "actuator_lag", text[:2000]
+    assert abs(float(m.group(2)) - 1500.0) < 15.0
 
 
 if __name__ == "__main__":

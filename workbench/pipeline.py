@@ -13,6 +13,7 @@ MPC with its bounded scan and the report. Other steps go before :func:`step_writ
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -442,9 +443,36 @@ def step_write_report(state: DemoState) -> None:
     state.results["report"] = {"path": state.report.write(state.out_dir)}
 
 
+#: The effect the demo's gap step hides in the stage (an amplifier low-pass at 1.5 kHz).
+GAP_DEMO_EFFECT = "lowpass:cutoff_hz=1500"
+
+
+def step_gap(state: DemoState) -> None:
+    """A hidden effect found and fixed: a short experiment on the stage with an actuator
+    low-pass the nominal model does not have, then :func:`workbench.gap.find_gap`."""
+    from .effects import parse_effect
+    from .gap import find_gap
+    from .sections import add_gap_section
+
+    hidden = parse_effect(GAP_DEMO_EFFECT)
+    cfg = dataclasses.replace(state.config, period=int(state.config.fs // 4), n_periods=5, n_transient=1)
+    seed = int(state.rng.integers(2**31))
+    ds = run_experiment(state.stage.with_effects(hidden), cfg, rng=seed)
+    res = find_gap(ds, progress=state.progress)
+    b, a = res.gap_before["normalised_residual"], res.gap_after["normalised_residual"]
+    state.results["gap"] = {"hidden": hidden.to_text(), "result": res, "summary": [
+        f"- **Gap** (hidden `{hidden.to_text()}`): named `{res.effect}` "
+        f"({', '.join(f.effect.to_text() for f in res.findings) or 'nothing'}); normalised residual "
+        f"{b:.3g} -> {a:.3g}."]}
+    intro = (f"A short experiment ({cfg.period}-sample periods at {cfg.fs:g} Hz, seed {seed}) on the stage with "
+             f"`{hidden.to_text()}` hidden; the nominal model is the simulation's (the paper's stage without effects). "
+             "The workflow has to find the effect, name it and add it.")
+    add_gap_section(state.report, res, title="Gap: a hidden effect found and fixed", intro=intro)
+
+
 DEMO_STEPS: tuple[Callable[[DemoState], None], ...] = (
     step_experiment, step_fit_dataset, step_frf, step_identify, step_modal, step_fit, step_control, step_mpc,
-    step_write_report)
+    step_gap, step_write_report)
 
 
 def _run_header(state: DemoState, seed) -> dict[str, str]:

@@ -18,7 +18,7 @@ from .fit.fitting import FitResult
 from .modal import Criteria, ModalConversion, modal_criteria, mode_columns
 from .plots import save_figure
 
-__all__ = ["add_modal_section", "add_fit_section", "fit_figures", "fit_responses"]
+__all__ = ["add_modal_section", "add_fit_section", "fit_figures", "fit_responses", "add_gap_section", "gap_figures"]
 
 
 def _yn(x) -> str:
@@ -160,3 +160,60 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     return report.add_section("Structured modal fit", text=text, table=table, figures=list(figs.values()),
                               captions=["Bode overlay, magnitude and phase, every element (noise-dominated band "
                                         "shaded)", "Relative FRF error before/after the fits"])
+
+
+def _fmt_params(d: dict) -> str:
+    parts = []
+    for k, v in d.items():
+        if k == "matrix":
+            X = np.asarray(v, float)
+            parts.append(f"max |X| {np.max(np.abs(X)):.3g}")
+        elif isinstance(v, float):
+            parts.append(f"{k} {v:.4g}")
+        elif isinstance(v, list) and v and isinstance(v[0], float):
+            parts.append(f"{k} [" + ", ".join(f"{x:.3g}" for x in v) + "]")
+        else:
+            parts.append(f"{k} {v}")
+    return ", ".join(parts)
+
+
+def gap_figures(result) -> dict:
+    """The gap result's figures: residual per line and per channel/band, before and after, and the
+    first round's candidate scores."""
+    from .plots.gap import candidate_scores, residual_cells, residual_lines
+
+    figs = {"gap_lines": residual_lines(result.lines.f_hz, result.before.line_z, result.after.line_z),
+            "gap_cells": residual_cells(result.before.channels, result.after.channels)}
+    linear = [r for r in result.rounds if r and "lr" in r[0]]
+    if linear:
+        figs["gap_candidates"] = candidate_scores(linear[0])
+    return figs
+
+
+def add_gap_section(report, result, *, title: str = "Gap: simulation against measurement", intro: str = ""):
+    """Append the gap workflow's section (:class:`workbench.gap.GapResult`) to ``report``."""
+    b, a = result.gap_before, result.gap_after
+    lines = [intro, ""] if intro else []
+    lines += [f"Effect named first: **{result.effect}**; all effects found, in order: "
+              f"{', '.join(result.effects) or 'none'} (significance level {result.settings.alpha:g} per round, "
+              "Bonferroni over the candidates).", "",
+              f"- normalised residual (1 for a right model): {b['normalised_residual']:.4g} -> "
+              f"{a['normalised_residual']:.4g} (p-value {b['p_value']:.2g} -> {a['p_value']:.2g})",
+              f"- relative FRF error against the measured FRF (lines with u SNR >= 3): {b['frf_error']:.3g} -> "
+              f"{a['frf_error']:.3g}"]
+    for f in result.findings:
+        lines.append(f"- `{f.name}`: {_fmt_params(f.parameters)}; std {_fmt_params(f.parameter_std)}")
+    for n in result.notes:
+        lines.append(f"- note: {n}")
+    table = [["round [1]", "candidate", "parameters [count]", "score [1]", "p-value [1]", "significant"]]
+    for k, rnd in enumerate(result.rounds):
+        for c in list(rnd)[:6]:
+            name = c["effect"] + (f"({c['target']})" if c.get("target") else "")
+            table.append([str(k + 1), name, str(len(c.get("parameters", {}))), f"{float(c['score']):.4g}",
+                          f"{float(c['p_value']):.2g}", _yn(bool(c.get("significant")))])
+    figs = gap_figures(result)
+    captions = {"gap_lines": "Normalised residual per line, nominal model and with the effects found",
+                "gap_cells": "Normalised residual per output and band, before and after",
+                "gap_candidates": "Candidates of the first linear round, scored (likelihood ratio minus BIC penalty)"}
+    return report.add_section(title, text="\n".join(lines), table=table, figures=list(figs.values()),
+                              captions=[captions[k] for k in figs])

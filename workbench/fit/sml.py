@@ -58,7 +58,7 @@ from .fitting import FitReport, FitResult, FitWarning, continued_start
 from .structure import ModalStructure, StructureOptions
 
 __all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "sml_applicable",
-           "CHECK_BANDS_HZ"]
+           "CHECK_BANDS_HZ", "whiten", "scaled_chi2_sf", "cost_moments", "parameter_covariance_factor"]
 
 #: Band edges (Hz) of the self-check's residual cells (the last band runs to Nyquist).
 CHECK_BANDS_HZ = (0.0, 20.0, 100.0, 300.0, 700.0, 1500.0, 3000.0)
@@ -271,18 +271,7 @@ class SMLProblem:
 
     # -- whitened residual ------------------------------------------------------------------
     def _whiten(self, G, sl):
-        l = self.l
-        A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
-        Ce = A @ self.Cz[sl] @ A.conj().transpose(0, 2, 1) / self.P
-        Ce = 0.5 * (Ce + Ce.conj().transpose(0, 2, 1))
-        try:
-            L = np.linalg.cholesky(Ce)
-        except np.linalg.LinAlgError:
-            raise FitError("frf.noise_cov: the residual covariance [I, -G] C_Z [I, -G]^H is not positive definite "
-                           "at some line (too few periods, or noise-free data)") from None
-        Linv = np.linalg.inv(L)
-        E = self.Y[sl] - G @ self.U[sl]
-        return Linv, Linv @ E
+        return whiten(G, self.Y[sl], self.U[sl], self.Cz[sl], self.P)
 
     def residual(self, p) -> np.ndarray:
         """Whitened real residual (``sqrt 2`` times real and imaginary parts), shape ``(n_residuals,)``."""
@@ -344,17 +333,56 @@ class SMLProblem:
         return np.concatenate(out)
 
 
-def _cost_moments(problem: SMLProblem, n_params: int) -> tuple[float, float]:
-    """Mean and variance of the SML cost at the true model (see the module docstring)."""
-    nu, l, n = problem.nu, problem.l, problem.n_exp
+def whiten(G, Y, U, Cz, P: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SML whitening at every line: ``(L^-1, L^-1 E)`` with ``E = Y - G U`` and
+    ``L L^H = C_e = [I, -G] C_Z [I, -G]^H / P``.
+
+    Parameters
+    ----------
+    G : ndarray, shape (n, l, m)
+        Model response at the lines.
+    Y, U : ndarray, shape (n, l, n_exp) / (n, m, n_exp)
+        Period means of the output and input spectra.
+    Cz : ndarray, shape (n, l+m, l+m)
+        Joint noise covariance of one period's ``[Y; U]``.
+    P : int
+        Periods averaged.
+    """
+    l = G.shape[1]
+    A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
+    Ce = A @ Cz @ A.conj().transpose(0, 2, 1) / P
+    Ce = 0.5 * (Ce + Ce.conj().transpose(0, 2, 1))
+    try:
+        L = np.linalg.cholesky(Ce)
+    except np.linalg.LinAlgError:
+        raise FitError("frf.noise_cov: the residual covariance [I, -G] C_Z [I, -G]^H is not positive definite "
+                       "at some line (too few periods, or noise-free data)") from None
+    Linv = np.linalg.inv(L)
+    return Linv, Linv @ (Y - G @ U)
+
+
+def cost_moments(nu: int, l: int, n_exp: int, n_lines: int, n_params: int) -> tuple[float, float]:
+    """Mean and variance of the SML cost at the true model (see the module docstring), for
+    ``nu`` noise degrees of freedom, ``l`` outputs, ``n_exp`` experiments, ``n_lines`` lines and
+    ``n_params`` fitted parameters."""
     q = nu - l
-    n_lines = problem.n_lines
-    per_var = nu**3 * n * l * (q + n) / (q**2 * (q**2 - 1))
-    frac = max(1.0 - 0.5 * n_params / (n_lines * n * l), 1e-6)
-    return nu / q * (n_lines * n * l - 0.5 * n_params), n_lines * per_var * frac
+    per_var = nu**3 * n_exp * l * (q + n_exp) / (q**2 * (q**2 - 1))
+    frac = max(1.0 - 0.5 * n_params / (n_lines * n_exp * l), 1e-6)
+    return nu / q * (n_lines * n_exp * l - 0.5 * n_params), n_lines * per_var * frac
 
 
-def _scaled_chi2_sf(x: float, mean: float, var: float) -> float:
+def parameter_covariance_factor(nu: int, l: int) -> float:
+    """``nu^2 / (q^2 - 1)``, ``q = nu - l``: the small-sample factor of the parameter covariance
+    ``(J^T J)^-1`` of the whitened SML residual (see the module docstring)."""
+    q = nu - l
+    return nu**2 / (q**2 - 1)
+
+
+def _cost_moments(problem: SMLProblem, n_params: int) -> tuple[float, float]:
+    return cost_moments(problem.nu, problem.l, problem.n_exp, problem.n_lines, n_params)
+
+
+def scaled_chi2_sf(x: float, mean: float, var: float) -> float:
     a = var / (2 * mean)
     d = 2 * mean**2 / var
     return float(scipy.stats.chi2.sf(x / a, d))
@@ -385,7 +413,7 @@ def sml_check(problem: SMLProblem, p, *, alpha: float = 0.01, n_params: int | No
     npar = problem.structure.n_params if n_params is None else int(n_params)
     cost = problem.cost(p)
     mean, var = _cost_moments(problem, npar)
-    p_value = _scaled_chi2_sf(cost, mean, var)
+    p_value = scaled_chi2_sf(cost, mean, var)
     # per element and band: X = |G_hat - G|^2 / var with C_e,aa estimated (nu dof): F-like
     nu = problem.nu
     z = problem.normalised_residuals(p)
@@ -408,7 +436,7 @@ def sml_check(problem: SMLProblem, p, *, alpha: float = 0.01, n_params: int | No
     flagged = []
     level = alpha / max(len(cells), 1)
     for band, a, b, s, ns in cells:
-        pv = _scaled_chi2_sf(s, ns * mu1, ns * var1)
+        pv = scaled_chi2_sf(s, ns * mu1, ns * var1)
         if pv < level:
             flagged.append(dict(output=problem.output_names[a], input=problem.input_names[b], band_hz=band,
                                 mean=s / ns, expected=mu1, p_value=pv))
@@ -539,8 +567,7 @@ def fit_sml(start, frf, *, fs: float | None = None, options: StructureOptions | 
     check = sml_check(problem, p, alpha=settings.alpha)
     J = problem.jacobian(p)
     JtJ = J.T @ J
-    q = problem.nu - problem.l
-    kappa = problem.nu**2 / (q**2 - 1) * max(1.0, check.cost_per_dof)
+    kappa = parameter_covariance_factor(problem.nu, problem.l) * max(1.0, check.cost_per_dof)
     d = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
     cov = kappa * np.linalg.pinv(JtJ / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
     std = _physical_std(structure, p, cov)

@@ -1,0 +1,90 @@
+"""``workbench gap DATA``: where the simulation and the measurement disagree, which effect is
+missing, and the model with it added (:func:`workbench.gap.find_gap`, ``docs/gap.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ._data_options import add_data_arguments, load
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "gap",
+        help="find the effect the model misses in a dataset, name it, add it and show the gap shrink",
+        description=(
+            "Compare a nominal model (default: the simulation's, the paper's stage without effects) with "
+            "periodic measured data: residuals normalised by the consistent (SML) noise model, per line, band "
+            "and channel; candidate effects (time_delay, actuator_lag, gain_error, sensor_crosstalk, mode_shift, "
+            "parasitic_stiffness, extra_mode; friction and force_ripple from the detection lines and the time "
+            "domain; quantization from the sample values) each fitted with only its own parameters free and "
+            "tested by a likelihood ratio; the winner is added and the search repeats until none is "
+            "significant. See docs/gap.md."
+        ),
+    )
+    add_data_arguments(p)
+    p.add_argument("--model", metavar="MODEL.npz",
+                   help="nominal modal model (a fitted-model file of 'workbench fit'; default: the paper's stage)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--out", metavar="AUGMENTED.npz", help="write the augmented model (workbench.model/1)")
+    p.add_argument("--plots", metavar="DIR", help="write the residual and candidate figures (PNG) to DIR")
+    p.add_argument("--alpha", type=float, default=0.01, help="significance level per round (default 0.01)")
+    p.add_argument("--max-effects", type=int, default=3, dest="max_effects", help="effects found at most (default 3)")
+    p.add_argument("--effects", default=None, metavar="NAME,...", help="candidate effects tried (default: all)")
+    p.set_defaults(func=run)
+
+
+def _nominal(path):
+    from ..errors import ConfigError
+    from ..fit.files import load_model
+    from ..models import ModalModel
+
+    model = load_model(path)
+    if not isinstance(model, ModalModel):
+        raise ConfigError(f"--model: expected a modal model file (from 'workbench fit'), got a "
+                          f"{type(model).__name__} in {path}")
+    return model
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..fit.files import save_model
+    from ..gap import GapSettings, find_gap
+
+    ds = load(args)
+    model = _nominal(args.model) if args.model else None
+    kw = {}
+    if args.effects:
+        kw["effects"] = tuple(e.strip() for e in args.effects.split(",") if e.strip())
+    settings = GapSettings(alpha=args.alpha, max_effects=args.max_effects, **kw)
+    res = find_gap(ds, model, settings=settings, progress=sys.stderr.isatty() and not args.json)
+    if args.out:
+        meta = {"kind": "gap-augmented model", "effects": [f.as_dict() for f in res.findings],
+                "nominal": args.model or "paper stage", "data": [str(p) for p in args.data]}
+        nl = [f for f in res.findings if f.name in ("friction", "force_ripple", "quantization")]
+        if nl:
+            meta["nonlinear"] = [{"effect": f.name, "stage_effect": f.effect.to_text(), "parameters": f.parameters}
+                                 for f in nl]
+        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=meta, fs=ds.fs)
+    if args.plots:
+        from ..plots import save_figure
+        from ..sections import gap_figures
+
+        out = Path(args.plots)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, fig in gap_figures(res).items():
+            save_figure(fig, out / f"{name}.png")
+    if args.json:
+        print(json.dumps(res.as_dict(), indent=2, default=float))
+    else:
+        b, a = res.gap_before, res.gap_after
+        print(f"effect: {res.effect}  (found: {', '.join(res.effects) or 'none'}); normalised residual "
+              f"{b['normalised_residual']:.4g} -> {a['normalised_residual']:.4g}, FRF error {b['frf_error']:.3g} -> "
+              f"{a['frf_error']:.3g}  [{res.seconds:.1f} s]")
+        for f in res.findings:
+            print(f"  {f.name}: {f.effect.to_text()}")
+        for n in res.notes:
+            print(f"  note: {n}")
+    return 0

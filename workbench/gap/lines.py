@@ -1,0 +1,146 @@
+"""The measured lines a gap analysis compares models on, with the consistent noise model.
+
+:class:`GapLines` holds, at the excited lines of a periodic dataset, the period means
+``Y_k``, ``U_k`` and the joint noise covariance ``C_Z,k`` of :class:`workbench.frf.FRF`, and
+evaluates any model response ``G_k`` on them with the sample maximum-likelihood (SML) cost of
+:mod:`workbench.fit.sml`:
+
+.. math::
+
+    V(G) = \\sum_k \\operatorname{tr}(E_k^H C_{e,k}^{-1} E_k), \\quad E_k = Y_k - G_k U_k, \\quad
+    C_{e,k} = [I, -G_k] C_{Z,k} [I, -G_k]^H / P .
+
+For the right model ``V`` has mean ``(nu / q) n_lines n_exp l`` (``nu`` the noise degrees of
+freedom, ``q = nu - l``), so ``V`` over that mean, the *normalised residual*, is about 1; a
+model that misses an effect has it well above 1 on the lines the effect touches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DatasetError
+from ..fit.sml import cost_moments, parameter_covariance_factor, scaled_chi2_sf, whiten
+from ..frf import U_SNR_MIN
+
+__all__ = ["GapLines", "relative_rms"]
+
+
+class GapLines:
+    """The excited lines of an FRF with period means and noise covariance (see the module).
+
+    Parameters
+    ----------
+    frf : FRF
+        From :func:`workbench.frf.estimate_frf` on periodic data with at least two periods
+        (``Y_lines``, ``U_lines``, ``noise_cov``).
+    band_hz : (float, float), optional
+        Lines used (default: every excited line above 0 Hz).
+    """
+
+    def __init__(self, frf, band_hz=None) -> None:
+        if frf.Y_lines is None or frf.noise_cov is None or not frf.noise_dof:
+            raise DatasetError("data: expected periodic data with at least two steady-state periods (the gap "
+                               "analysis needs the period-to-period noise covariance), got an FRF without it")
+        f = np.asarray(frf.f_hz, float)
+        keep = f > 0
+        if band_hz is not None:
+            keep &= (f >= band_hz[0]) & (f <= band_hz[1])
+        if not np.any(keep):
+            raise DatasetError(f"band_hz: expected a band holding excited lines, got {band_hz}")
+        self.frf = frf
+        self.f_hz = f[keep]
+        self.Y = np.asarray(frf.Y_lines)[keep]
+        self.U = np.asarray(frf.U_lines)[keep]
+        self.Cz = np.asarray(frf.noise_cov)[keep]
+        self.G_hat = np.asarray(frf.G)[keep]
+        self.u_snr = None if frf.u_snr is None else np.asarray(frf.u_snr)[keep]
+        self.P = int(frf.n_periods)
+        self.nu = int(frf.noise_dof)
+        self.fs = float(frf.fs)
+        self.l, self.m, self.n_exp = self.Y.shape[1], self.U.shape[1], self.Y.shape[2]
+        if self.nu - self.l < 2:
+            raise DatasetError(f"data: expected more noise degrees of freedom than outputs + 1 (n_exp (P - 1) = "
+                               f"{self.nu}, l = {self.l}); record more periods")
+        self.n_lines = self.f_hz.size
+        self.n_real = 2 * self.l * self.n_exp * self.n_lines
+        self.input_names = tuple(frf.input_names)
+        self.output_names = tuple(frf.output_names)
+
+    # -- the cost ---------------------------------------------------------------------------------
+    def residual(self, G: np.ndarray) -> np.ndarray:
+        """Whitened real residual (unit variance entries for the right model), ``(n_real,)``."""
+        _, r = whiten(G, self.Y, self.U, self.Cz, self.P)
+        return np.sqrt(2.0) * np.concatenate([r.real.reshape(-1), r.imag.reshape(-1)])
+
+    def cost(self, G: np.ndarray) -> float:
+        """The SML cost ``V(G)``."""
+        r = self.residual(G)
+        return 0.5 * float(r @ r)
+
+    def line_cost(self, G: np.ndarray) -> np.ndarray:
+        """Per line ``tr(E^H C_e^-1 E)``, shape ``(n_lines,)`` (mean ``(nu / q) l n_exp`` each)."""
+        _, r = whiten(G, self.Y, self.U, self.Cz, self.P)
+        return np.sum(np.abs(r) ** 2, axis=(1, 2))
+
+    def output_cost(self, G: np.ndarray) -> np.ndarray:
+        """Per line and output ``|G_hat - G|^2 / var(G_hat)`` summed over inputs, ``(n_lines, l)``
+        (the variance at the model, as :meth:`workbench.fit.sml.SMLProblem.normalised_residuals`)."""
+        l = self.l
+        A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
+        Ce = np.real(np.einsum("kab,kbc,kac->ka", A, self.Cz, A.conj())) / self.P
+        W = np.linalg.pinv(self.U)
+        var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, Ce)
+        return np.sum(np.abs(self.G_hat - G) ** 2 / np.maximum(var, np.finfo(float).tiny), axis=2)
+
+    @property
+    def line_mean(self) -> float:
+        """Expected :meth:`line_cost` of one line for the right model."""
+        return self.nu / (self.nu - self.l) * self.l * self.n_exp
+
+    @property
+    def lr_scale(self) -> float:
+        """``q / nu``: turns ``2 (V0 - V1)`` into a statistic that is about chi-square (the noise
+        covariance is estimated with ``nu`` degrees of freedom; see :mod:`workbench.fit.sml`)."""
+        return (self.nu - self.l) / self.nu
+
+    def normalised(self, G: np.ndarray, n_params: int = 0) -> float:
+        """``V(G)`` over its expectation for a right model with ``n_params`` fitted parameters."""
+        mean, _ = cost_moments(self.nu, self.l, self.n_exp, self.n_lines, n_params)
+        return self.cost(G) / mean
+
+    def normalised_from_cost(self, cost: float, n_params: int = 0) -> float:
+        """A cost over its expectation for a right model with ``n_params`` fitted parameters."""
+        mean, _ = cost_moments(self.nu, self.l, self.n_exp, self.n_lines, n_params)
+        return float(cost) / mean
+
+    def consistency(self, G: np.ndarray, n_params: int = 0) -> float:
+        """p-value of ``V(G)`` against its distribution for a right model (scaled chi-square)."""
+        mean, var = cost_moments(self.nu, self.l, self.n_exp, self.n_lines, n_params)
+        return scaled_chi2_sf(self.cost(G), mean, var)
+
+    @property
+    def covariance_factor(self) -> float:
+        """Small-sample factor of the parameter covariance ``(J^T J)^-1`` (see :mod:`workbench.fit.sml`)."""
+        return parameter_covariance_factor(self.nu, self.l)
+
+    # -- measured FRF error -----------------------------------------------------------------------
+    def snr_ok(self, threshold: float = U_SNR_MIN) -> np.ndarray:
+        """Lines where ``u``'s SNR makes ``G_hat = Y U^-1`` the plant's (all if unknown)."""
+        if self.u_snr is None:
+            return np.ones(self.n_lines, bool)
+        return np.nan_to_num(self.u_snr, nan=0.0) >= threshold
+
+    def frf_error(self, G: np.ndarray, band_hz=(1.0, 3000.0)) -> float:
+        """Rms over the lines of ``||G - G_hat||_F / ||G_hat||_F``, on the lines in ``band_hz``
+        where ``u``'s SNR is at least :data:`workbench.frf.U_SNR_MIN` (NaN when none)."""
+        sel = self.snr_ok() & (self.f_hz >= band_hz[0]) & (self.f_hz <= band_hz[1])
+        return relative_rms(G[sel], self.G_hat[sel])
+
+
+def relative_rms(G: np.ndarray, G_ref: np.ndarray) -> float:
+    """Rms over lines of ``||G - G_ref||_F / ||G_ref||_F`` (NaN for no lines)."""
+    if G.shape[0] == 0:
+        return float("nan")
+    e = np.linalg.norm(G - G_ref, axis=(1, 2)) / np.maximum(np.linalg.norm(G_ref, axis=(1, 2)), 1e-300)
+    return float(np.sqrt(np.mean(e**2)))

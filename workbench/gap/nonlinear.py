@@ -1,0 +1,307 @@
+"""The nonlinear effects of the library: detected on the detection lines and in the time domain.
+
+* ``quantization``: the measured outputs lie on a lattice ``k * resolution`` (an encoder's
+  counts); found from the sample values themselves, the resolution being the lattice step.
+* ``friction`` and ``force_ripple``: a nonlinear force on a rigid-body mode puts output power on
+  the non-excited lines of a random-odd (or odd) multisine. The gate is an F-test of that power
+  against the noise floor (:attr:`workbench.frf.FRF.detection_level` over
+  :attr:`~workbench.frf.FRF.detection_floor`, per output, Bonferroni over outputs and line sets).
+  Past the gate, the force is named by regression in the time domain, on the period means: the
+  output the nominal model cannot explain from the measured input, ``E = Y - G_0 U`` at every
+  bin, is regressed on the response ``h_a(z) F(z)`` of a modal force on rigid mode ``a`` with
+  ``F`` the spectrum of a feature of that mode's motion: ``-tanh(v / v_s)`` (friction, one level
+  per velocity scale of a scan) or ``sin, cos(2 pi q / p)`` (ripple, per pitch of a scan). The
+  motion comes from the data: ``q_r = C_r^+ (Y - G_flex U)`` (a force on a rigid mode does not
+  enter the flexible ones), ``v = j w q`` within the excited band. The feature with the best
+  information-criterion gain names the effect; its least-squares level is the fitted level.
+
+A full multisine has no detection lines: friction and ripple cannot be told from a linear
+effect there, and are not named (a note says so).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.stats
+
+from .. import effects as fx
+from ..models import ModalModel, StateSpaceModel
+
+__all__ = ["NONLINEAR_EFFECTS", "NonlinearFinding", "NonlinearAnalysis", "nonlinear_analysis", "lattice_step",
+           "distortion_test"]
+
+NONLINEAR_EFFECTS = ("friction", "force_ripple", "quantization")
+
+
+@dataclass(frozen=True, eq=False)
+class NonlinearFinding:
+    name: str
+    effect: fx.Effect
+    parameters: dict
+    parameter_std: dict
+    statistic: float
+    p_value: float
+
+
+@dataclass(frozen=True, eq=False)
+class NonlinearAnalysis:
+    """Detection-line distortion per output, the lattice test, the force regressions."""
+
+    distortion: tuple[dict, ...]
+    distorted: bool
+    lattice: tuple[float, ...]
+    findings: tuple[NonlinearFinding, ...]
+    candidates: tuple[dict, ...]
+    notes: tuple[str, ...] = field(default=())
+
+    def as_dict(self) -> dict:
+        return {"distortion": list(self.distortion), "distorted": self.distorted,
+                "lattice_step": [None if not np.isfinite(v) else float(v) for v in self.lattice],
+                "findings": [f.name for f in self.findings], "candidates": list(self.candidates),
+                "notes": list(self.notes)}
+
+
+# -- quantization ---------------------------------------------------------------------------------
+def lattice_step(x: np.ndarray, *, min_share: float = 0.999) -> float:
+    """The step ``d`` of the lattice ``k * d`` the values ``x`` lie on (NaN if none).
+
+    The candidate step is the smallest gap between distinct values (robust to float rounding);
+    it is accepted when ``x / d`` is within ``1e-6`` of an integer for ``min_share`` of the
+    samples and the values take fewer distinct levels than a quarter of the samples.
+
+    Examples
+    --------
+    >>> round(lattice_step(0.5 * np.round(np.random.default_rng(0).normal(0, 10, 1000) / 0.5)), 6)
+    0.5
+    >>> np.isnan(lattice_step(np.random.default_rng(0).normal(0, 1, 1000)))
+    True
+    """
+    x = np.asarray(x, float).reshape(-1)
+    x = x[np.isfinite(x)]
+    if x.size < 16:
+        return float("nan")
+    u = np.unique(x)
+    if u.size > x.size / 4 or u.size < 2:
+        return float("nan")
+    gaps = np.diff(u)
+    scale = np.max(np.abs(u))
+    gaps = gaps[gaps > 1e-9 * scale]
+    if gaps.size == 0:
+        return float("nan")
+    d = float(np.min(gaps))
+    k = x / d
+    share = float(np.mean(np.abs(k - np.round(k)) < 1e-6 * np.maximum(1.0, np.abs(k))))
+    return d if share >= min_share else float("nan")
+
+
+# -- the detection-line gate ------------------------------------------------------------------------
+def distortion_test(frf, alpha: float) -> tuple[list[dict], bool]:
+    """Per output and line set (odd detection / even), the mean over the lines of the output
+    power over its noise floor, and a one-sided test of it.
+
+    For a linear system a line's ratio is ``F(2 n_exp, 2 n_exp (P - 1))``-distributed (the
+    power of the mean of ``n_exp`` experiments over the variance estimated from ``P`` periods),
+    so the mean of ``n`` lines has mean ``d2 / (d2 - 2)`` and the variance of the F law over
+    ``n`` (the mean of the ratios, not the ratio of the sums, keeps the noisiest lines, e.g. the
+    leakage of a low-frequency disturbance, from deciding); distortion confined to a few lines
+    (a force at low frequency) is caught by the largest ratio, tested as an F variable with a
+    Bonferroni factor ``n``. A set's p-value is twice the smaller of the two; ``True`` when any
+    is significant at ``alpha`` (Bonferroni over the sets and outputs).
+    """
+    rows = []
+    n_exp = 1 if frf.Y_lines is None else frf.Y_lines.shape[2]
+    P = int(frf.n_periods)
+    d1, d2 = 2 * n_exp, 2 * n_exp * (P - 1)
+    if d2 <= 4:
+        return rows, False
+    mu = d2 / (d2 - 2)
+    var = 2 * d2**2 * (d1 + d2 - 2) / (d1 * (d2 - 2) ** 2 * (d2 - 4))
+    tests = []
+    for kind, level, floor, lines in (("odd", frf.detection_level, frf.detection_floor, frf.detection_lines),
+                                      ("even", frf.even_level, frf.even_floor, frf.even_lines)):
+        n = int(np.size(lines))
+        if n < 4:
+            continue
+        ratio = np.asarray(level) / np.maximum(np.asarray(floor), 1e-300)
+        f = np.asarray(lines) * frf.fs / frf.period
+        for a, name in enumerate(frf.output_names):
+            r = float(np.mean(ratio[:, a]))
+            z = (r - mu) / np.sqrt(var / n)
+            k = int(np.argmax(ratio[:, a]))
+            p_line = min(1.0, n * float(scipy.stats.f.sf(ratio[k, a], d1, d2)))
+            p = min(1.0, 2 * min(float(scipy.stats.norm.sf(z)), p_line))
+            tests.append(p)
+            rows.append({"lines": kind, "output": name, "n_lines": n, "ratio": r, "z": float(z),
+                         "worst_line_hz": float(f[k]), "worst_ratio": float(ratio[k, a]), "p_value": p})
+    level = alpha / max(len(tests), 1)
+    return rows, bool(tests) and min(tests) < level
+
+
+# -- the force regression ---------------------------------------------------------------------------
+def _force_response(model: ModalModel, i: int, f_hz: np.ndarray, dt: float) -> np.ndarray:
+    """ZOH response (l,) per bin from a modal acceleration held per sample on mode ``i``."""
+    ss = dataclasses.replace(model, input_delay=None).to_statespace()
+    B = np.zeros((ss.n_states, 1))
+    B[2 * i + 1, 0] = 1.0
+    one = StateSpaceModel(ss.A, B, ss.C, np.zeros((ss.n_outputs, 1)), 0.0)
+    return one.c2d(dt).frequency_response(f_hz)[:, :, 0]
+
+
+def _period_spectra(dataset, n_transient: int):
+    per = dataset.periods()
+    Yp = np.fft.rfft(per.y[:, n_transient:], axis=2)                 # (n_exp, P, n_bins, l)
+    Up = np.fft.rfft(per.u[:, n_transient:], axis=2)
+    return Yp, Up
+
+
+def _features_fit(E, H, Phi, w, n_nuisance: int):
+    """Weighted least squares of ``E`` (n_exp, nb, l) on ``H Phi_j`` (Phi (n_exp, nb, k)); the
+    first ``n_nuisance`` features are linear terms (not counted in the gain)."""
+    def design(Ph):
+        X = H[None, :, :, None] * Ph[:, :, None, :]                  # (n_exp, nb, l, k)
+        A = (X * np.sqrt(w)[None, :, :, None]).reshape(-1, Ph.shape[2])
+        return np.concatenate([A.real, A.imag])
+
+    b = (E * np.sqrt(w)[None]).reshape(-1)
+    b = np.concatenate([b.real, b.imag])
+    A0 = design(Phi[:, :, :n_nuisance])
+    t0, *_ = np.linalg.lstsq(A0, b, rcond=None)
+    r0 = b - A0 @ t0
+    A = design(Phi)
+    theta, *_ = np.linalg.lstsq(A, b, rcond=None)
+    r = b - A @ theta
+    cov = np.linalg.pinv(A.T @ A)
+    k = n_nuisance
+    return theta[k:], float(r0 @ r0), float(r @ r), cov[k:, k:]
+
+
+def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict]:
+    N, fs = dataset.period, dataset.fs
+    Yp, Up = _period_spectra(dataset, n_transient)
+    Y, U = Yp.mean(axis=1), Up.mean(axis=1)                          # (n_exp, n_bins, .)
+    P = Yp.shape[1]
+    nb = Y.shape[1]
+    bins = np.arange(nb)
+    f = bins * fs / N
+    f_top = float(np.max(frf.f_hz))
+    use = (bins > 0) & (f <= f_top) & (bins < N / 2)
+    dt = 1.0 / fs
+    G0 = model.to_statespace().c2d(dt).frequency_response(f[use])
+    flex = model.indices("flexible")
+    rig = [int(i) for i in model.indices("rigid") if model.omega[i] == 0]
+    if not rig:
+        return []
+    Gflex = model.select(flex).to_statespace().c2d(dt).frequency_response(f[use]) if flex.size else 0.0
+    Yu, Uu = Y[:, use], U[:, use]
+    E = Yu - np.einsum("kab,jkb->jka", G0, Uu)
+    # weights: the variance of E's period mean from the period spread of Y_p - G_0 U_p
+    Ep = Yp[:, :, use] - np.einsum("kab,jpkb->jpka", G0, Up[:, :, use])
+    var = (np.sum(np.abs(Ep - E[:, None]) ** 2, axis=1) / ((P - 1) * P)).mean(axis=0)   # (nb_use, l)
+    w = 1.0 / np.maximum(var, 1e-300)
+    # rigid coordinates from the data
+    Cr = model.c_q[:, rig]
+    pinv = np.linalg.pinv(Cr)
+    Yr = Y.copy()
+    Yr[:, use] = Yu - (np.einsum("kab,jkb->jka", Gflex, Uu) if flex.size else 0.0)
+    Yr[:, ~use] = 0.0
+    Yr[:, 0] = Y[:, 0]
+    Qr = np.einsum("ra,jka->jkr", pinv, Yr)                           # (n_exp, nb, n_rig)
+    q_t = np.fft.irfft(Qr, n=N, axis=1)
+    v_t = np.fft.irfft(Qr * (2j * np.pi * f)[None, :, None], n=N, axis=1)
+    out = []
+    n_real = 2 * E.size
+    for r, i in enumerate(rig):
+        H = _force_response(model, i, f[use], dt)
+        q, v = q_t[:, :, r], v_t[:, :, r]
+        v_rms = float(np.sqrt(np.mean(v**2))) or 1e-300
+        lin = np.fft.rfft(np.stack([q, v], axis=2), axis=1)[:, use]     # stiffness and damping terms
+        best = None
+        for vs in v_rms * np.logspace(-3, -0.5, 11):
+            Phi = np.concatenate([lin, np.fft.rfft(-np.tanh(v / vs), axis=1)[:, use, None]], axis=2)
+            theta, rss0, rss1, cov = _features_fit(E, H, Phi, w, 2)
+            if theta[0] <= 0:
+                continue
+            if best is None or rss1 < best[2]:
+                best = (vs, theta, rss1, rss0, cov)
+        if best is not None:
+            vs, theta, rss1, rss0, cov = best
+            gain = rss0 - rss1
+            out.append({"effect": "friction", "axis": model.mode_names[i], "statistic": gain,
+                        "score": gain - 2 * np.log(n_real), "p_value": float(scipy.stats.chi2.sf(gain, 2)),
+                        "parameters": {"axis": model.mode_names[i], "force": float(theta[0]),
+                                       "velocity_scale": float(vs)},
+                        "parameter_std": {"force": float(np.sqrt(cov[0, 0]))}})
+        span = float(np.ptp(q)) or 1e-300
+        best = None
+        for pitch in span * np.logspace(-2.5, np.log10(0.5), 36):
+            ang = 2 * np.pi * q / pitch
+            Phi = np.concatenate([lin, np.fft.rfft(np.stack([np.sin(ang), np.cos(ang)], axis=2), axis=1)[:, use]],
+                                 axis=2)
+            theta, rss0, rss1, cov = _features_fit(E, H, Phi, w, 2)
+            if best is None or rss1 < best[2]:
+                best = (pitch, theta, rss1, rss0, cov)
+        pitch, theta, rss1, rss0, cov = best
+        gain = rss0 - rss1
+        amp = float(np.hypot(theta[0], theta[1]))
+        g = np.array([theta[0], theta[1]]) / max(amp, 1e-300)
+        out.append({"effect": "force_ripple", "axis": model.mode_names[i], "statistic": gain,
+                    "score": gain - 3 * np.log(n_real), "p_value": float(scipy.stats.chi2.sf(gain, 3)),
+                    "parameters": {"axis": model.mode_names[i], "amplitude": amp, "pitch": float(pitch),
+                                   "phase_rad": float(np.arctan2(theta[1], theta[0]))},
+                    "parameter_std": {"amplitude": float(np.sqrt(max(g @ cov @ g, 0.0)))}})
+    return out
+
+
+def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.01,
+                       effects=NONLINEAR_EFFECTS) -> NonlinearAnalysis:
+    """Detect and name the nonlinear effects of the library (see the module docstring)."""
+    notes: list[str] = []
+    findings: list[NonlinearFinding] = []
+    candidates: list[dict] = []
+    lattice = ()
+    if dataset is not None and "quantization" in effects:
+        lattice = tuple(lattice_step(dataset.y[..., a]) for a in range(dataset.n_outputs))
+        if any(np.isfinite(d) for d in lattice):
+            res = np.array([d if np.isfinite(d) else 0.0 for d in lattice])
+            if np.all(res > 0):
+                eff = fx.Quantization(res if np.ptp(res) > 0 else float(res[0]))
+                params = {"resolution": res.tolist(), "outputs": list(frf.output_names)}
+                n = int(dataset.y[..., 0].size)
+                findings.append(NonlinearFinding("quantization", eff, params, {"resolution": [0.0] * res.size},
+                                                 float(n), 0.0))
+                candidates.append({"effect": "quantization", "score": float(n), "p_value": 0.0,
+                                   "significant": True, "parameters": params,
+                                   "note": f"all {n} samples of every output on the lattice"})
+            else:
+                notes.append("quantization: only some outputs lie on a lattice "
+                             f"({[n for n, d in zip(frf.output_names, lattice) if np.isfinite(d)]})")
+    rows, distorted = distortion_test(frf, alpha)
+    if not rows:
+        notes.append("the data have no detection lines (a full multisine): friction and force ripple "
+                     "cannot be told from a linear effect and were not tested")
+    wanted = [e for e in ("friction", "force_ripple") if e in effects]
+    if distorted and wanted and dataset is not None and not findings:
+        regs = [r for r in _regressions(dataset, frf, model, frf.n_transient) if r["effect"] in wanted]
+        level = alpha / max(len(regs), 1)
+        for r in regs:
+            r["significant"] = bool(r["p_value"] < level and r["score"] > 0)
+        candidates.extend(sorted(regs, key=lambda r: -r["score"]))
+        sig = [r for r in regs if r["significant"]]
+        if sig:
+            w = max(sig, key=lambda r: r["score"])
+            p = w["parameters"]
+            if w["effect"] == "friction":
+                eff = fx.CoulombFriction(p["axis"], p["force"], p["velocity_scale"])
+            else:
+                eff = fx.ForceRipple(p["axis"], p["amplitude"], p["pitch"])
+            findings.append(NonlinearFinding(w["effect"], eff, p, w["parameter_std"], float(w["statistic"]),
+                                             float(w["p_value"])))
+        else:
+            notes.append("nonlinear distortion on the detection lines that neither friction nor force ripple "
+                         "on a rigid-body mode explains")
+    elif distorted and findings:
+        notes.append("distortion on the detection lines, explained by the quantization found")
+    return NonlinearAnalysis(tuple(rows), bool(distorted), lattice, tuple(findings), tuple(candidates), tuple(notes))
