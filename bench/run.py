@@ -9,7 +9,8 @@ benchmark (:mod:`bench.fit`, in-process, peers read from the identification resu
 ``--render`` only regenerates the Markdown from existing JSON files. ``--only mpc`` runs the
 MPC benchmark (:mod:`bench.mpc`) alone and writes it to ``--out`` (default
 ``bench/results/mpc.json``); its section of ``docs/benchmarks.md`` is rendered whenever that
-file exists.
+file exists. ``--only sweep`` runs the sweep benchmark (:mod:`bench.sweep`: 16 scenarios on 1
+and on 2 workers) into ``bench/results/sweep.json``, rendered the same way.
 """
 
 from __future__ import annotations
@@ -29,11 +30,13 @@ from .identification import BenchConfig, Budgets, benchmark, to_json
 from .methods import METHODS
 from .mpc import mpc_benchmark, render_mpc_markdown
 from .report import render_markdown
+from .sweep import render_sweep_markdown, sweep_benchmark
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_JSON = ROOT / "bench" / "results" / "identification.json"
 DEFAULT_MD = ROOT / "docs" / "benchmarks.md"
 DEFAULT_MPC_JSON = ROOT / "bench" / "results" / "mpc.json"
+DEFAULT_SWEEP_JSON = ROOT / "bench" / "results" / "sweep.json"
 DATASETS = ("default", "noisy", "white", "robot_arm")
 
 
@@ -65,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", type=Path, default=DEFAULT_MD, help="generated Markdown tables")
     p.add_argument("--fit-out", type=Path, default=None,
                    help="results JSON of the fit benchmark (default: fit.json beside --out)")
-    p.add_argument("--only", choices=("identification", "fit", "mpc"), default=None,
+    p.add_argument("--only", choices=("identification", "fit", "mpc", "sweep"), default=None,
                    help="run only this benchmark (the Markdown is regenerated from the results files)")
     p.add_argument("--mpc-model", choices=("fitted", "paper"), default="fitted",
                    help="design model of the MPC benchmark (default: fitted to the default experiment)")
@@ -81,13 +84,16 @@ def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def compose_markdown(identification_doc: dict | None, fit_doc: dict | None, mpc_doc: dict | None = None) -> str:
-    """``docs/benchmarks.md``: the identification tables, then the fit and MPC sections (each if present)."""
+def compose_markdown(identification_doc: dict | None, fit_doc: dict | None, mpc_doc: dict | None = None,
+                     sweep_doc: dict | None = None) -> str:
+    """``docs/benchmarks.md``: the identification tables, then the fit, MPC and sweep sections (each if present)."""
     text = render_markdown(identification_doc) if identification_doc else "# Benchmarks\n"
     if fit_doc:
         text += "\n" + render_fit_markdown(fit_doc)
     if mpc_doc:
         text += "\n" + render_mpc_markdown(mpc_doc)
+    if sweep_doc:
+        text += "\n" + render_sweep_markdown(sweep_doc)
     return text
 
 
@@ -126,15 +132,28 @@ def run_mpc(args) -> dict:
     return doc
 
 
+def run_sweep_bench(args) -> dict:
+    """The sweep benchmark (1 and 2 workers); writes ``args.out``."""
+    doc = sweep_benchmark(progress=lambda text: print(text, file=sys.stderr))
+    atomic_write_text(args.out, to_json(doc) + "\n")
+    print(f"wrote {args.out}")
+    for r in doc["runs"]:
+        print(f"{r['workers']} worker(s): {r['wall_s']:.1f} s ({r['ok']} ok, {r['failed']} failed)")
+    print(f"speed-up {doc['speedup']:.2f}x (target {doc['target_speedup']:g}x: {'met' if doc['met'] else 'NOT met'}); "
+          f"same results: {doc['same_results']}")
+    return doc
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     mpc_json = DEFAULT_MPC_JSON
-    if args.only == "mpc":
-        args.out = args.out or DEFAULT_MPC_JSON
-        run_mpc(args)
-        if args.out.resolve() == DEFAULT_MPC_JSON.resolve():   # the shipped results: refresh the tables
+    if args.only in ("mpc", "sweep"):
+        default = DEFAULT_MPC_JSON if args.only == "mpc" else DEFAULT_SWEEP_JSON
+        args.out = args.out or default
+        (run_mpc if args.only == "mpc" else run_sweep_bench)(args)
+        if args.out.resolve() == default.resolve():   # the shipped results: refresh the tables
             atomic_write_text(args.markdown, compose_markdown(_load(DEFAULT_JSON), _load(DEFAULT_JSON.with_name(
-                "fit.json")), _load(DEFAULT_MPC_JSON)))
+                "fit.json")), _load(DEFAULT_MPC_JSON), _load(DEFAULT_SWEEP_JSON)))
             print(f"wrote {args.markdown}")
         return 0
     args.out = args.out or DEFAULT_JSON
@@ -143,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     mpc_json = args.out.with_name("mpc.json")
     if args.render:
         doc = json.loads(args.out.read_text())
-        atomic_write_text(args.markdown, compose_markdown(doc, _load(args.fit_out), _load(mpc_json)))
+        atomic_write_text(args.markdown, compose_markdown(doc, _load(args.fit_out), _load(mpc_json),
+                                                          _load(args.out.with_name("sweep.json"))))
         print(f"wrote {args.markdown}")
         return 0
     budgets = Budgets(olsims=args.olsims_samples, parsim=args.parsim_samples, nfoursid=args.nfoursid_samples)
@@ -182,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         run_fit(args, progress=progress)
     if bar is not None:
         bar.close()
-    atomic_write_text(args.markdown, compose_markdown(_load(args.out), _load(args.fit_out), _load(mpc_json)))
+    atomic_write_text(args.markdown, compose_markdown(_load(args.out), _load(args.fit_out), _load(mpc_json),
+                                                      _load(args.out.with_name("sweep.json"))))
     print(f"wrote {args.markdown}")
     return 0
 

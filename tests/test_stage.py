@@ -351,7 +351,7 @@ def test_parse_effect_round_trips():
     e = parse_effect("extra_mode:frequency_hz=1500,damping=0.01,b=1;2;3;4;5;6,c_q=0;0;1;0;0;0")
     assert e == ExtraMode(1500, 0.01, [1, 2, 3, 4, 5, 6], [0, 0, 1, 0, 0, 0])
     assert set(EFFECTS) == {"delay", "lowpass", "extra_mode", "parasitic", "crosstalk", "gain", "mode_shift",
-                            "friction", "ripple", "noise", "disturbance", "quantization"}
+                            "payload", "friction", "ripple", "noise", "disturbance", "quantization"}
 
 
 @pytest.mark.parametrize("effect", [

@@ -6,7 +6,7 @@ Every effect is a frozen dataclass with named, validated parameters. Combine the
 * **Linear** effects change :meth:`workbench.stage.Stage.linear_model` and hence every
   frequency response: :class:`InputDelay`, :class:`ActuatorLowpass`, :class:`ExtraMode`,
   :class:`ParasiticStiffness`, :class:`SensorCrosstalk`, :class:`ActuatorGainError`,
-  :class:`ModeShift`. All but the low-pass keep the paper's modal form
+  :class:`ModeShift`, :class:`Payload`. All but the low-pass keep the paper's modal form
   (:meth:`~workbench.stage.Stage.linear_modal`).
 * **Nonlinear** effects act only in time-domain simulation: :class:`CoulombFriction`,
   :class:`ForceRipple` (forces on a rigid-body mode) and :class:`Quantization` (of the
@@ -49,7 +49,7 @@ from .models import ModalModel
 
 __all__ = [
     "Effect", "InputDelay", "ActuatorLowpass", "ExtraMode", "ParasiticStiffness", "SensorCrosstalk",
-    "ActuatorGainError", "ModeShift", "CoulombFriction", "ForceRipple", "MeasurementNoise",
+    "ActuatorGainError", "ModeShift", "Payload", "CoulombFriction", "ForceRipple", "MeasurementNoise",
     "ForceDisturbance", "Quantization", "EFFECTS", "parse_effect", "describe_effects",
 ]
 
@@ -389,6 +389,42 @@ class ModeShift(Effect):
         return dataclasses.replace(model, omega=omega, zeta=zeta, kinds=list(model.kinds))
 
 
+@dataclass(frozen=True, eq=False, repr=False)
+class Payload(Effect):
+    """A payload on the moving body: every rigid-body mode's ``b`` row scaled by ``scale``.
+
+    The rigid ``b`` rows are the inverse (modal) mass times the actuator geometry, so a payload
+    that makes the moving mass ``k`` times heavier is ``scale = 1 / k`` (``0.8``: 25 % heavier).
+    The flexible modes are left as they are (shift them with :class:`ModeShift`).
+
+    Parameters
+    ----------
+    scale : float
+        Factor on the rigid ``b`` rows (> 0; 1 is nominal).
+
+    Examples
+    --------
+    >>> from workbench.models import paper_model
+    >>> m = Payload(0.8).apply_modal(paper_model())
+    >>> r = m.indices("rigid")
+    >>> bool(abs(m.b[r[0], 0] / paper_model().b[r[0], 0] - 0.8) < 1e-12)
+    True
+    """
+
+    scale: float
+    name: ClassVar[str] = "payload"
+    group: ClassVar[str] = "modal"
+    summary: ClassVar[str] = "payload on the moving body: rigid-mode b rows x scale; scale=S (0.8: 25 % heavier)"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scale", check_scalar(self.scale, "payload.scale", low=0.0, strict=True))
+
+    def apply_modal(self, model: ModalModel) -> ModalModel:
+        b = model.b.copy()
+        b[model.indices("rigid")] *= self.scale
+        return dataclasses.replace(model, b=b)
+
+
 # -- nonlinear forces on a rigid-body mode ----------------------------------------------------
 @dataclass(frozen=True, eq=False, repr=False)
 class CoulombFriction(Effect):
@@ -536,7 +572,7 @@ class Quantization(Effect):
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls for cls in (
         InputDelay, ActuatorLowpass, ExtraMode, ParasiticStiffness, SensorCrosstalk, ActuatorGainError,
-        ModeShift, CoulombFriction, ForceRipple, MeasurementNoise, ForceDisturbance, Quantization,
+        ModeShift, Payload, CoulombFriction, ForceRipple, MeasurementNoise, ForceDisturbance, Quantization,
     )
 }
 """Every effect by its command-line name."""

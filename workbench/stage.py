@@ -19,7 +19,7 @@ Signal chain in the simulator (and, for the linear parts, in :meth:`Stage.linear
 
 Linear effects are applied in a fixed order, whatever their order in ``effects``: first the
 changes to the modes (extra modes, parasitic stiffness, mode shifts, in the order given), then
-actuator gains, sensor crosstalk and delays (which commute). Several delays add, gains and
+payloads, actuator gains, sensor crosstalk and delays (which commute). Several delays add, gains and
 crosstalk matrices multiply, low-passes cascade.
 """
 
@@ -39,7 +39,7 @@ from .models import zoh as _zoh
 __all__ = ["Stage", "StageSimulator"]
 
 _STRUCTURE = (fx.ExtraMode, fx.ParasiticStiffness, fx.ModeShift)
-_MODAL_IO = (fx.ActuatorGainError, fx.SensorCrosstalk, fx.InputDelay)
+_MODAL_IO = (fx.Payload, fx.ActuatorGainError, fx.SensorCrosstalk, fx.InputDelay)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,191 @@
+"""One scenario through the whole pipeline: experiment -> fit -> design -> validation.
+
+:func:`run_scenario` is what every worker runs (a process of the local pool or a Dask
+worker): it takes a scenario's resolved parameters (:mod:`workbench.sweep.spec`) and returns
+a plain dict (``status``, ``metrics``, ``error``, ``seconds``) that pickles and stores as JSON.
+It never raises: a scenario that fails is ``status = "failed"`` with the error's text, and the
+sweep goes on.
+
+Steps, all seeded by the scenario's ``seed``:
+
+1. the closed-loop experiment on the scenario's stage
+   (:func:`workbench.experiment.run_experiment`);
+2. identify -> modal -> fit (:func:`workbench.fit.fit_dataset`);
+3. the design on the fitted model (``targets``, with ``fs`` the experiment's rate);
+4. the controller closed on the *true* stage (with what ``after_fit`` names on top of the
+   experiment's stage): loop metrics (:func:`workbench.analysis.loop_metrics`) and
+   the design's verifiable targets, overridden by ``validation``
+   (:func:`workbench.analysis.check_targets`).
+
+Metrics (JSON; ``None`` where a number is not finite):
+
+``crossover_hz`` (per loop), ``crossover_min_hz`` / ``crossover_mean_hz`` (over the loops of
+the crossover target, ``validation.crossover_axes``, default all), ``S_peak_db`` (``||S||inf``
+in dB) and ``S_peak`` (the same, absolute), ``S_peak_hz``, ``stable``, ``spectral_radius``,
+``disk_margin_mimo``, ``flexible_damping_min`` (least damping of the closed-loop poles in the
+bands around the flexible modes) and ``flexible_poles``, ``targets`` (one row per target,
+:func:`~workbench.analysis.check_targets`) and ``targets_met``, ``specification`` (the targets
+checked), the fit's ``fit_converged``, ``fit_consistent``, ``fit_cost_per_dof`` and
+``fit_p_value`` (the SML self-check; ``None`` after an FRF refinement), ``fit_frequencies_hz``
+and ``fit_input_delay_s``, the design model's own ``predicted_crossover_min_hz`` and
+``predicted_S_peak_db``, and the ``warnings`` raised on the way.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+import warnings
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_scenario", "scenario_metrics"]
+
+
+def _finite(x):
+    """A JSON number: ``None`` for NaN / inf."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _clean(value):
+    """``value`` with numpy types and non-finite floats made JSON-ready."""
+    if isinstance(value, Mapping):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return _finite(value)
+    return value
+
+
+def _specification(design_spec: Mapping | None, validation: Mapping) -> dict:
+    """The design's verifiable targets with the scenario's ``validation`` on top (0 turns the
+    damping and robustness checks off)."""
+    spec = {k: v for k, v in dict(design_spec or {}).items() if k != "fs"}
+    for key in ("crossover_hz", "crossover_tolerance", "s_max_db", "flexible_damping", "robust_shift",
+                "robust_s_max_db"):
+        if validation.get(key) is not None:
+            spec[key] = validation[key]
+    if validation.get("crossover_axes"):
+        spec["crossover_axes"] = list(validation["crossover_axes"])
+    for key in ("flexible_damping", "robust_shift"):
+        if spec.get(key) == 0:
+            spec[key] = None
+    return spec
+
+
+def scenario_metrics(stage, controller, fs: float, specification: Mapping, *, band_margin: float = 0.2) -> dict:
+    """The loop metrics and the targets of ``controller`` closed on ``stage`` (see the module docstring)."""
+    from ..analysis import check_targets, loop_metrics
+
+    m = loop_metrics(stage, controller, fs, band_margin=band_margin)
+    rows = check_targets(stage, controller, fs, dict(specification), metrics=m)
+    axes = list(specification.get("crossover_axes") or m.axes)
+    xo = np.array([m.crossover_hz[list(m.axes).index(a)] for a in axes], float)
+    fin = xo[np.isfinite(xo)]
+    return {
+        "crossover_hz": {a: _finite(v) for a, v in zip(m.axes, m.crossover_hz)},
+        "crossover_axes": axes,
+        "crossover_min_hz": _finite(fin.min()) if fin.size == xo.size and fin.size else None,
+        "crossover_mean_hz": _finite(fin.mean()) if fin.size == xo.size and fin.size else None,
+        "S_peak_db": _finite(m.S_peak_db),
+        "S_peak": _finite(10 ** (m.S_peak_db / 20)),
+        "S_peak_hz": _finite(m.S_peak_hz),
+        "stable": bool(m.stable),
+        "spectral_radius": _finite(m.spectral_radius),
+        "disk_margin_mimo": _finite(m.disk_margin_mimo),
+        "flexible_damping_min": _finite(m.min_flexible_damping),
+        "flexible_poles": [{"frequency_hz": _finite(f), "damping": _finite(d)}
+                           for f, d in zip(m.flexible_frequency_hz, m.flexible_damping)],
+        "targets": _clean(rows),
+        "targets_met": bool(all(r["met"] is not False for r in rows)),
+    }
+
+
+def run_scenario(params: Mapping, root: str | None = None) -> dict:
+    """Run one scenario and return ``{"status", "metrics", "error", "seconds"}``.
+
+    Parameters
+    ----------
+    params : mapping
+        The scenario's resolved parameters (:attr:`workbench.sweep.spec.Scenario.params`).
+    root : str, optional
+        Folder a design script's relative path is resolved against (the scenario file's).
+
+    Returns
+    -------
+    dict
+        ``status`` ``"ok"`` or ``"failed"``; ``metrics`` (``None`` when failed); ``error``
+        (``None``, or the error's type and message); ``seconds`` (wall time of the scenario).
+    """
+    t0 = time.perf_counter()
+    try:
+        metrics = _run(params, root)
+        return {"status": "ok", "metrics": metrics, "error": None, "seconds": time.perf_counter() - t0}
+    except Exception as exc:   # a failing scenario is recorded, never stops the sweep
+        text = f"{type(exc).__name__}: {exc}"
+        from ..errors import WorkbenchError
+
+        if not isinstance(exc, WorkbenchError):
+            tb = traceback.extract_tb(exc.__traceback__)
+            if tb:
+                text += f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})"
+        return {"status": "failed", "metrics": None, "error": text, "seconds": time.perf_counter() - t0}
+
+
+def _run(params: Mapping, root: str | None) -> dict:
+    from ..controllers.scripts import run_design
+    from ..designs import load_design
+    from ..experiment import run_experiment
+    from ..fit import fit_dataset
+    from ..fit.structure import StructureOptions
+    from .spec import build_stages, design_path, experiment_config
+
+    caught: list[str] = []
+    with warnings.catch_warnings(record=True) as log:
+        warnings.simplefilter("always")
+        stage, true_stage = build_stages(params)
+        cfg = experiment_config(params)
+        ds = run_experiment(stage, cfg, rng=int(params["seed"]), progress=False)
+        f = params["fit"]
+        fitted = fit_dataset(ds, order=f["order"] or None, options=StructureOptions(fit_delay=f["fit_delay"]),
+                             refine=f["refine"])
+        module = load_design(design_path(params["design"], root))
+        targets = dict(params["targets"])
+        targets.setdefault("fs", cfg.fs)
+        out = run_design(module, fitted.model, targets)
+        K = out["controller"]
+        spec = _specification(out.get("specification"), params["validation"])
+        metrics = scenario_metrics(true_stage, K, cfg.fs, spec, band_margin=params["validation"]["band_margin"])
+    for w in log:
+        text = f"{w.category.__name__}: {str(w.message)[:300]}"
+        if text not in caught:
+            caught.append(text)
+    result = fitted.result
+    check = getattr(result, "check", None)
+    model = result.model
+    predicted = out.get("predicted") or {}
+    pxo = [v for v in (predicted.get("crossover_hz") or {}).values() if v is not None]
+    metrics.update({
+        "specification": _clean(spec),
+        "controller": K.name,
+        "fit_converged": bool(result.converged),
+        "fit_consistent": None if check is None else bool(check.consistent),
+        "fit_cost_per_dof": None if check is None else _finite(check.cost_per_dof),
+        "fit_p_value": None if check is None else _finite(check.p_value),
+        "fit_frequencies_hz": [_finite(model.frequency_hz[i]) for i in model.indices("flexible")],
+        "fit_input_delay_s": _finite(np.mean(model.input_delay)) if model.input_delay is not None else None,
+        "predicted_crossover_min_hz": _finite(min(pxo)) if pxo else None,
+        "predicted_S_peak_db": _finite(predicted.get("S_peak_db")),
+        "warnings": caught,
+    })
+    return metrics
