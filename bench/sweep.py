@@ -103,8 +103,11 @@ def render_sweep_markdown(doc: dict) -> str:
     lines += ["", f"Speed-up on {r2['workers']} workers: **{doc['speedup']:.2f}x** (target >= "
               f"{doc['target_speedup']:g}x: {'met' if doc['met'] else 'NOT met'}); both runs stored "
               f"{'the same' if doc['same_results'] else 'DIFFERENT'} metrics. "
-              f"(1 worker: {r1['wall_s']:.1f} s, {r2['workers']} workers: {r2['wall_s']:.1f} s.) The ratio "
-              "needs two otherwise idle cores: other load on the machine (the load column) lowers it.", ""]
+              f"(1 worker: {r1['wall_s']:.1f} s, {r2['workers']} workers: {r2['wall_s']:.1f} s.) Scenario time "
+              f"summed over the workers / wall time: {r1['scenario_s_sum'] / r1['wall_s']:.2f} on 1 worker, "
+              f"{r2['scenario_s_sum'] / r2['wall_s']:.2f} on {r2['workers']} (the concurrency reached, whatever "
+              "the speed of one scenario). The ratio needs two otherwise idle cores: other load on the machine (the "
+              "load column) lowers it.", ""]
     return "\n".join(lines)
 
 

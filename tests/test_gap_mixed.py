@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 from gap_confusion import correct, run_case, table
 
+from workbench import effects as fx
+
 PAIRS = (("time_delay", "mode_shift"), ("gain_error", "extra_mode"), ("sensor_crosstalk", "actuator_lag"))
 
 
@@ -27,6 +29,16 @@ def rows():
 def test_nonlinear_effects_are_named(rows):
     nl = [r for r in rows if len(r["hidden"]) == 1]
     assert np.mean([correct(r) for r in nl]) >= 0.95, table(nl)
+
+
+def test_friction_level_fitted_by_simulation(rows):
+    """The friction level comes back within 10 % (the velocity scale is below what the data resolve)."""
+    fr = [r for r in rows if r["hidden"] == ("friction",) and r["first"] == "friction"]
+    assert fr
+    for r in fr:
+        true = fx.parse_effect(r["truth"][0]).force
+        got = fx.parse_effect(r["params"][0]).force
+        assert abs(got - true) < 0.1 * true, (r["truth"], r["params"])
 
 
 def test_no_false_alarm_when_nothing_is_hidden(rows):

@@ -253,6 +253,9 @@ def test_an_edited_file_reruns_only_what_changed(tiny, tmp_path):
     edited.write_text(TINY.replace("payload = [1.0, 0.8]", "payload = [1.0, 0.7]"))
     outcome = run_sweep(load_spec(edited), store, workers=0, resume=True, progress=False)
     assert (outcome.total, outcome.skipped, outcome.ran) == (4, 2, 2)
+    # the failed scenarios again, nothing else
+    outcome = run_sweep(load_spec(edited), store, workers=0, resume=True, retry_failed=True, progress=False)
+    assert (outcome.skipped, outcome.ran, outcome.failed) == (2, 2, 2)
 
 
 def test_killed_sweep_resumes_to_the_uninterrupted_results(tiny, tmp_path):

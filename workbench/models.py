@@ -732,6 +732,55 @@ class ModalModel:
             G = G + (np.exp(-2j * np.pi * f[:, None, None] * self.input_delay[None, None, :]) - 1) * self.D[None]
         return G
 
+    def zoh_response(self, f_hz, dt: float) -> np.ndarray:
+        """Exact zero-order-hold response at ``f_hz`` for sample time ``dt``, mode by mode.
+
+        The same as ``self.to_statespace().c2d(dt).frequency_response(f_hz)`` (fractional input
+        delays included: a delay ``(d + delta) dt`` gives ``(zI - Phi)^-1 (Gamma((1 - delta) dt) +
+        Phi((1 - delta) dt) Gamma(delta dt) z^-1) z^-d`` per 2x2 mode block), at the cost of a few
+        2x2 operations per mode and line instead of a solve of the whole state per line.
+
+        Examples
+        --------
+        >>> m = paper_model()
+        >>> f = np.array([10.0, 918.0, 2000.0])
+        >>> G = m.zoh_response(f, 1e-4)
+        >>> bool(np.allclose(G, m.to_statespace().c2d(1e-4).frequency_response(f), rtol=1e-9, atol=0))
+        True
+        """
+        f = as_real_array(f_hz, "f_hz", (0, 1), ModelError).reshape(-1)
+        if not dt > 0:
+            raise ModelError(f"dt: expected a sample time > 0 s, got {dt!r}")
+        z = np.exp(2j * np.pi * f * dt)
+        l, m = self.n_outputs, self.n_inputs
+        steps = self.input_delay / dt
+        d = np.floor(steps + 1e-9).astype(int)
+        frac = steps - d
+        frac[frac < 1e-9] = 0.0
+        groups = {}
+        for j in range(m):
+            groups.setdefault((int(d[j]), float(frac[j])), []).append(j)
+        G = np.zeros((f.size, l, m), complex) + self.D[None]
+        e = np.array([[0.0], [1.0]])
+        for i in range(self.n_modes):
+            A = np.array([[0.0, 1.0], [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i]]])
+            Phi, Gam = zoh(A, e, dt)
+            a, b, c, dd = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
+            det = (z - a) * (z - dd) - b * c                              # (zI - Phi)^-1 = adj / det
+            Ci = np.stack([self.c_q[:, i], self.c_v[:, i]], axis=1)      # (l, 2)
+            for (dk, fr), cols in groups.items():
+                if fr > 0:
+                    P1, G1 = zoh(A, e, (1 - fr) * dt)
+                    _, G0 = zoh(A, e, fr * dt)
+                    g = G1[:, 0][None] + (P1 @ G0)[:, 0][None] / z[:, None]  # (n, 2)
+                else:
+                    g = np.broadcast_to(Gam[:, 0], (f.size, 2))
+                h0 = ((z - dd) * g[:, 0] + b * g[:, 1]) / det
+                h1 = (c * g[:, 0] + (z - a) * g[:, 1]) / det
+                h = np.stack([h0, h1], axis=1) * z[:, None] ** (-dk)      # (n, 2)
+                G[:, :, cols] += (h @ Ci.T)[:, :, None] * self.b[i, cols][None, None, :]
+        return G
+
     def to_statespace(self) -> StateSpaceModel:
         """The paper's block form (eqs. (7)-(8)): state ``[q_1, q_1', q_2, q_2', ...]``."""
         k, m, l = self.n_modes, self.n_inputs, self.n_outputs

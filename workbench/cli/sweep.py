@@ -40,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="summary folder (default: FILE's stem + .results/ beside it)")
     p.add_argument("--resume", action="store_true", help="skip the scenarios already in the store")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="with --resume, run the failed scenarios again (e.g. after a worker died)")
     p.add_argument("--list", action="store_true", help="print the scenarios' ids, one per line, and stop")
     p.add_argument("--report", action="store_true",
                    help="only re-render the summary (CSV, figures, report) from the store")
@@ -61,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers: expected an integer >= 0, got {args.workers}")
+    if args.retry_failed and not args.resume:
+        raise ConfigError("--retry-failed: expected --resume with it (without --resume every scenario runs)")
     if args.report and (args.resume or args.dask or args.workers is not None):
         raise ConfigError("--report: expected no --resume, --dask or --workers (it only reads the store)")
     store_default, out_default = default_paths(args.file)
@@ -72,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sweep import run_sweep
 
     outcome = run_sweep(spec, store, workers=args.workers, dask=args.dask, resume=args.resume,
-                        progress=not args.quiet)
+                        retry_failed=args.retry_failed, progress=not args.quiet)
     print(f"workbench sweep: {outcome.summary()}; store {store}", file=sys.stderr)
     paths = None if args.no_summary else _summary(spec, store, out)
     return _status(spec, store, args.check, paths)

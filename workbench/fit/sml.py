@@ -58,7 +58,7 @@ from .fitting import FitReport, FitResult, FitWarning, continued_start
 from .structure import ModalStructure, StructureOptions
 
 __all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "sml_applicable",
-           "CHECK_BANDS_HZ", "whiten", "scaled_chi2_sf", "cost_moments", "parameter_covariance_factor"]
+           "CHECK_BANDS_HZ", "whiten", "whitened", "scaled_chi2_sf", "cost_moments", "parameter_covariance_factor"]
 
 #: Band edges (Hz) of the self-check's residual cells (the last band runs to Nyquist).
 CHECK_BANDS_HZ = (0.0, 20.0, 100.0, 300.0, 700.0, 1500.0, 3000.0)
@@ -333,6 +333,20 @@ class SMLProblem:
         return np.concatenate(out)
 
 
+def _residual_cholesky(G, Cz, P: int) -> np.ndarray:
+    """Cholesky factor ``L`` of ``C_e = [I, -G] C_Z [I, -G]^H / P`` at every line."""
+    l = G.shape[1]
+    Cyy, Cyu, Cuu = Cz[:, :l, :l], Cz[:, :l, l:], Cz[:, l:, l:]
+    X = G @ Cyu.conj().transpose(0, 2, 1)                              # G C_uy
+    Ce = (Cyy - X - X.conj().transpose(0, 2, 1) + G @ Cuu @ G.conj().transpose(0, 2, 1)) / P
+    Ce = 0.5 * (Ce + Ce.conj().transpose(0, 2, 1))
+    try:
+        return np.linalg.cholesky(Ce)
+    except np.linalg.LinAlgError:
+        raise FitError("frf.noise_cov: the residual covariance [I, -G] C_Z [I, -G]^H is not positive definite "
+                       "at some line (too few periods, or noise-free data)") from None
+
+
 def whiten(G, Y, U, Cz, P: int) -> tuple[np.ndarray, np.ndarray]:
     """The SML whitening at every line: ``(L^-1, L^-1 E)`` with ``E = Y - G U`` and
     ``L L^H = C_e = [I, -G] C_Z [I, -G]^H / P``.
@@ -348,17 +362,19 @@ def whiten(G, Y, U, Cz, P: int) -> tuple[np.ndarray, np.ndarray]:
     P : int
         Periods averaged.
     """
-    l = G.shape[1]
-    A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
-    Ce = A @ Cz @ A.conj().transpose(0, 2, 1) / P
-    Ce = 0.5 * (Ce + Ce.conj().transpose(0, 2, 1))
-    try:
-        L = np.linalg.cholesky(Ce)
-    except np.linalg.LinAlgError:
-        raise FitError("frf.noise_cov: the residual covariance [I, -G] C_Z [I, -G]^H is not positive definite "
-                       "at some line (too few periods, or noise-free data)") from None
-    Linv = np.linalg.inv(L)
+    Linv = np.linalg.inv(_residual_cholesky(G, Cz, P))
     return Linv, Linv @ (Y - G @ U)
+
+
+def whitened(G, Y, U, Cz, P: int) -> np.ndarray:
+    """``L^-1 E`` of :func:`whiten` alone, by forward substitution (no inverse formed)."""
+    L = _residual_cholesky(G, Cz, P)
+    E = Y - G @ U
+    r = np.empty_like(E)
+    for i in range(E.shape[1]):
+        acc = E[:, i] - np.einsum("kj,kje->ke", L[:, i, :i], r[:, :i]) if i else E[:, i]
+        r[:, i] = acc / L[:, i, i][:, None]
+    return r
 
 
 def cost_moments(nu: int, l: int, n_exp: int, n_lines: int, n_params: int) -> tuple[float, float]:

@@ -48,7 +48,10 @@ LINEAR_EFFECTS = ("time_delay", "actuator_lag", "gain_error", "sensor_crosstalk"
 def stage_response(model: ModalModel, effects, f_hz: np.ndarray, dt: float) -> np.ndarray:
     """ZOH response at ``f_hz`` of the stage ``model`` with the linear ``effects`` applied."""
     lin = tuple(e for e in effects if e.group in ("modal", "actuator"))
-    return Stage(model, lin).linear_model().c2d(dt).frequency_response(f_hz)
+    stage = Stage(model, lin)
+    if any(isinstance(e, fx.ActuatorLowpass) for e in lin):
+        return stage.linear_model().c2d(dt).frequency_response(f_hz)
+    return stage.linear_modal().zoh_response(f_hz, dt)       # the same, mode by mode
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DatasetError
-from ..fit.sml import cost_moments, parameter_covariance_factor, scaled_chi2_sf, whiten
+from ..fit.sml import cost_moments, parameter_covariance_factor, scaled_chi2_sf, whitened
 from ..frf import U_SNR_MIN
 
 __all__ = ["GapLines", "relative_rms"]
@@ -70,7 +70,7 @@ class GapLines:
     # -- the cost ---------------------------------------------------------------------------------
     def residual(self, G: np.ndarray) -> np.ndarray:
         """Whitened real residual (unit variance entries for the right model), ``(n_real,)``."""
-        _, r = whiten(G, self.Y, self.U, self.Cz, self.P)
+        r = whitened(G, self.Y, self.U, self.Cz, self.P)
         return np.sqrt(2.0) * np.concatenate([r.real.reshape(-1), r.imag.reshape(-1)])
 
     def cost(self, G: np.ndarray) -> float:
@@ -80,7 +80,7 @@ class GapLines:
 
     def line_cost(self, G: np.ndarray) -> np.ndarray:
         """Per line ``tr(E^H C_e^-1 E)``, shape ``(n_lines,)`` (mean ``(nu / q) l n_exp`` each)."""
-        _, r = whiten(G, self.Y, self.U, self.Cz, self.P)
+        r = whitened(G, self.Y, self.U, self.Cz, self.P)
         return np.sum(np.abs(r) ** 2, axis=(1, 2))
 
     def output_cost(self, G: np.ndarray) -> np.ndarray:

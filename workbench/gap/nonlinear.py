@@ -13,7 +13,11 @@
   per velocity scale of a scan) or ``sin, cos(2 pi q / p)`` (ripple, per pitch of a scan). The
   motion comes from the data: ``q_r = C_r^+ (Y - G_flex U)`` (a force on a rigid mode does not
   enter the flexible ones), ``v = j w q`` within the excited band. The feature with the best
-  information-criterion gain names the effect; its least-squares level is the fitted level.
+  information-criterion gain names the effect. A friction's level and velocity scale are then
+  fitted by simulation: the rigid mode driven by the measured input (period means) with the
+  candidate friction, its force's response compared with ``E`` (output error). Velocity scales
+  below ``level / fs`` cannot be told apart (the simulator limits the force to ``|v| fs`` first);
+  the result then says ``velocity_scale_resolved: false`` and the scale is an upper bound.
 
 A full multisine has no detection lines: friction and ripple cannot be told from a linear
 effect there, and are not named (a note says so).
@@ -25,6 +29,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.optimize
 import scipy.stats
 
 from .. import effects as fx
@@ -76,7 +81,7 @@ def lattice_step(x: np.ndarray, *, min_share: float = 0.999) -> float:
     --------
     >>> round(lattice_step(0.5 * np.round(np.random.default_rng(0).normal(0, 10, 1000) / 0.5)), 6)
     0.5
-    >>> np.isnan(lattice_step(np.random.default_rng(0).normal(0, 1, 1000)))
+    >>> bool(np.isnan(lattice_step(np.random.default_rng(0).normal(0, 1, 1000))))
     True
     """
     x = np.asarray(x, float).reshape(-1)
@@ -150,6 +155,15 @@ def _force_response(model: ModalModel, i: int, f_hz: np.ndarray, dt: float) -> n
     return one.c2d(dt).frequency_response(f_hz)[:, :, 0]
 
 
+def _friction_shape(v: np.ndarray, vs: float, level: float, fs: float) -> np.ndarray:
+    """Friction force over its level: ``-tanh(v / vs)``, limited as the simulator limits it
+    (``|f| <= |v| fs``, what stops the motion within one sample) once the level is known."""
+    mag = np.tanh(np.abs(v) / vs)
+    if level > 0:
+        mag = np.minimum(mag, np.abs(v) * fs / level)
+    return -np.sign(v) * mag
+
+
 def _period_spectra(dataset, n_transient: int):
     per = dataset.periods()
     Yp = np.fft.rfft(per.y[:, n_transient:], axis=2)                 # (n_exp, P, n_bins, l)
@@ -176,6 +190,51 @@ def _features_fit(E, H, Phi, w, n_nuisance: int):
     cov = np.linalg.pinv(A.T @ A)
     k = n_nuisance
     return theta[k:], float(r0 @ r0), float(r @ r), cov[k:, k:]
+
+
+def _simulated_friction_force(a_t: np.ndarray, level: float, vs: float, fs: float, n_warm: int = 2) -> np.ndarray:
+    """Friction force on one rigid mode driven by the modal acceleration ``a_t`` (n_exp, N) of one
+    period, repeated ``n_warm + 1`` times from rest, as the simulator computes it (evaluated at
+    the start of each sample and held, limited to ``|v| fs``); the last period's force."""
+    h = 1.0 / fs
+    n_exp, N = a_t.shape
+    v = np.zeros(n_exp)
+    out = np.empty((n_exp, N))
+    for rep in range(n_warm + 1):
+        for k in range(N):
+            f = -np.sign(v) * np.minimum(level * np.tanh(np.abs(v) / vs), np.abs(v) * fs)
+            if rep == n_warm:
+                out[:, k] = f
+            v = v + h * (a_t[:, k] + f)
+    return out
+
+
+def _refine_friction(prep: dict, r: int, level0: float, vs0: float, fs: float) -> tuple[float, float, np.ndarray]:
+    """Friction level and velocity scale fitted by simulating the rigid mode on the measured input
+    (output error of the force's response against ``E``); returns them and their covariance
+    (of ``log level``, ``log vs``)."""
+    E, w, H, use = prep["E"], prep["w"], prep["H"][r], prep["use"]
+    a_t = prep["a_t"][:, :, r]
+    sw = np.sqrt(w)[None]
+
+    def resid(x):
+        f = _simulated_friction_force(a_t, float(np.exp(x[0])), float(np.exp(x[1])), fs)
+        pred = H[None] * np.fft.rfft(f, axis=1)[:, use, None]
+        d = (E - pred) * sw
+        return np.concatenate([d.real.reshape(-1), d.imag.reshape(-1)])
+
+    best = None
+    for vs in (vs0, 1e-3 * vs0, 1e-2 * prep["v_rms"][r]):
+        try:
+            sol = scipy.optimize.least_squares(resid, [np.log(level0), np.log(vs)], method="trf", x_scale=1.0,
+                                               diff_step=1e-3, max_nfev=30)
+        except ValueError:
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    J = best.jac
+    cov = np.linalg.pinv(J.T @ J)
+    return float(np.exp(best.x[0])), float(np.exp(best.x[1])), cov
 
 
 def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict]:
@@ -211,6 +270,10 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
     Qr = np.einsum("ra,jka->jkr", pinv, Yr)                           # (n_exp, nb, n_rig)
     q_t = np.fft.irfft(Qr, n=N, axis=1)
     v_t = np.fft.irfft(Qr * (2j * np.pi * f)[None, :, None], n=N, axis=1)
+    u_t = np.fft.irfft(U, n=N, axis=1)                                # period-mean measured input
+    prep = {"E": E, "w": w, "use": use, "N": N, "a_t": np.einsum("jkb,rb->jkr", u_t, model.b[rig]),
+            "H": [_force_response(model, i, f[use], dt) for i in rig],
+            "v_rms": [float(np.sqrt(np.mean(v_t[:, :, r] ** 2))) for r in range(len(rig))]}
     out = []
     n_real = 2 * E.size
     for r, i in enumerate(rig):
@@ -219,9 +282,15 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
         v_rms = float(np.sqrt(np.mean(v**2))) or 1e-300
         lin = np.fft.rfft(np.stack([q, v], axis=2), axis=1)[:, use]     # stiffness and damping terms
         best = None
-        for vs in v_rms * np.logspace(-3, -0.5, 11):
-            Phi = np.concatenate([lin, np.fft.rfft(-np.tanh(v / vs), axis=1)[:, use, None]], axis=2)
-            theta, rss0, rss1, cov = _features_fit(E, H, Phi, w, 2)
+        for vs in v_rms * np.logspace(-5, -0.5, 10):
+            level = 0.0
+            for _ in range(4):           # the simulator holds |f| <= |v| fs: the feature depends on the level
+                Phi = np.concatenate([lin, np.fft.rfft(_friction_shape(v, vs, level, fs), axis=1)[:, use, None]],
+                                     axis=2)
+                theta, rss0, rss1, cov = _features_fit(E, H, Phi, w, 2)
+                if theta[0] <= 0:
+                    break
+                level = float(theta[0])
             if theta[0] <= 0:
                 continue
             if best is None or rss1 < best[2]:
@@ -233,7 +302,7 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
                         "score": gain - 2 * np.log(n_real), "p_value": float(scipy.stats.chi2.sf(gain, 2)),
                         "parameters": {"axis": model.mode_names[i], "force": float(theta[0]),
                                        "velocity_scale": float(vs)},
-                        "parameter_std": {"force": float(np.sqrt(cov[0, 0]))}})
+                        "parameter_std": {"force": float(np.sqrt(cov[0, 0]))}, "_refine": (prep, r)})
         span = float(np.ptp(q)) or 1e-300
         best = None
         for pitch in span * np.logspace(-2.5, np.log10(0.5), 36):
@@ -294,6 +363,14 @@ def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.01,
             w = max(sig, key=lambda r: r["score"])
             p = w["parameters"]
             if w["effect"] == "friction":
+                prep, r = w["_refine"]
+                level, vs, cov = _refine_friction(prep, r, p["force"], p["velocity_scale"], dataset.fs)
+                # below |v| = level / fs the simulator's limit acts before tanh: smaller scales look the same
+                resolved = bool(vs > 2.0 * level / dataset.fs)
+                p = {"axis": p["axis"], "force": level, "velocity_scale": vs, "velocity_scale_resolved": resolved}
+                w["parameters"] = p
+                w["parameter_std"] = {"force": level * float(np.sqrt(max(cov[0, 0], 0.0))),
+                                      "velocity_scale": vs * float(np.sqrt(max(cov[1, 1], 0.0))) if resolved else None}
                 eff = fx.CoulombFriction(p["axis"], p["force"], p["velocity_scale"])
             else:
                 eff = fx.ForceRipple(p["axis"], p["amplitude"], p["pitch"])
@@ -304,4 +381,5 @@ def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.01,
                          "on a rigid-body mode explains")
     elif distorted and findings:
         notes.append("distortion on the detection lines, explained by the quantization found")
+    candidates = [{k: v for k, v in c.items() if not k.startswith("_")} for c in candidates]
     return NonlinearAnalysis(tuple(rows), bool(distorted), lattice, tuple(findings), tuple(candidates), tuple(notes))

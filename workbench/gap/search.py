@@ -8,7 +8,7 @@ One round, on the current model (nominal plus the effects found so far):
 2. each is tested by the likelihood ratio ``LR = (q / nu) 2 (V_0 - V_1)`` against chi-square
    with as many degrees of freedom as the candidate has parameters (``q / nu`` corrects for the
    estimated noise covariance), at level ``alpha / n_candidates`` (Bonferroni: the round's
-   family of tests keeps its false-alarm rate at ``alpha``);
+   family of tests keeps its false-alarm rate at ``alpha``), and with a positive score (below);
 3. among the significant candidates the winner has the best Bayesian information criterion
    gain, ``score = LR - k ln(N)`` (``N`` real residuals): the right effect explains the
    residual with the fewest parameters.
@@ -139,7 +139,11 @@ def fit_candidate(ctx: Context, cand: Candidate, cost0: float, *, level: float, 
         except Exception:  # noqa: BLE001 - outside the effect's domain: a large, finite residual
             return np.full(lines.n_real, 1e6)
 
-    sol, nfev = _least_squares(fun, cand.starts, cand.lower, cand.upper, max_nfev)
+    starts = list(cand.starts)
+    if len(starts) > 2:                  # the two best starting points only
+        costs = [0.5 * float(np.sum(fun(_interior(x, cand.lower, cand.upper)) ** 2)) for x in starts]
+        starts = [starts[i] for i in np.argsort(costs)[:2]]
+    sol, nfev = _least_squares(fun, starts, cand.lower, cand.upper, max_nfev)
     if sol is None:
         x, cost, J, ok = np.asarray(cand.starts[0], float), cost0, None, False
     else:

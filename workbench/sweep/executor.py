@@ -173,7 +173,8 @@ def _dask(todo: list[Scenario], root: str, address: str, workers: int, record) -
 
 
 def run_sweep(spec: SweepSpec, store: str | os.PathLike, *, workers: int | None = None, dask: str | None = None,
-              resume: bool = False, progress: bool = True, scenarios: Iterable[Scenario] | None = None) -> SweepOutcome:
+              resume: bool = False, retry_failed: bool = False, progress: bool = True,
+              scenarios: Iterable[Scenario] | None = None) -> SweepOutcome:
     """Run a sweep's scenarios into the store.
 
     Parameters
@@ -189,6 +190,8 @@ def run_sweep(spec: SweepSpec, store: str | os.PathLike, *, workers: int | None 
         ``"local"`` or a Dask scheduler address: run on Dask instead of the local pool.
     resume : bool
         Skip the scenarios already in the store (``ok`` or ``failed``).
+    retry_failed : bool
+        With ``resume``, run the ``failed`` ones again (e.g. after a worker died).
     progress : bool
         The progress bar on stderr.
     scenarios : iterable of Scenario, optional
@@ -205,7 +208,7 @@ def run_sweep(spec: SweepSpec, store: str | os.PathLike, *, workers: int | None 
         raise ConfigError("--workers: expected at least 1 Dask worker with --dask, got 0")
     t0 = time.perf_counter()
     with ResultStore(store) as db:
-        done = db.finished_ids() if resume else set()
+        done = (db.finished_ids("ok" if retry_failed else None)) if resume else set()
         todo = [s for s in todo_all if s.id not in done]
         n = workers if workers is not None else min(os.cpu_count() or 1, max(1, len(todo)))
         counts = {"ok": 0, "failed": 0}

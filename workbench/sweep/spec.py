@@ -27,7 +27,6 @@ workbench.sweep.spec.ScenarioError: base.payload: expected a number > 0, got 'he
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import itertools
 import json
@@ -629,8 +628,3 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"FILE: expected valid TOML in {str(p)!r}, got {exc}") from exc
     return parse_spec(doc, name=p.stem, path=p)
-
-
-def with_scenarios(spec: SweepSpec, scenarios) -> SweepSpec:
-    """``spec`` with another list of scenarios (e.g. a subset)."""
-    return dataclasses.replace(spec, scenarios=tuple(scenarios))

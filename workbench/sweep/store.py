@@ -122,9 +122,11 @@ class ResultStore:
                  result.get("error"), result.get("seconds"), now))
 
     # -- reading -------------------------------------------------------------------------------
-    def finished_ids(self) -> set[str]:
-        """Ids of every stored scenario (``ok`` or ``failed``)."""
-        return {r[0] for r in self._db.execute("SELECT scenario_id FROM results")}
+    def finished_ids(self, status: str | None = None) -> set[str]:
+        """Ids of every stored scenario (``ok`` or ``failed``), or of those with ``status``."""
+        if status is None:
+            return {r[0] for r in self._db.execute("SELECT scenario_id FROM results")}
+        return {r[0] for r in self._db.execute("SELECT scenario_id FROM results WHERE status = ?", (status,))}
 
     def rows(self, ids: Iterable[str] | None = None) -> list[Row]:
         """The stored rows (all, or those of ``ids`` in that order), parsed."""
