@@ -29,6 +29,11 @@ def test_linear_effects_are_named(rows):
     assert np.mean(ok) >= 0.95, f"named right in {np.mean(ok):.0%} of {len(ok)}; wrong: {wrong}\n{table(rows)}"
 
 
+def test_no_effect_named_beyond_the_hidden_one(rows):
+    extra = [(r["hidden"], r["seed"], r["named"]) for r in rows if len(r["named"]) > 1]
+    assert len(extra) <= 0.05 * len(rows), extra
+
+
 def test_the_frf_gap_to_the_truth_shrinks(rows):
     shrink = [r["shrink"] for r in rows]
     assert np.median(shrink) >= 0.8, table(rows)

@@ -205,11 +205,11 @@ def add_gap_section(report, result, *, title: str = "Gap: simulation against mea
         lines.append(f"- `{f.name}`: {_fmt_params(f.parameters)}; std {_fmt_params(f.parameter_std)}")
     for n in result.notes:
         lines.append(f"- note: {n}")
-    table = [["round [1]", "candidate", "parameters [count]", "score [1]", "p-value [1]", "significant"]]
+    table = [["round [1]", "candidate", "free parameters [1]", "score [1]", "p-value [1]", "significant"]]
     for k, rnd in enumerate(result.rounds):
         for c in list(rnd)[:6]:
             name = c["effect"] + (f"({c['target']})" if c.get("target") else "")
-            table.append([str(k + 1), name, str(len(c.get("parameters", {}))), f"{float(c['score']):.4g}",
+            table.append([str(k + 1), name, str(c.get("n_params", "-")), f"{float(c['score']):.4g}",
                           f"{float(c['p_value']):.2g}", _yn(bool(c.get("significant")))])
     figs = gap_figures(result)
     captions = {"gap_lines": "Normalised residual per line, nominal model and with the effects found",

@@ -298,7 +298,7 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
         if best is not None:
             vs, theta, rss1, rss0, cov = best
             gain = rss0 - rss1
-            out.append({"effect": "friction", "axis": model.mode_names[i], "statistic": gain,
+            out.append({"effect": "friction", "axis": model.mode_names[i], "statistic": gain, "n_params": 2,
                         "score": gain - 2 * np.log(n_real), "p_value": float(scipy.stats.chi2.sf(gain, 2)),
                         "parameters": {"axis": model.mode_names[i], "force": float(theta[0]),
                                        "velocity_scale": float(vs)},
@@ -316,7 +316,7 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
         gain = rss0 - rss1
         amp = float(np.hypot(theta[0], theta[1]))
         g = np.array([theta[0], theta[1]]) / max(amp, 1e-300)
-        out.append({"effect": "force_ripple", "axis": model.mode_names[i], "statistic": gain,
+        out.append({"effect": "force_ripple", "axis": model.mode_names[i], "statistic": gain, "n_params": 3,
                     "score": gain - 3 * np.log(n_real), "p_value": float(scipy.stats.chi2.sf(gain, 3)),
                     "parameters": {"axis": model.mode_names[i], "amplitude": amp, "pitch": float(pitch),
                                    "phase_rad": float(np.arctan2(theta[1], theta[0]))},
@@ -341,7 +341,7 @@ def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.01,
                 n = int(dataset.y[..., 0].size)
                 findings.append(NonlinearFinding("quantization", eff, params, {"resolution": [0.0] * res.size},
                                                  float(n), 0.0))
-                candidates.append({"effect": "quantization", "score": float(n), "p_value": 0.0,
+                candidates.append({"effect": "quantization", "score": float(n), "p_value": 0.0, "n_params": res.size,
                                    "significant": True, "parameters": params,
                                    "note": f"all {n} samples of every output on the lattice"})
             else:

@@ -8,6 +8,7 @@ candidates' scores in every round, and the gap before and after.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -225,7 +226,8 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         for k, nl in enumerate(nonlinear.findings):
             findings.append(_nl_finding(nl, k))
             stop_linear = stop_linear or nl.name in ("friction", "force_ripple")
-        rounds.append(tuple(nonlinear.candidates))
+        if nonlinear.candidates:
+            rounds.append(tuple(nonlinear.candidates))
         if stop_linear:
             notes.append(f"{findings[-1].name}: a nonlinear force changes the best linear approximation of the "
                          f"plant; the linear candidates were not tested on its residual")
@@ -252,6 +254,14 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         fits.append(winner)
         findings.append(Finding(winner.name, winner.effect, winner.parameters, winner.parameter_std, winner.lr,
                                 winner.p_value, winner.score, len(rounds)))
+        if len(fits) > 1:
+            # the effects found so far refined together before the next round: the first one was
+            # fitted while the second was missing, and what it got wrong must not pass for a third
+            ctx0 = Context(lines, model, base_found, stage_response(model, base_found, lines.f_hz, 1.0 / lines.fs))
+            joint = joint_refit(ctx0, fits)
+            cuts = np.cumsum([0] + [f.candidate.n_params for f in fits])
+            fits = [dataclasses.replace(f, x=joint.x[a:b], effect=e)
+                    for f, a, b, e in zip(fits, cuts[:-1], cuts[1:], joint.effects)]
     n_params = sum(f.candidate.n_params for f in fits)
     if len(fits) > 1:
         ctx0 = Context(lines, model, base_found, stage_response(model, base_found, lines.f_hz, 1.0 / lines.fs))

@@ -51,6 +51,7 @@ def residual_cells(channels_before, channels_after, *, fig=None):
         ax.set_yticks(range(len(outs)), outs)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("band [Hz]")
+    fig.subplots_adjust(bottom=0.3, top=0.9)
     fig.colorbar(im, ax=list(axes), label="log10 normalised residual")
     return fig
 

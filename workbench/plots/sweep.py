@@ -114,15 +114,19 @@ def _ticks(ax, xv, yv, x: str, y: str) -> None:
     ax.set_ylabel(y)
 
 
+def _map_axes(fig, ax):
+    """The axes of a map: ``ax`` and its figure, or a new one on ``fig`` (a new figure if None)."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = fig or Figure(figsize=(5.2, 4.2), layout="constrained")
+    fig.clear()
+    return fig, fig.subplots()
+
+
 def pass_fail_map(records, x: str, y: str, fig=None, ax=None):
     """The share of scenarios meeting their targets at each (``x``, ``y``) cell (the other axes
     pooled), annotated ``passed/total``; a failed scenario counts as not passing."""
-    if ax is None:
-        fig = fig or Figure(figsize=(5.2, 4.2), layout="constrained")
-        fig.clear()
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
+    fig, ax = _map_axes(fig, ax)
     xv, yv, cells = _grid(records, x, y)
     share = np.full((len(yv), len(xv)), np.nan)
     for (a, b), rs in cells.items():
@@ -140,12 +144,7 @@ def pass_fail_map(records, x: str, y: str, fig=None, ax=None):
 def metric_map(records, x: str, y: str, metric: str, fig=None, ax=None, *, label=None, cmap="viridis"):
     """The mean of ``metric`` at each (``x``, ``y``) cell over the scenarios that ran (the other
     axes averaged out), annotated with the value."""
-    if ax is None:
-        fig = fig or Figure(figsize=(5.2, 4.2), layout="constrained")
-        fig.clear()
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
+    fig, ax = _map_axes(fig, ax)
     xv, yv, cells = _grid(records, x, y)
     mean = np.full((len(yv), len(xv)), np.nan)
     for (a, b), rs in cells.items():
