@@ -31,7 +31,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", metavar="AUGMENTED.npz", help="write the augmented model (workbench.model/1)")
     p.add_argument("--plots", metavar="DIR", help="write the residual and candidate figures (PNG) to DIR")
-    p.add_argument("--alpha", type=float, default=0.01, help="significance level per round (default 0.01)")
+    p.add_argument("--alpha", type=float, default=0.001, help="significance level per round (default 0.001)")
     p.add_argument("--max-effects", type=int, default=3, dest="max_effects", help="effects found at most (default 3)")
     p.add_argument("--effects", default=None, metavar="NAME,...", help="candidate effects tried (default: all)")
     p.set_defaults(func=run)

@@ -324,7 +324,7 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
     return out
 
 
-def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.01,
+def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.001,
                        effects=NONLINEAR_EFFECTS) -> NonlinearAnalysis:
     """Detect and name the nonlinear effects of the library (see the module docstring)."""
     notes: list[str] = []

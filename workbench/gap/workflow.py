@@ -55,7 +55,7 @@ class GapSettings:
         Largest parasitic suspension frequency tried.
     """
 
-    alpha: float = 0.01
+    alpha: float = 0.001
     max_effects: int = 3
     effects: tuple[str, ...] = EFFECT_NAMES[:-1]
     band_hz: tuple[float, float] | None = None
