@@ -39,6 +39,7 @@ from .structure import ModalStructure, StructureOptions
 __all__ = [
     "FitSettings", "FitReport", "FitResult", "FitWarning", "ResponseProblem",
     "fit_to_model", "fit_to_frf", "fit_modal", "relative_frf_error", "subspace_fit_grid", "continued_start",
+    "gauss_newton_covariance",
 ]
 
 
@@ -329,9 +330,15 @@ def _solve(problem, target, weight, p0, settings: FitSettings, step: str):
     return p, H, s2, rep
 
 
-def _uncertainty(structure: ModalStructure, p, JtJ, s2):
+def gauss_newton_covariance(JtJ: np.ndarray, kappa: float) -> np.ndarray:
+    """``kappa (J^T J)^-1`` from the Gauss-Newton matrix ``JtJ`` (a pseudo-inverse after scaling
+    it to a unit diagonal)."""
     d = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
-    cov = s2 * np.linalg.pinv(JtJ / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
+    return kappa * np.linalg.pinv(JtJ / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
+
+
+def _uncertainty(structure: ModalStructure, p, JtJ, s2):
+    cov = gauss_newton_covariance(JtJ, s2)
     pf = ca.SX.sym("p", structure.n_params)
     phys = structure.physical_function()
     Jp = np.array(ca.Function("jp", [pf], [ca.jacobian(phys(pf), pf)])(p))

@@ -54,11 +54,12 @@ import scipy.stats
 from .._checks import as_real_array
 from ..errors import ConfigError, FitError
 from ..models import ModalModel
-from .fitting import FitReport, FitResult, FitWarning, continued_start
+from .fitting import FitReport, FitResult, FitWarning, continued_start, gauss_newton_covariance
 from .structure import ModalStructure, StructureOptions
 
 __all__ = ["SMLSettings", "SMLCheck", "SMLProblem", "fit_sml", "sml_check", "check_fit", "sml_applicable",
-           "CHECK_BANDS_HZ", "whiten", "whitened", "scaled_chi2_sf", "cost_moments", "parameter_covariance_factor"]
+           "CHECK_BANDS_HZ", "whiten", "whitened", "scaled_chi2_sf", "normalised_elements", "interior", "cost_moments",
+           "parameter_covariance_factor"]
 
 #: Band edges (Hz) of the self-check's residual cells (the last band runs to Nyquist).
 CHECK_BANDS_HZ = (0.0, 20.0, 100.0, 300.0, 700.0, 1500.0, 3000.0)
@@ -321,16 +322,19 @@ class SMLProblem:
     def normalised_residuals(self, p) -> np.ndarray:
         """``|G_hat - G(theta)|^2 / var(G_hat)`` per line and element, shape ``(n, l, m)``, with
         ``var(G_hat_ab) = sum_j |W_jb|^2 C_e,aa(theta)`` (``W = U^+``, ``C_e`` at the model)."""
-        out = []
-        for sl in self._blocks():
-            G = self.response(p, sl)
-            l = self.l
-            A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
-            Ce = np.real(np.einsum("kab,kbc,kac->ka", A, self.Cz[sl], A.conj())) / self.P
-            W = np.linalg.pinv(self.U[sl])                               # (n, n_exp, m)
-            var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, Ce)
-            out.append(np.abs(self.G_hat[sl] - G) ** 2 / np.maximum(var, np.finfo(float).tiny))
-        return np.concatenate(out)
+        return np.concatenate([normalised_elements(self.response(p, sl), self.G_hat[sl], self.U[sl], self.Cz[sl],
+                                                   self.P) for sl in self._blocks()])
+
+
+def normalised_elements(G, G_hat, U, Cz, P: int) -> np.ndarray:
+    """``|G_hat - G|^2 / var(G_hat)`` per line and element, shape ``(n, l, m)``, with
+    ``var(G_hat_ab) = sum_j |W_jb|^2 C_e,aa`` (``W = U^+``, ``C_e`` of :func:`whiten` at ``G``)."""
+    l = G.shape[1]
+    A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
+    Ce = np.real(np.einsum("kab,kbc,kac->ka", A, Cz, A.conj())) / P
+    W = np.linalg.pinv(U)                                                # (n, n_exp, m)
+    var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, Ce)
+    return np.abs(G_hat - G) ** 2 / np.maximum(var, np.finfo(float).tiny)
 
 
 def _residual_cholesky(G, Cz, P: int) -> np.ndarray:
@@ -529,11 +533,12 @@ def _physical_std(structure: ModalStructure, p, cov) -> dict[str, np.ndarray]:
     return structure.split_physical(np.sqrt(np.maximum(var, 0)))
 
 
-def _interior(p0, lo, hi) -> np.ndarray:
-    """``p0`` moved strictly inside finite bounds (the trust-region solver starts inside)."""
+def interior(p0, lo, hi, rel: float = 1e-9) -> np.ndarray:
+    """``p0`` moved strictly inside finite bounds, by ``rel`` of their span (at least of 1): the
+    trust-region solver starts inside."""
     span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-    eps = 1e-9 * np.maximum(span, 1.0)
-    return np.minimum(np.maximum(p0, lo + eps), hi - eps)
+    eps = rel * np.maximum(span, 1.0)
+    return np.minimum(np.maximum(np.asarray(p0, float), lo + eps), hi - eps)
 
 
 def fit_sml(start, frf, *, fs: float | None = None, options: StructureOptions | None = None,
@@ -571,7 +576,7 @@ def fit_sml(start, frf, *, fs: float | None = None, options: StructureOptions | 
     structure = ModalStructure.from_model(start_model, options, dt=1.0 / fs)
     problem = SMLProblem(structure, frf, settings.band_hz, settings.chunk)
     lo, hi = structure.lower, structure.upper
-    p0 = _interior(structure.p0, lo, hi)
+    p0 = interior(structure.p0, lo, hi)
     t0 = time.perf_counter()
     cost0 = problem.cost(p0)
     sol = scipy.optimize.least_squares(problem.residual, p0, jac=problem.jacobian, bounds=(lo, hi), method="trf",
@@ -581,11 +586,9 @@ def fit_sml(start, frf, *, fs: float | None = None, options: StructureOptions | 
     p = sol.x
     converged = bool(sol.status > 0)
     check = sml_check(problem, p, alpha=settings.alpha)
-    J = problem.jacobian(p)
-    JtJ = J.T @ J
     kappa = parameter_covariance_factor(problem.nu, problem.l) * max(1.0, check.cost_per_dof)
-    d = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
-    cov = kappa * np.linalg.pinv(JtJ / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
+    J = problem.jacobian(p)
+    cov = gauss_newton_covariance(J.T @ J, kappa)
     std = _physical_std(structure, p, cov)
     status = {1: "converged (gtol)", 2: "converged (ftol)", 3: "converged (xtol)", 4: "converged (ftol, xtol)",
               0: "max_iter", -1: "failed"}.get(int(sol.status), str(sol.message))

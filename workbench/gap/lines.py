@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DatasetError
-from ..fit.sml import cost_moments, parameter_covariance_factor, scaled_chi2_sf, whitened
+from ..fit.sml import cost_moments, normalised_elements, parameter_covariance_factor, scaled_chi2_sf, whitened
 from ..frf import U_SNR_MIN
 
 __all__ = ["GapLines", "relative_rms"]
@@ -86,12 +86,7 @@ class GapLines:
     def output_cost(self, G: np.ndarray) -> np.ndarray:
         """Per line and output ``|G_hat - G|^2 / var(G_hat)`` summed over inputs, ``(n_lines, l)``
         (the variance at the model, as :meth:`workbench.fit.sml.SMLProblem.normalised_residuals`)."""
-        l = self.l
-        A = np.concatenate([np.broadcast_to(np.eye(l), G.shape[:1] + (l, l)), -G], axis=2)
-        Ce = np.real(np.einsum("kab,kbc,kac->ka", A, self.Cz, A.conj())) / self.P
-        W = np.linalg.pinv(self.U)
-        var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, Ce)
-        return np.sum(np.abs(self.G_hat - G) ** 2 / np.maximum(var, np.finfo(float).tiny), axis=2)
+        return normalised_elements(G, self.G_hat, self.U, self.Cz, self.P).sum(axis=2)
 
     @property
     def line_mean(self) -> float:

@@ -277,7 +277,7 @@ def _regressions(dataset, frf, model: ModalModel, n_transient: int) -> list[dict
     out = []
     n_real = 2 * E.size
     for r, i in enumerate(rig):
-        H = _force_response(model, i, f[use], dt)
+        H = prep["H"][r]
         q, v = q_t[:, :, r], v_t[:, :, r]
         v_rms = float(np.sqrt(np.mean(v**2))) or 1e-300
         lin = np.fft.rfft(np.stack([q, v], axis=2), axis=1)[:, use]     # stiffness and damping terms

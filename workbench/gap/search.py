@@ -27,6 +27,8 @@ import scipy.optimize
 import scipy.stats
 
 from .. import effects as fx
+from ..fit.fitting import gauss_newton_covariance
+from ..fit.sml import interior
 from .candidates import Candidate, Context
 
 __all__ = ["CandidateFit", "fit_candidate", "select", "joint_refit", "flatten_numeric"]
@@ -87,9 +89,7 @@ def _std_like(d: dict, keys: list[str], std: np.ndarray) -> dict:
 
 
 def _interior(x, lo, hi):
-    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-    eps = 1e-7 * np.maximum(span, 1.0)
-    return np.minimum(np.maximum(np.asarray(x, float), lo + eps), hi - eps)
+    return interior(x, lo, hi, rel=1e-7)
 
 
 def physical_std(physical, x: np.ndarray, cov: np.ndarray) -> dict:
@@ -109,9 +109,7 @@ def physical_std(physical, x: np.ndarray, cov: np.ndarray) -> dict:
 def _covariance(ctx: Context, J: np.ndarray, cost: float, n_params: int) -> np.ndarray:
     lines = ctx.lines
     kappa = lines.covariance_factor * max(1.0, lines.normalised_from_cost(cost, n_params))
-    JtJ = J.T @ J
-    d = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
-    return kappa * np.linalg.pinv(JtJ / np.outer(d, d), rcond=1e-12) / np.outer(d, d)
+    return gauss_newton_covariance(J.T @ J, kappa)
 
 
 def _least_squares(fun, starts, lo, hi, max_nfev: int):
@@ -182,14 +180,13 @@ def joint_refit(ctx0: Context, fits: list[CandidateFit], *, max_nfev: int = 80) 
     sizes = [c.n_params for c in cands]
     cuts = np.cumsum([0] + sizes)
     lines = ctx0.lines
-    fixed = tuple(e for e in ctx0.found)
 
     def effects(x):
         return tuple(c.build(x[a:b]) for c, a, b in zip(cands, cuts[:-1], cuts[1:]))
 
     def fun(x):
         try:
-            return lines.residual(ctx0.response(effects(x)) if fixed == () else ctx0.response(effects(x)))
+            return lines.residual(ctx0.response(effects(x)))
         except Exception:  # noqa: BLE001
             return np.full(lines.n_real, 1e6)
 
