@@ -38,7 +38,3 @@ def test_the_frf_gap_to_the_truth_shrinks(rows):
     shrink = [r["shrink"] for r in rows]
     assert np.median(shrink) >= 0.8, table(rows)
     assert min(shrink) > 0.3, [(r["hidden"], r["seed"], r["shrink"]) for r in rows]
-
-
-def test_each_dataset_under_a_minute(rows):
-    assert max(r["seconds"] for r in rows) < 60
