@@ -18,7 +18,10 @@ that is not linear (e.g. a constrained, optimisation-based one) can close the sa
 
 :class:`ModalModel` is the paper's modal-decomposition-dependent model (eqs. (5)-(8)): every
 mode ``i`` is a 2x2 block ``A_i = [[0, 1], [-w_i^2, -2 zeta_i w_i]]``, ``B_i = [[0...0], [b_i]]``,
-``C_i = [c_qi, c_vi]``; rigid-body modes have ``w_i = 0``.
+``C_i = [c_qi, c_vi]``; rigid-body modes have ``w_i = 0``. A rigid mode with viscous damping
+(kind ``"viscous"``: an integrator with a real pole, e.g. a motor axis with viscous friction) has
+the block ``[[0, 1], [0, -w_i]]``: ``w_i`` is the rate of its real pole ``s = -w_i`` and ``zeta_i``
+is not used.
 
 All are frozen dataclasses of numpy arrays plus names. Frequency responses are arrays shaped
 ``(n_freq, n_outputs, n_inputs)`` and take frequencies in Hz. Units are the paper's consistent
@@ -46,10 +49,14 @@ from .errors import ControllerError, ModelError, WorkbenchError
 
 __all__ = [
     "StateSpaceModel", "LinearController", "Controller", "ModalModel", "ModeKind", "paper_model", "zoh",
-    "control_name", "control_names", "recorded_names",
+    "control_name", "control_names", "recorded_names", "MODE_KINDS", "INTEGRATING_KINDS",
 ]
 
-ModeKind = Literal["rigid", "flexible", "real"]
+ModeKind = Literal["rigid", "flexible", "real", "viscous"]
+#: Every mode kind (:data:`ModeKind`).
+MODE_KINDS = ("rigid", "flexible", "real", "viscous")
+#: The kinds with a pole at ``s = 0`` (an integrator): a rigid mode, with or without viscous damping.
+INTEGRATING_KINDS = ("rigid", "viscous")
 
 
 def _delay_vector(value, m: int, error=ModelError) -> np.ndarray:
@@ -618,9 +625,10 @@ class ModalModel:
     Parameters
     ----------
     omega : array_like, shape (n_modes,)
-        Undamped natural frequencies in rad/s (``0`` for a rigid-body mode).
+        Undamped natural frequencies in rad/s (``0`` for a rigid-body mode; for a ``"viscous"``
+        mode the rate of its real pole ``s = -omega``, i.e. viscous damping over mass).
     zeta : array_like, shape (n_modes,)
-        Damping ratios (ignored for rigid modes, kept as given).
+        Damping ratios (ignored for rigid and viscous modes, kept as given).
     b : array_like, shape (n_modes, m)
         Modal input rows ``b_i``.
     c_q, c_v : array_like, shape (l, n_modes)
@@ -629,9 +637,9 @@ class ModalModel:
         Feedthrough; zero by default.
     input_delay : float or array_like, optional
         Input transport delay in seconds.
-    kinds : sequence of {"rigid", "flexible", "real"}, optional
+    kinds : sequence of {"rigid", "flexible", "real", "viscous"}, optional
         Mode kinds; by default ``rigid`` where ``omega == 0``, ``real`` where ``zeta >= 1``
-        and ``flexible`` otherwise.
+        and ``flexible`` otherwise (``viscous`` only when given).
     input_names, output_names, mode_names : sequence of str, optional
     """
 
@@ -668,14 +676,14 @@ class ModalModel:
             kinds = tuple("rigid" if w == 0 else ("real" if z >= 1 else "flexible") for w, z in zip(omega, zeta))
         else:
             kinds = tuple(str(x) for x in self.kinds)
-            if len(kinds) != k or not set(kinds) <= {"rigid", "flexible", "real"}:
-                raise ModelError(f"kinds: expected {k} of 'rigid', 'flexible', 'real', got {list(kinds)}")
+            if len(kinds) != k or not set(kinds) <= set(MODE_KINDS):
+                raise ModelError(f"kinds: expected {k} of {', '.join(map(repr, MODE_KINDS))}, got {list(kinds)}")
         for key, v in dict(omega=omega, zeta=zeta, b=b, c_q=c_q, c_v=c_v, D=D, kinds=kinds).items():
             object.__setattr__(self, key, v)
         object.__setattr__(self, "input_delay", _delay_vector(self.input_delay, m))
         object.__setattr__(self, "input_names", _names(self.input_names, m, "u", "input_names", ModelError))
         object.__setattr__(self, "output_names", _names(self.output_names, l, "y", "output_names", ModelError))
-        default_modes = [f"rigid{i + 1}" if kd == "rigid" else f"m{i + 1}" for i, kd in enumerate(kinds)]
+        default_modes = [f"rigid{i + 1}" if kd in INTEGRATING_KINDS else f"m{i + 1}" for i, kd in enumerate(kinds)]
         mode_names = _names(self.mode_names or default_modes, k, "mode", "mode_names", ModelError)
         object.__setattr__(self, "mode_names", mode_names)
 
@@ -700,6 +708,27 @@ class ModalModel:
         """Indices of the modes of one kind."""
         return np.array([i for i, k in enumerate(self.kinds) if k == kind], dtype=int)
 
+    def integrating(self) -> np.ndarray:
+        """Indices of the modes with a pole at ``s = 0``: rigid and viscous (:data:`INTEGRATING_KINDS`)."""
+        return np.array([i for i, k in enumerate(self.kinds) if k in INTEGRATING_KINDS], dtype=int)
+
+    def block_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness ``k_i`` and damping ``c_i`` of every mode block ``[[0, 1], [-k_i, -c_i]]``.
+
+        ``k = w^2``, ``c = 2 zeta w``, except a viscous mode: ``k = 0``, ``c = w`` (its real pole's rate).
+
+        Examples
+        --------
+        >>> m = ModalModel([0.0, 2.0, 10.0], [0.0, 0.0, 0.1], np.ones((3, 1)), np.ones((1, 3)), np.zeros((1, 3)),
+        ...                kinds=["rigid", "viscous", "flexible"])
+        >>> [v.tolist() for v in m.block_coefficients()]
+        [[0.0, 0.0, 100.0], [0.0, 2.0, 2.0]]
+        """
+        viscous = np.array([k == "viscous" for k in self.kinds], bool)
+        k = np.where(viscous, 0.0, self.omega**2)
+        c = np.where(viscous, self.omega, 2 * self.zeta * self.omega)
+        return k, c
+
     def select(self, index) -> ModalModel:
         """A model with only the modes ``index`` (ints or a boolean mask); D kept."""
         idx = np.arange(self.n_modes)[index]
@@ -717,7 +746,8 @@ class ModalModel:
         """
         f = as_real_array(f_hz, "f_hz", (0, 1), ModelError).reshape(-1)
         s = 2j * np.pi * f
-        den = s[None, :] ** 2 + 2 * (self.zeta * self.omega)[:, None] * s[None, :] + (self.omega**2)[:, None]
+        kk, cc = self.block_coefficients()
+        den = s[None, :] ** 2 + cc[:, None] * s[None, :] + kk[:, None]
         num = self.c_q.T[:, None, :] + s[None, :, None] * self.c_v.T[:, None, :]  # (k, f, l)
         G = (num / den[:, :, None])[..., None] * self.b[:, None, None, :]
         if np.any(self.input_delay):
@@ -762,8 +792,9 @@ class ModalModel:
             groups.setdefault((int(d[j]), float(frac[j])), []).append(j)
         G = np.zeros((f.size, l, m), complex) + self.D[None]
         e = np.array([[0.0], [1.0]])
+        kk, cc = self.block_coefficients()
         for i in range(self.n_modes):
-            A = np.array([[0.0, 1.0], [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i]]])
+            A = np.array([[0.0, 1.0], [-kk[i], -cc[i]]])
             Phi, Gam = zoh(A, e, dt)
             a, b, c, dd = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
             det = (z - a) * (z - dd) - b * c                              # (zI - Phi)^-1 = adj / det
@@ -787,10 +818,11 @@ class ModalModel:
         A = np.zeros((2 * k, 2 * k))
         B = np.zeros((2 * k, m))
         C = np.zeros((l, 2 * k))
+        kk, cc = self.block_coefficients()
         for i in range(k):
             A[2 * i, 2 * i + 1] = 1.0
-            A[2 * i + 1, 2 * i] = -self.omega[i] ** 2
-            A[2 * i + 1, 2 * i + 1] = -2 * self.zeta[i] * self.omega[i]
+            A[2 * i + 1, 2 * i] = -kk[i]
+            A[2 * i + 1, 2 * i + 1] = -cc[i]
             B[2 * i + 1] = self.b[i]
             C[:, 2 * i] = self.c_q[:, i]
             C[:, 2 * i + 1] = self.c_v[:, i]
@@ -798,8 +830,9 @@ class ModalModel:
 
     def poles(self) -> np.ndarray:
         """Continuous-time poles of every mode, two per mode."""
-        return np.concatenate([np.roots([1.0, 2 * z * w, w * w]) if w > 0 else np.zeros(2)
-                               for w, z in zip(self.omega, self.zeta)]) if self.n_modes else np.zeros(0)
+        kk, cc = self.block_coefficients()
+        return np.concatenate([np.roots([1.0, c, k]) if (k > 0 or c > 0) else np.zeros(2)
+                               for k, c in zip(kk, cc)]) if self.n_modes else np.zeros(0)
 
     @classmethod
     def paper(cls) -> ModalModel:

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 
 def _load(path: str):
@@ -14,27 +15,32 @@ def _load(path: str):
 
     model, _, metadata = load_model_file(path)
     tol = (metadata or {}).get("rigid_tol_hz")
-    return model, (float(tol) if isinstance(tol, (int, float)) else None)
+    return model, (float(tol) if isinstance(tol, (int, float)) else None), metadata or {}
 
 
 def run(args: argparse.Namespace) -> int:
     import warnings
 
+    from ..fit.start import viscous_min_hz
     from ..modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
 
-    model, recorded_tol = _load(args.model)
+    model, recorded_tol, metadata = _load(args.model)
     tol = args.rigid_tol_hz if args.rigid_tol_hz is not None else recorded_tol
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModalWarning)  # reported below instead
-        conv = to_modal(model, rigid_tol_hz=tol)
+        # viscous rigid modes where the identification's lowest excited line resolves their real pole
+        conv = to_modal(model, rigid_tol_hz=tol,
+                        viscous_min_hz=viscous_min_hz(SimpleNamespace(diagnostics=metadata.get("diagnostics"))))
     crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None)
     if args.json:
         print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
     else:
         how = "exact: the model is in the modal class" if conv.exact else "see the warnings"
         print(f"conversion error (largest relative FRF error over {conv.f_hz.min():.3g}-{conv.f_hz.max():.3g} Hz): "
-              f"{conv.conversion_error:.3g} ({how}); rigid modes: {conv.modal.indices('rigid').size} "
-              f"(poles within {conv.rigid_tol_hz:.3g} Hz)\n")
+              f"{conv.conversion_error:.3g} ({how}); rigid modes: {conv.modal.integrating().size} "
+              f"(poles within {conv.rigid_tol_hz:.3g} Hz"
+              + (f", {conv.modal.indices('viscous').size} with viscous damping" if conv.modal.indices("viscous").size
+                 else "") + ")\n")
         print(modal_table(conv.modal, crit, conv.complexity))
         for w in conv.warnings:
             print(f"warning: {w}", file=sys.stderr)

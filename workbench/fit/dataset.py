@@ -386,7 +386,7 @@ def fit_summary(result: FitResult) -> dict[str, Any]:
             damping_ratio=float(m.zeta[i]), b=m.b[i].tolist(), c_q=m.c_q[:, i].tolist(),
             c_v=m.c_v[:, i].tolist(), frequency_hz_std=float(std["omega"][i] / (2 * np.pi)),
             damping_ratio_std=float(std["zeta"][i])))
-    rig = m.indices("rigid")
+    rig = m.integrating()
     out = dict(
         modes=modes, rigid_b=m.b[rig].tolist(), rigid_b_std=std["b"][rig].tolist(),
         converged=bool(result.converged), fits=[r.as_dict() for r in result.reports],

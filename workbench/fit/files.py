@@ -6,7 +6,7 @@ as extras:
 
 ``modal_omega``, ``modal_zeta`` (n_modes,), ``modal_b`` (n_modes, m), ``modal_c_q``,
 ``modal_c_v`` (l, n_modes), ``modal_D`` (l, m), ``modal_input_delay`` (m,), ``modal_kind``
-(n_modes,: 0 rigid, 1 flexible, 2 real), and ``*_std`` for ``omega``, ``zeta``, ``b``, ``c_q``,
+(n_modes,: 0 rigid, 1 flexible, 2 real, 3 viscous), and ``*_std`` for ``omega``, ``zeta``, ``b``, ``c_q``,
 ``c_v``. Mode names go in the metadata (``modal_mode_names``), the fits' diagnostics in
 ``fit`` (one entry per fit step, ``FitReport.as_dict``).
 
@@ -35,7 +35,7 @@ from .fitting import FitResult
 
 __all__ = ["save_fitted_model", "load_fitted_model", "modal_std_arrays", "save_model", "load_model"]
 
-_KINDS = ("rigid", "flexible", "real")
+_KINDS = ("rigid", "flexible", "real", "viscous")
 
 
 def modal_std_arrays(result: FitResult) -> dict[str, np.ndarray]:
@@ -43,13 +43,16 @@ def modal_std_arrays(result: FitResult) -> dict[str, np.ndarray]:
     m = result.model
     out = dict(omega=np.zeros(m.n_modes), zeta=np.zeros(m.n_modes), b=np.zeros(m.b.shape),
                c_q=np.zeros(m.c_q.shape), c_v=np.zeros(m.c_v.shape), D=result.std.get("D", np.zeros(m.D.shape)))
-    rig = m.indices("rigid")
+    rig = m.integrating()
     if rig.size:
         out["b"][rig] = result.std["rigid.b"]
         out["c_q"][:, rig] = result.std["rigid.c_q"]
         out["c_v"][:, rig] = result.std["rigid.c_v"]
+        for j, i in enumerate(rig):
+            if m.kinds[i] == "viscous" and "rigid.damping" in result.std:
+                out["omega"][i] = result.std["rigid.damping"][j]  # a viscous mode's omega is its damping rate
     for i, nm in enumerate(m.mode_names):
-        if m.kinds[i] == "rigid":
+        if i in rig:
             continue
         out["omega"][i] = result.std[f"{nm}.omega"][0]
         out["zeta"][i] = result.std[f"{nm}.zeta"][0]
@@ -145,8 +148,9 @@ def load_fitted_model(path) -> ModalModel:
     kinds = None
     if "modal_kind" in extras:
         codes = np.asarray(extras["modal_kind"]).astype(int).reshape(-1)
-        if np.any((codes < 0) | (codes > 2)):
-            raise ModelError(f"modal_kind: expected codes 0 (rigid), 1 (flexible), 2 (real), got {codes.tolist()}")
+        if np.any((codes < 0) | (codes >= len(_KINDS))):
+            raise ModelError(f"modal_kind: expected codes 0 (rigid), 1 (flexible), 2 (real), 3 (viscous), "
+                             f"got {codes.tolist()}")
         kinds = [_KINDS[c] for c in codes]
     names = (metadata or {}).get("modal_mode_names")
     return ModalModel(

@@ -167,10 +167,15 @@ class FitResult:
         for i, nm in enumerate(self.model.mode_names):
             if f"{nm}.{key}" in self.std:
                 out[i] = self.std[f"{nm}.{key}"][0]
+        if key == "omega" and "rigid.damping" in self.std:  # a viscous mode's omega is its damping rate
+            for j, i in enumerate(self.model.integrating()):
+                if self.model.kinds[i] == "viscous":
+                    out[i] = self.std["rigid.damping"][j]
         return out
 
     def parameter_table(self) -> list[dict[str, Any]]:
-        """Per flexible/real mode: name, kind, frequency and damping with their std."""
+        """Per flexible, real or viscous mode: name, kind, frequency and damping with their std
+        (for a viscous mode the frequency of its real pole; its damping ratio is not used)."""
         rows = []
         for i, nm in enumerate(self.model.mode_names):
             if self.model.kinds[i] == "rigid":

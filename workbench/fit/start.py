@@ -18,7 +18,24 @@ from ..errors import FitError, ModalError
 from ..modal import LIGHT_DAMPING, ModalConversion, to_modal
 from ..models import ModalModel, StateSpaceModel
 
-__all__ = ["starting_model", "default_start", "rigid_evidence"]
+__all__ = ["starting_model", "default_start", "rigid_evidence", "viscous_min_hz", "VISCOUS_MIN_LINES"]
+
+#: A rigid mode of the estimate whose real pole is at least this many times the lowest excited
+#: frequency of the data away from ``s = 0`` is a rigid mode with viscous damping (kind
+#: ``"viscous"``, :func:`workbench.modal.to_modal`'s ``viscous_min_hz``). Below the lowest
+#: excited line the data cannot tell such a pole from ``s = 0``. Measured: the viscous rates of
+#: the double-integrator clusters of ``tests/realistic.py`` (6 rigid modes, 4 seeds and periods)
+#: are at most 0.46 times the lowest line; a 0.34 Hz viscous pole seen from 0.16 Hz lines is 2.1.
+VISCOUS_MIN_LINES = 1.0
+
+
+def viscous_min_hz(identified) -> float | None:
+    """The smallest viscous rate (Hz) the estimate's data resolve: :data:`VISCOUS_MIN_LINES` times
+    the lowest excited frequency of its data (``diagnostics["lowest_excited_hz"]``), None if unknown."""
+    f_lo = (getattr(identified, "diagnostics", None) or {}).get("lowest_excited_hz")
+    if isinstance(f_lo, (int, float)) and not isinstance(f_lo, bool) and f_lo > 0 and np.isfinite(f_lo):
+        return VISCOUS_MIN_LINES * float(f_lo)
+    return None
 
 
 @dataclass(frozen=True)
@@ -51,7 +68,8 @@ def rigid_evidence(conversion: ModalConversion) -> dict:
     ``tol_hz``: the rigid tolerance of the conversion; ``poles_within``: the number of
     continuous-time poles of the estimate with ``|s| / 2 pi <= tol_hz``; ``max_within_hz``:
     the largest of them; ``lowest_other_hz``: the lowest pole outside; ``conversion``: the rigid
-    modes the conversion made of them (the rank of the cluster's double-integrator terms).
+    modes the conversion made of them (the rank of the cluster's double-integrator terms), rigid
+    and viscous; ``viscous``: the viscous ones, with the frequency of their real pole (Hz).
     """
     poles = np.asarray(conversion.continuous.poles(), complex)
     f = np.abs(poles) / (2 * np.pi)
@@ -61,7 +79,9 @@ def rigid_evidence(conversion: ModalConversion) -> dict:
         "tol_hz": tol, "poles_within": int(np.count_nonzero(inside)),
         "max_within_hz": float(f[inside].max()) if np.any(inside) else None,
         "lowest_other_hz": float(f[~inside].min()) if np.any(~inside) else None,
-        "conversion": int(conversion.modal.indices("rigid").size),
+        "conversion": int(conversion.modal.integrating().size),
+        "viscous": {conversion.modal.mode_names[i]: float(conversion.modal.frequency_hz[i])
+                    for i in conversion.modal.indices("viscous")},
     }
 
 
@@ -74,6 +94,9 @@ def _evidence_text(ev: dict | None) -> str:
         text += f" (up to {ev['max_within_hz']:.3g} Hz)"
     if ev["lowest_other_hz"] is not None:
         text += f", the next pole at {ev['lowest_other_hz']:.4g} Hz"
+    if ev.get("viscous"):
+        text += ("; with viscous damping (an integrator and a real pole, resolved by the excited lines): "
+                 + ", ".join(f"{k} (pole at {v:.3g} Hz)" for k, v in ev["viscous"].items()))
     return text
 
 
@@ -135,7 +158,8 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
     (('flexible', 'flexible'), 'rigid modes: 0 as given (rigid=none); the conversion has 6')
     """
     wanted = _rigid_count(rigid)
-    keep = [i for i in range(modal.n_modes) if modal.kinds[i] == "rigid" or (
+    integrating = ("rigid", "viscous")
+    keep = [i for i in range(modal.n_modes) if modal.kinds[i] in integrating or (
         modal.kinds[i] == "flexible" and 0 < modal.zeta[i] <= max_damping and 0 < modal.frequency_hz[i] < 0.5 * fs)]
     near: list[int] = []
     if wanted is None and evidence:
@@ -145,7 +169,7 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
             near = [i for i in keep if modal.kinds[i] == "flexible" and modal.frequency_hz[i] < 2 * evidence["tol_hz"]]
         keep = [i for i in keep if i not in near]
     notes, fragments = [], []
-    kept_flex = [modal.frequency_hz[i] for i in keep if modal.kinds[i] != "rigid"]
+    kept_flex = [modal.frequency_hz[i] for i in keep if modal.kinds[i] not in integrating]
     f_low = min(kept_flex) if kept_flex else 0.5 * fs
     for i in range(modal.n_modes):
         if i in keep:
@@ -168,7 +192,7 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
                      "plant is strictly proper (fit it with StructureOptions(fit_feedthrough=True), "
                      "workbench fit --fit-feedthrough)")
         start = dataclasses.replace(start, D=np.zeros_like(start.D))
-    rig = start.indices("rigid")
+    rig = start.integrating()
     n_conv = rig.size
     l, m = start.n_outputs, start.n_inputs
     if wanted is None:
@@ -218,7 +242,7 @@ def _replace_rigid(start: ModalModel, frf, fs: float, rigid_band_hz: tuple[float
     (all of them when ``n_rigid`` is the number of outputs), ``b`` rows by least squares on
     the FRF; returns the model and those outputs' names."""
     n_out = start.n_outputs
-    others = start.select([i for i in range(start.n_modes) if start.kinds[i] != "rigid"])
+    others = start.select([i for i in range(start.n_modes) if start.kinds[i] not in ("rigid", "viscous")])
     if n_rigid == 0:
         return others, []
     f = np.asarray(frf.f_hz, float)
@@ -287,7 +311,7 @@ def default_start(identified, frf=None, fs: float | None = None, *, rigid: Rigid
     if not fs or not fs > 0:
         raise FitError(f"fs: expected a sample rate > 0 Hz (the estimate is continuous and no FRF fs), got {fs}")
     tol = rigid_tol_hz if rigid_tol_hz is not None else getattr(identified, "rigid_tol_hz", None)
-    conversion, fold_note = _convert_estimate(model, tol)
+    conversion, fold_note = _convert_estimate(model, tol, viscous_min_hz(identified))
     if frf is None:
         f = np.geomspace(1.0, 20.0, 40)
         G = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
@@ -298,12 +322,13 @@ def default_start(identified, frf=None, fs: float | None = None, *, rigid: Rigid
     return start, notes, conversion
 
 
-def _convert_estimate(model: StateSpaceModel, tol: float | None) -> tuple[ModalConversion, str]:
+def _convert_estimate(model: StateSpaceModel, tol: float | None,
+                      viscous_hz: float | None = None) -> tuple[ModalConversion, str]:
     """The estimate's modal conversion; poles of a discrete estimate on the negative real axis
     (no continuous-time equivalent: noise at the Nyquist frequency) are folded into ``D`` with
     the fast poles, which is noted."""
     try:
-        return to_modal(model, rigid_tol_hz=tol, warn=False), ""
+        return to_modal(model, rigid_tol_hz=tol, warn=False, viscous_min_hz=viscous_hz), ""
     except ModalError:
         if not model.is_discrete:
             raise
@@ -312,7 +337,7 @@ def _convert_estimate(model: StateSpaceModel, tol: float | None) -> tuple[ModalC
         if not neg.size or neg.max() >= 0.99:
             raise
         fold = float(min(max(0.05, 1.01 * neg.max()), 0.995))
-        conv = to_modal(model, rigid_tol_hz=tol, warn=False, fast_pole_tol=fold)
+        conv = to_modal(model, rigid_tol_hz=tol, warn=False, fast_pole_tol=fold, viscous_min_hz=viscous_hz)
         return conv, (f"estimate: {neg.size} pole(s) on the negative real axis of the z-plane (|z| up to "
                       f"{neg.max():.3g}, no continuous-time equivalent) folded into D with all poles of "
                       f"|z| < {fold:.3g}")

@@ -15,7 +15,9 @@ Scaling: natural frequencies and damping ratios are fitted as ``log(w / w0)`` an
 ``b_i`` / ``c_i`` scale ambiguity (only their product is identifiable) is removed by fixing the
 largest-magnitude entry of each ``c_qi`` at its starting value. Rigid modes share the dynamics
 ``1/s^2``, so only ``C_r B_r`` is identifiable: either the output columns are fixed (unit vectors,
-eq. (20)) and ``B_r`` is fitted, or ``C_r`` is fitted with ``B_r`` fixed.
+eq. (20)) and ``B_r`` is fitted, or ``C_r`` is fitted with ``B_r`` fixed. A rigid mode with
+viscous damping (kind ``"viscous"``, ``1 / (s (s + c))``) belongs to the same group, with its
+damping ``c`` (the rate of its real pole, rad/s) fitted and its stiffness held at zero.
 
 Sampled data: when ``dt > 0`` the response is the **exact zero-order-hold equivalent** of the
 modal model, evaluated per 2x2 mode block in closed form (``Phi = exp(A_i dt)``,
@@ -230,7 +232,8 @@ class ModalStructure:
         if not np.isfinite(dt) or dt < 0:
             raise ConfigError(f"dt: expected 0 (continuous) or a sample time > 0 s, got {dt}")
         l, _m = model.n_outputs, model.n_inputs
-        rig = model.indices("rigid")
+        rig = model.integrating()
+        viscous = np.array([model.kinds[i] == "viscous" for i in rig], bool)
         blocks: list[ParameterBlock] = []
         # rigid modes ------------------------------------------------------------------
         if rig.size:
@@ -251,30 +254,35 @@ class ModalStructure:
             blocks.append(_block("rigid.c_v", cv_r, "linear", cq_scale * 1e-3, free=cv_free))
             names = [model.mode_names[i] for i in rig]
             if opts.parasitic is True:
-                par = np.ones(rig.size, bool)
+                par = ~viscous
             elif opts.parasitic is False:
                 par = np.zeros(rig.size, bool)
             else:
-                unknown = set(opts.parasitic) - set(names)
+                plain = [n for n, v in zip(names, viscous) if not v]
+                unknown = set(opts.parasitic) - set(plain)
                 if unknown:
-                    raise ConfigError(f"parasitic: unknown rigid modes {sorted(unknown)}; rigid modes are {names}")
+                    raise ConfigError(f"parasitic: unknown rigid modes {sorted(unknown)}; rigid modes (without "
+                                      f"viscous damping) are {plain}")
                 par = np.array([n in opts.parasitic for n in names])
             w_max = 2 * np.pi * opts.max_parasitic_hz
-            k0 = np.where(par, model.omega[rig] ** 2, 0.0)
-            c0 = np.where(par, 2 * model.zeta[rig] * model.omega[rig], 0.0)
-            if np.any(k0 > w_max**2):
+            k_all, c_all = model.block_coefficients()
+            k0 = np.where(par, k_all[rig], 0.0)
+            c0 = np.where(par | viscous, c_all[rig], 0.0)
+            if np.any(k0 > w_max**2) or np.any(c0 > 2 * w_max):
                 raise ConfigError(f"parasitic: start frequencies above max_parasitic_hz={opts.max_parasitic_hz}")
-            if np.any((~par) & (model.omega[rig] > 0)):
+            if np.any((~par) & (~viscous) & (model.omega[rig] > 0)):
                 raise ConfigError("model: rigid modes with omega > 0 need parasitic=True for those modes")
-            k_scale, c_scale = (2 * np.pi) ** 2, 2 * np.pi * 0.1
+            k_scale = (2 * np.pi) ** 2
+            c_scale = np.where(viscous & (c0 > 0), c0, 2 * np.pi * 0.1)
             blocks.append(_block("rigid.stiffness", k0, "linear", k_scale, free=par, lower=0.0,
                                  upper=w_max**2 / k_scale))
-            blocks.append(_block("rigid.damping", c0, "linear", c_scale, free=par, lower=0.0,
-                                 upper=2 * w_max / c_scale))
+            c_free = par | viscous
+            blocks.append(_block("rigid.damping", c0, "linear", c_scale, free=c_free, lower=0.0,
+                                 upper=2 * w_max / c_scale[c_free]))
         # flexible and real modes ------------------------------------------------------------
         for i in range(model.n_modes):
             kind = model.kinds[i]
-            if kind == "rigid":
+            if i in rig:
                 continue
             name = model.mode_names[i]
             w0, z0 = float(model.omega[i]), float(model.zeta[i])
@@ -297,7 +305,7 @@ class ModalStructure:
             blocks.append(_block(f"{name}.c_v", model.c_v[:, i], "linear", _rms(cq) / w0))
         # feedthrough and delay ----------------------------------------------------------
         d_scale = 1.0
-        flex = [i for i in range(model.n_modes) if model.kinds[i] != "rigid"]
+        flex = [i for i in range(model.n_modes) if i not in rig]
         if flex:
             d_scale = 1e-2 * max(_rms(np.outer(model.c_q[:, i], model.b[i])) / model.omega[i] ** 2 for i in flex)
         blocks.append(_block("D", model.D, "linear", d_scale, free=opts.fit_feedthrough))
@@ -390,15 +398,16 @@ class ModalStructure:
         model = self.start
         omega, zeta = model.omega.copy(), model.zeta.copy()
         b, c_q, c_v = model.b.copy(), model.c_q.copy(), model.c_v.copy()
-        rig = model.indices("rigid")
+        rig = model.integrating()
         if rig.size:
             b[rig], c_q[:, rig], c_v[:, rig] = v["rigid.b"], v["rigid.c_q"], v["rigid.c_v"]
             k, c = v["rigid.stiffness"], v["rigid.damping"]
+            viscous = np.array([model.kinds[i] == "viscous" for i in rig], bool)
             w = np.where(k > 0, np.sqrt(np.maximum(k, 0)), np.where(c > 0, 1e-12, 0.0))
-            omega[rig] = w
-            zeta[rig] = np.where(w > 0, c / (2 * np.where(w > 0, w, 1.0)), 0.0)
+            omega[rig] = np.where(viscous, c, w)
+            zeta[rig] = np.where(viscous, 0.0, np.where(w > 0, c / (2 * np.where(w > 0, w, 1.0)), 0.0))
         for i in range(model.n_modes):
-            if model.kinds[i] == "rigid":
+            if i in rig:
                 continue
             nm = model.mode_names[i]
             omega[i], zeta[i] = v[f"{nm}.omega"][0], v[f"{nm}.zeta"][0]
@@ -416,8 +425,8 @@ class ModalStructure:
         tau = v["delay"][0]
         fit_delay = self._block("delay").n_free > 0
         Gr, Gi = ca.SX.zeros(l, m), ca.SX.zeros(l, m)
-        rig = model.indices("rigid")
-        par = self._block("rigid.stiffness").free if rig.size else np.zeros(0, bool)
+        rig = model.integrating()
+        par = self._block("rigid.damping").free if rig.size else np.zeros(0, bool)
         terms = []  # (kind, a, c, cq (l,), cv (l,), brow (1, m)) per mode, or a rigid group
         if rig.size:
             B, Cq, Cv = v["rigid.b"], v["rigid.c_q"], v["rigid.c_v"]
@@ -431,7 +440,7 @@ class ModalStructure:
                 terms.append((kind, v["rigid.stiffness"][r], v["rigid.damping"][r],
                               ca.mtimes(Cq[:, r], B[r, :]), ca.mtimes(Cv[:, r], B[r, :])))
         for i in range(model.n_modes):
-            if model.kinds[i] == "rigid":
+            if i in rig:
                 continue
             nm = model.mode_names[i]
             wi, zi = v[f"{nm}.omega"], v[f"{nm}.zeta"]

@@ -23,6 +23,13 @@ inverse zero-order hold :meth:`StateSpaceModel.d2c`):
    allow it. Terms ``C_r A_r^k B_r`` with ``k >= 2`` (an identified cluster whose poles are only
    near 0) are outside the class: the projection drops them and the resulting error is reported
    as ``rigid_error``.
+   **Viscous damping** (with ``viscous_min_hz``): a rigid mode ``c b / (s (s + a))`` (an integrator
+   with a real pole, e.g. a motor axis with viscous friction) has the third term
+   ``M3 = C_r A_r^2 B_r = -C_q diag(a) b``; each mode's rate ``a_i`` is the diagonal of
+   ``-C_q^+ M3 b^+``. A mode whose rate is at least ``2 pi viscous_min_hz`` and that matches a
+   real pole of the cluster (within 25 %) becomes kind ``"viscous"`` (``omega = a_i``), its
+   position column corrected to ``C_q + a_i C_v`` (so ``M2`` is kept); the others stay double
+   integrators. Without ``viscous_min_hz`` every mode of the cluster is a double integrator.
 3. **Complex pairs** become companion blocks ``[[0, 1], [-w^2, -2 zeta w]]`` with ``B_i = [0; b_i]``.
    The residue ``c beta`` of the pole is rank one; the paper form needs the input row ``beta`` to
    be real up to a complex factor. The best such factor (best phase rotation of the modal
@@ -238,6 +245,7 @@ class _RigidModes:
     c_v: np.ndarray
     names: tuple[str, ...]
     notes: tuple[str, ...]
+    rates: np.ndarray | None = None  # viscous rate (rad/s) per mode, 0 for a double integrator
 
     @property
     def n_modes(self) -> int:
@@ -452,14 +460,37 @@ def _rigid_basis(cluster: _Part, rank_tol: float, w_ref: float) -> _RigidBasis:
     return _RigidBasis(b, Cq, Cv, rows)
 
 
-def _rigid_modes(split: _RigidSplit, output_names, rank_tol: float) -> _RigidModes:
+def _viscous_rates(cluster: _Part, b: np.ndarray, c_q: np.ndarray, min_rate: float | None) -> np.ndarray:
+    """Per rigid mode the rate ``a_i`` (rad/s) of its real pole when it is viscous, else 0.
+
+    ``a = diag(-C_q^+ M3 b^+)`` with ``M3 = C_r A_r^2 B_r``; kept where ``a_i >= min_rate`` and the
+    cluster has a real pole within 25 % of ``-a_i`` (see the module docstring)."""
+    n_r = b.shape[0]
+    rates = np.zeros(n_r)
+    if min_rate is None or n_r == 0:
+        return rates
+    Ar, Br, Cr = cluster.A, cluster.B, cluster.C
+    M3 = Cr @ Ar @ Ar @ Br
+    a = np.diag(-np.linalg.pinv(c_q) @ M3 @ np.linalg.pinv(b))
+    lam = np.linalg.eigvals(Ar)
+    real = -lam.real[np.abs(lam.imag) <= 1e-9 * np.maximum(1.0, np.abs(lam))]
+    for i, ai in enumerate(a):
+        if ai >= min_rate and real.size and np.min(np.abs(real - ai)) <= 0.25 * ai:
+            rates[i] = float(ai)
+    return rates
+
+
+def _rigid_modes(split: _RigidSplit, output_names, rank_tol: float, viscous_min_hz: float | None = None) -> _RigidModes:
     """Step 2: the rigid modes, ordered and named by the output they are unit vectors of."""
     basis = _rigid_basis(split.rigid, rank_tol, split.w_ref)
     b, c_q, c_v = basis.b, basis.c_q, basis.c_v
     n_r = b.shape[0]
+    rates = _viscous_rates(split.rigid, b, c_q, None if viscous_min_hz is None else 2 * np.pi * viscous_min_hz)
+    if np.any(rates):
+        c_q = c_q + c_v * rates[None, :]  # M2 = C_q b - C_v diag(a) b kept
     if basis.rows is not None:
         order = np.argsort(basis.rows)
-        b, c_q, c_v = b[order], c_q[:, order], c_v[:, order]
+        b, c_q, c_v, rates = b[order], c_q[:, order], c_v[:, order], rates[order]
         names = tuple(output_names[basis.rows[k]] for k in order)
     else:
         names = tuple(f"rigid{k + 1}" for k in range(n_r))
@@ -468,7 +499,7 @@ def _rigid_modes(split: _RigidSplit, output_names, rank_tol: float) -> _RigidMod
         f"rigid cluster: {nr} states near s = 0 give {n_r} rigid modes "
         f"({2 * n_r} states); the remaining states are not controllable/observable "
         f"as double integrators and were dropped",)
-    return _RigidModes(b, c_q, c_v, names, notes)
+    return _RigidModes(b, c_q, c_v, names, notes, rates)
 
 
 def _best_real_row(beta_rows: np.ndarray):
@@ -636,14 +667,15 @@ def _assemble(cont: StateSpaceModel, rigid: _RigidModes, modes, names) -> ModalM
     """The modal model: rigid modes first, then the non-rigid ones."""
     n_r, m, l = rigid.n_modes, cont.n_inputs, cont.n_outputs
     k_tot = n_r + len(modes)
-    omega = np.concatenate([np.zeros(n_r), [t.omega for t in modes]]) if k_tot else np.zeros(0)
+    rates = np.zeros(n_r) if rigid.rates is None else rigid.rates
+    omega = np.concatenate([rates, [t.omega for t in modes]]) if k_tot else np.zeros(0)
     zeta = np.concatenate([np.zeros(n_r), [t.zeta for t in modes]]) if k_tot else np.zeros(0)
     b = np.vstack([rigid.b] + [t.b[None, :] for t in modes]) if k_tot else np.zeros((0, m))
     c_q = np.hstack([rigid.c_q] + [t.c_q[:, None] for t in modes]) if k_tot else np.zeros((l, 0))
     c_v = np.hstack([rigid.c_v] + [t.c_v[:, None] for t in modes]) if k_tot else np.zeros((l, 0))
     return ModalModel(
         omega, zeta, b, c_q, c_v, D=cont.D, input_delay=cont.input_delay,
-        kinds=["rigid"] * n_r + [t.kind for t in modes],
+        kinds=["viscous" if a > 0 else "rigid" for a in rates] + [t.kind for t in modes],
         input_names=cont.input_names, output_names=cont.output_names,
         mode_names=list(rigid.names) + list(names),
     )
@@ -686,8 +718,8 @@ def _measure_errors(model: StateSpaceModel, inp: _ContinuousInput, split: _Rigid
         r = split.rigid
         l, m = cont.n_outputs, cont.n_inputs
         rig_ref = StateSpaceModel(r.A, r.B, r.C, np.zeros((l, m))).frequency_response(grid)
-        n_r = len(modal.indices("rigid"))
-        rig = modal.select(modal.indices("rigid")).mode_contributions(grid).sum(axis=0) if n_r else 0 * rig_ref
+        n_r = len(modal.integrating())
+        rig = modal.select(modal.integrating()).mode_contributions(grid).sum(axis=0) if n_r else 0 * rig_ref
         if np.any(cont.input_delay):
             rig = rig * np.exp(2j * np.pi * grid[:, None, None] * cont.input_delay[None, None, :])
         rigid = _rel_error(rig, rig_ref)
@@ -705,7 +737,7 @@ def _error_notes(split: _RigidSplit, errors: _Errors, grid: np.ndarray) -> list[
     """Notes on rigid and conversion errors above the rounding level."""
     notes = []
     if errors.rigid > 1e-6:
-        notes.append(f"rigid cluster is not exactly a set of double integrators (poles up to "
+        notes.append(f"rigid cluster is not exactly a set of double integrators or viscous modes (poles up to "
                      f"{np.abs(np.linalg.eigvals(split.rigid.A)).max():.3g} rad/s): projected, relative error "
                      f"{errors.rigid:.3g}")
     if errors.conversion > 1e-6:
@@ -725,6 +757,7 @@ def to_modal(
     warn: bool = True,
     fast_pole_tol: float = 0.05,
     fast_poles: Literal["fold", "raise"] = "fold",
+    viscous_min_hz: float | None = None,
 ) -> ModalConversion:
     """Convert a state-space model to the paper's modal model (eqs. (7), (14)-(15)).
 
@@ -758,6 +791,11 @@ def to_modal(
     fast_poles : {"fold", "raise"}
         What to do with fast poles: fold them into ``D`` (named in ``warnings``) or raise a
         :class:`ModalError`.
+    viscous_min_hz : float, optional
+        A rigid mode whose real pole (viscous damping over mass, from the cluster's third Markov
+        term, see the module docstring) is at least this far from ``s = 0`` (Hz, ``|s| / 2 pi``)
+        becomes a ``"viscous"`` mode. Default None: every rigid mode is a double integrator.
+        :func:`workbench.fit.start.default_start` sets it from the data's lowest excited line.
 
     Returns
     -------
@@ -774,7 +812,9 @@ def to_modal(
     inp = _continuous_input(model, fast_pole_tol, fast_poles)
     cont = inp.continuous
     split = _split_rigid_cluster(cont, rigid_tol_hz)
-    rigid = _rigid_modes(split, cont.output_names, rank_tol)
+    if viscous_min_hz is not None and not (np.isfinite(viscous_min_hz) and viscous_min_hz > 0):
+        raise ModalError(f"viscous_min_hz: expected a frequency > 0 Hz or None, got {viscous_min_hz!r}")
+    rigid = _rigid_modes(split, cont.output_names, rank_tol, viscous_min_hz)
     non_rigid = _non_rigid_modes(split.rest, normalize, real_pair_tol)
     names = _mode_names(non_rigid.modes, rigid.names)
     modal = _assemble(cont, rigid, non_rigid.modes, names)
