@@ -33,7 +33,9 @@ def add_data_arguments(p: argparse.ArgumentParser, *, required: bool = True) -> 
     g.add_argument("--references", type=_names, metavar="NAME,...",
                    help="columns of the excitation r (closed-loop data)")
     g.add_argument("--fs", type=float, metavar="HZ", help="sample rate in Hz (default: the header or the t column)")
-    g.add_argument("--period", type=int, metavar="N", help="samples per period of a periodic excitation")
+    g.add_argument("--period", type=int, metavar="N",
+                   help="samples per period of a periodic excitation (default: the file's, else detected from r "
+                        "when it repeats, with the partial last period dropped; 0: not periodic)")
     g.add_argument("--r-entry", choices=("input", "reference"), dest="r_entry",
                    help="where r enters the loop: added at the plant input or at the setpoint")
 
@@ -43,8 +45,30 @@ def csv_options(args: argparse.Namespace) -> dict:
     return {k: getattr(args, k, None) for k in CSV_OPTIONS}
 
 
+#: The key of the dataset's metadata that holds what loading decided (:func:`load`).
+NOTES_KEY = "data_notes"
+
+
+def data_notes(ds) -> list[str]:
+    """What :func:`load` decided about the record (the detected period, a transient first period)."""
+    return list(ds.metadata.get(NOTES_KEY, []))
+
+
 def load(args: argparse.Namespace):
-    """The dataset of ``args.data`` (one file or several) with the CSV options applied."""
+    """The dataset of ``args.data`` (one file or several) with the CSV options applied, made ready
+    for the periodic methods (:func:`workbench.periodicity.prepare_periodic`: the period detected
+    when neither the file nor ``--period`` gives one, a transient first period detected); the
+    notes are in ``metadata["data_notes"]`` (:func:`data_notes`)."""
+    ds = _load_files(args)
+    from ..periodicity import prepare_periodic
+
+    ds, notes = prepare_periodic(ds, detect=getattr(args, "period", None) is None)
+    if notes:
+        ds = ds.replace(metadata={**ds.metadata, NOTES_KEY: data_notes(ds) + notes})
+    return ds
+
+
+def _load_files(args: argparse.Namespace):
     from ..data import load_dataset
     from ..errors import DatasetError
 

@@ -10,7 +10,7 @@ import time
 import warnings
 from pathlib import Path
 
-from ._data_options import add_data_arguments, load
+from ._data_options import add_data_arguments, data_notes, load
 
 
 def register(subparsers) -> None:
@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         errors["refined_snr_ok"] = None
     meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
             "frf_errors": errors, "start_notes": list(out.start_notes), "rigid_evidence": out.rigid_evidence,
+            "data_notes": data_notes(ds),
             "estimate": args.estimate}
     if check is not None:
         meta["self_check"] = check.as_dict()
@@ -119,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         summary.update(order=int(out.identified.order), frf_errors=errors, seconds=seconds, out=str(args.out),
                        fs=float(ds.fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
                        identify_notes=_identify_notes(out.identified), delay_note=delay_note or None,
+                       data_notes=data_notes(ds),
                        identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
                                                                                 "method")})
         summary.update(consistent=None if check is None else bool(check.consistent),
@@ -130,9 +132,15 @@ def run(args: argparse.Namespace) -> int:
             summary["self_check_note"] = check_note
         print(json.dumps(summary, indent=2))
     else:
+        for note in data_notes(ds):
+            print(f"data: {note}")
         for note in _identify_notes(out.identified) + list(out.start_notes):
             print(f"start: {note}")
         for row in res.parameter_table():
+            if row["kind"] == "viscous":
+                print(f"{row['mode']}: rigid with viscous damping, real pole at {row['frequency_hz']:.4g} +- "
+                      f"{row['frequency_hz_std']:.2g} Hz")
+                continue
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
         labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from ._data_options import add_data_arguments, load
+from ._data_options import add_data_arguments, data_notes, load
 
 
 def register(subparsers) -> None:
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
-    notes = list(res.diagnostics.get("notes", []))
+    notes = data_notes(data) + list(res.diagnostics.get("notes", []))
     meta["notes"] = notes
     save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta, fs=data.fs)
     if args.plots:
@@ -85,4 +85,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"  rigid {n_rigid} (poles within {res.rigid_tol_hz:.3g} Hz)", file=sys.stderr)
         for m in flex:
             print(f"  flexible {m['frequency_hz']:.2f} Hz  zeta {m['damping_ratio']:.4f}", file=sys.stderr)
+    if args.json and res.diagnostics.get("fit_warning"):  # on stderr too: stdout holds the JSON
+        print(f"workbench identify: {res.diagnostics['fit_warning']}", file=sys.stderr)
     return 0

@@ -13,6 +13,7 @@ import numpy as np
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
 from ..models import StateSpaceModel
+from ..periodicity import MAX_SPREAD, period_spread
 from ._projection import is_periodic, project_onto_excitation, project_periodic
 from ._subspace import DeterministicData, ExcitedLines, SubspaceFit, default_horizon, subspace_step
 
@@ -29,6 +30,9 @@ RIGID_TOLERANCE_FS_FRACTION = 5e-5
 #: pairs of a few f_lo (the square-root sensitivity of a Jordan block), which the data cannot
 #: tell apart from s = 0.
 RIGID_TOLERANCE_LINES = 5.0
+#: A simulation VAF (``Identified.fit_percent``) below this (percent) on any output is a warning in
+#: the notes (``diagnostics["fit_warning"]``): the model simulates the data worse than their mean.
+FIT_WARNING_PERCENT = 0.0
 #: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
 PAST_SECONDS = 0.4
 
@@ -426,7 +430,8 @@ def _method_for(settings: IdentifySettings, sig: _Signals, open_loop: bool) -> s
     periodic = is_periodic(sig.r, sig.period)
     if settings.method == "periodic" and not periodic:
         raise IdentificationError(
-            f"method: 'periodic' needs r exactly periodic with period > 0 and at least two periods; "
+            f"method: 'periodic' needs r periodic (within {MAX_SPREAD:g} of its rms) with period > 0 and at least "
+            "two periods; "
             f"got period {sig.period} and {sig.n_samples} samples"
             + ("" if sig.period <= 0 or sig.n_samples < 2 * sig.period else " (r differs between periods)")
         )
@@ -472,6 +477,11 @@ def _periodic_data(sig: _Signals, i: int, settings: IdentifySettings) -> _Prepar
     proj = project_periodic(sig.r, sig.u, sig.y, period, transient_periods)
     excited = ExcitedLines(lines=proj.lines, period=period, U=proj.U, Y=proj.Y, noise=proj.noise)
     diagnostics = {**proj.info, "lowest_excited_hz": proj.lines[0] * sig.fs / period}
+    spread = period_spread(sig.r, period)
+    if spread > 1e-9:
+        diagnostics["r_spread"] = spread
+        diagnostics["spread_note"] = (f"r repeats within its noise (spread between periods {spread:.2g} of its rms): "
+                                      f"its periods are averaged")
     return _Prepared(DeterministicData(proj.u, proj.y, sig.input_names, sig.output_names, excited), diagnostics)
 
 
@@ -501,12 +511,31 @@ def _identified(fit: SubspaceFit, horizon: int, settings: IdentifySettings, meth
                 diagnostics: dict) -> Identified:
     if fit.order_note:
         diagnostics = {**diagnostics, "order_note": fit.order_note}
-    notes = [diagnostics[k] for k in ("horizon_note", "order_note") if diagnostics.get(k)]
+    fit_warning = _fit_warning(fit.fit_percent, method, fit.model.output_names)
+    if fit_warning:
+        diagnostics = {**diagnostics, "fit_warning": fit_warning}
+    notes = [diagnostics[k] for k in ("spread_note", "horizon_note", "order_note", "fit_warning")
+             if diagnostics.get(k)]
     if notes:
         diagnostics = {**diagnostics, "notes": notes}
     return Identified(model=fit.model, singular_values=fit.singular_values, order=fit.order, horizon=horizon,
                       weighting=settings.weighting, method=method, order_auto=fit.order_auto,
                       fit_percent=fit.fit_percent, seconds=seconds, diagnostics=diagnostics, settings=settings)
+
+
+def _fit_warning(fit_percent, method: str, names=None) -> str:
+    """A warning when the simulation VAF of an output is below :data:`FIT_WARNING_PERCENT` ("" if none)."""
+    vaf = np.asarray(fit_percent, float).reshape(-1)
+    bad = np.flatnonzero(~(vaf >= FIT_WARNING_PERCENT))
+    if not bad.size:
+        return ""
+    names = list(names) if names is not None and len(names) == vaf.size else [f"y{k + 1}" for k in range(vaf.size)]
+    shown = ", ".join(f"{names[k]} {vaf[k]:.4g} %" for k in bad)
+    hint = ("; a record that repeats is better identified with its period (--period)" if method == "projection"
+            else "")
+    return (f"warning: simulation fit below {FIT_WARNING_PERCENT:g} % ({shown}): the model simulates the data "
+            f"it was estimated from worse than their mean; do not use it without checking (order, method, "
+            f"excitation){hint}")
 
 
 def _subspace_options(settings: IdentifySettings) -> dict:

@@ -9,6 +9,7 @@ import scipy.fft
 import scipy.linalg
 
 from ..errors import IdentificationError
+from ..periodicity import MAX_SPREAD, period_spread
 
 __all__ = ["PeriodicProjection", "is_periodic", "project_periodic", "project_onto_excitation",
            "DIRECT_FIR_PARAMETERS", "CG_TOLERANCE", "CG_MAX_ITERATIONS"]
@@ -57,15 +58,19 @@ class PeriodicProjection:
     noise: np.ndarray | None = None
 
 
-def is_periodic(r: np.ndarray, period: int) -> bool:
-    """Whether ``r`` (n_exp, n, channels) repeats exactly with ``period`` samples, at least twice."""
+def is_periodic(r: np.ndarray, period: int, max_spread: float = MAX_SPREAD) -> bool:
+    """Whether ``r`` (n_exp, n, channels) repeats with ``period`` samples, at least twice: exactly,
+    or within its noise (a spread between periods of at most ``max_spread`` of its rms,
+    :func:`workbench.periodicity.period_spread`; the periodic projection averages the periods)."""
     n = r.shape[1]
     if period <= 0 or n < 2 * period:
         return False
     k = n // period
     blocks = r[:, : k * period].reshape(r.shape[0], k, period, r.shape[2])
     scale = max(np.max(np.abs(r)), 1e-300)
-    return bool(np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale)
+    if np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale:
+        return True
+    return period_spread(r, int(period)) <= max_spread
 
 
 def project_periodic(r, u, y, period: int, transient_periods: int | None) -> PeriodicProjection:
