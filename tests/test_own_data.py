@@ -449,12 +449,14 @@ def test_structure_switches_on_the_command_line(tmp_path, siso):
     walked = run_json("fit", path, "--fit-delay", "--out", tmp_path / "walked.npz")
     assert any(n.startswith("input delay: the fit ended at 1 samples") for n in walked["start_notes"])
     assert walked["delay_note"] is None
-    np.testing.assert_allclose(load_model(tmp_path / "walked.npz").input_delay * fs, [1.5], rtol=1e-3)
+    # within 3 standard deviations: the fit reports 0.0022 samples on these 6 periods (all used: the first
+    # is no transient)
+    np.testing.assert_allclose(load_model(tmp_path / "walked.npz").input_delay * fs, [1.5], atol=3 * 0.0022)
     _check_modes(walked, SISO)
     delayed = run_json("fit", path, "--fit-delay", "2.7e-4", "--out", tmp_path / "delay.npz", codes=(0, 1))
     assert delayed["fits"][0]["n_params"] == plain["fits"][0]["n_params"] + 1
     assert any("input delay of the start: 0.00027 s (1.35 samples)" in n for n in delayed["start_notes"])
-    np.testing.assert_allclose(load_model(tmp_path / "delay.npz").input_delay * fs, [1.5], rtol=1e-3)
+    np.testing.assert_allclose(load_model(tmp_path / "delay.npz").input_delay * fs, [1.5], atol=3 * 0.0022)
     _check_modes(delayed, SISO)
     d, path = siso
     more = run_json("fit", path, "--fit-feedthrough", "--parasitic-stiffness", "--out", d / "more.npz",

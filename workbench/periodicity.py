@@ -125,7 +125,7 @@ def period_spread(x, period: int) -> float:
     >>> period_spread(x, 100) < 1e-12
     True
     >>> noisy = x + 1e-3 * np.random.default_rng(0).standard_normal(400)
-    >>> round(period_spread(noisy, 100) / (1e-3 / np.sqrt(0.5)), 1)
+    >>> round(float(period_spread(noisy, 100) / (1e-3 / np.sqrt(0.5))), 1)
     1.0
     """
     a = _as3d(x, "x")
