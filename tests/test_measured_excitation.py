@@ -207,3 +207,17 @@ def test_an_absurd_simulation_fit_is_a_warning(axis_csv, tmp_path):
     assert res["method"] == "projection" and min(res["fit_percent"]) < 0
     assert any(n.startswith("warning: simulation fit below 0 %") for n in res["notes"])
     assert "warning: simulation fit below 0 %" in err
+
+
+def test_pole_placement_on_a_viscous_axis_places_the_poles_of_the_damped_plant():
+    """The viscous mode is a rigid axis of the design; the placement is exact on its own A."""
+    from workbench.controllers.pole_placement import pole_placement_design
+
+    m = _viscous_axis()
+    d = pole_placement_design(m, 1000.0, {"bandwidth_hz": 20.0})
+    got = np.sort_complex(np.linalg.eigvals(d.A - d.B @ d.F))
+    want = np.sort_complex(np.asarray(d.feedback_poles, complex))
+    assert np.allclose(got, want, atol=1e-8)
+    got_o = np.sort_complex(np.linalg.eigvals(d.Ad - d.Ad @ d.M @ d.C))
+    assert np.allclose(got_o, np.sort_complex(np.asarray(d.observer_poles, complex)), atol=1e-8)
+    assert np.allclose(d.Ad, m.to_statespace().c2d(1e-3).A[:2, :2])  # the damped plant, not 1/s^2

@@ -35,7 +35,7 @@ __all__ = ["baseline_controller", "rigid_gain"]
 
 def rigid_gain(model: ModalModel) -> np.ndarray:
     """The rigid-body gain ``C_r B_r`` (l x m): ``y = C_r B_r u / s^2`` at low frequency."""
-    idx = model.indices("rigid")
+    idx = model.integrating()
     if idx.size == 0:
         raise ControllerError("model: expected rigid-body modes to decouple, found none")
     return model.c_q[:, idx] @ model.b[idx]

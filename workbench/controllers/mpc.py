@@ -289,15 +289,15 @@ def _check_model(model, fs) -> None:
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
     if isinstance(fs, (bool, np.bool_)) or not isinstance(fs, (int, float, np.integer, np.floating)) or not fs > 0:
         raise ControllerError(f"fs: expected a sample rate > 0 Hz, got {fs!r}")
-    if model.indices("rigid").size == 0:
+    if model.integrating().size == 0:
         raise ControllerError("model: expected rigid-body modes, found none")
     if model.indices("real").size:
         raise ControllerError("model: expected rigid and flexible modes only, got real (overdamped) modes")
     if np.any(model.D):
         raise ControllerError("model: expected a strictly proper model (D = 0)")
-    if model.indices("rigid").size != model.n_inputs:
+    if model.integrating().size != model.n_inputs:
         raise ControllerError(f"model: expected as many rigid modes as inputs ({model.n_inputs}), "
-                              f"got {model.indices('rigid').size}")
+                              f"got {model.integrating().size}")
 
 
 def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None = None, **kwargs) -> MPCDesign:
@@ -331,7 +331,7 @@ def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None =
     Ad, Bd, C = P_.A, P_.B, P_.C
     n, m = Bd.shape
     l = C.shape[0]
-    rig, fl = model.indices("rigid"), model.indices("flexible")
+    rig, fl = model.integrating(), model.indices("flexible")
     Br = model.b[rig]
     wb = 2 * np.pi * t.bandwidth_hz
     if not t.bandwidth_hz < fs / 8:

@@ -527,7 +527,7 @@ def _check_design_inputs(model, fs, targets: PolePlacementTargets) -> None:
                               f"got {targets.bandwidth_hz}")
     if model.indices("real").size:
         raise ControllerError("model: real (overdamped) modes are not supported by the modal design")
-    n_rigid = model.indices("rigid").size
+    n_rigid = model.integrating().size
     if n_rigid > model.n_inputs:
         raise ControllerError(f"model: expected at most {model.n_inputs} rigid-body modes (one per input), "
                               f"got {n_rigid}")
@@ -565,7 +565,7 @@ def _design_plant(model: ModalModel, dt: float, integral: bool) -> _DesignPlant:
     P = model.to_statespace().c2d(dt)
     n = 2 * model.n_modes
     m = P.n_inputs
-    rigid = model.indices("rigid")
+    rigid = model.integrating()
     Ad, C = P.A[:n, :n], P.C[:, :n]
     Bx, Axs = P.B[:n], P.A[:n, n:]
     Ass, Bs = P.A[n:, n:], P.B[n:]
@@ -623,7 +623,7 @@ def _place_rigid_axes(model: ModalModel, plant: _DesignPlant, chain: _AxisChain,
     otherwise); its gains act on the full design state through the axis's input row ``B_r[k]``.
     """
     dt, n, m = plant.dt, plant.n_modal, plant.n_inputs
-    rigid = model.indices("rigid")
+    rigid = model.integrating()
     Br = model.b[rigid]
     na, per_axis = chain.n_axis, chain.n_axis - 1  # delay poles per axis: past inputs and v_a
     obs_damping = targets.rigid_damping if targets.observer_rigid_damping is None else targets.observer_rigid_damping
@@ -665,7 +665,7 @@ def _add_flexible_pairs(feedback: _PoleList, observer: _PoleList, model: ModalMo
     """Step 3: each flexible pair at its frequency (or the explicit pair), with a chosen eigenvector
     direction: the force pattern with the least rigid-body acceleration (feedback) and the output
     shape (observer)."""
-    Br = model.b[model.indices("rigid")]
+    Br = model.b[model.integrating()]
     fp = getattr(targets, "flexible_poles", None)
     op = getattr(targets, "observer_poles", None)
     for j, i in enumerate(model.indices("flexible")):
@@ -740,7 +740,7 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
     targets = _resolve_targets(targets, kwargs)
     _check_design_inputs(model, fs, targets)
     damping = _flexible_damping(model, targets)
-    n_rigid = model.indices("rigid").size
+    n_rigid = model.integrating().size
     plant = _design_plant(model, 1.0 / fs, integral=bool(targets.integral_ratio))
     chain = _axis_chain(model, plant)
     delay_poles = _delay_poles(targets, plant, chain, n_rigid)
@@ -750,7 +750,7 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
     _add_flexible_pairs(feedback, observer, model, damping, plant.dt, targets)
     # Step 4: exact placement of everything together, starting from the decoupled rigid design
     # (parametric Sylvester method), which removes the small couplings the steps above neglect.
-    Br = model.b[model.indices("rigid")]
+    Br = model.b[model.integrating()]
     F = _exact(plant.A, plant.B, np.linalg.pinv(Br) @ rigid.feedback_gain, feedback.array(), "state feedback",
                feedback.directions)
     Lt = _exact(plant.Ad.T, plant.C.T, (rigid.observer_gain @ plant.to_rigid).T, observer.array(), "observer",

@@ -105,7 +105,7 @@ def write_design(path, controller: LinearController, model: ModalModel, *, scrip
         raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
     meta = dict(script=_relative(script), model=_relative(model_spec), targets=_json(targets or {}),
                 fs=1.0 / controller.dt)
-    if model.indices("rigid").size:   # the scan's feedforward needs the rigid gain
+    if model.integrating().size:   # the scan's feedforward needs the rigid gain
         meta["rigid_gain"] = np.asarray(rigid_gain(model)).tolist()
     if specification:
         meta["specification"] = _json(specification)

@@ -239,7 +239,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, crossover_hz: f
     else:
         pattern = _pattern(model, fs, flexible_damping, targets)
     if pattern.get("bandwidth_hz") is None and pattern.get("rigid_poles") is None:
-        if not model.indices("rigid").size:   # no rigid axes: the loop only damps the flexible modes
+        if not model.integrating().size:   # no rigid axes: the loop only damps the flexible modes
             pattern["bandwidth_hz"] = fs / 100
         elif crossover_hz is not None:
             pattern["bandwidth_hz"] = _solve_crossover(model, fs, pattern, crossover_hz)
