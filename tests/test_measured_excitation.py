@@ -99,11 +99,11 @@ def test_a_reference_periodic_within_its_noise_is_identified_periodically():
     """The measured drive voltage (1.5e-4 spread) is r: 'periodic' accepted, the spread noted."""
     rng = np.random.default_rng(5)
     fs, period, n_per = 400.0, 256, 5
-    sys_d = scipy.signal.cont2discrete(([400.0], [1.0, 2 * 0.02 * 60.0, 60.0**2]), 1 / fs)
+    sys_d = scipy.signal.cont2discrete(scipy.signal.tf2ss([400.0], [1.0, 2 * 0.02 * 60.0, 60.0**2]), 1 / fs)
     t = np.arange(period * n_per)
     k = np.arange(1, 60)
     drive = sum(np.cos(2 * np.pi * kk * t / period + rng.uniform(0, 2 * np.pi)) for kk in k)
-    _, y = scipy.signal.dlsim((sys_d[0].ravel(), sys_d[1].ravel(), 1 / fs), drive)
+    _, y = scipy.signal.dlsim(sys_d, drive)
     voltage = drive + 1.5e-4 * np.std(drive) * rng.standard_normal(t.size)
     ds = Dataset(fs=fs, r=voltage[:, None], u=drive[:, None], y=y + 1e-4 * np.std(y) * rng.standard_normal(y.shape),
                  period=period, r_entry="input", metadata={"transient_periods": 1})
@@ -200,8 +200,11 @@ def test_positioning_axis_identify_then_fit_with_defaults(axis_csv, tmp_path):
 
 
 def test_an_absurd_simulation_fit_is_a_warning(axis_csv, tmp_path):
-    """As not periodic (--period 0) the projection method's model simulates the record far below 0 %."""
-    code, out, err = run("identify", axis_csv, *CSV_ARGS, "--period", "0", "--out", tmp_path / "id.npz", "--json")
+    """As not periodic (--period 0) the projection method's model simulates the record far below 0 %
+    (the first 6 s of the record: -3e19 %, the whole record -9e77 %)."""
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(axis_csv.read_text().splitlines()[:6001]) + "\n")
+    code, out, err = run("identify", short, *CSV_ARGS, "--period", "0", "--out", tmp_path / "id.npz", "--json")
     assert code == 0
     res = json.loads(out)
     assert res["method"] == "projection" and min(res["fit_percent"]) < 0
@@ -221,3 +224,16 @@ def test_pole_placement_on_a_viscous_axis_places_the_poles_of_the_damped_plant()
     got_o = np.sort_complex(np.linalg.eigvals(d.Ad - d.Ad @ d.M @ d.C))
     assert np.allclose(got_o, np.sort_complex(np.asarray(d.observer_poles, complex)), atol=1e-8)
     assert np.allclose(d.Ad, m.to_statespace().c2d(1e-3).A[:2, :2])  # the damped plant, not 1/s^2
+
+
+def test_the_frf_of_a_record_without_its_period_names_the_period_it_repeats_with():
+    from workbench.errors import DatasetError
+    from workbench.frf import estimate_frf
+
+    r, u, y = axis.simulate(0, n_samples=3 * axis.PERIOD + 500, lead_in=axis.PERIOD)
+    ds = Dataset(fs=axis.FS, r=r[:, None], u=u[:, None], y=y[:, None], r_entry="reference")
+    with pytest.raises(DatasetError, match=f"r repeats every {axis.PERIOD} samples .3 whole periods, 500 samples"):
+        estimate_frf(ds)
+    ready, notes = prepare_periodic(ds)
+    assert ready.period == axis.PERIOD and ready.n_samples == 3 * axis.PERIOD
+    assert estimate_frf(ready).n_periods == 3 - ready.metadata["transient_periods"]

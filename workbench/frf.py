@@ -175,6 +175,19 @@ class FRF:
         return to_control(self)
 
 
+def _repeat_hint(dataset) -> str:
+    """A hint when the excitation of a dataset without a period repeats ("" if it does not)."""
+    from .periodicity import detect_period
+
+    r = getattr(dataset, "r", None)
+    found = detect_period(r) if r is not None and np.size(r) else None
+    if found is None:
+        return ""
+    return (f"; r repeats every {found.period} samples ({found.n_periods} whole periods"
+            + (f", {found.partial} samples after the last" if found.partial else "")
+            + "): give the period, or use workbench.periodicity.prepare_periodic(dataset)")
+
+
 def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:
     """Bins excited in ``r_spectrum`` ``(..., n_bins, n_r)`` (one-sided, DC and Nyquist excluded).
 
@@ -250,7 +263,8 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
     FRF
     """
     if not getattr(dataset, "period", 0):
-        raise DatasetError("period: estimate_frf needs a periodic dataset (period > 0), got period = 0")
+        raise DatasetError("period: estimate_frf needs a periodic dataset (period > 0), got period = 0"
+                           + _repeat_hint(dataset))
     if n_transient is None:
         n_transient = int(dataset.metadata.get("transient_periods", 1)) if isinstance(dataset.metadata, dict) else 1
     if int(n_transient) != n_transient or n_transient < 0:
