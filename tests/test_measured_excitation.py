@@ -103,7 +103,7 @@ def test_a_reference_periodic_within_its_noise_is_identified_periodically():
     t = np.arange(period * n_per)
     k = np.arange(1, 60)
     drive = sum(np.cos(2 * np.pi * kk * t / period + rng.uniform(0, 2 * np.pi)) for kk in k)
-    _, y = scipy.signal.dlsim(sys_d, drive)
+    _, y, _ = scipy.signal.dlsim(sys_d, drive)
     voltage = drive + 1.5e-4 * np.std(drive) * rng.standard_normal(t.size)
     ds = Dataset(fs=fs, r=voltage[:, None], u=drive[:, None], y=y + 1e-4 * np.std(y) * rng.standard_normal(y.shape),
                  period=period, r_entry="input", metadata={"transient_periods": 1})
