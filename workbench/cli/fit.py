@@ -74,6 +74,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
     from ..fit.dataset import error_bands
+    from ..fit.files import modal_std_arrays
     from ..fit.sml import SMLSettings
 
     t0 = time.perf_counter()
@@ -136,10 +137,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"data: {note}")
         for note in _identify_notes(out.identified) + list(out.start_notes):
             print(f"start: {note}")
+        b_std = modal_std_arrays(res)["b"]
         for row in res.parameter_table():
             if row["kind"] == "viscous":
+                i = res.model.mode_names.index(row["mode"])
+                b, sb = res.model.b[i], b_std[i]
+                inertia = (f", b {b[0]:.5g} +- {sb[0]:.2g} (1/b {1 / b[0]:.5g} +- {sb[0] / b[0] ** 2:.2g}: the mass "
+                           f"for a unit output column)" if b.size == 1 and b[0] != 0 else "")
                 print(f"{row['mode']}: rigid with viscous damping, real pole at {row['frequency_hz']:.4g} +- "
-                      f"{row['frequency_hz_std']:.2g} Hz")
+                      f"{row['frequency_hz_std']:.2g} Hz{inertia}")
                 continue
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
