@@ -30,7 +30,7 @@ from workbench.fit.files import load_model, save_model
 from workbench.fit.structure import ModalStructure, StructureOptions
 from workbench.identify import identify_ort
 from workbench.modal import to_modal
-from workbench.models import ModalModel
+from workbench.models import ModalModel, StateSpaceModel
 from workbench.periodicity import detect_period, detect_transient, period_spread, prepare_periodic
 
 
@@ -157,6 +157,17 @@ def test_conversion_chooses_the_viscous_kind_from_the_pole(tmp_path):
     # a double integrator never becomes viscous
     rigid = ModalModel([0.0], [0.0], [[0.01]], [[1.0]], [[0.0]]).to_statespace().c2d(1e-3)
     assert to_modal(rigid, rigid_tol_hz=0.8, viscous_min_hz=0.01, warn=False).modal.kinds == ("rigid",)
+    # a cluster of one rigid and one viscous axis, under a random similarity transform: exact, each its kind
+    two = ModalModel([0.0, 2 * np.pi * 0.5, 2 * np.pi * 40], [0.0, 0.0, 0.02],
+                     [[0.02, 0.005], [0.003, 0.01], [0.5, 0.2]], [[1, 0, 0.3], [0, 1, -0.4]], np.zeros((2, 3)),
+                     kinds=["rigid", "viscous", "flexible"], output_names=["x", "y"])
+    d2 = two.to_statespace().c2d(1e-3)
+    T = np.random.default_rng(0).standard_normal((6, 6))
+    mixed = StateSpaceModel(np.linalg.solve(T, d2.A @ T), np.linalg.solve(T, d2.B), d2.C @ T, d2.D, 1e-3)
+    conv = to_modal(mixed, rigid_tol_hz=2.0, viscous_min_hz=0.2, warn=False)
+    assert conv.modal.kinds == ("rigid", "viscous", "flexible")
+    assert conv.modal.frequency_hz[1] == pytest.approx(0.5, rel=1e-8)
+    assert np.allclose(conv.modal.b[:2], two.b[:2], rtol=1e-7) and conv.conversion_error < 1e-8
     # model files keep the kind
     path = save_model(tmp_path / "axis.npz", m)
     back = load_model(path)
