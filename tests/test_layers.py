@@ -36,13 +36,14 @@ LAYERS: dict[int, tuple[str, tuple[str, ...]]] = {
     9: ("fit", ("workbench.fit",)),
     10: ("analysis", ("workbench.analysis", "workbench.servo", "workbench.gap")),
     11: ("controllers", ("workbench.controllers", "workbench.designs")),
-    12: ("presentation", ("workbench.plots", "workbench.report", "workbench.sections")),
-    13: ("pipeline", ("workbench.pipeline", "workbench.sweep")),
-    14: ("cli", ("workbench.cli", "workbench.__main__")),
-    15: ("front door", ("workbench",)),
+    12: ("export", ("workbench.export",)),
+    13: ("presentation", ("workbench.plots", "workbench.report", "workbench.sections")),
+    14: ("pipeline", ("workbench.pipeline", "workbench.sweep")),
+    15: ("cli", ("workbench.cli", "workbench.__main__")),
+    16: ("front door", ("workbench",)),
 }
 
-PRESENTATION = 12
+PRESENTATION = 13
 ROOT = "workbench"
 PLOT_EXCEPTION = ("plot", "workbench.plots")   # (method name, imported package)
 

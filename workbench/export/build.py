@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["C_FLAGS", "find_compiler", "compile_check", "run_exported", "ExportRun"]
+__all__ = ["C_FLAGS", "find_compiler", "compile_check", "run_exported", "ExportRun", "Recording", "record_scan"]
 
 #: The flags every exported file must compile with.
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -48,7 +48,8 @@ int main(int argc, char **argv)
     if (nin != {P}_N_IN || nout != {P}_N_OUT) return 4;
     y = malloc(sizeof(double) * (size_t)n * nin); ff = malloc(sizeof(double) * ((size_t)n * nff + 1));
     ud = malloc(sizeof(double) * (size_t)n * nout); uf = malloc(sizeof(double) * (size_t)n * nout);
-    td = malloc(sizeof(double) * (size_t)n); tf = malloc(sizeof(double) * (size_t)n); flag = malloc(sizeof(double) * (size_t)n);
+    td = malloc(sizeof(double) * (size_t)n); tf = malloc(sizeof(double) * (size_t)n);
+    flag = malloc(sizeof(double) * (size_t)n);
     if (fread(y, sizeof(double), (size_t)n * nin, fi) != (size_t)n * nin) return 5;
     if (nff && fread(ff, sizeof(double), (size_t)n * nff, fi) != (size_t)n * nff) return 6;
     fclose(fi);
@@ -190,3 +191,42 @@ def run_exported(directory: str | os.PathLike, prefix: str, y: np.ndarray, *, ff
     k = n * nout
     return ExportRun(u=raw[:k].reshape(n, nout), u_float=raw[k:2 * k].reshape(n, nout), flags=raw[2 * k:2 * k + n],
                      times=raw[2 * k + n:2 * k + 2 * n], times_float=raw[2 * k + 2 * n:2 * k + 3 * n])
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A recorded closed loop: the controller's inputs ``e`` (``y - r``), its outputs ``u``, the
+    feedforward windows ``ff`` ``(n_samples, horizon + 1, m)`` (``r1[k .. k + N]``, the last
+    value held; ``horizon`` 0 for a linear controller) and the controller's final state."""
+
+    e: np.ndarray
+    u: np.ndarray
+    ff: np.ndarray
+    state: object
+
+
+def record_scan(controller, model, setpoint, *, stage=None, axis: int = 1) -> Recording:
+    """Close ``controller`` on the simulated stage over ``setpoint`` (feedforward from ``model``'s
+    rigid gain, the setpoint on ``axis``) and record what the controller read and wrote."""
+    from ..servo import feedforward
+    from ..stage import Stage
+
+    fs = 1.0 / controller.dt
+    r1 = feedforward(model, setpoint, axis)
+    r2 = np.zeros((setpoint.n_samples, controller.n_inputs))
+    r2[:, axis] = setpoint.p
+    K = controller.with_feedforward(r1) if hasattr(controller, "with_feedforward") else controller
+    sim = (stage or Stage()).simulator(fs, 1, 0)
+    s, uc = K.reset(1), np.zeros((1, controller.n_outputs))
+    E, U = [], []
+    for k in range(setpoint.n_samples):
+        y = sim.output()
+        sim.step(uc + r1[k])
+        e = y - r2[k]
+        s, uc = K.step(s, e)
+        E.append(e[0])
+        U.append(uc[0].copy())
+    N = int(getattr(getattr(controller, "targets", None), "horizon", 0))
+    pad = np.concatenate([r1, np.repeat(r1[-1:], N + 1, axis=0)])
+    ff = np.stack([pad[k:k + N + 1] for k in range(setpoint.n_samples)])
+    return Recording(e=np.array(E), u=np.array(U), ff=ff, state=s)

@@ -181,13 +181,16 @@ def linear_c_sources(r: Realization, prefix: str, info: dict) -> tuple[str, str]
     lam_packed = np.concatenate([r.Lam[s0:s0 + k, s0:s0 + k].ravel() for s0, k in r.blocks]) if r.blocks else []
     kinds = [0 if kind == "u" else 1 for kind, _ in r.shift_source]
     froms = [j for _, j in r.shift_source]
+    nb = max(len(r.blocks), 1)
+
+    def ints_(name, values, size):
+        return f"static const int {name}[{size}] = {{{', '.join(str(int(v)) for v in values) or 0}}};\n"
+
     ints = (f"#define NX {nx}\n#define NS {ns}\n#define NB {len(r.blocks)}\n"
             f"#define NX_ALLOC {max(nx, 1)}\n#define NS_ALLOC {max(ns, 1)}\n"
-            f"static const int blk_start[{max(len(r.blocks), 1)}] = {{{', '.join(str(s) for s, _ in r.blocks) or 0}}};\n"
-            f"static const int blk_size[{max(len(r.blocks), 1)}] = {{{', '.join(str(k) for _, k in r.blocks) or 0}}};\n"
-            f"static const int blk_offset[{max(len(r.blocks), 1)}] = {{{', '.join(str(v) for v in offs) or 0}}};\n"
-            f"static const int shift_kind[{max(ns, 1)}] = {{{', '.join(map(str, kinds)) or 0}}};\n"
-            f"static const int shift_from[{max(ns, 1)}] = {{{', '.join(map(str, froms)) or 0}}};\n")
+            + ints_("blk_start", [s for s, _ in r.blocks], nb) + ints_("blk_size", [k for _, k in r.blocks], nb)
+            + ints_("blk_offset", offs, nb) + ints_("shift_kind", kinds, max(ns, 1))
+            + ints_("shift_from", froms, max(ns, 1)))
     src = [head, f'#include <math.h>\n#include "{p}.h"\n\n', defs, "\n", ints]
     for ctype, sfx in (("double", ""), ("float", "_f")):
         src.append(f"\n/* coefficients ({ctype}) */\n")

@@ -30,10 +30,13 @@ rewritten, exactly while no input saturates, as
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from ..errors import ControllerError
 from ..models import LinearController
@@ -192,6 +195,24 @@ def block_diagonal(A: np.ndarray, *, cluster: float = 1e-8, y_max: float = 1e2) 
     n = A.shape[0]
     if n == 0:
         return np.zeros((0, 0)), np.zeros((0, 0)), ()
+    A = np.asarray(A, float)
+    n_comp, label = connected_components(sp.csr_matrix((A != 0) | (A.T != 0)), directed=False)
+    if n_comp > 1:       # decoupled parts (e.g. one filter per axis): each on its own
+        Lam, X, blocks, start = np.zeros((n, n)), np.zeros((n, n)), [], 0
+        for c in range(n_comp):
+            idx = np.flatnonzero(label == c)
+            Lc, Xc, bc = _block_diagonal(A[np.ix_(idx, idx)], cluster, y_max)
+            k = idx.size
+            Lam[start:start + k, start:start + k] = Lc
+            X[np.ix_(idx, np.arange(start, start + k))] = Xc
+            blocks += [(start + s0, kk) for s0, kk in bc]
+            start += k
+        return Lam, X, tuple(blocks)
+    return _block_diagonal(A, cluster, y_max)
+
+
+def _block_diagonal(A: np.ndarray, cluster: float, y_max: float) -> tuple[np.ndarray, np.ndarray, tuple]:
+    n = A.shape[0]
     Ab, (sc, _) = scipy.linalg.matrix_balance(np.asarray(A, float), permute=False, separate=True)
     S, X = scipy.linalg.schur(Ab, output="real")
     X = sc[:, None] * X                     # A = X S X^-1 with X = D Z
@@ -210,8 +231,8 @@ def block_diagonal(A: np.ndarray, *, cluster: float = 1e-8, y_max: float = 1e2) 
         dist = np.array([abs(key(z) - key(lam0)) for z in ev]) / max(1.0, abs(lam0))
         radius = max(cluster, 1e-7) if at1.any() else cluster
         while True:
-            def chosen(re, im, r=radius):
-                return abs(complex(re, abs(im)) - key(lam0)) / max(1.0, abs(lam0)) <= r
+            def chosen(re, im, r=radius, z0=lam0):
+                return abs(complex(re, abs(im)) - key(z0)) / max(1.0, abs(z0)) <= r
 
             if rest == 1:
                 Z, k, Sz = np.eye(1), 1, sub
@@ -276,7 +297,10 @@ def _reset_map(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     if N.size == 0:
         return Cp
     E = np.eye(n) - A
-    return Cp - N @ np.linalg.pinv(E @ N, rcond=1e-10) @ E @ Cp
+    R = Cp - N @ np.linalg.pinv(E @ N, rcond=1e-10) @ E @ Cp
+    for _ in range(2):      # refine C R = I (the constraint) to round-off
+        R = R + Cp @ (np.eye(C.shape[0]) - C @ R)
+    return R
 
 
 def deployment_realization(K: LinearController, *, rigid_gain=None, u_max=None, antiwindup_hz: float = 100.0,
@@ -362,7 +386,8 @@ def deployment_realization(K: LinearController, *, rigid_gain=None, u_max=None, 
     T = np.zeros((n, n))
     T[:len(c_idx), c_idx] = Xi
     T[len(c_idx) + np.arange(len(s_idx)), s_idx] = 1.0
-    R = T @ _reset_map(A, C)
-    return Realization(Ty=Ty, Tu=Tu, Lam=Lam, blocks=blocks, integrator=integ, Be=Bx, Bs=Bsx, Cx=Cx, Ds=Cs, De=De,
-                       Law=Law, shift_source=sources, u_max=umax, R=R, T=T, dt=float(K.dt),
+    r = Realization(Ty=Ty, Tu=Tu, Lam=Lam, blocks=blocks, integrator=integ, Be=Bx, Bs=Bsx, Cx=Cx, Ds=Cs, De=De,
+                       Law=Law, shift_source=sources, u_max=umax, R=np.zeros((n, m)), T=T, dt=float(K.dt),
                        input_names=tuple(K.input_names), output_names=tuple(K.output_names), name=K.name)
+    Ke = r.to_controller()      # the reset in the exported coordinates (well scaled there)
+    return dataclasses.replace(r, R=_reset_map(Ke.Ak, Ke.Ck))

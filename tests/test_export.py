@@ -1,0 +1,243 @@
+"""The exported C controllers, compiled with the system compiler and run on recorded closed loops.
+
+Every controller is designed once per module on the paper's model; its closed loop on the
+simulated stage is recorded once (what it read and wrote); the exported C code is compiled
+with ``-std=c99 -Wall -Wextra -Werror -pedantic`` and fed the recorded inputs. References:
+the Python controllers (``LinearController.step``, ``ModalMPC.step`` with OSQP and the exact
+active-set step), and for the baseline an extended-precision (``np.longdouble``) run of its
+own matrices.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+
+from bench.mpc import PP_TARGETS
+from workbench.analysis import loop_metrics
+from workbench.cli import main
+from workbench.controllers import baseline_controller, pole_placement, rigid_gain
+from workbench.controllers.files import save_controller
+from workbench.controllers.saturation import aggressive_setpoint
+from workbench.designs import mpc_modal
+from workbench.errors import ConfigError
+from workbench.export import deployment_realization, export_c
+from workbench.export.build import find_compiler, record_scan, run_exported
+from workbench.models import LinearController, paper_model
+from workbench.servo import scan_setpoint
+from workbench.stage import Stage
+
+FS = 1e4
+ROOT = Path(__file__).resolve().parents[1]
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler ($CC, cc or gcc) on PATH")
+
+
+@pytest.fixture(scope="module")
+def pm():
+    return paper_model()
+
+
+@pytest.fixture(scope="module")
+def linear(pm, tmp_path_factory):
+    """Baseline and pole placement: controller, recorded full scan, C run of the export."""
+    out = {}
+    sp = scan_setpoint(FS)
+    meta = {"rigid_gain": rigid_gain(pm).tolist()}
+    designs = {"baseline": baseline_controller(pm, FS), "pole_placement": pole_placement(pm, FS, **PP_TARGETS)}
+    for name, K in designs.items():
+        rec = record_scan(K, pm, sp)
+        d = tmp_path_factory.mktemp(name)
+        export_c(K, d, prefix=name, metadata=meta)
+        run = run_exported(d, name, rec.e) if find_compiler() else None
+        out[name] = (K, rec, run)
+    return out
+
+
+def _range(u):
+    return float((u.max(axis=0) - u.min(axis=0)).max())
+
+
+def _longdouble(K: LinearController, e: np.ndarray) -> np.ndarray:
+    L = np.longdouble
+    A, B, C, D = (M.astype(L) for M in (K.Ak, K.Bk, K.Ck, K.Dk))
+    x, out = np.zeros(K.n_states, L), []
+    for ek in e.astype(L):
+        out.append(C @ x + D @ ek)
+        x = A @ x + B @ ek
+    return np.array(out)
+
+
+@needs_cc
+def test_exported_pole_placement_equals_the_python_controller(linear):
+    K, rec, run = linear["pole_placement"]
+    assert rec.e.shape == (2818, 6) and np.abs(rec.u).max() > 0
+    assert np.abs(run.u - rec.u).max() <= 1e-12 * _range(rec.u)
+    assert not run.flags.any()                      # no saturation configured
+
+
+@needs_cc
+def test_exported_baseline_is_closer_to_the_exact_output_than_the_python_double(linear):
+    K, rec, run = linear["baseline"]
+    exact = _longdouble(K, rec.e)
+    rng = _range(rec.u)
+    err_c = float(np.abs(run.u - exact).max()) / rng
+    err_py = float(np.abs(rec.u - exact).max()) / rng
+    assert err_c <= 1e-11 and err_c <= err_py        # measured: 6.8e-12 and 2.7e-11
+    assert np.abs(run.u - rec.u).max() <= 1e-10 * rng
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["baseline", "pole_placement"])
+def test_float_variant_follows_the_double_one_and_is_stable(linear, name):
+    K, rec, run = linear[name]
+    assert np.abs(run.u_float - run.u).max() <= 1e-4 * _range(run.u)
+    r = deployment_realization(K)
+    Kf = r.to_controller(np.float32)        # the coefficients the float variant runs
+    assert np.abs(np.linalg.eigvals(Kf.Ak)).max() <= 1.0 + 1e-12
+    assert loop_metrics(Stage(), Kf, FS).stable
+
+
+def test_dense_float_realization_of_the_baseline_is_not_safe(pm):
+    """Why the export does not run Ak .. Dk as they are: rounded to float, the baseline's dense
+    realization has a pole outside the unit circle; its block-diagonal form keeps them."""
+    K = baseline_controller(pm, FS)
+    dense = np.abs(np.linalg.eigvals(K.Ak.astype(np.float32).astype(float))).max()
+    blocks = np.abs(np.linalg.eigvals(deployment_realization(K).to_controller(np.float32).Ak)).max()
+    assert dense > 1.0001 and blocks <= 1.0 + 1e-12
+
+
+def test_realization_structure(pm):
+    K = pole_placement(pm, FS, **PP_TARGETS)
+    r = deployment_realization(K, rigid_gain=rigid_gain(pm))
+    assert r.n_s == 6 and all(kind == "u" for kind, _ in r.shift_source)   # the applied inputs
+    assert max(k for _, k in r.blocks) <= 2 and sum(r.integrator) == 6
+    f = np.geomspace(1.0, 4000.0, 50)
+    H, H2 = K.frequency_response(f), r.to_controller().frequency_response(f)
+    assert np.abs(H2 - H).max() <= 1e-9 * np.abs(H).max()
+    np.testing.assert_allclose(r.Tu @ rigid_gain(pm), np.eye(6), atol=1e-9)
+
+
+@needs_cc
+def test_saturation_antiwindup_and_bumpless_reset(pm, tmp_path):
+    K = pole_placement(pm, FS, **PP_TARGETS)
+    e = np.zeros((3000, 6))
+    e[:1000, 1] = 2e-6                      # a large error on y, then none
+    x, free = K.reset(1), []
+    for ek in e:
+        x, uk = K.step(x, ek[None])
+        free.append(uk[0])
+    u_max = 0.5 * float(np.abs(free).max())
+    runs = {}
+    for hz in (0.0, 100.0):
+        d = tmp_path / f"aw{hz:g}"
+        export_c(K, d, prefix="k", u_max=u_max, antiwindup_hz=hz)
+        runs[hz] = run_exported(d, "k", e)
+    for run in runs.values():
+        assert np.abs(run.u).max() <= u_max * (1 + 1e-12) and run.flags[:1000].any()
+    # after the error is gone: with anti-windup the inputs leave the bound sooner
+    last = {hz: int(np.flatnonzero(run.flags)[-1]) for hz, run in runs.items()}
+    assert last[100.0] < last[0.0]
+    # bumpless reset: the first output at zero error is u0
+    u0 = np.linspace(-1e-5, 1e-5, 6)
+    d = tmp_path / "reset"
+    export_c(K, d, prefix="k")
+    src = d / "main.c"
+    src.write_text('#include <stdio.h>\n#include "k.h"\nint main(void) {\n double u0[6] = {'
+                   + ", ".join(repr(float(v)) for v in u0) + '}, y[6] = {0}, u[6]; int i, k;\n k_init(); k_reset(u0);\n'
+                   ' for (k = 0; k < 3; ++k) { k_step(y, u); for (i = 0; i < 6; ++i) printf("%.17g ", u[i]); }\n'
+                   ' return 0;\n}\n')
+    exe = d / "main"
+    subprocess.run([find_compiler(), "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", str(d / "k.c"), str(src),
+                    "-o", str(exe), "-lm"], check=True, capture_output=True)
+    out = np.array(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split(), float)
+    first, later = out[:6], out[6:].reshape(2, 6)
+    print("reset: first", np.abs(first - u0).max() / 1e-5, "later", np.abs(later - u0).max() / 1e-5)
+    np.testing.assert_allclose(first, u0, rtol=0, atol=1e-12 * 1e-5)
+    np.testing.assert_allclose(later, np.tile(u0, (2, 1)), rtol=0, atol=1e-7 * 1e-5)   # and it stays there
+
+
+@pytest.fixture(scope="module")
+def mpc_run(pm, tmp_path_factory):
+    mpc = mpc_modal.design(pm)
+    sp = aggressive_setpoint(pm, FS, mpc.u_max)
+    rec = record_scan(mpc, pm, sp)
+    d = tmp_path_factory.mktemp("mpc")
+    export_c(mpc, d, prefix="mpc")
+    run = run_exported(d, "mpc", rec.e, ff=rec.ff) if find_compiler() else None
+    return mpc, rec, run
+
+
+@needs_cc
+def test_exported_mpc_first_move_equals_the_python_mpc_at_every_step(mpc_run):
+    mpc, rec, run = mpc_run
+    assert rec.state.qp_solved >= 100                       # the bounds were active
+    err = np.abs(run.u - rec.u) / (2 * mpc.u_max)
+    assert err.max() <= 1e-6                                # measured: 8e-15
+    assert int(np.sum(run.flags == 1)) == rec.state.qp_solved and not np.any(run.flags < 0)
+    total = run.u + rec.ff[:, 1]                # the bounds hold for u + r1 (u[k] is applied with r1[k + 1])
+    assert np.abs(total).max() <= mpc.u_max.max() * (1 + 1e-9)
+
+
+@needs_cc
+def test_exported_mpc_falls_back_to_the_clipped_move_when_the_bounds_contradict(pm, tmp_path):
+    mpc = mpc_modal.design(pm)
+    d = tmp_path / "m"
+    export_c(mpc, d, prefix="m")
+    n, N = 40, mpc.targets.horizon
+    ff = np.zeros((n, N + 1, 6))
+    # a force step announced only when it is applied: u must jump by 2 u_max to keep |u + r1| <= u_max,
+    # the slew bound allows du_max dt (8 % of u_max): the bounds contradict
+    ff[19:, :, 0] = 3 * mpc.u_max[0]
+    run = run_exported(d, "m", np.zeros((n, 6)), ff=ff)
+    assert not run.flags[:19].any() and run.flags[19] == -1 and np.all(np.isfinite(run.u))
+    # the fallback: the LQR move clipped to the first step's bounds (the force bound wins over the slew)
+    assert np.isclose(run.u[19, 0] + 3 * mpc.u_max[0], mpc.u_max[0], rtol=1e-9)
+    assert np.all(np.abs(run.u[19:, 0] + 3 * mpc.u_max[0]) <= mpc.u_max[0] * (1 + 1e-9))
+
+
+def test_export_errors_name_the_argument(pm, tmp_path):
+    K = baseline_controller(pm, FS)
+    with pytest.raises(ConfigError, match="prefix: expected a C identifier"):
+        export_c(K, tmp_path, prefix="9lives")
+    with pytest.raises(Exception, match="u_max: expected one bound > 0 or 6"):
+        export_c(K, tmp_path, u_max=[1.0, 2.0])
+
+
+@needs_cc
+def test_cli_export_c_and_mat(pm, tmp_path, capsys):
+    K = pole_placement(pm, FS, **PP_TARGETS)
+    path = tmp_path / "pp.npz"
+    save_controller(path, K, {"model": "paper", "rigid_gain": rigid_gain(pm).tolist(),
+                              "specification": {"crossover_hz": 200.0}})
+    assert main(["export", str(path), "--c", str(tmp_path / "c"), "--mat", str(tmp_path / "pp.mat"),
+                 "--prefix", "pp"]) == 0
+    header = (tmp_path / "c" / "pp.h").read_text()
+    for text in ("#define PP_SAMPLE_RATE_HZ 10000.0", "int pp_step_f(const float y[PP_N_IN], float u[PP_N_OUT]);",
+                 '"crossover_hz": 200.0', "void pp_reset(const double u0[PP_N_OUT]);"):
+        assert text in header
+    assert '"thy"' in (tmp_path / "c" / "pp.c").read_text()
+    v = scipy.io.loadmat(tmp_path / "pp.mat")
+    c, p = v["controller"][0, 0], v["plant"][0, 0]
+    np.testing.assert_array_equal(c["A"], K.Ak)
+    assert float(c["Ts"][0, 0]) == 1e-4 and p["A"].shape == (16, 16)
+    assert c["frf"].shape == (v["f_hz"].size, 6, 6)
+    assert main(["export", str(path)]) == 2
+    assert "--c / --mat: expected at least one output" in capsys.readouterr().err
+
+
+def test_cli_export_of_an_mpc(tmp_path):
+    """The MPC: its own prediction model, weights and bounds in the .mat, its horizon in the header."""
+    from workbench.controllers.scripts import write_design
+
+    pm = paper_model()
+    path = tmp_path / "mpc.npz"
+    write_design(path, mpc_modal.design(pm, horizon=5), pm, script="mpc_modal", model_spec="paper")
+    assert main(["export", str(path), "--mat", str(tmp_path / "m.mat"), "--c", str(tmp_path / "c"),
+                 "--no-compile"]) == 0
+    m = scipy.io.loadmat(tmp_path / "m.mat")["mpc"][0, 0]
+    assert float(m["horizon"][0, 0]) == 5 and m["A"].shape == (22, 22) and np.isclose(m["u_max"][0, 0], 4e-5)
+    assert "#define CONTROLLER_HORIZON 5" in (tmp_path / "c" / "controller.h").read_text()
