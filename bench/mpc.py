@@ -17,6 +17,9 @@ bounds of every sample) and is timed per step the same way (bound vectors, solve
 - ``do-mpc``: the same linear model, cost and bounds (time-varying parameters) in do-mpc
   (CasADi + IPOPT, default tolerance), warm started by do-mpc;
 - ``daqp``: the exact reference (dual active set) on the workbench's condensed QP;
+- ``c-mpc``: the MPC exported to C (:mod:`workbench.export`, its own dual active-set QP), timed
+  in a C loop over every step of the same run (:mod:`bench.export_c`; the exported baseline and
+  pole placement are timed there too, on a recorded scan);
 - ``osqp-codegen``: OSQP's generated C code for the workbench's QP, compiled with the
   machine's C compiler and timed in a C loop over the samples with an active bound (OSQP
   only, at ``eps = 1e-4`` and at the workbench's tolerance; :mod:`bench.mpc_codegen`).
@@ -46,6 +49,12 @@ from workbench.stage import Stage
 __all__ = ["PP_TARGETS", "mpc_benchmark", "render_mpc_markdown"]
 
 FS = 1e4
+
+#: Runs of every C loop (cheap: a step's time is its fastest, which removes the preemptions of a shared machine).
+C_REPEATS = 20
+
+#: The baseline at its edge on the stage (docs/controller.md).
+BASELINE_HZ = 88.125
 
 #: The pole-placement pattern tuned on the stage (crossovers >= 205 Hz on x, y, z, ||S||inf <= 6 dB).
 PP_TARGETS = dict(bandwidth_hz=182.5, rigid_damping=0.867, integral_ratio=9.55, delay_pole_hz=3905.0,
@@ -82,7 +91,7 @@ def _closed_loop(mpc, model, sp):
         z0, dc, l, u = K.problem(s, e[0], 0)
         b = K.bounds(0, s.k, dc)
         s, uc = K.step(s, e)
-        steps.append(dict(z0=z0, dc=dc, l=l, u=u, bounds=b, u_mpc=uc[0].copy()))
+        steps.append(dict(z0=z0, dc=dc, l=l, u=u, bounds=b, u_mpc=uc[0].copy(), e=e[0].copy()))
     return K, s, steps
 
 
@@ -273,7 +282,7 @@ def _fastest(run, args: tuple, repeats: int):
 
 
 def mpc_benchmark(*, model: str = "fitted", horizons=(10, 20), do_mpc_steps: int | None = None,
-                  repeats: int = 3, codegen: bool = True, progress=None) -> dict:
+                  repeats: int = 3, codegen: bool = True, export: bool = True, progress=None) -> dict:
     """The MPC benchmark document (see the module docstring).
 
     Parameters
@@ -285,6 +294,9 @@ def mpc_benchmark(*, model: str = "fitted", horizons=(10, 20), do_mpc_steps: int
         Replay only the first ``do_mpc_steps`` samples in do-mpc (its error and times are over those).
     codegen : bool
         Also time OSQP's generated C code in a C loop (:mod:`bench.mpc_codegen`; needs a C compiler).
+    export : bool
+        Also time the exported C controllers in a C loop (:mod:`bench.export_c`: the MPC on the
+        same run, the baseline and pole placement on a recorded scan; needs a C compiler).
     repeats : int
         Every run (the closed loop and each replay) is repeated; a step's time is its fastest
         (the machine is shared: this removes the preemptions by other processes, not the
@@ -318,6 +330,16 @@ def mpc_benchmark(*, model: str = "fitted", horizons=(10, 20), do_mpc_steps: int
         rows.append(row)
         if u_ref is not None:
             rows.append({"tool": "daqp", "horizon": int(N), **_stats(ref_times, [0.0])})
+        if u_ref is not None and export:
+            from workbench.export.build import find_compiler
+
+            from .export_c import c_mpc_row
+
+            if find_compiler() is None:
+                extra[f"c-mpc h{N}"] = "skipped: no C compiler"
+            else:
+                say(f"horizon {N}: exported C MPC")
+                rows.append(c_mpc_row(K, steps, u_ref, repeats=max(repeats, C_REPEATS)))
         if u_ref is not None and codegen:
             from .mpc_codegen import codegen_benchmark
 
@@ -356,6 +378,18 @@ def mpc_benchmark(*, model: str = "fitted", horizons=(10, 20), do_mpc_steps: int
                 M, u_max=um, du_max=dm, setpoint=sp)
             scan = {k: r.to_dict() for k, r in res.items()}
             extra["scan_horizon"] = int(N)
+            if export:
+                from workbench.designs.baseline import design as baseline_design
+                from workbench.export.build import find_compiler
+                from workbench.servo import scan_setpoint
+
+                from .export_c import c_linear_rows
+
+                if find_compiler() is not None:
+                    say("exported linear controllers in C")
+                    extra["c_linear"] = c_linear_rows({"baseline": baseline_design(M, bandwidth_hz=BASELINE_HZ),
+                                                       "pole_placement": pp}, M, scan_setpoint(FS),
+                                                      repeats=max(repeats, C_REPEATS))
     by = {(r["tool"], r["horizon"]): r for r in rows}
     ratios = {}
     for N in horizons:
@@ -375,6 +409,10 @@ def _f(x, fmt="{:.0f}"):
     return "-" if x is None else fmt.format(x)
 
 
+def _us(x):
+    return _f(x, "{:.1f}" if x is not None and x < 100 else "{:.0f}")
+
+
 def render_mpc_markdown(doc: dict) -> str:
     """The MPC section of ``docs/benchmarks.md``: the step-time table and the scan table."""
     lines = ["## MPC: step time and first move, bounded scan", "",
@@ -388,8 +426,25 @@ def render_mpc_markdown(doc: dict) -> str:
              "|---|---|---|---|---|---|"]
     for r in doc["rows"]:
         fm = r.get("first_move_error")
-        lines.append(f"| {r['tool']} | {r['horizon']} | {_f(r['median_us'])} | {_f(r['p99_us'])} | "
-                     f"{_f(r['max_us'])} | {_f(fm, '{:.1e}')} |")
+        lines.append(f"| {r['tool']} | {r['horizon']} | {_us(r['median_us'])} | {_us(r['p99_us'])} | "
+                     f"{_us(r['max_us'])} | {_f(fm, '{:.1e}')} |")
+    c = [r for r in doc["rows"] if r["tool"] == "c-mpc"]
+    if c:
+        lines += ["", "c-mpc rows: the exported MPC (`workbench export --c`, its dense dual active-set QP) in a C loop "
+                  f"({c[0].get('compiler_flags', '')}), every step of the same run: " + "; ".join(
+                      f"horizon {r['horizon']}: {r['qp_steps']} QP steps, median {_f(r.get('median_qp_us'), '{:.1f}')} "
+                      f"us, p99 {_f(r.get('p99_qp_us'), '{:.1f}')} us, max {_f(r.get('max_qp_us'), '{:.1f}')} us, "
+                      f"{r['fallbacks']} fallbacks" for r in c) + "."]
+    lin = doc.get("setup", {}).get("c_linear")
+    if lin:
+        lines += ["", "Exported linear controllers (`workbench export --c`) in a C loop over a recorded full scan "
+                  "(output error: double against the Python controller, float against the double; relative to the "
+                  "largest input's range):", "",
+                  "| controller | states | median [us] | p99 [us] | max [us] | output error |",
+                  "|---|---|---|---|---|---|"]
+        for r in lin:
+            lines.append(f"| {r['tool']} | {r['n_states']} | {r['median_us']:.2f} | {r['p99_us']:.2f} | "
+                         f"{r['max_us']:.2f} | {r['output_error']:.1e} |")
     if any(r["tool"].startswith("osqp-codegen") for r in doc["rows"]):
         lines += ["", "osqp-codegen rows: OSQP's generated C code in a C loop, over the samples with an active bound "
                   "only (OSQP alone, no exact active-set step; its first-move error is OSQP's at that tolerance)."]

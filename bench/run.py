@@ -124,8 +124,11 @@ def run_mpc(args) -> dict:
     print(f"wrote {args.out}")
     for r in doc["rows"]:
         fm = r.get("first_move_error")
-        print(f"{r['tool']:>22} N={r['horizon']:<3} median {r['median_us']:9.0f} us  p99 {r['p99_us']:9.0f} us  "
-              f"max {r['max_us']:9.0f} us  first move error {'-' if fm is None else f'{fm:.1e}'}")
+        print(f"{r['tool']:>22} N={r['horizon']:<3} median {r['median_us']:9.1f} us  p99 {r['p99_us']:9.1f} us  "
+              f"max {r['max_us']:9.1f} us  first move error {'-' if fm is None else f'{fm:.1e}'}")
+    for r in doc["setup"].get("c_linear", []):
+        print(f"{r['tool']:>22}       median {r['median_us']:9.2f} us  p99 {r['p99_us']:9.2f} us  "
+              f"max {r['max_us']:9.2f} us  output error {r['output_error']:.1e}")
     for k, s in doc["scan"].items():
         print(f"{k:>26}: MSD {s['msd']:.3g}  MA {s['ma']:.3g}  saturated {s['saturated_fraction']:.2f}  "
               f"within bounds {s['within_bounds']}  stable {s['stable']}")
