@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 
 def register(subparsers) -> None:
@@ -94,11 +95,11 @@ def run(args: argparse.Namespace) -> int:
         spec = args.plant or (None if isinstance(K, ModalMPC) else meta.get("model"))
         plant = None
         if spec:
-            try:
-                plant = load_design_model(spec)
-            except Exception as exc:
-                raise ConfigError(f"--plant: expected a model file or 'paper' (the controller file names {spec!r}), "
-                                  f"got an error: {exc}") from exc
+            if str(spec) != "paper" and not Path(spec).is_file():
+                named = "" if args.plant else " (the design model the controller file names; give --plant)"
+                raise ConfigError(f"--plant: expected a fitted model file or 'paper', "
+                                  f"no such file {str(spec)!r}{named}")
+            plant = load_design_model(spec)
         elif not isinstance(K, ModalMPC):
             raise ConfigError("--plant: expected a model file or 'paper' (the controller file names no design model)")
         print(f"wrote {export_mat(args.mat, K, plant)}")
