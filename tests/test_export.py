@@ -241,3 +241,37 @@ def test_cli_export_of_an_mpc(tmp_path):
     m = scipy.io.loadmat(tmp_path / "m.mat")["mpc"][0, 0]
     assert float(m["horizon"][0, 0]) == 5 and m["A"].shape == (22, 22) and np.isclose(m["u_max"][0, 0], 4e-5)
     assert "#define CONTROLLER_HORIZON 5" in (tmp_path / "c" / "controller.h").read_text()
+
+
+def test_mpc_bumpless_reset_state(mpc_run):
+    """The MPC's exported reset: the state ``R u0`` of its linear equivalent; stepped by the
+    constrained law at zero error it gives ``u0`` and keeps it (the input disturbance takes it over)."""
+    from workbench.export.c_mpc import mpc_arrays
+
+    mpc = mpc_run[0]
+    R = mpc_arrays(mpc)["R"]
+    u0 = np.linspace(-1e-5, 1e-5, 6)
+    s = mpc.reset(1)
+    s.x[0] = R @ u0
+    outs = []
+    for _ in range(3):
+        s, u = mpc.step(s, np.zeros((1, 6)))
+        outs.append(u[0])
+    np.testing.assert_allclose(np.array(outs), np.tile(u0, (3, 1)), rtol=0, atol=1e-9 * 1e-5)
+
+
+def test_benchmark_results_hold_the_c_rows():
+    """``bench/results/mpc.json`` (``python -m bench.run --only mpc``): the exported controllers'
+    C-loop rows, with the first move of the exported MPC within 1e-6 of the exact reference."""
+    import json
+
+    from bench.mpc import render_mpc_markdown
+
+    doc = json.loads((ROOT / "bench" / "results" / "mpc.json").read_text())
+    c = {r["horizon"]: r for r in doc["rows"] if r["tool"] == "c-mpc"}
+    assert set(c) == {10, 20}
+    for r in c.values():
+        assert r["first_move_error"] <= 1e-6 and r["fallbacks"] == 0 and r["qp_steps"] > 100
+    lin = {r["tool"] for r in doc["setup"]["c_linear"]}
+    assert lin == {"c-baseline", "c-baseline-float", "c-pole_placement", "c-pole_placement-float"}
+    assert "| c-mpc | 20 |" in render_mpc_markdown(doc)
