@@ -10,6 +10,7 @@ own matrices.
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 from pathlib import Path
 
@@ -47,9 +48,12 @@ def linear(pm, tmp_path_factory):
     out = {}
     sp = scan_setpoint(FS)
     meta = {"rigid_gain": rigid_gain(pm).tolist()}
-    designs = {"baseline": baseline_controller(pm, FS), "pole_placement": pole_placement(pm, FS, **PP_TARGETS)}
-    for name, K in designs.items():
-        rec = record_scan(K, pm, sp)
+    delayed = dataclasses.replace(pm, input_delay=np.full(6, 1.5e-4))    # 1.5 samples: past inputs as states
+    designs = {"baseline": (baseline_controller(pm, FS), pm),
+               "pole_placement": (pole_placement(pm, FS, **PP_TARGETS), pm),
+               "pole_placement_delayed": (pole_placement(delayed, FS, **PP_TARGETS), delayed)}
+    for name, (K, model) in designs.items():
+        rec = record_scan(K, model, sp)
         d = tmp_path_factory.mktemp(name)
         export_c(K, d, prefix=name, metadata=meta)
         run = run_exported(d, name, rec.e) if find_compiler() else None
@@ -72,11 +76,15 @@ def _longdouble(K: LinearController, e: np.ndarray) -> np.ndarray:
 
 
 @needs_cc
-def test_exported_pole_placement_equals_the_python_controller(linear):
-    K, rec, run = linear["pole_placement"]
+@pytest.mark.parametrize("name", ["pole_placement", "pole_placement_delayed"])
+def test_exported_pole_placement_equals_the_python_controller(linear, name):
+    K, rec, run = linear[name]
     assert rec.e.shape == (2818, 6) and np.abs(rec.u).max() > 0
-    assert np.abs(run.u - rec.u).max() <= 1e-12 * _range(rec.u)
+    assert np.abs(run.u - rec.u).max() <= 1e-12 * _range(rec.u)    # measured: 1.6e-14, 1.4e-14
     assert not run.flags.any()                      # no saturation configured
+    r = deployment_realization(K)
+    depth = 1 if name == "pole_placement" else 3    # the applied input, then the past inputs of the delay
+    assert r.n_s == 6 * depth and sum(kind == "s" for kind, _ in r.shift_source) == 6 * (depth - 1)
 
 
 @needs_cc
@@ -91,7 +99,7 @@ def test_exported_baseline_is_closer_to_the_exact_output_than_the_python_double(
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["baseline", "pole_placement"])
+@pytest.mark.parametrize("name", ["baseline", "pole_placement", "pole_placement_delayed"])
 def test_float_variant_follows_the_double_one_and_is_stable(linear, name):
     K, rec, run = linear[name]
     assert np.abs(run.u_float - run.u).max() <= 1e-4 * _range(run.u)
@@ -167,13 +175,13 @@ def mpc_run(pm, tmp_path_factory):
     rec = record_scan(mpc, pm, sp)
     d = tmp_path_factory.mktemp("mpc")
     export_c(mpc, d, prefix="mpc")
-    run = run_exported(d, "mpc", rec.e, ff=rec.ff) if find_compiler() else None
-    return mpc, rec, run
+    run = run_exported(d, "mpc", rec.e, ff=rec.ff, workdir=d / "harness") if find_compiler() else None
+    return mpc, rec, run, d
 
 
 @needs_cc
 def test_exported_mpc_first_move_equals_the_python_mpc_at_every_step(mpc_run):
-    mpc, rec, run = mpc_run
+    mpc, rec, run, _ = mpc_run
     assert rec.state.qp_solved >= 100                       # the bounds were active
     err = np.abs(run.u - rec.u) / (2 * mpc.u_max)
     assert err.max() <= 1e-6                                # measured: 8e-15
@@ -183,16 +191,14 @@ def test_exported_mpc_first_move_equals_the_python_mpc_at_every_step(mpc_run):
 
 
 @needs_cc
-def test_exported_mpc_falls_back_to_the_clipped_move_when_the_bounds_contradict(pm, tmp_path):
-    mpc = mpc_modal.design(pm)
-    d = tmp_path / "m"
-    export_c(mpc, d, prefix="m")
+def test_exported_mpc_falls_back_to_the_clipped_move_when_the_bounds_contradict(mpc_run):
+    mpc, _, _, d = mpc_run
     n, N = 40, mpc.targets.horizon
     ff = np.zeros((n, N + 1, 6))
     # a force step announced only when it is applied: u must jump by 2 u_max to keep |u + r1| <= u_max,
     # the slew bound allows du_max dt (8 % of u_max): the bounds contradict
     ff[19:, :, 0] = 3 * mpc.u_max[0]
-    run = run_exported(d, "m", np.zeros((n, 6)), ff=ff)
+    run = run_exported(d, "mpc", np.zeros((n, 6)), ff=ff, workdir=d / "harness")
     assert not run.flags[:19].any() and run.flags[19] == -1 and np.all(np.isfinite(run.u))
     # the fallback: the LQR move clipped to the first step's bounds (the force bound wins over the slew)
     assert np.isclose(run.u[19, 0] + 3 * mpc.u_max[0], mpc.u_max[0], rtol=1e-9)

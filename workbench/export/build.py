@@ -143,6 +143,9 @@ def run_exported(directory: str | os.PathLike, prefix: str, y: np.ndarray, *, ff
         Runs of the whole sequence (each after ``init``); a step's time is its fastest.
     optimize : tuple of str
         Optimisation flags (the cross-checks use ``-O2``; the benchmark may add ``-march=native``).
+    workdir : path, optional
+        Where the harness is built (default a new temporary directory); given again for the
+        same export and flags, the harness built there is run again without compiling.
     """
     d = Path(directory)
     y = np.ascontiguousarray(y, float)
@@ -171,12 +174,20 @@ def run_exported(directory: str | os.PathLike, prefix: str, y: np.ndarray, *, ff
     work = Path(workdir or tempfile.mkdtemp(prefix="wb_export_run_"))
     work.mkdir(parents=True, exist_ok=True)
     harness = work / "harness.c"
-    harness.write_text(_HARNESS.format(p=prefix, P=prefix.upper(), step_d=step_d, step_f=step_f))
+    text = _HARNESS.format(p=prefix, P=prefix.upper(), step_d=step_d, step_f=step_f)
     exe = work / "harness"
-    cmd = [_compiler(), *C_FLAGS, *optimize, f"-I{d}", str(d / f"{prefix}.c"), str(harness), "-o", str(exe), "-lm"]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode:
-        raise ConfigError(f"{d / (prefix + '.c')}: expected to compile with {' '.join(C_FLAGS)}, got\n{r.stderr}")
+    sources = [d / f"{prefix}.c", d / f"{prefix}.h"]
+    stamp = work / "harness.flags"
+    key = " ".join([*C_FLAGS, *optimize, str(d)])
+    fresh = (exe.is_file() and stamp.is_file() and stamp.read_text() == key and harness.is_file()
+             and harness.read_text() == text and all(exe.stat().st_mtime >= p.stat().st_mtime for p in sources))
+    if not fresh:           # a workdir given again with the same export: its harness is reused
+        harness.write_text(text)
+        cmd = [_compiler(), *C_FLAGS, *optimize, f"-I{d}", str(d / f"{prefix}.c"), str(harness), "-o", str(exe), "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode:
+            raise ConfigError(f"{d / (prefix + '.c')}: expected to compile with {' '.join(C_FLAGS)}, got\n{r.stderr}")
+        stamp.write_text(key)
     data = work / "in.bin"
     with open(data, "wb") as fh:
         fh.write(struct.pack("5i", n, nin, nout, nff, int(repeats)))
