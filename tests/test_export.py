@@ -82,7 +82,9 @@ def test_exported_pole_placement_equals_the_python_controller(linear, name):
     assert rec.e.shape == (2818, 6) and np.abs(rec.u).max() > 0
     assert np.abs(run.u - rec.u).max() <= 1e-12 * _range(rec.u)    # measured: 1.6e-14, 1.4e-14
     assert not run.flags.any()                      # no saturation configured
-    r = deployment_realization(K)
+    r = deployment_realization(K, rigid_gain=rigid_gain(paper_model()))
+    x = rec.x @ r.T.T                               # the Python states in the exported coordinates
+    assert (np.abs(run.x - x).max(axis=0) / np.ptp(x, axis=0)).max() <= 1e-12     # measured: 1.9e-14
     depth = 1 if name == "pole_placement" else 3    # the applied input, then the past inputs of the delay
     assert r.n_s == 6 * depth and sum(kind == "s" for kind, _ in r.shift_source) == 6 * (depth - 1)
 
@@ -102,7 +104,9 @@ def test_exported_baseline_is_closer_to_the_exact_output_than_the_python_double(
 @pytest.mark.parametrize("name", ["baseline", "pole_placement", "pole_placement_delayed"])
 def test_float_variant_follows_the_double_one_and_is_stable(linear, name):
     K, rec, run = linear[name]
-    assert np.abs(run.u_float - run.u).max() <= 1e-4 * _range(run.u)
+    assert np.abs(run.u_float - run.u).max() <= 1e-4 * _range(run.u)          # measured: 1.1e-6 .. 3.2e-6
+    state_err = np.abs(run.x_float - run.x).max(axis=0) / np.ptp(run.x, axis=0)
+    assert state_err.max() <= 1e-4                                             # measured: <= 3.0e-6 per state
     r = deployment_realization(K)
     Kf = r.to_controller(np.float32)        # the coefficients the float variant runs
     assert np.abs(np.linalg.eigvals(Kf.Ak)).max() <= 1.0 + 1e-12
@@ -186,6 +190,7 @@ def test_exported_mpc_first_move_equals_the_python_mpc_at_every_step(mpc_run):
     err = np.abs(run.u - rec.u) / (2 * mpc.u_max)
     assert err.max() <= 1e-6                                # measured: 8e-15
     assert int(np.sum(run.flags == 1)) == rec.state.qp_solved and not np.any(run.flags < 0)
+    assert (np.abs(run.x - rec.x).max(axis=0) / np.ptp(rec.x, axis=0)).max() <= 1e-9   # the states: 7e-12
     total = run.u + rec.ff[:, 1]                # the bounds hold for u + r1 (u[k] is applied with r1[k + 1])
     assert np.abs(total).max() <= mpc.u_max.max() * (1 + 1e-9)
 

@@ -39,8 +39,8 @@ int main(int argc, char **argv)
 {{
     FILE *fi, *fo;
     int hdr[5], n, nin, nout, nff, rep, k, j, r;
-    double *y, *ff, *ud, *uf, *td, *tf, *flag;
-    float yf[{P}_N_IN], uo[{P}_N_OUT];
+    double *y, *ff, *ud, *uf, *td, *tf, *flag, *xd, *xf;
+    float yf[{P}_N_IN], uo[{P}_N_OUT], xo[{P}_N_STATES];
     if (argc < 3) return 2;
     fi = fopen(argv[1], "rb");
     if (!fi || fread(hdr, sizeof(int), 5, fi) != 5) return 3;
@@ -50,6 +50,7 @@ int main(int argc, char **argv)
     ud = malloc(sizeof(double) * (size_t)n * nout); uf = malloc(sizeof(double) * (size_t)n * nout);
     td = malloc(sizeof(double) * (size_t)n); tf = malloc(sizeof(double) * (size_t)n);
     flag = malloc(sizeof(double) * (size_t)n);
+    xd = malloc(sizeof(double) * (size_t)n * {P}_N_STATES); xf = malloc(sizeof(double) * (size_t)n * {P}_N_STATES);
     if (fread(y, sizeof(double), (size_t)n * nin, fi) != (size_t)n * nin) return 5;
     if (nff && fread(ff, sizeof(double), (size_t)n * nff, fi) != (size_t)n * nff) return 6;
     fclose(fi);
@@ -62,6 +63,7 @@ int main(int argc, char **argv)
             t1 = now();
             if (t1 - t0 < td[k]) td[k] = t1 - t0;
             flag[k] = f;
+            {p}_state(xd + (size_t)k * {P}_N_STATES);
         }}
     }}
     for (r = 0; r < rep; ++r) {{
@@ -74,6 +76,8 @@ int main(int argc, char **argv)
             t1 = now();
             if (t1 - t0 < tf[k]) tf[k] = t1 - t0;
             for (j = 0; j < nout; ++j) uf[k * nout + j] = uo[j];
+            {p}_state_f(xo);
+            for (j = 0; j < {P}_N_STATES; ++j) xf[(size_t)k * {P}_N_STATES + j] = xo[j];
         }}
     }}
     fo = fopen(argv[2], "wb");
@@ -81,8 +85,9 @@ int main(int argc, char **argv)
     fwrite(ud, sizeof(double), (size_t)n * nout, fo); fwrite(uf, sizeof(double), (size_t)n * nout, fo);
     fwrite(flag, sizeof(double), (size_t)n, fo); fwrite(td, sizeof(double), (size_t)n, fo);
     fwrite(tf, sizeof(double), (size_t)n, fo);
+    fwrite(xd, sizeof(double), (size_t)n * {P}_N_STATES, fo); fwrite(xf, sizeof(double), (size_t)n * {P}_N_STATES, fo);
     fclose(fo);
-    free(y); free(ff); free(ud); free(uf); free(td); free(tf); free(flag);
+    free(y); free(ff); free(ud); free(uf); free(td); free(tf); free(flag); free(xd); free(xf);
     return 0;
 }}
 """
@@ -91,14 +96,17 @@ int main(int argc, char **argv)
 @dataclass(frozen=True, eq=False)
 class ExportRun:
     """The outputs of an exported controller on a sequence: ``u`` (double), ``u_float``, the
-    step flags (linear: 1 = saturated; MPC: 0 unconstrained, 1 QP solved, -1 fallback) and
-    the per-step wall times in seconds of both variants."""
+    step flags (linear: 1 = saturated; MPC: 0 unconstrained, 1 QP solved, -1 fallback), the
+    per-step wall times in seconds of both variants and the states after every step ``x``,
+    ``x_float`` (``(n_samples, n_states)``, the exported state: ``P_state``)."""
 
     u: np.ndarray
     u_float: np.ndarray
     flags: np.ndarray
     times: np.ndarray
     times_float: np.ndarray
+    x: np.ndarray
+    x_float: np.ndarray
 
 
 def find_compiler() -> str | None:
@@ -200,19 +208,24 @@ def run_exported(directory: str | os.PathLike, prefix: str, y: np.ndarray, *, ff
         raise ConfigError(f"harness: expected exit status 0, got {r.returncode} ({r.stderr.strip()})")
     raw = np.fromfile(out, dtype=float)
     k = n * nout
+    ns = int(header.split(f"#define {prefix.upper()}_N_STATES ")[1].split()[0])
+    o = 2 * k + 3 * n
     return ExportRun(u=raw[:k].reshape(n, nout), u_float=raw[k:2 * k].reshape(n, nout), flags=raw[2 * k:2 * k + n],
-                     times=raw[2 * k + n:2 * k + 2 * n], times_float=raw[2 * k + 2 * n:2 * k + 3 * n])
+                     times=raw[2 * k + n:2 * k + 2 * n], times_float=raw[2 * k + 2 * n:o],
+                     x=raw[o:o + n * ns].reshape(n, ns), x_float=raw[o + n * ns:o + 2 * n * ns].reshape(n, ns))
 
 
 @dataclass(frozen=True, eq=False)
 class Recording:
     """A recorded closed loop: the controller's inputs ``e`` (``y - r``), its outputs ``u``, the
     feedforward windows ``ff`` ``(n_samples, horizon + 1, m)`` (``r1[k .. k + N]``, the last
-    value held; ``horizon`` 0 for a linear controller) and the controller's final state."""
+    value held; ``horizon`` 0 for a linear controller), its state array after every step ``x``
+    ``(n_samples, n_states)`` and its final state object."""
 
     e: np.ndarray
     u: np.ndarray
     ff: np.ndarray
+    x: np.ndarray
     state: object
 
 
@@ -229,7 +242,7 @@ def record_scan(controller, model, setpoint, *, stage=None, axis: int = 1) -> Re
     K = controller.with_feedforward(r1) if hasattr(controller, "with_feedforward") else controller
     sim = (stage or Stage()).simulator(fs, 1, 0)
     s, uc = K.reset(1), np.zeros((1, controller.n_outputs))
-    E, U = [], []
+    E, U, X = [], [], []
     for k in range(setpoint.n_samples):
         y = sim.output()
         sim.step(uc + r1[k])
@@ -237,7 +250,8 @@ def record_scan(controller, model, setpoint, *, stage=None, axis: int = 1) -> Re
         s, uc = K.step(s, e)
         E.append(e[0])
         U.append(uc[0].copy())
+        X.append(np.array(getattr(s, "x", s))[0].copy())
     N = int(getattr(getattr(controller, "targets", None), "horizon", 0))
     pad = np.concatenate([r1, np.repeat(r1[-1:], N + 1, axis=0)])
     ff = np.stack([pad[k:k + N + 1] for k in range(setpoint.n_samples)])
-    return Recording(e=np.array(E), u=np.array(U), ff=ff, state=s)
+    return Recording(e=np.array(E), u=np.array(U), ff=ff, x=np.array(X), state=s)

@@ -7,6 +7,7 @@ a float variant of the same realization (each with its own static state):
     void P_reset(const double u0[P_N_OUT]);              bumpless: first output u0 at zero error
     int  P_step(const double y[P_N_IN], double u[P_N_OUT]);   1 when an input saturated
     void P_init_f(void); void P_reset_f(const float u0[]); int P_step_f(const float y[], float u[]);
+    void P_state(double x[P_N_STATES]); void P_state_f(float x[P_N_STATES]);   the state [xi, s]
 
 ``y`` is the servo error ``y - r`` of the measured outputs (the controller convention of
 ``docs/controller.md``); ``u`` is applied from the next sample.
@@ -115,6 +116,13 @@ void {p}_reset{sfx}(const {ctype} u0[{P}_N_OUT])
     }}
 }}
 
+void {p}_state{sfx}({ctype} out[{P}_N_STATES])
+{{
+    int i;
+    for (i = 0; i < NX; ++i) out[i] = x{sfx}[i];
+    for (i = 0; i < NS; ++i) out[NX + i] = s{sfx}[i];
+}}
+
 int {p}_step{sfx}(const {ctype} y[{P}_N_IN], {ctype} u[{P}_N_OUT])
 {{
     {ctype} e[{P}_N_IN], w[{P}_N_OUT], ur[{P}_N_OUT], du[{P}_N_OUT], xn[NX_ALLOC], sn[NS_ALLOC];
@@ -173,7 +181,8 @@ def linear_c_sources(r: Realization, prefix: str, info: dict) -> tuple[str, str]
               f"\nvoid {p}_init(void);\nvoid {p}_reset(const double u0[{P}_N_OUT]);\n"
               f"int {p}_step(const double y[{P}_N_IN], double u[{P}_N_OUT]);\n"
               f"void {p}_init_f(void);\nvoid {p}_reset_f(const float u0[{P}_N_OUT]);\n"
-              f"int {p}_step_f(const float y[{P}_N_IN], float u[{P}_N_OUT]);\n\n#endif\n")
+              f"int {p}_step_f(const float y[{P}_N_IN], float u[{P}_N_OUT]);\n"
+              f"void {p}_state(double x[{P}_N_STATES]);\nvoid {p}_state_f(float x[{P}_N_STATES]);\n\n#endif\n")
     offs, o = [], 0
     for _, k in r.blocks:
         offs.append(o)

@@ -15,7 +15,8 @@ first step's bounds is applied and the step returns ``-1`` (``0``: no QP, ``1``:
     void P_init(void);  void P_reset(const double u0[P_N_OUT]);
     int  P_step(const double y[P_N_IN], double u[P_N_OUT]);                 no feedforward
     int  P_step_ff(const double y[P_N_IN], const double ff[(P_HORIZON + 1) * P_N_OUT], double u[P_N_OUT]);
-    float entry points P_init_f, P_reset_f, P_step_f convert and call the double code.
+    void P_state(double x[P_N_STATES]);   the state [xhat(k+1|k), dhat, u_a] (as ModalMPC's)
+    float entry points P_init_f, P_reset_f, P_step_f, P_state_f convert and call the double code.
 
 ``ff`` is the feedforward ``r1`` the loop adds at the plant input at samples ``k .. k + N``
 (row-major, the last value held beyond a schedule): the bounds hold for the total ``u + r1``.
@@ -367,6 +368,21 @@ int {p}_step(const double y[NL], double u[NM])
     return {p}_step_ff(y, zero, u);
 }}
 
+void {p}_state(double x[NX + 2 * NM])
+{{
+    int i;
+    for (i = 0; i < NX; ++i) x[i] = xh[i];
+    for (i = 0; i < NM; ++i) {{ x[NX + i] = dh[i]; x[NX + NM + i] = ua[i]; }}
+}}
+
+void {p}_state_f(float x[NX + 2 * NM])
+{{
+    double d[NX + 2 * NM];
+    int i;
+    {p}_state(d);
+    for (i = 0; i < NX + 2 * NM; ++i) x[i] = (float)d[i];
+}}
+
 void {p}_init_f(void) {{ {p}_init(); }}
 
 void {p}_reset_f(const float u0[NM])
@@ -415,7 +431,8 @@ def mpc_c_sources(mpc: ModalMPC, prefix: str, info: dict, *, output_transform=No
               f"int {p}_step_ff(const double y[{P}_N_IN], const double ff[({P}_HORIZON + 1) * {P}_N_OUT], "
               f"double u[{P}_N_OUT]);\n"
               f"void {p}_init_f(void);\nvoid {p}_reset_f(const float u0[{P}_N_OUT]);\n"
-              f"int {p}_step_f(const float y[{P}_N_IN], float u[{P}_N_OUT]);\n\n#endif\n")
+              f"int {p}_step_f(const float y[{P}_N_IN], float u[{P}_N_OUT]);\n"
+              f"void {p}_state(double x[{P}_N_STATES]);\nvoid {p}_state_f(float x[{P}_N_STATES]);\n\n#endif\n")
     src = [head, f'#include <math.h>\n#include "{p}.h"\n\n', defs, "\n"]
     for name, key in (("Ad", "Ad"), ("Bd", "Bd"), ("Cm", "C"), ("Mx", "Mx"), ("Md", "Md"), ("Fv0", "Fv0"),
                       ("Fs", "Fs"), ("iscale", "inv_scale"), ("G", "G"), ("Gv0", "Gv0"), ("umax", "u_max"),
