@@ -12,9 +12,9 @@ import workbench as wb
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
-PIPELINE = ["Stage", "effects", "ExperimentConfig", "run_experiment", "load_dataset", "save_dataset",
-            "estimate_frf", "identify", "to_modal", "fit", "load_model", "save_model", "design", "loop_metrics",
-            "to_control", "from_control", "paper_model"]
+PIPELINE = ["Stage", "effects", "fit", "identify", "ExperimentConfig", "run_experiment", "load_dataset",
+            "save_dataset", "estimate_frf", "identify_ort", "to_modal", "fit_dataset", "load_model", "save_model",
+            "design", "loop_metrics", "to_control", "from_control", "paper_model"]
 TYPES = ["Dataset", "FRF", "Identified", "ModalConversion", "DatasetFit", "FitResult", "StateSpaceModel",
          "ModalModel", "Controller", "LinearController", "LoopMetrics"]
 ERRORS = ["WorkbenchError", "ConfigError", "DatasetError", "ModelError", "IdentificationError", "ModalError",
@@ -43,22 +43,42 @@ def test_names_are_the_modules_objects():
 
     assert wb.Stage is Stage and wb.run_experiment is run_experiment and wb.ExperimentConfig is ExperimentConfig
     assert wb.load_dataset is load_dataset and wb.save_dataset is save_dataset
-    assert wb.estimate_frf is estimate_frf and wb.identify is identify_ort and wb.to_modal is to_modal
-    assert wb.fit is fit_dataset and wb.load_model is load_model and wb.save_model is save_model
+    assert wb.estimate_frf is estimate_frf and wb.identify_ort is identify_ort and wb.to_modal is to_modal
+    assert wb.fit_dataset is fit_dataset and wb.load_model is load_model and wb.save_model is save_model
     assert wb.design is design and wb.loop_metrics is loop_metrics
     assert wb.to_control is to_control and wb.from_control is from_control
     for name in ERRORS:
         assert issubclass(getattr(wb, name), wb.WorkbenchError)
 
 
-def test_fit_stays_the_function_after_importing_the_subpackage():
-    import workbench.fit.structure  # noqa: F401
-    from workbench.fit import structure  # noqa: F401
+def test_fit_and_identify_are_the_subpackages():
+    """``wb.fit`` / ``wb.identify`` are the packages, so their submodules import after the front door."""
+    import subprocess
+    import sys
+    import types
 
-    assert callable(wb.fit) and wb.fit.__name__ == "fit_dataset"
-    import importlib
+    code = ("import workbench as wb\nimport workbench.fit.start\nimport workbench.identify._core\n"
+            "from workbench.fit import structure\n"
+            "assert wb.fit.start is workbench.fit.start and wb.fit.structure is structure\n"
+            "assert wb.identify._core is workbench.identify._core\n")
+    subprocess.run([sys.executable, "-c", code], check=True)   # a fresh interpreter: nothing imported before
+    import workbench.fit.start
 
-    assert importlib.import_module("workbench.fit").fit_dataset is wb.fit
+    assert isinstance(wb.fit, types.ModuleType) and wb.fit.__name__ == "workbench.fit"
+    assert isinstance(wb.identify, types.ModuleType) and wb.identify.__name__ == "workbench.identify"
+    assert wb.fit.start is workbench.fit.start
+
+
+def test_calling_the_packages_is_deprecated(monkeypatch):
+    calls = []
+    monkeypatch.setattr(wb.fit, "__deprecated_call__", (lambda *a, **k: calls.append((a, k)) or "fitted",
+                                                        wb.fit.__deprecated_call__[1]))
+    with pytest.warns(DeprecationWarning, match=r"workbench.fit\(...\) is deprecated: call workbench.fit_dataset"):
+        assert wb.fit("data.npz", order=16) == "fitted"
+    assert calls == [(("data.npz",), {"order": 16})]
+    assert wb.identify.__deprecated_call__[0] is wb.identify_ort
+    with pytest.warns(DeprecationWarning, match="call workbench.identify_ort"), pytest.raises(wb.WorkbenchError):
+        wb.identify(42)
 
 
 def test_model_files_and_designs_through_the_front_door(tmp_path):

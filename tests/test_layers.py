@@ -24,7 +24,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "workbench"
 #: The declared layers, lowest first. A module belongs to the longest prefix listed here (a
 #: package prefix covers its submodules; the root ``workbench`` covers only its ``__init__``).
 LAYERS: dict[int, tuple[str, tuple[str, ...]]] = {
-    0: ("foundation", ("workbench.errors", "workbench._checks", "workbench.io")),
+    0: ("foundation", ("workbench.errors", "workbench._checks", "workbench._deprecation", "workbench.io")),
     1: ("models", ("workbench.models", "workbench.modelfile", "workbench.interop")),
     2: ("stage", ("workbench._effect_params", "workbench.effects", "workbench.stage")),
     3: ("simulate", ("workbench.simulate",)),

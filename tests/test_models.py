@@ -133,6 +133,44 @@ def test_linear_controller_is_a_discrete_state_space_model():
         LinearController([[1.0]], [[1.0]], [[1.0]], [[0.0]], 1e-4, ["a", "b"])
 
 
+def test_dataclasses_replace_on_every_model_and_controller():
+    """``dataclasses.replace`` returns the same type with the change applied; the checks still run."""
+    import dataclasses
+
+    import control as ct
+
+    from workbench.controllers.mpc import modal_mpc
+    from workbench.designs import design
+    from workbench.models import LinearController
+
+    pm = paper_model()
+    faster = dataclasses.replace(pm, omega=pm.omega * 1.1)
+    assert type(faster) is ModalModel and faster.mode_names == pm.mode_names
+    np.testing.assert_allclose(faster.frequency_hz[6:], 1.1 * pm.frequency_hz[6:])
+    ss = pm.to_statespace()
+    doubled = dataclasses.replace(ss, C=2 * ss.C, D=2 * ss.D)
+    np.testing.assert_allclose(doubled.frequency_response([50.0]), 2 * ss.frequency_response([50.0]), rtol=1e-12)
+    for K in (design("baseline", pm, bandwidth_hz=60.0), design("pole_placement", pm, fs=1e4)):
+        renamed = dataclasses.replace(K, name="renamed")
+        assert type(renamed) is LinearController and renamed.name == "renamed" and renamed.A is K.A
+        scaled = dataclasses.replace(K, C=0.5 * K.C, D=0.5 * K.D)
+        # python-control as the independent reference of the changed response
+        ref = ct.frequency_response(0.5 * ct.ss(K.A, K.B, K.C, K.D, K.dt), [2 * np.pi * 30.0]).complex
+        np.testing.assert_allclose(scaled.frequency_response([30.0])[0], ref[:, :, 0], rtol=1e-9)
+        with pytest.raises(ControllerError, match="Bk: expected shape"):
+            dataclasses.replace(K, A=np.eye(2))     # B no longer fits
+        with pytest.raises(ControllerError, match="input_delay: expected none"):
+            dataclasses.replace(K, input_delay=1e-4)
+    mpc = modal_mpc(pm, 1e4, u_max=1e-4)
+    again = dataclasses.replace(mpc, name="bounded")
+    assert type(again) is type(mpc) and again.name == "bounded" and again.design is mpc.design
+    np.testing.assert_array_equal(again.A, mpc.A)
+    with pytest.raises(ValueError, match="init=False"):   # its matrices follow from its design
+        dataclasses.replace(mpc, A=mpc.A)
+    with pytest.raises(ControllerError, match="Ak: expected the matrix as Ak or A"):
+        LinearController(Bk=[[1.0]], Ck=[[1.0]], Dk=[[0.0]], dt=1e-4)
+
+
 def test_docstring_examples_run():
     import doctest
     import importlib

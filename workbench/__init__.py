@@ -11,9 +11,9 @@ The front door: ``import workbench as wb`` gives the whole pipeline::
 ``wb.load_dataset``,       dataset files (``workbench.dataset/1``: NPZ, MAT, CSV)
 ``wb.save_dataset``
 ``wb.estimate_frf``        the nonparametric MIMO FRF with its variance
-``wb.identify``            closed-loop ORT subspace identification -> ``Identified``
+``wb.identify_ort``        closed-loop ORT subspace identification -> ``Identified``
 ``wb.to_modal``            any state-space model in the paper's modal form -> ``ModalConversion``
-``wb.fit``                 dataset -> fitted modal model (identify, modal form, default start,
+``wb.fit_dataset``         dataset -> fitted modal model (identify, modal form, default start,
                            the two CasADi fits) -> ``DatasetFit`` (``.model``, ``.result``)
 ``wb.load_model``,         model files (``workbench.model/1``; modal models keep their modal
 ``wb.save_model``          parameters and standard deviations)
@@ -36,7 +36,10 @@ Examples
 (True, 'baseline 60 Hz')
 """
 
-from . import effects
+# ``wb.fit`` and ``wb.identify`` are the subpackages (``import workbench.fit.start`` works after
+# ``import workbench as wb``); calling them still runs ``fit_dataset`` / ``identify_ort`` with a
+# DeprecationWarning for one release.
+from . import effects, fit, identify
 from .analysis import LoopMetrics, loop_metrics
 from .data import Dataset, load_dataset, save_dataset
 from .designs import design
@@ -51,27 +54,19 @@ from .errors import (
     WorkbenchError,
 )
 from .experiment import ExperimentConfig, run_experiment
-from .fit import DatasetFit, FitResult, load_model, save_model
-from .fit.dataset import fit_dataset
+from .fit import DatasetFit, FitResult, fit_dataset, load_model, save_model
 from .frf import FRF, estimate_frf
-from .identify import Identified
-from .identify import identify_ort as identify
+from .identify import Identified, identify_ort
 from .interop import from_control, to_control
 from .modal import ModalConversion, to_modal
 from .models import Controller, LinearController, ModalModel, StateSpaceModel, paper_model
 from .stage import Stage
 
-# ``fit`` is the function: bound after the subpackage ``workbench.fit`` has been imported (above),
-# so the subpackage's own binding on this package does not replace it.
-fit = fit_dataset
-"""``wb.fit(dataset, *, order=None, options=None, settings=None, progress=False) -> DatasetFit``:
-:func:`workbench.fit.dataset.fit_dataset` (a dataset or a dataset file)."""
-
 __all__ = [
     # the pipeline
-    "Stage", "effects", "ExperimentConfig", "run_experiment", "load_dataset", "save_dataset", "estimate_frf",
-    "identify", "to_modal", "fit", "load_model", "save_model", "design", "loop_metrics", "to_control",
-    "from_control", "paper_model",
+    "Stage", "effects", "fit", "identify", "ExperimentConfig", "run_experiment", "load_dataset", "save_dataset",
+    "estimate_frf", "identify_ort", "to_modal", "fit_dataset", "load_model", "save_model", "design", "loop_metrics",
+    "to_control", "from_control", "paper_model",
     # what it passes along
     "Dataset", "FRF", "Identified", "ModalConversion", "DatasetFit", "FitResult", "StateSpaceModel", "ModalModel",
     "Controller", "LinearController", "LoopMetrics",

@@ -558,9 +558,24 @@ class LinearController(StateSpaceModel):
 
     name: str = "controller"
 
-    def __init__(self, Ak, Bk, Ck, Dk, dt: float, input_names: Sequence[str] | None = None,
-                 output_names: Sequence[str] | None = None, name: str = "controller") -> None:
-        A, B, C, D = _checked_matrices(Ak, Bk, Ck, Dk, ("Ak", "Bk", "Ck", "Dk"), ControllerError)
+    def __init__(self, Ak=None, Bk=None, Ck=None, Dk=None, dt: float | None = None,
+                 input_names: Sequence[str] | None = None, output_names: Sequence[str] | None = None,
+                 name: str = "controller", *, A=None, B=None, C=None, D=None, input_delay=None) -> None:
+        # ``A`` ... ``D`` and ``input_delay`` (the field names) are what ``dataclasses.replace`` passes.
+        given = {}
+        for short, long_, value, alias in (("A", "Ak", Ak, A), ("B", "Bk", Bk, B), ("C", "Ck", Ck, C),
+                                           ("D", "Dk", Dk, D)):
+            if (value is None) == (alias is None):
+                got = "both" if value is not None else "neither"
+                raise ControllerError(f"{long_}: expected the matrix as {long_} or {short} (one of them), got {got}")
+            given[long_] = value if value is not None else alias
+        if dt is None:
+            raise ControllerError("dt: expected a sample time > 0 s, got None")
+        if input_delay is not None and np.any(np.asarray(input_delay, dtype=float) != 0):
+            raise ControllerError(f"input_delay: expected none (a LinearController has no input delay), got "
+                                  f"{np.asarray(input_delay).tolist()}")
+        A, B, C, D = _checked_matrices(given["Ak"], given["Bk"], given["Ck"], given["Dk"], ("Ak", "Bk", "Ck", "Dk"),
+                                       ControllerError)
         try:
             h = float(dt)
         except (TypeError, ValueError):

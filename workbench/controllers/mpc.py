@@ -440,6 +440,7 @@ class MPCState:
     failed: int = 0
 
 
+@dataclass(frozen=True, eq=False, init=False)
 class ModalMPC(LinearController):
     """A constrained modal MPC that is also its unconstrained linear equivalent.
 
@@ -465,6 +466,18 @@ class ModalMPC(LinearController):
     >>> bool(np.all(np.abs(u) <= 1e-4 + 1e-12)), mpc.n_states
     (True, 28)
     """
+
+    # ``dataclasses.replace`` passes ``design``, ``feedforward`` and ``name``; the linear equivalent follows.
+    design: MPCDesign
+    feedforward: np.ndarray | None = None
+    A: np.ndarray = field(init=False)
+    B: np.ndarray = field(init=False)
+    C: np.ndarray = field(init=False)
+    D: np.ndarray = field(init=False)
+    dt: float = field(init=False)
+    input_delay: np.ndarray = field(init=False)
+    input_names: tuple[str, ...] = field(init=False)
+    output_names: tuple[str, ...] = field(init=False)
 
     def __init__(self, design: MPCDesign, feedforward=None, name: str | None = None):
         Ak, Bk, Ck, Dk = _linear_equivalent(design)

@@ -7,6 +7,7 @@ refines it on the nonparametric FRF (:func:`fit_modal`); ``start`` makes the sta
 fit orchestration (:func:`fit_dataset`); ``files`` reads and writes fitted-model files.
 """
 
+from .._deprecation import callable_package
 from .dataset import DatasetFit, fit_dataset, fit_summary, frf_errors
 from .files import load_fitted_model, load_model, modal_std_arrays, save_fitted_model, save_model
 from .fitting import (
@@ -23,6 +24,8 @@ from .fitting import (
 )
 from .start import default_start, starting_model
 from .structure import ModalStructure, ParameterBlock, StructureOptions
+
+callable_package(__name__, fit_dataset, "workbench.fit", "workbench.fit_dataset")
 
 __all__ = [
     "ModalStructure", "ParameterBlock", "StructureOptions", "FitSettings", "FitReport", "FitResult",

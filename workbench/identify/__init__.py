@@ -48,6 +48,7 @@ The result is a discrete-time :class:`~workbench.models.StateSpaceModel` with ``
 summary.
 """
 
+from .._deprecation import callable_package
 from ._core import (
     PAST_SECONDS,
     RIGID_TOLERANCE_FS_FRACTION,
@@ -64,6 +65,8 @@ from ._core import (
 )
 from ._projection import CG_MAX_ITERATIONS, CG_TOLERANCE, DIRECT_FIR_PARAMETERS, project_onto_excitation
 from ._subspace import BD_REWEIGHTING_PASSES, N4SID_TRUNCATION, select_order, simulation_vaf
+
+callable_package(__name__, identify_ort, "workbench.identify", "workbench.identify_ort")
 
 __all__ = [
     "Identified",
