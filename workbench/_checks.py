@@ -24,6 +24,34 @@ def as_real_array(
     return arr
 
 
+def real_number(value, name: str, error: type[WorkbenchError], *, low: float | None = None, strict: bool = False,
+                high: float | None = None, allow_inf: bool = False) -> float:
+    """``value`` as a float, or raise ``error`` naming ``name``: the one scalar check of the package.
+
+    A real number (Python or numpy, not a bool and not a string), finite unless ``allow_inf``,
+    at least ``low`` (above it if ``strict``) and at most ``high``.
+
+    Examples
+    --------
+    >>> real_number(2, "gain", WorkbenchError, low=0.0, strict=True)
+    2.0
+    >>> real_number(True, "gain", WorkbenchError)
+    Traceback (most recent call last):
+    ...
+    workbench.errors.WorkbenchError: gain: expected a number, got True
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise error(f"{name}: expected a number, got {value!r}")
+    v = float(value)
+    if np.isnan(v) or (np.isinf(v) and not allow_inf):
+        raise error(f"{name}: expected a finite number, got {value!r}")
+    if low is not None and (v <= low if strict else v < low):
+        raise error(f"{name}: expected a value {'>' if strict else '>='} {low:g}, got {v:g}")
+    if high is not None and v > high:
+        raise error(f"{name}: expected a value <= {high:g}, got {v:g}")
+    return v
+
+
 def check_shape(arr: np.ndarray, shape: tuple, name: str, error: type[WorkbenchError]) -> None:
     """Raise ``error`` unless ``arr.shape`` matches ``shape`` (``None`` matches any length)."""
     ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import real_number
 from .errors import ConfigError
 from .models import ModalModel
 
@@ -17,18 +18,9 @@ __all__ = ["check_scalar", "check_vector", "per_channel", "check_label", "resolv
 
 def check_scalar(value, name: str, *, low: float | None = None, strict: bool = False,
                  high: float | None = None) -> float:
-    """A finite real number, at least ``low`` (above it if ``strict``) and at most ``high``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name}: expected a real number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ConfigError(f"{name}: expected a finite number, got {value!r}")
-    if low is not None and (v <= low if strict else v < low):
-        raise ConfigError(f"{name}: expected a value {'>' if strict else '>='} {low:g}, got {v:g}")
-    if high is not None and v > high:
-        raise ConfigError(f"{name}: expected a value <= {high:g}, got {v:g}")
-    return v
+    """A finite real number (not a bool or a string), at least ``low`` (above it if ``strict``)
+    and at most ``high`` (:func:`workbench._checks.real_number`)."""
+    return real_number(value, name, ConfigError, low=low, strict=strict, high=high)
 
 
 def check_vector(value, name: str, *, low: float | None = None, strict: bool = False) -> np.ndarray:

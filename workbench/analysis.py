@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ControllerError, WorkbenchError
+from .io import jsonable
 from .models import LinearController, ModalModel, StateSpaceModel
 from .simulate import LoopResponse, closed_loop_matrix, closed_loop_response, plant_model
 
@@ -102,18 +103,7 @@ def closed_loop_poles(stage_or_model, controller: LinearController, fs: float) -
     the controller's output is applied one sample later, so ``y = C x + D u_a`` with the
     applied input ``u_a`` a state of the loop.
     """
-    G = plant_model(stage_or_model, fs)
-    if not np.any(G.D):
-        return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))
-    if not np.isclose(G.dt, controller.dt, rtol=1e-9) or controller.n_inputs != G.n_outputs \
-            or controller.n_outputs != G.n_inputs:
-        return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))   # its error names it
-    n, m, K = G.n_states, G.n_inputs, controller
-    A = np.zeros((n + m + K.n_states,) * 2)
-    A[:n, :n], A[:n, n:n + m] = G.A, G.B
-    A[n:n + m, :n], A[n:n + m, n:n + m], A[n:n + m, n + m:] = K.Dk @ G.C, K.Dk @ G.D, K.Ck
-    A[n + m:, :n], A[n + m:, n:n + m], A[n + m:, n + m:] = K.Bk @ G.C, K.Bk @ G.D, K.Ak
-    return np.linalg.eigvals(A)
+    return np.linalg.eigvals(closed_loop_matrix(stage_or_model, controller, fs))
 
 
 def pole_damping(z: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -291,9 +281,8 @@ class LoopMetrics:
     disk_margin_mimo: float = float("nan")  # all loops at once (conservative, sigma_max)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (the ``workbench validate --json`` keys)."""
-        def fl(x):
-            return None if not np.isfinite(x) else float(x)
+        """JSON-ready summary (the ``workbench validate --json`` keys; NaN and infinity are ``None``)."""
+        fl = jsonable
 
         return {
             "crossover_hz": {a: fl(v) for a, v in zip(self.axes, self.crossover_hz)},
@@ -318,7 +307,7 @@ class LoopMetrics:
 def _per_axis(axes, values) -> dict:
     if values is None:
         return {}
-    return {a: (None if np.isnan(v) else (float(v) if np.isfinite(v) else "inf")) for a, v in zip(axes, values)}
+    return {a: jsonable(v) for a, v in zip(axes, values)}
 
 
 def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
@@ -480,18 +469,14 @@ def shifted_plant(plant, scale: float):
     """``plant`` with every flexible frequency scaled by ``scale`` (a stage through
     :class:`~workbench.effects.ModeShift`, a modal model directly); ``None`` for a plain
     state-space model (its modes are not separable)."""
-    import dataclasses
+    from .effects import ModeShift
 
     if hasattr(plant, "with_effects") and hasattr(plant, "model"):
-        from .effects import ModeShift
-
-        n = plant.model.indices("flexible").size
-        return plant.with_effects(*(ModeShift(i, frequency_scale=scale) for i in range(n)))
+        return plant.with_effects(*ModeShift.every(plant.model, scale))
     if isinstance(plant, ModalModel):
-        fl = plant.indices("flexible")
-        omega = np.array(plant.omega, float)
-        omega[fl] *= scale
-        return dataclasses.replace(plant, omega=omega)
+        for shift in ModeShift.every(plant, scale):
+            plant = shift.apply_modal(plant)
+        return plant
     return None
 
 

@@ -381,6 +381,20 @@ class ModeShift(Effect):
         object.__setattr__(
             self, "damping_scale", check_scalar(self.damping_scale, "mode_shift.damping_scale", low=0.0, strict=True))
 
+    @classmethod
+    def every(cls, model: ModalModel, frequency_scale: float = 1.0, damping_scale: float = 1.0
+              ) -> tuple[ModeShift, ...]:
+        """One shift per flexible mode of ``model``, all by the same factors: the one way the
+        package scales every flexible mode (robustness checks, the demo's shifted stages).
+
+        Examples
+        --------
+        >>> from workbench.models import paper_model
+        >>> [e.mode for e in ModeShift.every(paper_model(), 0.97)]
+        [0, 1]
+        """
+        return tuple(cls(i, frequency_scale, damping_scale) for i in range(model.indices("flexible").size))
+
     def apply_modal(self, model: ModalModel) -> ModalModel:
         i = resolve_flexible_mode(model, self.mode, "mode_shift.mode")
         omega, zeta = model.omega.copy(), model.zeta.copy()

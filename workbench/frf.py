@@ -39,7 +39,7 @@ import numpy as np
 
 from .errors import DatasetError
 
-__all__ = ["FRF", "estimate_frf", "excited_lines", "U_SNR_MIN"]
+__all__ = ["FRF", "estimate_frf", "excited_lines", "relative_error", "U_SNR_MIN"]
 
 #: Default threshold of :meth:`FRF.low_snr_bands_hz` (input SNR below which ``Y U^-1`` is biased
 #: by more than about 10 %).
@@ -173,6 +173,26 @@ class FRF:
         from .interop import to_control
 
         return to_control(self)
+
+
+def relative_error(G: np.ndarray, G_ref: np.ndarray, *, floor: float = 1e-300) -> np.ndarray:
+    """The relative FRF error per line, ``||G - G_ref||_F / ||G_ref||_F``, shape ``(n_freq,)``.
+
+    The one definition of the package (fit reports, modal conversion error, gap lines, the
+    demo's FRF quality, the report's error figures). ``G`` and ``G_ref`` are ``(n_freq, n_out,
+    n_in)``; the denominator is at least ``floor`` (a line where ``G_ref`` vanishes gives a
+    large finite number, not a division by zero).
+
+    Examples
+    --------
+    >>> G_ref = np.ones((2, 2, 2))
+    >>> relative_error(G_ref * [[[1.0]], [[1.1]]], G_ref).round(12).tolist()
+    [0.0, 0.1]
+    """
+    G, G_ref = np.asarray(G), np.asarray(G_ref)
+    if G.shape != G_ref.shape or G.ndim != 3:
+        raise DatasetError(f"G: expected the shape of G_ref (n_freq, n_out, n_in) {G_ref.shape}, got {G.shape}")
+    return np.linalg.norm(G - G_ref, axis=(1, 2)) / np.maximum(np.linalg.norm(G_ref, axis=(1, 2)), floor)
 
 
 def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:

@@ -76,6 +76,36 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
+def jsonable(value: Any) -> Any:
+    """``value`` as plain JSON values: the one JSON sanitiser of the package.
+
+    Mappings become dicts with string keys, tuples, lists and arrays become lists, numpy
+    scalars Python ones, paths strings; a float that is not finite (NaN, +-infinity) becomes
+    ``None`` (JSON ``null``), so ``json.dumps(jsonable(v), allow_nan=False)`` always succeeds
+    for numbers. Anything else is returned as it is.
+
+    Examples
+    --------
+    >>> jsonable({"a": np.array([1.0, np.inf]), 2: (np.int64(3), np.nan, True)})
+    {'a': [1.0, None], '2': [3, None, True]}
+    """
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
 # -- NPZ files ------------------------------------------------------------------------------
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):

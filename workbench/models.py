@@ -35,7 +35,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.linalg
@@ -101,6 +101,53 @@ def _split_delay(tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     theta = np.clip(tau - N * dt, 0.0, None)
     theta[theta < 1e-9 * dt] = 0.0
     return N, theta
+
+
+class DelayedZOH(NamedTuple):
+    """The zero-order hold of ``x' = A x + B u(t - tau)`` over one sample (:func:`zoh_delayed`)."""
+
+    Ad: np.ndarray      #: ``exp(A dt)``
+    N: np.ndarray       #: whole samples of each input's delay, ``(m,)``
+    theta: np.ndarray   #: the fractional rest in seconds, ``0 <= theta < dt``, ``(m,)``
+    late: np.ndarray    #: ``(n, m)``: input matrix of ``u[k - N]``, ``Gamma(dt - theta)``
+    early: np.ndarray   #: ``(n, m)``: input matrix of ``u[k - N - 1]``, ``Phi(dt - theta) Gamma(theta)``
+
+
+def zoh_delayed(A, B, dt: float, tau) -> DelayedZOH:
+    """The exact zero-order hold of ``x' = A x + B u(t - tau)`` at sample time ``dt``.
+
+    The one fractional-delay split of the package (:meth:`StateSpaceModel.c2d`,
+    :meth:`ModalModel.zoh_response`, the stage's simulator): with ``tau = N dt + theta`` the
+    input held over ``[k, k+1)`` is ``u[k-N-1]`` for the first ``theta`` seconds and ``u[k-N]``
+    for the rest, so ``x[k+1] = Ad x[k] + late u[k-N] + early u[k-N-1]``. Inputs without a
+    fractional part have ``late = Gamma(dt)``, ``early = 0``.
+
+    Parameters
+    ----------
+    A, B : array_like
+        ``(n, n)`` and ``(n, m)``.
+    dt : float
+        Sample time in seconds.
+    tau : float or array_like
+        Input delays in seconds, scalar or ``(m,)``.
+
+    Examples
+    --------
+    >>> z = zoh_delayed([[0.0]], [[1.0]], 1.0, 2.25)          # an integrator, 2.25 samples late
+    >>> int(z.N[0]), float(z.theta[0]), float(z.late[0, 0]), float(z.early[0, 0])
+    (2, 0.25, 0.75, 0.25)
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    N, theta = _split_delay(np.broadcast_to(np.asarray(tau, float), (B.shape[1],)).copy(), dt)
+    Ad, Bd = zoh(A, B, dt)
+    late, early = Bd.copy(), np.zeros_like(Bd)
+    for th in np.unique(theta[theta > 0]):
+        cols = theta == th
+        Phi_late, G_late = zoh(A, B[:, cols], dt - th)  # second part of the sample: u[k-N]
+        _, G_early = zoh(A, B[:, cols], th)             # first part: u[k-N-1]
+        late[:, cols], early[:, cols] = G_late, Phi_late @ G_early
+    return DelayedZOH(Ad, N, theta, late, early)
 
 
 def _delay_states(Ad: np.ndarray, late: np.ndarray, early: np.ndarray, N: np.ndarray, lag_D: np.ndarray,
@@ -328,20 +375,35 @@ class StateSpaceModel:
             h = float("nan")
         if not h > 0 or not np.isfinite(h):
             raise ModelError(f"dt: expected a sample time > 0 s, got {dt}")
-        Ad, Bd = zoh(self.A, self.B, h)
         if not np.any(self.input_delay):
+            Ad, Bd = zoh(self.A, self.B, h)
             return self._replace(A=Ad, B=Bd, dt=h)
-        N, theta = _split_delay(self.input_delay, h)
-        late, early = Bd.copy(), np.zeros_like(Bd)
-        for th in np.unique(theta[theta > 0]):
-            cols = theta == th
-            Phi_late, G_late = zoh(self.A, self.B, h - th)  # second part of the sample: u[k-N]
-            _, G_early = zoh(self.A, self.B, th)             # first part: u[k-N-1]
-            for j in np.nonzero(cols)[0]:
-                late[:, j] = G_late[:, j]
-                early[:, j] = Phi_late @ G_early[:, j]
+        Ad, N, theta, late, early = zoh_delayed(self.A, self.B, h, self.input_delay)
         A, B, C, D = _delay_states(Ad, late, early, N, N + (theta > 0), self.C, self.D)
         return self._replace(A=A, B=B, C=C, D=D, dt=h, input_delay=None)
+
+    def with_computation_delay(self) -> StateSpaceModel:
+        """The discrete model behind one sample of computation delay: state ``[x, u_a]``.
+
+        The input ``u`` is applied one sample later, ``u_a+ = u``: ``[x; u_a]+ = [[A, B], [0, 0]]
+        [x; u_a] + [0; I] u`` and ``y = [C, D] [x; u_a]`` (no feedthrough left). The one such
+        augmentation of the package: the closed-loop matrix, the pole-placement and MPC design
+        models. Input delays must already be states (:meth:`delays_as_states`).
+
+        Examples
+        --------
+        >>> g = StateSpaceModel([[0.5]], [[1.0]], [[1.0]], [[2.0]], dt=1.0).with_computation_delay()
+        >>> g.A.tolist(), g.B.ravel().tolist(), g.C.tolist(), g.D.tolist()
+        ([[0.5, 1.0], [0.0, 0.0]], [0.0, 1.0], [[1.0, 2.0]], [[0.0]])
+        """
+        if not self.is_discrete or np.any(self.input_delay):
+            raise ModelError(f"with_computation_delay: expected a discrete model without input delay, got dt = "
+                             f"{self.dt:g} s, input_delay {self.input_delay.tolist()} s")
+        n, m = self.n_states, self.n_inputs
+        A = np.block([[self.A, self.B], [np.zeros((m, n + m))]])
+        B = np.vstack([np.zeros((n, m)), np.eye(m)])
+        return StateSpaceModel(A, B, np.hstack([self.C, self.D]), np.zeros_like(self.D), self.dt, None,
+                               self.input_names, self.output_names)
 
     def delays_as_states(self) -> StateSpaceModel:
         """The discrete model with its input delays as exact states (no ``input_delay`` left).
@@ -768,32 +830,22 @@ class ModalModel:
             raise ModelError(f"dt: expected a sample time > 0 s, got {dt!r}")
         z = np.exp(2j * np.pi * f * dt)
         l, m = self.n_outputs, self.n_inputs
-        steps = self.input_delay / dt
-        d = np.floor(steps + 1e-9).astype(int)
-        frac = steps - d
-        frac[frac < 1e-9] = 0.0
-        groups = {}
-        for j in range(m):
-            groups.setdefault((int(d[j]), float(frac[j])), []).append(j)
         G = np.zeros((f.size, l, m), complex) + self.D[None]
-        e = np.array([[0.0], [1.0]])
+        e = np.tile([[0.0], [1.0]], (1, m))      # the modal force enters the velocity, one column per input
+        shift = None
         for i in range(self.n_modes):
             A = np.array([[0.0, 1.0], [-self.omega[i] ** 2, -2 * self.zeta[i] * self.omega[i]]])
-            Phi, Gam = zoh(A, e, dt)
+            Phi, N, _, late, early = zoh_delayed(A, e, dt, self.input_delay)
+            if shift is None:
+                shift = z[:, None] ** (-N[None, :])                      # (n_f, m)
             a, b, c, dd = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
-            det = (z - a) * (z - dd) - b * c                              # (zI - Phi)^-1 = adj / det
-            Ci = np.stack([self.c_q[:, i], self.c_v[:, i]], axis=1)      # (l, 2)
-            for (dk, fr), cols in groups.items():
-                if fr > 0:
-                    P1, G1 = zoh(A, e, (1 - fr) * dt)
-                    _, G0 = zoh(A, e, fr * dt)
-                    g = G1[:, 0][None] + (P1 @ G0)[:, 0][None] / z[:, None]  # (n, 2)
-                else:
-                    g = np.broadcast_to(Gam[:, 0], (f.size, 2))
-                h0 = ((z - dd) * g[:, 0] + b * g[:, 1]) / det
-                h1 = (c * g[:, 0] + (z - a) * g[:, 1]) / det
-                h = np.stack([h0, h1], axis=1) * z[:, None] ** (-dk)      # (n, 2)
-                G[:, :, cols] += (h @ Ci.T)[:, :, None] * self.b[i, cols][None, None, :]
+            det = ((z - a) * (z - dd) - b * c)[:, None]                   # (zI - Phi)^-1 = adj / det
+            g0 = late[0][None] + early[0][None] / z[:, None]              # (n_f, m)
+            g1 = late[1][None] + early[1][None] / z[:, None]
+            h0 = ((z[:, None] - dd) * g0 + b * g1) / det * shift
+            h1 = (c * g0 + (z[:, None] - a) * g1) / det * shift
+            G += (h0[:, None, :] * self.c_q[None, :, i, None] + h1[:, None, :] * self.c_v[None, :, i, None]) \
+                * self.b[i][None, None, :]
         return G
 
     def to_statespace(self) -> StateSpaceModel:

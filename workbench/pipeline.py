@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .experiment import ExperimentConfig, run_experiment
+from .frf import relative_error
 from .report import Report
 from .stage import Stage
 
@@ -52,7 +53,7 @@ def frf_quality(frf, G_model: np.ndarray, band: tuple[float, float] = (2.0, 3000
     the fraction of lines in ``band`` within 1 %, and the rms z-score ``|G - G_m| / sigma``
     over all lines and elements.
     """
-    err = np.linalg.norm(frf.G - G_model, axis=(1, 2)) / np.linalg.norm(G_model, axis=(1, 2))
+    err = relative_error(frf.G, G_model)
     sel = (frf.f_hz >= band[0]) & (frf.f_hz <= band[1])
     with np.errstate(divide="ignore", invalid="ignore"):
         z2 = np.abs(frf.G - G_model) ** 2 / frf.var
@@ -252,9 +253,8 @@ def step_control(state: DemoState) -> None:
     """Design the baseline and the pole-placement controller on the fitted model (with the
     shipped designs, or ``state.designs_dir``'s scripts) and validate both on the simulated
     stage: loop metrics, +/-3 % mode shifts, scan servo error."""
-    from .analysis import compare_controllers, loop_metrics, search_bandwidth
+    from .analysis import compare_controllers, loop_metrics, search_bandwidth, shifted_plant
     from .controllers.scripts import write_design
-    from .effects import ModeShift
     from .plots.control import add_control_section
 
     ds = state.results["experiment"]["dataset"]
@@ -279,9 +279,7 @@ def step_control(state: DemoState) -> None:
     designs, scans = compare_controllers(state.stage, controllers, fs, scan_model=model, rng=state.rng)
     shifted = {}
     for scale in (0.97, 1.03):
-        st = state.stage.with_effects(*(ModeShift(i, frequency_scale=scale)
-                                        for i in range(state.stage.model.indices("flexible").size)))
-        shifted[scale] = loop_metrics(st, controllers["pole placement"], fs)
+        shifted[scale] = loop_metrics(shifted_plant(state.stage, scale), controllers["pole placement"], fs)
     state.results["control"] = {"controllers": controllers, "designs": designs, "scans": scans,
                                 "baseline_edge": edge, "shifted": shifted, "paths": paths}
     add_control_section(state.report, designs, scans=scans,
@@ -338,12 +336,11 @@ def step_mpc(state: DemoState) -> None:
     ``mpc_modal.py``) on the fitted model: its unconstrained linear equivalent on the stage
     (the pole-placement targets, +/-3 % mode shifts), the bounded aggressive scan beside the
     demo's pole placement clipped and with anti-windup, and the MPC's step times."""
-    from .analysis import loop_metrics
+    from .analysis import loop_metrics, shifted_plant
     from .controllers.mpc_qp import have_daqp
     from .controllers.saturation import BoundedController, aggressive_setpoint, saturated_scans
     from .controllers.scripts import load_design_script, write_design
     from .designs import load_design
-    from .effects import ModeShift
     from .plots.mpc import add_mpc_section, mpc_targets
 
     fs = state.results["experiment"]["dataset"].fs
@@ -357,9 +354,7 @@ def step_mpc(state: DemoState) -> None:
     metrics = loop_metrics(state.stage, mpc, fs)
     shifted = {}
     for scale in (0.97, 1.03):
-        st = state.stage.with_effects(*(ModeShift(i, frequency_scale=scale)
-                                        for i in range(state.stage.model.indices("flexible").size)))
-        shifted[scale] = loop_metrics(st, mpc, fs)
+        shifted[scale] = loop_metrics(shifted_plant(state.stage, scale), mpc, fs)
     pp = state.results["control"]["controllers"]["pole placement"]
     um, dm = mpc.u_max, mpc.du_max
     sp = aggressive_setpoint(model, fs, um)

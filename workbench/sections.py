@@ -15,6 +15,7 @@ import numpy as np
 
 from .fit.dataset import band_lines, error_bands, fit_summary
 from .fit.fitting import FitResult
+from .frf import relative_error
 from .modal import Criteria, ModalConversion, modal_criteria, mode_columns
 from .plots import save_figure
 
@@ -99,7 +100,7 @@ def fit_figures(result: FitResult, frf, *, start=None, first=None, titles: bool 
 
     f, G = np.asarray(frf.f_hz, float), np.asarray(frf.G)
     resp = responses if responses is not None else fit_responses(result, frf, start=start, first=first)
-    errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
+    errs = {k: relative_error(R, G) for k, R in resp.items()}
     every = G.shape[1] * G.shape[2] <= 64
     over = dict(title=("Every element" if every else "Diagonal elements") + ": measured vs models") if titles else {}
     err = dict(title="Relative FRF error per line") if titles else {}
@@ -132,7 +133,7 @@ def add_fit_section(report, result: FitResult, frf, out_dir=None, *, start=None,
     """
     f, G = np.asarray(frf.f_hz, float), np.asarray(frf.G)
     resp = fit_responses(result, frf, start=start, first=first)
-    errs = {k: np.linalg.norm(R - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2)) for k, R in resp.items()}
+    errs = {k: relative_error(R, G) for k, R in resp.items()}
     bands = {b["label"]: band_lines(f, b) for b in error_bands(frf.fs).values()}
     err_lines = []
     for k, e in errs.items():

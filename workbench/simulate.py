@@ -373,21 +373,12 @@ def closed_loop_response(plant, controller: LinearController, f_hz, *, fs: float
 def closed_loop_matrix(plant, controller: LinearController, fs: float | None = None) -> np.ndarray:
     """State matrix of the loop, state ``[x_plant, u_applied, x_controller]``.
 
-    ``x+ = Ad x + Bd u_a``, ``u_a+ = Ck xk + Dk C x``, ``xk+ = Ak xk + Bk C x`` (the plant
-    from :func:`plant_model`, which must be strictly proper, ``D = 0``).
+    ``x+ = Ad x + Bd u_a``, ``y = C x + D u_a``, ``u_a+ = Ck xk + Dk y``, ``xk+ = Ak xk + Bk y``
+    (the plant from :func:`plant_model`). The controller's output is applied one sample later,
+    so a plant feedthrough ``D`` (an identified model) makes no algebraic loop.
     """
     fs = _loop_rate(controller, fs)
     G = plant_model(plant, fs)
     _check_pair(G, controller)
-    if np.any(G.D):
-        raise ModelError("stage_or_model: expected a strictly proper plant (D = 0)")
-    n, m, nk = G.n_states, G.n_inputs, controller.n_states
-    K = controller
-    A = np.zeros((n + m + nk, n + m + nk))
-    A[:n, :n] = G.A
-    A[:n, n:n + m] = G.B
-    A[n:n + m, :n] = K.Dk @ G.C
-    A[n:n + m, n + m:] = K.Ck
-    A[n + m:, :n] = K.Bk @ G.C
-    A[n + m:, n + m:] = K.Ak
-    return A
+    P, K = G.delays_as_states().with_computation_delay(), controller   # state [x, (past inputs,) u_a]
+    return np.block([[P.A + P.B @ K.Dk @ P.C, P.B @ K.Ck], [K.Bk @ P.C, K.Ak]])

@@ -33,7 +33,7 @@ import numpy as np
 from . import effects as fx
 from ._effect_params import per_channel as _per_channel
 from .errors import ConfigError
-from .models import ModalModel, StateSpaceModel, paper_model
+from .models import ModalModel, StateSpaceModel, paper_model, zoh_delayed
 from .models import zoh as _zoh
 
 __all__ = ["Stage", "StageSimulator"]
@@ -202,23 +202,12 @@ class StageSimulator:
         n, m, l = lin.n_states, lin.n_inputs, lin.n_outputs
         self.n_states, self.n_inputs, self.n_outputs = n, m, l
         A, B = lin.A, lin.B
-        Ad, Bd = _zoh(A, B, T)
+        # input delay: integer part by a ring buffer, fractional part by a split ZOH
+        Ad, d, theta, B0, B1 = zoh_delayed(A, B, T, modal.input_delay)
         self._Ad = Ad.T.copy()
         self._C = lin.C.T.copy()
-
-        # input delay: integer part by a ring buffer, fractional part by a split ZOH
-        steps = modal.input_delay * fs
-        d = np.floor(steps + 1e-9).astype(int)
-        frac = steps - d
-        frac[frac < 1e-9] = 0.0
         self._d = d
-        self._has_old = bool(np.any(frac > 0))
-        B0, B1 = Bd.copy(), np.zeros_like(Bd)
-        for fr in np.unique(frac[frac > 0]):
-            cols = frac == fr
-            E_new, G_new = _zoh(A, B[:, cols], (1 - fr) * T)
-            _, G_old = _zoh(A, B[:, cols], fr * T)
-            B0[:, cols], B1[:, cols] = G_new, E_new @ G_old
+        self._has_old = bool(np.any(theta > 0))
         self._B0, self._B1 = B0.T.copy(), B1.T.copy()
         self._delayed = bool(np.any(d > 0) or self._has_old)
         self._uniform = bool(np.all(d == d[0]))

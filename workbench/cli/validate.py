@@ -69,9 +69,9 @@ def load_plant(spec: str):
 
 
 def _fmt(v, spec=".1f", unit=""):
-    if v is None:
+    if v is None or v != v:   # None or NaN
         return "-"
-    if v == "inf" or v == float("inf"):
+    if v == float("inf"):
         return "inf"
     return f"{v:{spec}}{unit}"
 
@@ -166,10 +166,13 @@ def run(args: argparse.Namespace) -> int:
               f"(spectral radius {m.spectral_radius:.6f})")
         w = max(len(a) for a in m.axes)
         print(f"  {'loop':<{w}}  crossover [Hz]  bandwidth [Hz]  gain margin [dB]  phase margin [deg]  disk margin")
-        for a in m.axes:
+        def per_loop(values):   # the arrays themselves: an infinite margin (no crossing) prints as inf
+            return [None] * len(m.axes) if values is None else list(values)
+
+        for a, gm, pm, dm in zip(m.axes, per_loop(m.gain_margin_db), per_loop(m.phase_margin_deg),
+                                 per_loop(m.disk_margin)):
             print(f"  {a:<{w}}  {_fmt(out['crossover_hz'][a]):>14}  {_fmt(out['bandwidth_hz'][a]):>14}  "
-                  f"{_fmt(out['gain_margin_db'][a]):>16}  {_fmt(out['phase_margin_deg'][a]):>18}  "
-                  f"{_fmt(out['disk_margin'][a], '.3f'):>11}")
+                  f"{_fmt(gm):>16}  {_fmt(pm):>18}  {_fmt(dm, '.3f'):>11}")
         bands = ", ".join(f"{lo:.0f}-{hi:.0f}" for lo, hi in m.flexible_bands_hz) or "none (no flexible modes)"
         print(f"  ||S||inf {m.S_peak_db:.2f} dB at {m.S_peak_hz:.0f} Hz; multiloop disk margin "
               f"{m.disk_margin_mimo:.3f}")

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from .._checks import real_number
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 from .mpc_qp import Bounds, CondensedOSQP, CondensedQP, make_solver
@@ -61,16 +62,9 @@ __all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "mod
 
 
 def _number(value, name: str, *, low: float | None = None, positive: bool = False, allow_inf: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ControllerError(f"{name}: expected a number, got {value!r}")
-    v = float(value)
-    if np.isnan(v) or (np.isinf(v) and not allow_inf):
-        raise ControllerError(f"{name}: expected a finite number, got {value!r}")
-    if positive and not v > 0:
-        raise ControllerError(f"{name}: expected a value > 0, got {value!r}")
-    if low is not None and v < low:
-        raise ControllerError(f"{name}: expected a value >= {low:g}, got {value!r}")
-    return v
+    if positive:
+        return real_number(value, name, ControllerError, low=0.0, strict=True, allow_inf=allow_inf)
+    return real_number(value, name, ControllerError, low=low, allow_inf=allow_inf)
 
 
 def _values(value, name: str, **kw) -> float | tuple[float, ...]:
@@ -343,10 +337,8 @@ def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None =
     fw = _per(t.flexible_weight, fl.size, "flexible_weight")
     fn = _per(t.observer_flexible_noise, fl.size, "observer_flexible_noise")
     Nz = n + m
-    A = np.zeros((Nz, Nz))
-    A[:n, :n], A[:n, n:] = Ad, Bd
-    B = np.zeros((Nz, m))
-    B[n:] = np.eye(m)
+    Pa = P_.with_computation_delay()   # state [x, u_a]
+    A, B = Pa.A, Pa.B
     Q = np.zeros((Nz, Nz))
     for k, i in enumerate(rig):
         Q[2 * i, 2 * i] = scale[k] ** 4

@@ -59,6 +59,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from .._checks import real_number
 from ..errors import ControllerError
 from ..models import ModalModel, StateSpaceModel
 from .base import LinearController
@@ -347,12 +348,7 @@ class PolePlacementTargets:
 
 def _number(value, name: str) -> float:
     """A finite real number (not a bool), or a :class:`ControllerError` naming ``name``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ControllerError(f"{name}: expected a number, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v):
-        raise ControllerError(f"{name}: expected a finite number, got {value!r}")
-    return v
+    return real_number(value, name, ControllerError)
 
 
 def _numbers(value, name: str) -> tuple[tuple[float, ...], bool]:
@@ -571,12 +567,11 @@ def _design_plant(model: ModalModel, dt: float, integral: bool) -> _DesignPlant:
     Ass, Bs = P.A[n:, n:], P.B[n:]
     E = np.linalg.pinv(C[:, 2 * rigid])  # outputs -> rigid coordinates
     ni = rigid.size if integral else 0
-    iu, ii = P.n_states, P.n_states + m  # z = [x, s | u_a | xi]
+    ii = P.n_states + m  # z = [x, s | u_a | xi]
+    Pa = P.with_computation_delay()
     A = np.zeros((ii + ni, ii + ni))
     B = np.zeros((ii + ni, m))
-    A[:n, :n], A[:n, n:iu], A[:n, iu:ii] = Ad, Axs, Bx
-    A[n:iu, n:iu], A[n:iu, iu:ii] = Ass, Bs
-    B[iu:ii] = np.eye(m)
+    A[:ii, :ii], B[:ii] = Pa.A, Pa.B
     if ni:
         A[ii:, :n] = dt * E @ C
         A[ii:, ii:] = np.eye(ni)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, ControllerError, ModelError, WorkbenchError
+from ..io import jsonable
 from ..models import ModalModel, paper_model
 from .base import LinearController
 from .baseline import rigid_gain
@@ -103,14 +104,14 @@ def write_design(path, controller: LinearController, model: ModalModel, *, scrip
     ``workbench validate``), and optionally the design model's own metrics ``predicted``."""
     if not isinstance(controller, LinearController):
         raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
-    meta = dict(script=_relative(script), model=_relative(model_spec), targets=_json(targets or {}),
+    meta = dict(script=_relative(script), model=_relative(model_spec), targets=jsonable(targets or {}),
                 fs=1.0 / controller.dt)
     if model.indices("rigid").size:   # the scan's feedforward needs the rigid gain
         meta["rigid_gain"] = np.asarray(rigid_gain(model)).tolist()
     if specification:
-        meta["specification"] = _json(specification)
+        meta["specification"] = jsonable(specification)
     if predicted:
-        meta["predicted"] = _json(predicted)
+        meta["predicted"] = jsonable(predicted)
     return save_controller(path, controller, meta)
 
 
@@ -124,17 +125,6 @@ def _relative(path) -> str:
     except (ValueError, OSError):
         pass
     return text
-
-
-def _json(value):
-    """``value`` with tuples and numpy scalars turned into JSON types."""
-    if isinstance(value, dict):
-        return {str(k): _json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_json(v) for v in value]
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    return value
 
 
 def run_design(module, model: ModalModel, targets: dict) -> dict:

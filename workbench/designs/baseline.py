@@ -22,8 +22,7 @@ import sys
 import warnings
 from collections.abc import Callable
 
-import numpy as np
-
+from .._checks import real_number
 from ..controllers.base import LinearController
 from ..controllers.baseline import baseline_controller
 from ..controllers.pole_placement import DesignWarning
@@ -57,10 +56,7 @@ SPECIFICATION = {
 
 
 def _number(value, name: str) -> float:
-    if (isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
-            or not np.isfinite(value)):
-        raise ControllerError(f"{name}: expected a number, got {value!r}")
-    return float(value)
+    return real_number(value, name, ControllerError)
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: float | None = None,

@@ -41,6 +41,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .._checks import real_number
 from ..controllers.base import LinearController
 from ..controllers.pole_placement import (
     TARGET_HELP,
@@ -51,6 +52,7 @@ from ..controllers.pole_placement import (
 )
 from ..controllers.scripts import script_main
 from ..errors import ControllerError
+from ..io import jsonable
 from ..models import ModalModel
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
@@ -99,12 +101,7 @@ _SPEC_KEYS = ("crossover_hz", "s_max_db", "design_margin_db", "robust_shift", "r
 
 
 def _spec_number(value, name: str, low: float = 0.0) -> float:
-    if (isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
-            or not np.isfinite(value)):
-        raise ControllerError(f"{name}: expected a number, got {value!r}")
-    if not value > low:
-        raise ControllerError(f"{name}: expected a value > {low:g}, got {value!r}")
-    return float(value)
+    return real_number(value, name, ControllerError, low=low, strict=True)
 
 
 def _pattern(model: ModalModel, fs: float, flexible_damping, given: dict) -> dict:
@@ -266,18 +263,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, crossover_hz: f
         "robust_shift": float(robust_shift),
         "robust_s_max_db": float(s_max_db + 1.5 if robust_s_max_db is None else robust_s_max_db),
     }
-    return {"controller": K, "targets": _jsonable(pattern), "specification": spec, "predicted": predicted}
-
-
-def _jsonable(d: dict) -> dict:
-    def conv(v):
-        if isinstance(v, (tuple, list, np.ndarray)):
-            return [conv(x) for x in v]
-        if isinstance(v, (np.floating, np.integer)):
-            return v.item()
-        return v
-
-    return {k: conv(v) for k, v in d.items()}
+    return {"controller": K, "targets": jsonable(pattern), "specification": spec, "predicted": predicted}
 
 
 def design(model: ModalModel, *, fs: float | None = None, crossover_hz: float | None = None, s_max_db: float = 6.0,

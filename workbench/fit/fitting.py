@@ -32,6 +32,7 @@ import numpy as np
 
 from .._checks import as_real_array
 from ..errors import ConfigError, FitError
+from ..frf import relative_error
 from ..models import ModalModel, StateSpaceModel
 from .start import default_start
 from .structure import ModalStructure, StructureOptions
@@ -588,4 +589,4 @@ def relative_frf_error(model: ModalModel, G_ref: np.ndarray, f_hz, fs: float | N
     f = as_real_array(f_hz, "f_hz", 1, FitError)
     ss = model.to_statespace()
     G = ss.c2d(1.0 / fs).frequency_response(f) if fs else ss.frequency_response(f)
-    return np.linalg.norm(G - G_ref, axis=(1, 2)) / np.linalg.norm(G_ref, axis=(1, 2))
+    return relative_error(G, G_ref)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..fit.sml import cost_moments, normalised_elements, parameter_covariance_factor, scaled_chi2_sf, whitened
-from ..frf import U_SNR_MIN
+from ..frf import U_SNR_MIN, relative_error
 
 __all__ = ["GapLines", "relative_rms"]
 
@@ -137,5 +137,5 @@ def relative_rms(G: np.ndarray, G_ref: np.ndarray) -> float:
     """Rms over lines of ``||G - G_ref||_F / ||G_ref||_F`` (NaN for no lines)."""
     if G.shape[0] == 0:
         return float("nan")
-    e = np.linalg.norm(G - G_ref, axis=(1, 2)) / np.maximum(np.linalg.norm(G_ref, axis=(1, 2)), 1e-300)
+    e = relative_error(G, G_ref)
     return float(np.sqrt(np.mean(e**2)))

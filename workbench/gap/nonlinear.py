@@ -33,6 +33,7 @@ import scipy.optimize
 import scipy.stats
 
 from .. import effects as fx
+from ..io import jsonable
 from ..models import ModalModel, StateSpaceModel
 
 __all__ = ["NONLINEAR_EFFECTS", "NonlinearFinding", "NonlinearAnalysis", "nonlinear_analysis", "lattice_step",
@@ -64,7 +65,7 @@ class NonlinearAnalysis:
 
     def as_dict(self) -> dict:
         return {"distortion": list(self.distortion), "distorted": self.distorted,
-                "lattice_step": [None if not np.isfinite(v) else float(v) for v in self.lattice],
+                "lattice_step": jsonable(self.lattice),
                 "findings": [f.name for f in self.findings], "candidates": list(self.candidates),
                 "notes": list(self.notes)}
 

@@ -59,6 +59,7 @@ import scipy.linalg
 
 from .._checks import as_real_array
 from ..errors import ModalError, ModelError
+from ..frf import relative_error
 from ..models import ModalModel, StateSpaceModel
 
 __all__ = ["ModalConversion", "ModalWarning", "to_modal", "default_grid", "LIGHT_DAMPING"]
@@ -168,10 +169,8 @@ def default_grid(poles: np.ndarray, dt: float = 0.0, n: int = 400, f_min: float 
 def _rel_error(G: np.ndarray, G_ref: np.ndarray) -> float:
     if G.size == 0:
         return 0.0
-    num = np.linalg.norm(G - G_ref, axis=(1, 2))
-    den = np.linalg.norm(G_ref, axis=(1, 2))
-    scale = max(float(den.max()), np.finfo(float).tiny)
-    return float(np.max(num / np.maximum(den, 1e-300 + 1e-14 * scale)))
+    scale = max(float(np.linalg.norm(G_ref, axis=(1, 2)).max()), np.finfo(float).tiny)
+    return float(np.max(relative_error(G, G_ref, floor=1e-300 + 1e-14 * scale)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -677,8 +676,7 @@ def _measure_errors(model: StateSpaceModel, inp: _ContinuousInput, split: _Rigid
         conversion = max(conversion, _rel_error(G_d, G_in))
         if inp.fast_poles.size:
             G_own = model.frequency_response(grid)  # the slow part carries the same delay attribute
-            e_f = np.linalg.norm(inp.slow.frequency_response(grid) - G_own, axis=(1, 2)) / np.maximum(
-                np.linalg.norm(G_own, axis=(1, 2)), 1e-300)
+            e_f = relative_error(inp.slow.frequency_response(grid), G_own)
             k = int(np.argmax(e_f))
             fold, fold_hz = e_f[k], grid[k]
     rigid = 0.0

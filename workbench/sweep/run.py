@@ -41,30 +41,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import jsonable
+
 __all__ = ["run_scenario", "scenario_metrics"]
 
 
 def _finite(x):
     """A JSON number: ``None`` for NaN / inf."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if np.isfinite(x) else None
+    return None if x is None else jsonable(float(x))
 
 
-def _clean(value):
-    """``value`` with numpy types and non-finite floats made JSON-ready."""
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return _finite(value)
-    return value
+_clean = jsonable
 
 
 def _specification(design_spec: Mapping | None, validation: Mapping) -> dict:
