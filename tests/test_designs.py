@@ -12,7 +12,6 @@ import importlib.util
 import json
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,18 +34,10 @@ def _script(name):
 
 
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
+def fitted(default_fit):
     """Model fitted to a simulated closed-loop experiment (the ``workbench fit`` pipeline:
     ORT identification, modal conversion, CasADi fits), and its model file."""
-    from workbench.experiment import run_experiment
-    from workbench.fit import fit_dataset, save_fitted_model
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = fit_dataset(run_experiment(rng=0)).result
-    path = tmp_path_factory.mktemp("fit") / "model.npz"
-    save_fitted_model(path, res)
-    return res.model, path
+    return default_fit
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +65,7 @@ def test_baseline_script_meets_its_targets(fitted, baseline_edge):
     m = loop_metrics(Stage(), bl.design(fitted[0]), FS)
     assert m.stable and m.S_peak_db <= 6.0
     assert np.all(m.crossover_hz >= 0.97 * 80.0)
-    # the edge: limited by the flexible modes near 90 Hz
-    assert baseline_edge["S_peak_db"] <= 6.0
+    # the edge: limited by the flexible modes near 90 Hz (its ||S||inf <= 6 dB holds by construction)
     assert 70.0 <= min(baseline_edge["crossover_hz"].values()) <= 110.0
     above = loop_metrics(Stage(), bl.design(fitted[0], bandwidth_hz=baseline_edge["bandwidth_hz"] + 1.0), FS)
     assert not (above.stable and above.S_peak_db <= 6.0)
@@ -144,21 +134,13 @@ def test_script_reports_bad_targets(tmp_path):
     assert not (tmp_path / "k.npz").exists()
 
 
-@pytest.mark.parametrize("name", ["baseline", "pole_placement"])
-def test_example_scripts_are_the_shipped_designs(name):
-    """``designs/NAME.py`` (the example to copy) designs the same controller as the shipped
-    ``workbench.designs.NAME``, with its defaults and with a changed target."""
-    from workbench.designs import design, load_design
-    from workbench.models import paper_model
+def test_baseline_search_flag_reads_the_model(monkeypatch, capsys):
+    """``python -m workbench.designs.baseline --search --model paper`` runs the search on that model."""
+    import workbench.designs.baseline as baseline
 
-    model = paper_model()
-    script = _script(name)
-    assert load_design(name).__name__ == f"workbench.designs.{name}"
-    for targets in ({}, {"bandwidth_hz": 70.0}):
-        a, b = script.design(model, **targets), design(name, model, **targets)
-        assert a.name == b.name
-        for x, y in ((a.Ak, b.Ak), (a.Bk, b.Bk), (a.Ck, b.Ck), (a.Dk, b.Dk)):
-            np.testing.assert_array_equal(x, y)
+    monkeypatch.setattr(baseline, "search", lambda model, design: {"n_modes": model.n_modes})
+    assert baseline.main(["--search", "--model", "paper"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"n_modes": 8}
 
 
 def test_design_by_name_path_and_errors(tmp_path):

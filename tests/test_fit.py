@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 import pytest
+from conftest import no_unexpected_warnings
 
 from workbench.errors import ConfigError, FitError
 from workbench.fit import (
@@ -342,8 +342,7 @@ def test_full_pipeline_on_default_experiment(default_data, tmp_path):
     from workbench.fit import fit_dataset, frf_errors
 
     ds, frf = default_data
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with no_unexpected_warnings():
         out = fit_dataset(ds)
     res = out.result
     ef, ez, eb = _errors(res.model)
@@ -395,10 +394,9 @@ def test_default_start_works_on_the_default_experiment_with_noise():
 
     ds = run_experiment(Stage(), ExperimentConfig(noise=0.02), rng=0)
     frf, est = estimate_frf(ds), identify_ort(ds)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with pytest.raises(ConfigError, match="needs omega > 0 and zeta > 0"):
-            fit_modal(est, frf, start=to_modal(est.model).modal)
+    with pytest.raises(ConfigError, match="needs omega > 0 and zeta > 0"):
+        fit_modal(est, frf, start=to_modal(est.model).modal)
+    with no_unexpected_warnings():
         res = fit_modal(est, frf)
     assert res.converged and [r.step for r in res.reports] == ["subspace", "frf"]
     ef, ez, eb = _errors(res.model)
@@ -419,8 +417,7 @@ def test_whole_pipeline_on_other_experiment_settings(settings):
     from workbench.experiment import ExperimentConfig, run_experiment
     from workbench.fit import fit_dataset
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with no_unexpected_warnings():
         res = fit_dataset(run_experiment(config=ExperimentConfig(**settings), rng=2)).result
     ef, ez, eb = _errors(res.model)
     assert res.converged and np.all(ef < 1e-4) and np.all(ez < 0.02) and np.all(eb < 0.01), (ef, ez, eb)

@@ -1,48 +1,40 @@
 """The package is a layer cake: every module imports only from its own layer or lower ones.
 
-The import graph is read from the source with :mod:`ast` (every ``import`` statement, those
-inside functions included, relative imports resolved). The test fails on
+The layers and the matplotlib ban are import-linter contracts (``[tool.importlinter]`` in
+``pyproject.toml``, run by ``lint-imports`` in ``make lint`` and by
+:func:`test_import_contracts_are_kept`). This file checks what the contracts do not say,
+reading the import graph from the source with :mod:`ast` (every ``import`` statement, those
+inside functions included, relative imports resolved):
 
-1. an import cycle between modules,
-2. an import of a higher layer,
-3. a matplotlib import below the presentation layer,
-4. a submodule importing the package root ``workbench`` (the front door is for users).
-
-One exception is declared: inside a method named ``plot``, a result may import
-``workbench.plots.*`` (python-control style ``.plot()`` delegation).
+1. every module belongs to a declared layer,
+2. no import cycle between modules,
+3. the contracts' ignored imports are all ``.plot()`` delegations: inside a method named
+   ``plot``, a result may import ``workbench.plots.*`` (python-control style),
+4. no submodule imports the package root ``workbench`` (the front door is for users).
 """
 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "workbench"
+CONTRACTS = {c["name"]: c for c in tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())[
+    "tool"]["importlinter"]["contracts"]}
+LAYER_CONTRACT = CONTRACTS["layers only import downwards"]
 
-#: The declared layers, lowest first. A module belongs to the longest prefix listed here (a
-#: package prefix covers its submodules; the root ``workbench`` covers only its ``__init__``).
-LAYERS: dict[int, tuple[str, tuple[str, ...]]] = {
-    0: ("foundation", ("workbench.errors", "workbench._checks", "workbench._deprecation", "workbench.io")),
-    1: ("models", ("workbench.models", "workbench.modelfile", "workbench.interop")),
-    2: ("stage", ("workbench._effect_params", "workbench.effects", "workbench.stage")),
-    3: ("simulate", ("workbench.simulate",)),
-    4: ("baseline", ("workbench.baseline",)),
-    5: ("data", ("workbench.excitation", "workbench._dataset_files", "workbench.data", "workbench.experiment")),
-    6: ("frf", ("workbench.frf",)),
-    7: ("identify", ("workbench.identify",)),
-    8: ("modal", ("workbench.modal",)),
-    9: ("fit", ("workbench.fit",)),
-    10: ("analysis", ("workbench.analysis", "workbench.servo", "workbench.gap")),
-    11: ("controllers", ("workbench.controllers", "workbench.designs")),
-    12: ("presentation", ("workbench.plots", "workbench.report", "workbench.sections")),
-    13: ("pipeline", ("workbench.pipeline", "workbench.sweep")),
-    14: ("cli", ("workbench.cli", "workbench.__main__")),
-    15: ("front door", ("workbench",)),
-}
+#: The declared layers, lowest first (the contract lists them highest first). A module belongs
+#: to the longest prefix listed here (a package prefix covers its submodules); the root
+#: ``workbench`` (the front door) is the top layer and covers only its ``__init__``.
+LAYERS: dict[int, tuple[str, ...]] = {
+    i: tuple(m.strip() for m in layer.split(":")) for i, layer in enumerate(reversed(LAYER_CONTRACT["layers"]))}
+LAYERS[len(LAYERS)] = ("workbench",)
 
-PRESENTATION = 12
 ROOT = "workbench"
 PLOT_EXCEPTION = ("plot", "workbench.plots")   # (method name, imported package)
 
@@ -64,16 +56,12 @@ MODULES = _modules()
 def layer_of(module: str) -> int | None:
     """The declared layer of a ``workbench`` module (longest matching prefix), else None."""
     best, best_len = None, -1
-    for layer, (_, prefixes) in LAYERS.items():
+    for layer, prefixes in LAYERS.items():
         for prefix in prefixes:
             covers = module == prefix or (prefix != ROOT and module.startswith(prefix + "."))
             if covers and len(prefix) > best_len:
                 best, best_len = layer, len(prefix)
     return best
-
-
-def _layer_name(layer: int) -> str:
-    return f"{layer} ({LAYERS[layer][0]})"
 
 
 class _Imports(ast.NodeVisitor):
@@ -202,34 +190,29 @@ def test_no_import_cycle():
         "  " + " <-> ".join(c) for c in cycles)
 
 
-def test_no_upward_import():
-    bad = []
-    for module, found in IMPORTS.items():
-        here = layer_of(module)
-        if module == ROOT:
-            continue
-        for target, line, functions in found:
-            if target == ROOT or not target.startswith(ROOT + ".") or _is_plot_exception(target, functions):
-                continue
-            there = layer_of(target)
-            if there is None or there > here:
-                where = f" (in {'.'.join(functions)})" if functions else ""
-                bad.append(f"  {module} [layer {_layer_name(here)}] line {line}{where} imports {target} "
-                           f"[layer {_layer_name(there) if there is not None else 'undeclared'}]")
-    assert not bad, "imports of a higher layer:\n" + "\n".join(bad)
+def test_import_contracts_are_kept():
+    """``lint-imports``: no upward import, no matplotlib below the presentation layer."""
+    r = subprocess.run([sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command; "
+                        "sys.exit(lint_imports_command())", "--no-cache"],
+                       cwd=PACKAGE.parent, capture_output=True, text=True)
+    assert r.returncode == 0 and "2 kept, 0 broken" in r.stdout, r.stdout + r.stderr
 
 
-def test_no_matplotlib_below_presentation():
-    bad = []
-    for module, found in IMPORTS.items():
-        if layer_of(module) >= PRESENTATION:
-            continue
-        for target, line, functions in found:
-            if target == "matplotlib" or target.startswith(("matplotlib.", "pylab")):
-                where = f" (in {'.'.join(functions)})" if functions else ""
-                bad.append(f"  {module} [layer {_layer_name(layer_of(module))}] line {line}{where} imports {target}")
-    assert not bad, (f"matplotlib below the presentation layer {_layer_name(PRESENTATION)} "
-                     "(a result's .plot() may call workbench.plots instead):\n" + "\n".join(bad))
+def test_ignored_imports_are_plot_methods():
+    ignored = {i for c in CONTRACTS.values() for i in c.get("ignore_imports", [])}
+    assert ignored, "expected the .plot() delegations among the contracts' ignored imports"
+    for item in ignored:
+        importer, _, imported = (x.strip() for x in item.partition("->"))
+        found = [functions for target, _, functions in IMPORTS[importer] if target == imported]
+        assert found and all(_is_plot_exception(imported, f) for f in found), (
+            f"{item}: ignored by the import contracts, but not only imported inside a method named plot")
+
+
+def test_the_matplotlib_ban_covers_every_layer_below_presentation():
+    banned = set(CONTRACTS["numerics never import matplotlib"]["source_modules"])
+    presentation = next(i for i, prefixes in LAYERS.items() if "workbench.plots" in prefixes)
+    below = {p for i, prefixes in LAYERS.items() if i < presentation for p in prefixes}
+    assert banned == below, sorted(banned ^ below)
 
 
 def test_no_submodule_imports_the_package_root():

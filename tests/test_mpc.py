@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -39,14 +38,9 @@ needs_daqp = pytest.mark.skipif(not have_daqp(), reason="the exact reference sol
 
 
 @pytest.fixture(scope="module")
-def fitted():
+def fitted(default_fit):
     """The model fitted to a simulated closed-loop experiment (the ``workbench fit`` pipeline)."""
-    from workbench.experiment import run_experiment
-    from workbench.fit import fit_dataset
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return fit_dataset(run_experiment(rng=0)).result.model
+    return default_fit[0]
 
 
 @pytest.fixture(scope="module")

@@ -108,3 +108,13 @@ def test_report_in_a_browser(tmp_path):
     r = json.loads(found.group(1).replace("&quot;", '"'))
     assert r["images"] == 3 and r["loaded"] == r["images"], r
     assert 0 <= r["summary_top"] < 0.5 * r["viewport"], r   # the summary starts in the first half-screen
+
+
+def test_section_text_is_markdown_with_raw_html_escaped(tmp_path):
+    rep = Report("Escapes")
+    rep.add_section("Text", "Two lines of\none paragraph with `a<b` and **bold**.\n\n"
+                            "- item *one*\n- <script>x</script>")
+    html = rep.write(tmp_path).read_text()
+    assert "<p>Two lines of\none paragraph with <code>a&lt;b</code> and <strong>bold</strong>.</p>" in html
+    assert "<ul>\n<li>item <em>one</em></li>\n<li>&lt;script&gt;x&lt;/script&gt;</li>\n</ul>" in html
+    assert "<script>x" not in html

@@ -87,7 +87,8 @@ def test_zoh_delayed_matches_a_fine_step_simulation(tau_samples):
 
 def test_zoh_response_with_a_fractional_delay_matches_the_simulated_pulse_response():
     """``ModalModel.zoh_response`` against the DFT of the discrete pulse response that scipy
-    simulates on a 5x finer grid (exact for an input held on that grid) (a well-damped mode, so the response has died out)."""
+    simulates exactly on a 5x finer grid (the delayed input is held on that grid); a well-damped
+    mode, so the response has died out within the record."""
     dt, sub, n = 1e-4, 5, 800
     tau = 1.4 * dt
     # one flexible mode with zeta 0.2: 800 samples at 10 kHz cover its response (e^-100)

@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from markdown_it import MarkdownIt
+
 from .errors import ConfigError
 from .io import atomic_write, atomic_write_text
 from .plots import save_figure
@@ -83,32 +85,18 @@ def _slug(text: str) -> str:
     return s or "section"
 
 
-_INLINE = [
-    (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
-    (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
-    (re.compile(r"\*([^*]+)\*"), r"<em>\1</em>"),
-]
+# CommonMark with raw HTML off: anything that looks like a tag in the text is escaped.
+_MARKDOWN = MarkdownIt("commonmark", {"html": False})
 
 
 def _inline(text: str) -> str:
-    out = html.escape(text, quote=False)
-    for pat, rep in _INLINE:
-        out = pat.sub(rep, out)
-    return out
+    """One line of Markdown (code, bold, italic, links) as HTML, without a paragraph."""
+    return _MARKDOWN.renderInline(str(text))
 
 
 def _markdown_to_html(text: str) -> str:
-    """Paragraphs, ``-`` bullet lists, inline code/bold/italic; everything else escaped."""
-    blocks, out = re.split(r"\n\s*\n", text.strip()), []
-    for block in blocks:
-        if not block.strip():
-            continue
-        lines = block.splitlines()
-        if all(l.lstrip().startswith(("- ", "* ")) for l in lines):
-            out.append("<ul>" + "".join(f"<li>{_inline(l.lstrip()[2:])}</li>" for l in lines) + "</ul>")
-        else:
-            out.append(f"<p>{_inline(' '.join(l.strip() for l in lines))}</p>")
-    return "\n".join(out)
+    """A section's Markdown text as HTML (markdown-it-py, CommonMark)."""
+    return _MARKDOWN.render(text.strip()).strip()
 
 
 class Report:

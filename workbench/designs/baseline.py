@@ -17,6 +17,7 @@ finally destabilise the loop. When the design model predicts ``||S||inf`` above
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import warnings
@@ -147,10 +148,12 @@ def main(argv=None, *, design: Callable[..., LinearController] = design, script:
          design_report: Callable[..., dict] | None = design_report) -> int:
     """``--search`` prints the bandwidth search as JSON; otherwise design and save."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if "--search" in argv:
-        argv.remove("--search")
-        spec = argv[argv.index("--model") + 1] if "--model" in argv else "paper"
-        print(json.dumps(search(load_design_model(spec), design=design), indent=2))
+    pre = argparse.ArgumentParser(add_help=False)   # --search, else the design command line
+    pre.add_argument("--search", action="store_true")
+    pre.add_argument("--model", default="paper")
+    known, _ = pre.parse_known_args(argv)
+    if known.search:
+        print(json.dumps(search(load_design_model(known.model), design=design), indent=2))
         return 0
     return script_main(design, DESCRIPTION, argv, script=script, design_report=design_report)
 
