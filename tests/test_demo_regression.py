@@ -1,81 +1,124 @@
-"""The demo's numbers are pinned: a change in structure must not change what the demo prints.
-
-The pinned values (``tests/data/demo_numbers.json``) are the demo's own output at seed 0:
-the identified and fitted modes with their standard deviations, each controller's crossovers,
-``||S||inf``, closed-loop damping and the +/-3 % mode-shift checks. Regenerate them only for a
-change that is meant to alter the demo's results::
-
-    python tests/test_demo_regression.py  # rewrites tests/data/demo_numbers.json
+"""The demo's numbers against the truth: the stage it runs on is the paper's model
+(``workbench/data/paper_model.json``), so what the demo identifies, fits and designs is compared
+with that model and with the same designs made on it, each within a tolerance argued below
+(not against the demo's own earlier output).
 """
 
 from __future__ import annotations
 
-import json
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-PINNED = Path(__file__).with_name("data") / "demo_numbers.json"
-RTOL = 1e-6
+FS = 1e4
 
-
-def demo_numbers(state) -> dict[str, list[float]]:
-    """The numbers the demo report prints, flattened to named lists of floats."""
-    out: dict[str, list[float]] = {}
-    ident = state.results["identify"]["identified"].model
-    out["identified_poles_abs"] = sorted(np.abs(ident.poles()).tolist())
-    fit = state.results["fit"]["result"]
-    fl = fit.model.indices("flexible")
-    out["fit_frequency_hz"] = fit.model.frequency_hz[fl].tolist()
-    out["fit_damping"] = fit.model.zeta[fl].tolist()
-    out["fit_frequency_hz_std"] = fit.frequency_hz_std[fl].tolist()
-    out["fit_damping_std"] = fit.damping_ratio_std[fl].tolist()
-    out["fit_rigid_b"] = fit.model.b[fit.model.indices("rigid")].ravel().tolist()
-    control = state.results["control"]
-    for name, design in control["designs"].items():
-        metrics = design[2]
-        key = name.replace(" ", "_")
-        out[f"{key}_crossover_hz"] = [float(v) for v in metrics.crossover_hz]
-        out[f"{key}_S_peak_db"] = [float(metrics.S_peak_db)]
-        out[f"{key}_min_flexible_damping"] = [float(metrics.min_flexible_damping)]
-        out[f"{key}_SG_peak_db"] = [float(v) for v in metrics.SG_peak_db]
-    for scale, metrics in control["shifted"].items():
-        out[f"shift_{scale}_S_peak_db"] = [float(metrics.S_peak_db)]
-    out["baseline_edge_bandwidth_hz"] = [float(control["baseline_edge"].parameter)]
-    for name, scan in control["scans"].items():
-        out[f"{name.replace(' ', '_')}_scan_msd_ma"] = [float(scan.msd_max), float(scan.ma_max)]
-    return out
-
-
-def run(out_dir) -> dict[str, list[float]]:
-    from workbench.pipeline import run_demo
-
-    return demo_numbers(run_demo(out_dir, rng=0, progress=False))
+#: A fitted parameter is within Z_MAX of its standard deviation of the truth: the SML fit's
+#: standard deviations are calibrated (tests/test_sml.py), and for a normal error P(|z| > 5) is
+#: 6e-7, so the about 40 parameters checked here fail together with probability < 3e-5.
+Z_MAX = 5.0
 
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
-    """The demo's output directory (run once for this module's tests) and its numbers."""
+    """The demo run once for this module's tests: its output directory and its state."""
     from workbench.pipeline import run_demo
 
     out = tmp_path_factory.mktemp("demo")
-    return out, demo_numbers(run_demo(out, rng=0, progress=False))
+    return out, run_demo(out, rng=0, progress=False)
 
 
 @pytest.fixture(scope="module")
-def numbers(demo_dir):
-    return demo_dir[1]
+def truth():
+    from workbench.models import paper_model
+
+    return paper_model()
 
 
-def test_demo_numbers_unchanged(numbers):
-    pinned = json.loads(PINNED.read_text())
-    assert sorted(numbers) == sorted(pinned)
-    for key, want in pinned.items():
-        got = numbers[key]
-        assert len(got) == len(want), key
-        np.testing.assert_allclose(got, want, rtol=RTOL, atol=0, err_msg=key)
+def test_the_identified_modes_are_the_stage_s(demo_dir, truth):
+    """The ORT estimate's flexible modes: the frequencies within 0.1 %, the damping within 10 %.
+    The estimate is a 16-state model of a 16-state plant from 1 % noise: its poles are off by
+    about the inverse SNR of the resonance lines, orders of magnitude below these bounds, which
+    only catch a wrong mode or a lost one."""
+    from workbench.identify import modes_from_poles
+
+    est = demo_dir[1].results["identify"]["identified"]
+    flex = [m for m in modes_from_poles(est.model) if m["kind"] == "flexible"]
+    fl = truth.indices("flexible")
+    assert est.order == 16 and len(flex) == fl.size
+    np.testing.assert_allclose([m["frequency_hz"] for m in flex], truth.frequency_hz[fl], rtol=1e-3)
+    np.testing.assert_allclose([m["damping_ratio"] for m in flex], truth.zeta[fl], rtol=0.1)
+
+
+def test_the_fitted_model_is_the_stage_within_its_standard_deviations(demo_dir, truth):
+    from workbench.fit import modal_std_arrays
+
+    res = demo_dir[1].results["fit"]["result"]
+    assert res.converged
+    std = modal_std_arrays(res)
+    fl, rig = truth.indices("flexible"), truth.indices("rigid")
+    m = res.model
+    assert m.mode_names == truth.mode_names and m.kinds == truth.kinds
+    for name, got, want, sd in (("omega", m.omega[fl], truth.omega[fl], std["omega"][fl]),
+                                ("zeta", m.zeta[fl], truth.zeta[fl], std["zeta"][fl]),
+                                ("rigid b", m.b[rig], truth.b[rig], std["b"][rig])):
+        assert np.all(sd > 0), name
+        z = (got - want) / sd
+        assert np.max(np.abs(z)) <= Z_MAX, f"{name}: (fit - truth) / std = {np.round(z, 2).tolist()}"
+    # and the standard deviations are those of a precise fit: frequencies to 1e-5, b to 1e-3
+    assert np.all(std["omega"][fl] < 1e-5 * truth.omega[fl])
+    assert np.all(std["b"][rig] < 1e-3 * np.abs(truth.b[rig]).max(axis=1, keepdims=True))
+
+
+@pytest.fixture(scope="module")
+def designed_on_the_truth(demo_dir, truth):
+    """The demo's two designs made on the true model instead of the fitted one (the baseline at
+    the demo's own edge bandwidth, the pole placement with the demo's targets)."""
+    from workbench.analysis import loop_metrics, shifted_plant
+    from workbench.designs import load_design
+    from workbench.stage import Stage
+
+    control = demo_dir[1].results["control"]
+    base, pp = load_design("baseline"), load_design("pole_placement")
+    K = {"baseline": base.design(truth, fs=FS, bandwidth_hz=control["baseline_edge"].parameter),
+         "pole placement": pp.design(truth, fs=FS, **getattr(pp, "TARGETS", {}))}
+    metrics = {name: loop_metrics(Stage(), k, FS) for name, k in K.items()}
+    shifted = {s: loop_metrics(shifted_plant(Stage(), s), K["pole placement"], FS) for s in control["shifted"]}
+    return metrics, shifted
+
+
+def test_the_controllers_behave_as_if_designed_on_the_truth(demo_dir, designed_on_the_truth):
+    """The fitted model differs from the truth by about 1e-5 in frequency and 1e-4 in ``b``, so a
+    design made on it must close the same loop on the stage as the design made on the truth: the
+    designs are smooth maps of the model (the edge search is avoided by using the demo's edge),
+    and these loop metrics move by about the same relative amount. The bounds (1e-3 relative on
+    the crossovers, 0.05 dB on ||S||inf and the S*G peaks, 1 % on the closed-loop damping) are
+    ten times and more that, and far below what separates the two controllers."""
+    metrics, shifted = designed_on_the_truth
+    control = demo_dir[1].results["control"]
+    for name, true in metrics.items():
+        got = control["designs"][name][2]
+        assert got.stable and true.stable, name
+        np.testing.assert_allclose(got.crossover_hz, true.crossover_hz, rtol=1e-3, err_msg=name)
+        assert abs(got.S_peak_db - true.S_peak_db) <= 0.05, (name, got.S_peak_db, true.S_peak_db)
+        np.testing.assert_allclose(got.SG_peak_db, true.SG_peak_db, atol=0.05, err_msg=name)
+        assert got.min_flexible_damping == pytest.approx(true.min_flexible_damping, rel=1e-2), name
+    for scale, true in shifted.items():
+        got = control["shifted"][scale]
+        assert got.stable and abs(got.S_peak_db - true.S_peak_db) <= 0.05, (scale, got.S_peak_db, true.S_peak_db)
+
+
+def test_the_baseline_edge_is_the_edge_of_the_truth(demo_dir, truth):
+    """The edge search on the stage bisects to 0.25 Hz; designed on the truth, the same loop
+    shape one search step above the demo's edge fails and the demo's edge passes."""
+    from workbench.analysis import loop_metrics
+    from workbench.designs import load_design
+    from workbench.stage import Stage
+
+    edge = demo_dir[1].results["control"]["baseline_edge"].parameter
+    base = load_design("baseline")
+    at = loop_metrics(Stage(), base.design(truth, fs=FS, bandwidth_hz=edge - 0.25), FS)
+    above = loop_metrics(Stage(), base.design(truth, fs=FS, bandwidth_hz=edge + 0.5), FS)
+    assert at.stable and at.S_peak_db <= 6.0
+    assert not (above.stable and above.S_peak_db <= 6.0)
 
 
 #: Table columns of the report that hold names, verdicts or free text (every other column is
@@ -113,11 +156,3 @@ def test_the_demo_gap_step_names_the_hidden_lowpass(demo_dir):
     m = re.search(r"named `(\w+)` \(lowpass:cutoff_hz=([0-9.]+)\)", text)
     assert m and m.group(1) == "actuator_lag", text[:2000]
     assert abs(float(m.group(2)) - 1500.0) < 15.0
-
-
-if __name__ == "__main__":
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        PINNED.write_text(json.dumps(run(tmp), indent=1) + "\n")
-    print(f"wrote {PINNED}", file=sys.stderr)

@@ -38,4 +38,5 @@ def callable_package(module_name: str, function: Callable[..., Any], old: str, n
     """
     module = sys.modules[module_name]
     module.__class__ = _CallablePackage
-    module.__deprecated_call__ = (function, f"{old}(...) is deprecated: call {new}(...) ({old} is the package)")
+    package: _CallablePackage = module  # type: ignore[assignment]   # (its class was just changed)
+    package.__deprecated_call__ = (function, f"{old}(...) is deprecated: call {new}(...) ({old} is the package)")

@@ -41,14 +41,15 @@ import numpy as np
 
 from .errors import WorkbenchError
 
-__all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json"]
+__all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json",
+           "jsonable"]
 
 SCHEMA_KEY = "schema"
 METADATA_KEY = "metadata"
 _RESERVED = (SCHEMA_KEY, METADATA_KEY)
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], object]) -> Path:
     """Call ``write(fileobj)`` on a temporary file beside ``path``, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -153,7 +154,7 @@ def write_npz(fh: IO[bytes], arrays: Mapping[str, Any], *, schema: str, metadata
     inside one :func:`atomic_write`.
     """
     content = _npz_arrays(arrays, schema, metadata, error)
-    (np.savez_compressed if compressed else np.savez)(fh, **content)
+    (np.savez_compressed if compressed else np.savez)(fh, **content)  # type: ignore[arg-type]
 
 
 def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, schema: str,
@@ -179,7 +180,7 @@ def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, schema: str,
     """
     content = _npz_arrays(arrays, schema, metadata, error)  # validate before touching the disk
     save = np.savez_compressed if compressed else np.savez
-    return atomic_write(path, lambda fh: save(fh, **content))
+    return atomic_write(path, lambda fh: save(fh, **content))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
