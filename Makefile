@@ -7,7 +7,8 @@ STAMP := $(VENV)/.installed
 # spends more time synchronizing its threads than computing. Override on the command line.
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
-# Test processes (pytest-xdist; the test files are spread over them whole, so a file's fixtures run once).
+# Test processes (pytest-xdist; the test files are spread over them whole, so a file's fixtures run once,
+# the dearest first: tests/conftest.py COST_ORDER).
 TEST_WORKERS ?= 2
 
 .PHONY: demo lint test quick bench clean
@@ -28,10 +29,10 @@ lint: $(STAMP)
 	$(BIN)/python -m mypy
 
 test: lint
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 quick: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not slow"
 
 $(VENV)/.bench-installed: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

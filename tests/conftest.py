@@ -28,6 +28,19 @@ def no_unexpected_warnings(*expected: type[Warning]) -> Iterator[list[warnings.W
         f"  {w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})" for w in unexpected)
 
 
+#: The test files by their cost, the dearest first (seconds of one CPU, measured with
+#: ``--durations=0``). ``make test`` hands whole files to its workers in this order
+#: (``--dist loadfile --no-loadscope-reorder``): the long ones start first and the short ones
+#: fill the gaps, so the run ends at about the total over the workers. Files not listed (new
+#: ones) and the doctests run after them, in collection order.
+COST_ORDER: tuple[str, ...] = ()
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    rank = {name: i for i, name in enumerate(COST_ORDER)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # a stable sort: the order within a file stays
+
+
 def _shared_dir(tmp_path_factory, worker_id: str) -> Path:
     """A directory of this test run that every xdist worker sees (the run's own under xdist,
     this process's otherwise: never one left by an earlier run)."""

@@ -38,10 +38,8 @@ def test_the_identified_modes_are_the_stage_s(demo_dir, truth):
     The estimate is a 16-state model of a 16-state plant from 1 % noise: its poles are off by
     about the inverse SNR of the resonance lines, orders of magnitude below these bounds, which
     only catch a wrong mode or a lost one."""
-    from workbench.identify import modes_from_poles
-
     est = demo_dir[1].results["identify"]["identified"]
-    flex = [m for m in modes_from_poles(est.model) if m["kind"] == "flexible"]
+    flex = [m for m in est.modes() if m["kind"] == "flexible"]   # above the estimate's rigid tolerance
     fl = truth.indices("flexible")
     assert est.order == 16 and len(flex) == fl.size
     np.testing.assert_allclose([m["frequency_hz"] for m in flex], truth.frequency_hz[fl], rtol=1e-3)
