@@ -16,6 +16,9 @@ FS = 1e4
 #: 6e-7, so the about 40 parameters checked here fail together with probability < 3e-5.
 Z_MAX = 5.0
 
+#: the whole demo pipeline (about 50 s of one CPU): make test runs it, make quick does not
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):

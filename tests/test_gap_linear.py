@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 from gap_confusion import correct, run_case, table
 
+#: confusion rates over many generated cases: a statistical check (make test runs it, make quick does not)
+pytestmark = pytest.mark.slow
+
 SEEDS = (0, 1)
 
 

@@ -15,6 +15,9 @@ from gap_confusion import correct, run_case, table
 
 from workbench import effects as fx
 
+#: confusion rates over many generated cases: a statistical check (make test runs it, make quick does not)
+pytestmark = pytest.mark.slow
+
 PAIRS = (("time_delay", "mode_shift"), ("gain_error", "extra_mode"), ("sensor_crosstalk", "actuator_lag"))
 
 
