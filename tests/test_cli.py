@@ -1,8 +1,7 @@
-"""The ``experiment`` and ``demo`` commands, the report builder and the FRF figures."""
+"""The ``experiment`` and ``demo`` commands, the report builder and the FRF figures (what the demo
+writes: tests/test_demo_regression.py)."""
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 import pytest
@@ -50,52 +49,24 @@ def test_help(command, capsys):
     assert "--out" in text and "usage: workbench " + command in text
 
 
-def test_demo_command_writes_report(tmp_path):
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--quiet"]) == 0
-    for name in ("dataset.npz", "identified_model.npz", "fitted_model.npz", "index.md", "index.html"):
-        assert (out / name).is_file()
-    md = (out / "index.md").read_text()
-    for section in ("Closed-loop experiment", "Nonparametric FRF", "Closed-loop subspace identification (ORT)",
-                    "Modal analysis of the identified model", "Structured modal fit", "Fitted model against the stage",
-                    "Controllers designed on the fitted model, closed on the simulated stage"):
-        assert f"## {section}\n" in md, section
-    figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert len(figs) >= 8
-    for f in figs:
-        data = (out / f).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
-    html = (out / "index.html").read_text()
-    assert html.count("<img ") == len(figs) and "<table>" in html
-    # the report's own numbers: the default experiment meets the FRF targets, the automatic
-    # order is the stage's 16, both verdicts appear and the paper's criteria agree with PBH
-    frac = float(re.search(r"lines within 1 % \(2 Hz - 3 kHz\) \| ([0-9.]+)%", md).group(1))
-    assert frac >= 90.0
-    assert "Automatic order **16**" in md
-    assert "Paper criteria (Lemmas 1, 2): controllable yes, observable yes" in md
-    assert "Exact PBH test: controllable yes, observable yes" in md
-    assert "Paper criteria and exact PBH rank tests agree" in md
-    assert load_dataset(out / "dataset.npz").n_experiments == 6
-    # the controllers, designed on the fitted model, meet every control target on the stage
-    def section(title):
-        start = md.index(f"## {title}")
-        end = md.find("\n## ", start + 1)
-        return md[start:end if end > 0 else None]
+def test_demo_command_runs_the_pipeline(tmp_path, monkeypatch, capsys):
+    """``workbench demo`` is ``run_demo`` with the command's options; what the demo writes is
+    checked once, on the demo of tests/test_demo_regression.py."""
+    import types
 
-    met = re.findall(r"\| (yes|NO) \|", section("Control targets on the simulated stage"))
-    assert len(met) == 7 and "NO" not in met, met
-    # the MPC's unconstrained equivalent meets the same targets; the bounded scan holds its bounds
-    met = re.findall(r"\| (yes|NO) \|", section("MPC designed on the fitted model: linear equivalent"))
-    assert len(met) == 5 and "NO" not in met, met
-    assert "NO" not in section("MPC designed on the fitted model: bounded scan")
-    for name in ("controller_baseline.npz", "controller_pole_placement.npz", "controller_mpc.npz"):
-        assert (out / name).is_file()
-    # the fitted model file round-trips into a modal model with the stage's flexible modes
-    from workbench.fit import load_fitted_model
+    import workbench.pipeline
 
-    fitted = load_fitted_model(out / "fitted_model.npz")
-    f = np.sort(fitted.frequency_hz[fitted.indices("flexible")])
-    np.testing.assert_allclose(f, [918.4, 1031.5], rtol=1e-4)
+    calls = []
+
+    def fake(out, rng, progress):
+        calls.append((out, rng, progress))
+        return types.SimpleNamespace(results={"report": {"path": f"{out}/index.html"}})
+
+    monkeypatch.setattr(workbench.pipeline, "run_demo", fake)
+    assert main(["demo", "--out", str(tmp_path / "d"), "--seed", "3", "--quiet"]) == 0
+    assert main(["demo", "--out", str(tmp_path / "e")]) == 0
+    assert calls == [(str(tmp_path / "d"), 3, False), (str(tmp_path / "e"), 0, True)]
+    assert f"wrote {tmp_path / 'd'}/index.html" in capsys.readouterr().err
 
 
 def test_report_renders_text_tables_and_figures(tmp_path):

@@ -1,7 +1,8 @@
-"""The demo's numbers against the truth: the stage it runs on is the paper's model
-(``workbench/data/paper_model.json``), so what the demo identifies, fits and designs is compared
-with that model and with the same designs made on it, each within a tolerance argued below
-(not against the demo's own earlier output).
+"""The demo, run once: the files and the report it writes, and its numbers against the truth.
+
+The stage it runs on is the paper's model (``workbench/data/paper_model.json``), so what the demo
+identifies, fits and designs is compared with that model and with the same designs made on it,
+each within a tolerance argued below (not against the demo's own earlier output).
 """
 
 from __future__ import annotations
@@ -120,6 +121,58 @@ def test_the_baseline_edge_is_the_edge_of_the_truth(demo_dir, truth):
     above = loop_metrics(Stage(), base.design(truth, fs=FS, bandwidth_hz=edge + 0.5), FS)
     assert at.stable and at.S_peak_db <= 6.0
     assert not (above.stable and above.S_peak_db <= 6.0)
+
+
+def test_the_demo_writes_its_files_and_report(demo_dir):
+    """What ``workbench demo`` writes (the command is ``run_demo``, tests/test_cli.py)."""
+    import re
+
+    from workbench.data import load_dataset
+
+    out = demo_dir[0]
+    for name in ("dataset.npz", "identified_model.npz", "fitted_model.npz", "index.md", "index.html"):
+        assert (out / name).is_file()
+    md = (out / "index.md").read_text()
+    for section in ("Closed-loop experiment", "Nonparametric FRF", "Closed-loop subspace identification (ORT)",
+                    "Modal analysis of the identified model", "Structured modal fit", "Fitted model against the stage",
+                    "Controllers designed on the fitted model, closed on the simulated stage"):
+        assert f"## {section}\n" in md, section
+    figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert len(figs) >= 8
+    for f in figs:
+        data = (out / f).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    html = (out / "index.html").read_text()
+    assert html.count("<img ") == len(figs) and "<table>" in html
+    # the report's own numbers: the default experiment meets the FRF targets, the automatic
+    # order is the stage's 16, both verdicts appear and the paper's criteria agree with PBH
+    frac = float(re.search(r"lines within 1 % \(2 Hz - 3 kHz\) \| ([0-9.]+)%", md).group(1))
+    assert frac >= 90.0
+    assert "Automatic order **16**" in md
+    assert "Paper criteria (Lemmas 1, 2): controllable yes, observable yes" in md
+    assert "Exact PBH test: controllable yes, observable yes" in md
+    assert "Paper criteria and exact PBH rank tests agree" in md
+    assert load_dataset(out / "dataset.npz").n_experiments == 6
+    # the controllers, designed on the fitted model, meet every control target on the stage
+    def section(title):
+        start = md.index(f"## {title}")
+        end = md.find("\n## ", start + 1)
+        return md[start:end if end > 0 else None]
+
+    met = re.findall(r"\| (yes|NO) \|", section("Control targets on the simulated stage"))
+    assert len(met) == 7 and "NO" not in met, met
+    # the MPC's unconstrained equivalent meets the same targets; the bounded scan holds its bounds
+    met = re.findall(r"\| (yes|NO) \|", section("MPC designed on the fitted model: linear equivalent"))
+    assert len(met) == 5 and "NO" not in met, met
+    assert "NO" not in section("MPC designed on the fitted model: bounded scan")
+    for name in ("controller_baseline.npz", "controller_pole_placement.npz", "controller_mpc.npz"):
+        assert (out / name).is_file()
+    # the fitted model file round-trips into a modal model with the stage's flexible modes
+    from workbench.fit import load_fitted_model
+
+    fitted = load_fitted_model(out / "fitted_model.npz")
+    f = np.sort(fitted.frequency_hz[fitted.indices("flexible")])
+    np.testing.assert_allclose(f, [918.4, 1031.5], rtol=1e-4)
 
 
 #: Table columns of the report that hold names, verdicts or free text (every other column is

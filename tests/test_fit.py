@@ -389,13 +389,14 @@ def test_default_start_works_on_the_default_experiment_with_noise():
     from workbench.fit import default_start, fit_dataset
     from workbench.frf import estimate_frf
     from workbench.identify import identify_ort
-    from workbench.modal import to_modal
+    from workbench.modal import ModalWarning, to_modal
     from workbench.stage import Stage
 
     ds = run_experiment(Stage(), ExperimentConfig(noise=0.02), rng=0)
     frf, est = estimate_frf(ds), identify_ort(ds)
-    with pytest.raises(ConfigError, match="needs omega > 0 and zeta > 0"):
+    with pytest.warns(ModalWarning) as caught, pytest.raises(ConfigError, match="needs omega > 0 and zeta > 0"):
         fit_modal(est, frf, start=to_modal(est.model).modal)
+    assert any("is unstable" in str(w.message) for w in caught)   # the conversion names the fragments
     with no_unexpected_warnings():
         res = fit_modal(est, frf)
     assert res.converged and [r.step for r in res.reports] == ["subspace", "frf"]

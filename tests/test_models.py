@@ -140,6 +140,7 @@ def test_dataclasses_replace_on_every_model_and_controller():
     import control as ct
 
     from workbench.controllers.mpc import modal_mpc
+    from workbench.controllers.saturation import BoundedController
     from workbench.designs import design
     from workbench.models import LinearController
 
@@ -161,6 +162,12 @@ def test_dataclasses_replace_on_every_model_and_controller():
             dataclasses.replace(K, A=np.eye(2))     # B no longer fits
         with pytest.raises(ControllerError, match="input_delay: expected none"):
             dataclasses.replace(K, input_delay=1e-4)
+    clipped = BoundedController(K, 1e-5, antiwindup=True)     # K: the pole placement
+    tighter = dataclasses.replace(clipped, u_max=5e-6)
+    assert type(tighter) is BoundedController and tighter.name == clipped.name and tighter.antiwindup
+    np.testing.assert_array_equal(tighter.u_max, np.full(6, 5e-6))
+    x, u = tighter.step(tighter.reset(1), np.full((1, 6), 1e-3))
+    assert np.abs(u).max() <= 5e-6 * (1 + 1e-12)
     mpc = modal_mpc(pm, 1e4, u_max=1e-4)
     again = dataclasses.replace(mpc, name="bounded")
     assert type(again) is type(mpc) and again.name == "bounded" and again.design is mpc.design

@@ -59,6 +59,7 @@ class _BoundedState:
     k: int = 0
 
 
+@dataclass(frozen=True, eq=False, init=False)
 class BoundedController:
     """A :class:`~workbench.models.LinearController` whose output is clipped to the plant's bounds.
 
@@ -87,31 +88,36 @@ class BoundedController:
     True
     """
 
+    # the fields ``dataclasses.replace`` passes back to ``__init__``
+    controller: LinearController
+    u_max: np.ndarray
+    du_max: np.ndarray
+    antiwindup: bool
+    feedforward: np.ndarray | None
+    name: str
+
     def __init__(self, controller: LinearController, u_max, du_max=float("inf"), *, antiwindup: bool = False,
                  feedforward=None, name: str | None = None):
         if not isinstance(controller, LinearController):
             raise ControllerError(f"controller: expected a LinearController, got {type(controller).__name__}")
         m = controller.n_outputs
-        self.controller = controller
-        self.u_max = _per(u_max, m, "u_max")
-        self.du_max = _per(du_max, m, "du_max")
-        self.antiwindup = bool(antiwindup)
-        self.dt = controller.dt
-        self.input_names = tuple(controller.input_names)
-        self.output_names = tuple(controller.output_names)
-        self.name = name or f"{controller.name} ({'anti-windup' if antiwindup else 'clipped'})"
-        self._L = applied_input_states(controller) if antiwindup else None
-        if antiwindup and not self._L.any():
+        L = applied_input_states(controller) if antiwindup else None
+        if L is not None and not L.any():
             raise ControllerError(f"controller: expected states that hold its last output for the anti-windup, "
                                   f"found none in {controller.name!r}")
-        self.feedforward = None
+        ff = None
         if feedforward is not None:
-            a = np.asarray(feedforward, float)
-            a = a[None] if a.ndim == 2 else a
-            if a.ndim != 3 or a.shape[2] != m:
+            ff = np.asarray(feedforward, float)
+            ff = ff[None] if ff.ndim == 2 else ff
+            if ff.ndim != 3 or ff.shape[2] != m:
                 raise ControllerError(f"feedforward: expected shape (n_samples, {m}) or (n_exp, n_samples, {m}), "
                                       f"got {np.shape(feedforward)}")
-            self.feedforward = a
+        for key, value in dict(controller=controller, u_max=_per(u_max, m, "u_max"), du_max=_per(du_max, m, "du_max"),
+                               antiwindup=bool(antiwindup), dt=controller.dt,
+                               input_names=tuple(controller.input_names), output_names=tuple(controller.output_names),
+                               name=name or f"{controller.name} ({'anti-windup' if antiwindup else 'clipped'})",
+                               _L=L, feedforward=ff).items():
+            object.__setattr__(self, key, value)
 
     def with_feedforward(self, r1) -> BoundedController:
         """The same clipping for a loop that adds ``r1`` at the plant input."""
