@@ -41,14 +41,15 @@ import numpy as np
 
 from .errors import WorkbenchError
 
-__all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json"]
+__all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json",
+           "jsonable"]
 
 SCHEMA_KEY = "schema"
 METADATA_KEY = "metadata"
 _RESERVED = (SCHEMA_KEY, METADATA_KEY)
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], object]) -> Path:
     """Call ``write(fileobj)`` on a temporary file beside ``path``, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,6 +75,36 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` as plain JSON values: the one JSON sanitiser of the package.
+
+    Mappings become dicts with string keys, tuples, lists and arrays become lists, numpy
+    scalars Python ones, paths strings; a float that is not finite (NaN, +-infinity) becomes
+    ``None`` (JSON ``null``), so ``json.dumps(jsonable(v), allow_nan=False)`` always succeeds
+    for numbers. Anything else is returned as it is.
+
+    Examples
+    --------
+    >>> jsonable({"a": np.array([1.0, np.inf]), 2: (np.int64(3), np.nan, True)})
+    {'a': [1.0, None], '2': [3, None, True]}
+    """
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    return value
 
 
 # -- NPZ files ------------------------------------------------------------------------------
@@ -123,7 +154,7 @@ def write_npz(fh: IO[bytes], arrays: Mapping[str, Any], *, schema: str, metadata
     inside one :func:`atomic_write`.
     """
     content = _npz_arrays(arrays, schema, metadata, error)
-    (np.savez_compressed if compressed else np.savez)(fh, **content)
+    (np.savez_compressed if compressed else np.savez)(fh, **content)  # type: ignore[arg-type]
 
 
 def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, schema: str,
@@ -149,7 +180,7 @@ def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, schema: str,
     """
     content = _npz_arrays(arrays, schema, metadata, error)  # validate before touching the disk
     save = np.savez_compressed if compressed else np.savez
-    return atomic_write(path, lambda fh: save(fh, **content))
+    return atomic_write(path, lambda fh: save(fh, **content))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
