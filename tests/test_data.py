@@ -366,7 +366,7 @@ CSV_HEAD = "# fs: 10\n# references: r1\n# inputs: u1\n# outputs: y1\n"
         (CSV_BODY, dict(inputs=["u1"], references=["r1"]), "outputs", "none"),
         (CSV_BODY, dict(inputs=["u1"], outputs=["y1"]), "references", "none"),
         (CSV_BODY, dict(inputs=["u9"], outputs=["y1"], references=["r1"]), "inputs", "'u9' not found"),
-        (CSV_BODY.replace("t,", "time,"), dict(inputs=["u1"], outputs=["y1"], references=["r1"]), "fs", "none"),
+        (CSV_BODY.replace("t,", "sample,"), dict(inputs=["u1"], outputs=["y1"], references=["r1"]), "fs", "none"),
         (CSV_HEAD + CSV_BODY, dict(fs=20.0), "t", "0.05"),
         (CSV_HEAD + CSV_BODY.replace("1.2,", "1.7,"), {}, "t", "uniformly"),
         ('# schema: "workbench.dataset/0"\n' + CSV_HEAD + CSV_BODY, {}, "schema", "workbench.dataset/0"),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -212,18 +213,20 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
     if "schema" in head and head["schema"] != SCHEMA:
         raise DatasetError(f"schema: expected {SCHEMA!r}, got {head['schema']!r} in {src!r}")
     header_row = i + 1
-    columns = [c.strip() for c in next(csv.reader([lines[i]]))]
+    sep = csv_separator(lines[i])
+    columns = [c.strip() for c in next(csv.reader([lines[i]], delimiter=sep))]
     opt = {k: (kw[k] if kw.get(k) is not None else head.get(k)) for k in ("fs", "period", "r_entry", "metadata")}
     roles = {}
     for key in _CSV_ROLES:
         v = kw[key] if kw.get(key) is not None else head.get(key)
         roles[key] = None if v is None else ([v] if isinstance(v, str) else [str(c) for c in v])
+    named = [c for c in columns if c]
     for key in ("inputs", "outputs"):
         if not roles[key]:
             raise DatasetError(
                 f"{key}: expected the {key[:-1]} column names, got none for {src!r}; pass "
                 f"load_dataset(path, {key}=[...]) (workbench: --{key} NAME,...) or add a '# {key}: [...]' "
-                f"header line (columns: {columns})"
+                f"header line (columns: {named})"
             )
     head_ol = head.get("open_loop", False)
     if not isinstance(head_ol, bool):
@@ -243,72 +246,178 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
             "open-loop data (no separate excitation, r = u) pass open_loop=True (workbench: --open-loop) or add "
             "a '# open_loop: true' header line"
         )
-    # rows
-    rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:]), start=i + 1)
+    rows = [(n + 1, row) for n, row in enumerate(csv.reader(lines[i + 1:], delimiter=sep), start=i + 1)
             if row and any(c.strip() for c in row)]
     if not rows:
         raise DatasetError(f"path: expected data rows after the header row (line {header_row}) of {src!r}, found none")
-    data = np.empty((len(rows), len(columns)))
-    for r_i, (line_no, row) in enumerate(rows):
-        if len(row) != len(columns):
+    for line_no, row in rows:
+        if len(row) < len(named) or (len(row) > len(columns) and any(c.strip() for c in row[len(columns):])):
             raise DatasetError(
-                f"path: expected {len(columns)} values per row in {src!r}, got {len(row)} on line {line_no}"
+                f"path: expected {len(columns)} values per row in {src!r} (as the header row, line {header_row}), "
+                f"got {len(row)} on line {line_no}"
             )
-        try:
-            data[r_i] = [float(c) for c in row]
-        except ValueError:
-            bad = next(j for j, c in enumerate(row) if not _is_float(c))
-            raise DatasetError(
-                f"{columns[bad]}: expected a number, got {row[bad]!r} on line {line_no} of {src!r}"
-            ) from None
     # the experiment column (several experiments in one file)
     exp_name = head.get(EXPERIMENT_COLUMN)
     if exp_name is not None and not (isinstance(exp_name, str) and exp_name in columns):
         raise DatasetError(f"experiment: column {exp_name!r} (from the header) not found in {src!r}; "
-                           f"columns are {columns}")
+                           f"columns are {named}")
     exp_name = exp_name or EXPERIMENT_COLUMN
     signals = [c for key in _CSV_ROLES for c in (roles[key] or [])]
     exp_col = columns.index(exp_name) if columns.count(exp_name) == 1 and exp_name not in signals else None
-    body = [c for j, c in enumerate(columns) if j != exp_col]
     # columns per role: by position if the header lists them all in file order, else by name
-    t_col = 0 if body and body[0] == "t" and "t" not in signals else None
-    rest = body[1:] if t_col == 0 else body
+    index = [j for j, c in enumerate(columns) if j != exp_col and c]
+    body = [columns[j] for j in index]
+    t_col = index[0] if body and _is_time(body[0]) and body[0] not in signals else None
+    rest = body[1:] if t_col is not None else body
     pick: dict[str, list[int]] = {}
-    index = [j for j in range(len(columns)) if j != exp_col]
     if rest == signals:
-        start = 1 if t_col == 0 else 0
+        start = 1 if t_col is not None else 0
         for key in _CSV_ROLES:
             n = len(roles[key] or [])
             pick[key] = index[start:start + n]
             start += n
-        if t_col == 0:
-            t_col = index[0]
     else:
-        missing = [(key, c) for key in _CSV_ROLES for c in (roles[key] or []) if c not in columns]
+        found = {(key, c): _find_column(columns, c) for key in _CSV_ROLES for c in (roles[key] or [])}
+        missing = [(key, c) for (key, c), j in found.items() if j is None]
         if missing:
             key, c = missing[0]
             names = [name for _, name in missing]
-            raise DatasetError(f"{key}: column {c!r} not found in {src!r}; columns are {columns}"
+            raise DatasetError(f"{key}: column {c!r} not found in {src!r}; columns are {named}"
                                + (f" (missing: {names})" if len(names) > 1 else ""))
         for key in _CSV_ROLES:
             if roles[key]:
                 pick[key] = [_column(columns, c, key, src) for c in roles[key]]
-        t_col = columns.index("t") if "t" in columns and "t" not in signals else None
-    groups = _experiments(data[:, exp_col], src, exp_name) if exp_col is not None else [np.arange(data.shape[0])]
+        used = {j for js in pick.values() for j in js}
+        t_col = next((j for j in index if _is_time(columns[j]) and j not in used), None)
+    used = {j for js in pick.values() for j in js}
+    fs_col = next((j for j in index if split_unit(columns[j])[0].lower() == "fs" and j not in used and j != t_col),
+                  None)
+    data = {j: _parse_column(rows, j, columns[j], src, sep) for j in sorted(used | {t_col, exp_col} - {None})}
+    n_rows = len(rows)
+    groups = _experiments(data[exp_col], src, exp_name) if exp_col is not None else [np.arange(n_rows)]
     fs = opt["fs"]
+    if fs_col is not None:
+        fs = _fs_column(rows, fs_col, columns[fs_col], src, sep, fs)
+    t = None if t_col is None else data[t_col] * _time_scale(columns[t_col])
     for g in groups:
-        fs = _csv_fs(opt["fs"] if fs is None else fs, None if t_col is None else data[g, t_col], src)
+        fs = _csv_fs(fs, None if t is None else t[g], src)
     period = 0 if opt["period"] is None else opt["period"]
-    md = opt["metadata"] if opt["metadata"] is not None else {}
+    md = dict(opt["metadata"]) if isinstance(opt["metadata"], dict) else ({} if opt["metadata"] is None
+                                                                            else opt["metadata"])
+    units = {split_unit(columns[j])[0]: split_unit(columns[j])[1] for j in used if split_unit(columns[j])[1]}
+    if units and isinstance(md, dict):
+        md.setdefault("units", units)
 
     def stack(key: str) -> np.ndarray:
-        return np.stack([data[np.ix_(g, pick[key])] for g in groups])
+        return np.stack([np.column_stack([data[j][g] for j in pick[key]]) for g in groups])
 
-    common = dict(fs=fs, period=period, input_names=roles["inputs"], output_names=roles["outputs"], metadata=md)
+    def names(key: str) -> list[str]:
+        return [_signal_name(columns[j], given) for j, given in zip(pick[key], roles[key])]
+
+    common = dict(fs=fs, period=period, input_names=names("inputs"), output_names=names("outputs"), metadata=md)
     if open_loop:
         return dict(common, u=stack("inputs"), y=stack("outputs"), open_loop=True)
     return dict(common, r=stack("references"), u=stack("inputs"), y=stack("outputs"),
-                reference_names=roles["references"], r_entry=opt["r_entry"])
+                reference_names=names("references"), r_entry=opt["r_entry"])
+
+
+#: A column name with a unit suffix: ``acc1 [m/s^2]``, ``force (N)``.
+_UNIT = re.compile(r"^(?P<name>.*?)\s*(?:\[(?P<bracket>[^\]]*)\]|\((?P<paren>[^)]*)\))\s*$")
+#: Separators a CSV file may use (the header row decides: the one it holds most often).
+CSV_SEPARATORS = (",", ";", "\t")
+#: Names of the time column (with an optional unit ``s`` or ``ms``) and of a sample-rate column.
+_TIME_NAMES = ("t", "time")
+_TIME_UNITS = {None: 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3}
+
+
+def csv_separator(header: str) -> str:
+    """The separator of a CSV file: the one of :data:`CSV_SEPARATORS` its header row holds most often.
+
+    Examples
+    --------
+    >>> csv_separator("t;force [N];acc1 [m/s^2];"), csv_separator("t,u,y")
+    (';', ',')
+    """
+    counts = [header.count(s) for s in CSV_SEPARATORS]
+    return CSV_SEPARATORS[int(np.argmax(counts))] if max(counts) > 0 else ","
+
+
+def split_unit(column: str) -> tuple[str, str | None]:
+    """A column name and its unit suffix, if any.
+
+    Examples
+    --------
+    >>> split_unit("acc1 [m/s^2]"), split_unit("force (N)"), split_unit("x")
+    (('acc1', 'm/s^2'), ('force', 'N'), ('x', None))
+    """
+    m = _UNIT.match(column)
+    if m is None or not m.group("name"):
+        return column, None
+    unit = (m.group("bracket") if m.group("bracket") is not None else m.group("paren")).strip()
+    return m.group("name").strip(), unit or None
+
+
+def _is_time(column: str) -> bool:
+    name, unit = split_unit(column)
+    return name.lower() in _TIME_NAMES and unit in _TIME_UNITS
+
+
+def _time_scale(column: str) -> float:
+    return _TIME_UNITS[split_unit(column)[1]]
+
+
+def _find_column(columns: list[str], name: str) -> int | None:
+    """The index of column ``name``: the name as written, else the name without its unit (if unique)."""
+    if name in columns:
+        return columns.index(name)
+    base = [j for j, c in enumerate(columns) if c and split_unit(c)[0] == split_unit(name)[0]]
+    return base[0] if len(base) == 1 else None
+
+
+def _signal_name(column: str, given: str) -> str:
+    """The signal name of a column: its name without the unit suffix."""
+    return split_unit(column)[0] or given
+
+
+def _cell_floats(cells: list[str], sep: str) -> np.ndarray:
+    if sep == ";":  # a decimal comma goes with the semicolon
+        cells = [c.replace(",", ".") for c in cells]
+    return np.array(cells, dtype=float)
+
+
+def _parse_column(rows: list, j: int, name: str, src: str, sep: str) -> np.ndarray:
+    """The numbers of column ``j`` (only the columns a dataset uses are parsed)."""
+    cells = [row[j].strip() if j < len(row) else "" for _, row in rows]
+    try:
+        return _cell_floats(cells, sep)
+    except ValueError:
+        bad = next(k for k, c in enumerate(cells) if not _is_float(c.replace(",", ".") if sep == ";" else c))
+        raise DatasetError(
+            f"{name}: expected a number, got {cells[bad]!r} on line {rows[bad][0]} of {src!r}"
+        ) from None
+
+
+def _fs_column(rows: list, j: int, name: str, src: str, sep: str, fs: Any) -> Any:
+    """The sample rate of an ``fs`` column: its non-empty cells, which must all agree (and with ``fs``)."""
+    cells = [(line, row[j].strip()) for line, row in rows if j < len(row) and row[j].strip()]
+    if not cells:
+        return fs
+    values = _parse_column([(line, [c]) for line, c in cells], 0, name, src, sep)
+    differ = np.flatnonzero(values != values[0])
+    if differ.size:
+        k = int(differ[0])
+        raise DatasetError(f"{name}: expected one sample rate in the column, got {values[0]:g} on line "
+                           f"{cells[0][0]} and {values[k]:g} on line {cells[k][0]} of {src!r}")
+    if fs is not None:
+        try:
+            agree = np.isclose(float(fs), values[0], rtol=1e-9)
+        except (TypeError, ValueError):
+            agree = True  # Dataset reports the bad value
+        if not agree:
+            raise DatasetError(f"{name}: expected the sample rate given ({fs:g} Hz), got {values[0]:g} on line "
+                               f"{cells[0][0]} of {src!r}")
+        return fs
+    return float(values[0])
 
 
 def _experiments(values: np.ndarray, src: str, name: str) -> list[np.ndarray]:
@@ -335,11 +444,14 @@ def _is_float(text: str) -> bool:
 
 
 def _column(columns: list[str], name: str, key: str, src: str) -> int:
+    """The index of column ``name`` (as written, else without its unit suffix); it must occur once."""
     count = columns.count(name)
+    if count == 0:
+        count = sum(1 for c in columns if c and split_unit(c)[0] == split_unit(name)[0])
     if count != 1:
         what = "not found" if count == 0 else f"found {count} times"
-        raise DatasetError(f"{key}: column {name!r} {what} in {src!r}; columns are {columns}")
-    return columns.index(name)
+        raise DatasetError(f"{key}: column {name!r} {what} in {src!r}; columns are {[c for c in columns if c]}")
+    return _find_column(columns, name)
 
 
 def _csv_fs(fs: Any, t: np.ndarray | None, src: str) -> float:
