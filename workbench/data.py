@@ -39,6 +39,8 @@ __all__ = [
     "REntry",
     "load_dataset",
     "save_dataset",
+    "output_kind",
+    "OUTPUT_KINDS",
 ]
 
 REntry = Literal["input", "reference"]
@@ -312,6 +314,55 @@ class Dataset:
         sl = slice(ii, ii + 1 if ii != -1 else None)
         return dataclasses.replace(self, r=self.r[sl], u=self.u[sl], y=self.y[sl])
 
+    def samples(self, ranges) -> Dataset:
+        """The samples ``ranges`` of every experiment: one ``(start, stop)`` (or a ``slice``) keeps
+        that part of each experiment; several make each part an experiment of its own (in order:
+        the parts of experiment 0, then of experiment 1, ...), e.g. the realizations of a
+        multisine recorded one after the other, each after its own lead-in.
+
+        ``start`` and ``stop`` count samples from 0 (``None``: the record's start or end;
+        negative: from the end). The parts must be non-empty, inside the record, of one length
+        and, for periodic data, a whole number of periods. ``metadata["samples"]`` records the
+        ranges kept (as ``[start, stop]`` of the original record).
+
+        Examples
+        --------
+        >>> r = np.arange(12.0)[:, None]
+        >>> ds = Dataset.open_loop(10.0, r, 2 * r, period=2)
+        >>> ds.samples([(4, None)]).n_samples, ds.samples([(0, 4), (6, 10)]).n_experiments
+        (8, 2)
+        """
+        parts = []
+        items = [ranges] if isinstance(ranges, slice) or (isinstance(ranges, tuple) and len(ranges) == 2
+                                                          and not isinstance(ranges[0], (tuple, slice))) else ranges
+        if not items:
+            raise DatasetError("samples: expected at least one range START:STOP, got none")
+        n = self.n_samples
+        for item in items:
+            lo, hi = (item.start, item.stop) if isinstance(item, slice) else item
+            lo_i = 0 if lo is None else _integer(lo, "samples")
+            hi_i = n if hi is None else _integer(hi, "samples")
+            lo_i, hi_i = (lo_i + n if lo_i < 0 else lo_i), (hi_i + n if hi_i < 0 else hi_i)
+            if not 0 <= lo_i < hi_i <= n:
+                raise DatasetError(f"samples: expected a range START:STOP with 0 <= START < STOP <= {n} (the "
+                                   f"record's samples), got {lo}:{hi}")
+            parts.append((lo_i, hi_i))
+        lengths = {b - a for a, b in parts}
+        if len(lengths) != 1:
+            raise DatasetError(f"samples: expected ranges of one length (each becomes an experiment), got lengths "
+                               f"{[b - a for a, b in parts]}")
+        length = lengths.pop()
+        if self.period and length % self.period:
+            raise DatasetError(f"samples: expected a whole number of periods of {self.period} samples, got "
+                               f"{length} samples ({length / self.period:.6g} periods)")
+        md = dict(self.metadata)
+        md["samples"] = [[a, b] for a, b in parts]
+
+        def cut(x: np.ndarray) -> np.ndarray:
+            return np.concatenate([x[e:e + 1, a:b] for e in range(x.shape[0]) for a, b in parts])
+
+        return dataclasses.replace(self, r=cut(self.r), u=cut(self.u), y=cut(self.y), metadata=md)
+
     def periods(self) -> Periods:
         """Read-only views ``(n_exp, n_periods, period, n)`` of ``r``, ``u`` and ``y``."""
         if not self.period:
@@ -325,6 +376,55 @@ class Dataset:
         if unknown:
             raise DatasetError(f"replace: unknown field(s) {unknown}")
         return dataclasses.replace(self, **changes)
+
+
+#: What an output measures, by the unit of its column (``metadata["units"]``, e.g. ``acc1 [m/s^2]``).
+OUTPUT_KINDS = ("displacement", "velocity", "acceleration")
+_LENGTH_UNITS = ("m", "mm", "um", "µm", "nm", "in", "rad", "mrad", "urad", "deg", "counts", "cts")
+
+
+def _unit_kind(unit: str) -> str | None:
+    u = unit.strip().replace(" ", "").replace("²", "^2").replace("**", "^").lower()
+    if u in ("g", "mg"):
+        return "acceleration"
+    base, sep, per = u.partition("/")
+    if base not in _LENGTH_UNITS:
+        return None
+    if not sep:
+        return "displacement"
+    per = per.replace("(", "").replace(")", "")
+    if per in ("s", "sec"):
+        return "velocity"
+    if per in ("s^2", "s2", "s/s", "sec^2"):
+        return "acceleration"
+    return None
+
+
+def output_kind(ds: Dataset) -> tuple[str | None, str]:
+    """What the outputs of ``ds`` measure, from the units of their columns, and why.
+
+    ``("acceleration", ...)`` when every output's unit is an acceleration (``m/s^2``, ``g``,
+    ...), likewise ``"velocity"`` (``m/s``) and ``"displacement"`` (``m``, ``um``, ``rad``,
+    ...); ``(None, reason)`` when the units are absent or differ.
+
+    Examples
+    --------
+    >>> y = np.zeros((4, 2))
+    >>> ds = Dataset.open_loop(100.0, y[:, :1], y, output_names=["a1", "a2"],
+    ...                        metadata={"units": {"a1": "m/s^2", "a2": "g"}})
+    >>> output_kind(ds)[0]
+    'acceleration'
+    """
+    units = ds.metadata.get("units") if isinstance(ds.metadata, dict) else None
+    units = units if isinstance(units, dict) else {}
+    kinds = {name: _unit_kind(str(units[name])) if name in units else None for name in ds.output_names}
+    found = set(kinds.values())
+    if len(found) == 1 and None not in found:
+        kind = found.pop()
+        return kind, f"the outputs' units {sorted({str(units[n]) for n in ds.output_names})} are of {kind}"
+    if not units:
+        return None, "no units of the outputs in the data"
+    return None, f"the outputs' units do not name one kind ({ {n: units.get(n) for n in ds.output_names} })"
 
 
 # ---------------------------------------------------------------------------------------

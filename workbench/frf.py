@@ -4,8 +4,9 @@ For a periodic dataset with ``n_exp >= m`` experiments (the orthogonal multisine
 :mod:`workbench.excitation`), :func:`estimate_frf`
 
 1. drops the transient period(s) and takes the DFT of every remaining period;
-2. finds the excited lines from the spectrum of ``r`` (bins whose amplitude is above
-   ``threshold`` times the largest);
+2. finds the excited lines from the spectrum of ``r`` relative to its own noise (bins whose
+   period mean stands :data:`EXCITED_SNR` above its period-to-period spread, and above
+   ``threshold`` times the largest amplitude; :func:`excited_lines`);
 3. averages ``U`` and ``Y`` over the ``P`` periods and solves ``G = Y U^-1`` at every
    excited line (``U`` is ``m x n_exp``: one column per experiment; least squares when
    ``n_exp > m``). This is the *closed-loop* estimate: it uses the measured plant input,
@@ -39,7 +40,7 @@ import numpy as np
 
 from .errors import DatasetError
 
-__all__ = ["FRF", "estimate_frf", "excited_lines", "U_SNR_MIN"]
+__all__ = ["FRF", "estimate_frf", "excited_lines", "U_SNR_MIN", "EXCITED_SNR", "LINES_KEY"]
 
 #: Default threshold of :meth:`FRF.low_snr_bands_hz` (input SNR below which ``Y U^-1`` is biased
 #: by more than about 10 %).
@@ -175,18 +176,68 @@ class FRF:
         return to_control(self)
 
 
-def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:
+#: A bin of a measured excitation is excited when the power of its period mean is this many times
+#: the noise floor of that mean (its period-to-period variance divided by the periods): 20 dB. A
+#: bin without excitation has a ratio of about 1 (F-distributed: above 100 with probability
+#: ``(1 + 100 / (P - 1))^-(P - 1)``, 5e-9 for 8 periods); the lines of a multisine measured with
+#: a 1e-3 noise are above 1e6.
+EXCITED_SNR = 100.0
+
+
+def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: np.ndarray | None = None,
+                  snr: float = EXCITED_SNR, band_hz: tuple[float, float] | None = None,
+                  bin_hz: float | None = None) -> np.ndarray:
     """Bins excited in ``r_spectrum`` ``(..., n_bins, n_r)`` (one-sided, DC and Nyquist excluded).
 
-    A bin is excited if any channel's amplitude exceeds ``threshold`` times the largest.
+    The rule, relative to the excitation's own spectrum: a bin is excited if any channel's
+    amplitude exceeds ``threshold`` times the largest (a numerically non-zero line) and, when
+    ``periods`` (the spectra of the single periods, ``(n_exp, P, n_bins, n_r)``, ``P >= 2``) are
+    given, the power of the period mean exceeds ``snr`` times its noise floor
+    ``sum_p |R_p - mean|^2 / (P (P - 1))`` in that channel (:data:`EXCITED_SNR`). A noise-free
+    excitation (no spread) keeps every non-zero line; a measured one keeps the lines that stand
+    out of its own noise. ``band_hz`` (with ``bin_hz``, the bin spacing) keeps only the bins in
+    that band (both edges included).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> R = np.zeros((1, 3, 9, 1), complex); R[:, :, 2:5] = 10.0
+    >>> R = R + 0.01 * rng.standard_normal(R.shape)        # three periods of a measured r
+    >>> excited_lines(R.mean(axis=1), periods=R).tolist(), excited_lines(R.mean(axis=1)).size
+    ([2, 3, 4], 8)
     """
+    if not (np.isfinite(snr) and snr >= 0):
+        raise DatasetError(f"snr: expected a power ratio >= 0 for the excited lines, got {snr!r}")
+    if not (np.isfinite(threshold) and 0 <= threshold < 1):
+        raise DatasetError(f"threshold: expected a relative amplitude in [0, 1) for the excited lines, got "
+                           f"{threshold!r}")
     amp = np.abs(r_spectrum).reshape(-1, r_spectrum.shape[-2], r_spectrum.shape[-1]).max(axis=(0, 2))
     amp[0] = 0.0
     top = amp.max()
     if top == 0:
         raise DatasetError("r: expected a periodic excitation, got an all-zero r")
-    k = np.flatnonzero(amp > threshold * top)
-    return k
+    keep = amp > threshold * top
+    if periods is not None and periods.shape[-3] >= 2:
+        P = periods.shape[-3]
+        mean = periods.mean(axis=-3, keepdims=True)
+        floor = np.sum(np.abs(periods - mean) ** 2, axis=-3) / (P * (P - 1))   # (n_exp, n_bins, n_r)
+        power = np.abs(mean[..., 0, :, :]) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            stands_out = (power > snr * floor) | ((floor == 0) & (power > 0))
+        keep &= np.any(stands_out.reshape(-1, stands_out.shape[-2], stands_out.shape[-1]), axis=(0, 2))
+    if band_hz is not None:
+        lo, hi = band_hz
+        if bin_hz is None or not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+            raise DatasetError(f"band_hz: expected a band (LO, HI) in Hz with 0 <= LO < HI, got {band_hz!r}")
+        f = np.arange(keep.size) * bin_hz
+        keep &= (f >= lo * (1 - 1e-12)) & (f <= hi * (1 + 1e-12))
+    return np.flatnonzero(keep)
+
+
+#: ``dataset.metadata`` key of the excited-line options (``snr``, ``threshold``, ``band_hz``) that
+#: :func:`estimate_frf` takes as its defaults (set by the command line's ``--lines-hz`` and
+#: ``--lines-snr``).
+LINES_KEY = "excited_lines"
 
 
 def _input_snr(Uk: np.ndarray, Cuu: np.ndarray) -> np.ndarray:
@@ -230,8 +281,9 @@ def _check_excitation_rank(Rk: np.ndarray, m: int, f_hz: np.ndarray) -> None:
         )
 
 
-def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 1e-8,
-                 full_covariance: bool = False) -> FRF:
+def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float | None = None,
+                 full_covariance: bool = False, snr: float | None = None,
+                 band_hz: tuple[float, float] | None = None) -> FRF:
     """Nonparametric FRF of a periodic multi-experiment dataset (see the module docstring).
 
     Parameters
@@ -240,8 +292,11 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         Periodic (``period > 0``), ``n_experiments >= n_inputs``.
     n_transient : int, optional
         Leading periods to drop; default ``dataset.metadata["transient_periods"]`` or 1.
-    threshold : float
-        Relative amplitude of ``r`` above which a bin counts as excited.
+    threshold, snr, band_hz : optional
+        The excited lines (:func:`excited_lines`): relative amplitude of ``r`` (default 1e-8),
+        power over the noise floor of the period mean (default :data:`EXCITED_SNR`) and a band
+        in Hz (default: all); each defaults to ``dataset.metadata["excited_lines"]`` when it
+        holds it (:data:`LINES_KEY`).
     full_covariance : bool
         Also return the full covariance of ``vec(G)`` per line.
 
@@ -270,7 +325,12 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         )
     per = dataset.periods()
     R = np.fft.rfft(per.r[:, n_transient:], axis=2)
-    k = excited_lines(R.mean(axis=1), threshold)
+    opts = dataset.metadata.get(LINES_KEY, {}) if isinstance(dataset.metadata, dict) else {}
+    opts = opts if isinstance(opts, dict) else {}
+    threshold = float(opts.get("threshold", 1e-8)) if threshold is None else threshold
+    snr = float(opts.get("snr", EXCITED_SNR)) if snr is None else snr
+    band_hz = (tuple(opts["band_hz"]) if opts.get("band_hz") is not None else None) if band_hz is None else band_hz
+    k = excited_lines(R.mean(axis=1), threshold, periods=R, snr=snr, band_hz=band_hz, bin_hz=dataset.fs / N)
     k = k[k < N / 2]  # the Nyquist bin of an even period is real: not usable
     if k.size == 0:
         raise DatasetError("r: no excited line found below the Nyquist frequency")

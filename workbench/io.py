@@ -87,6 +87,35 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+def finite_json(obj: Any) -> Any:
+    """``obj`` with every number JSON can hold: NaN and infinities become ``None`` (null),
+    numpy scalars and arrays plain Python values, tuples lists (recursively).
+
+    Examples
+    --------
+    >>> finite_json({"a": float("nan"), "b": np.array([1.0, np.inf]), "c": (np.int64(2), "x")})
+    {'a': None, 'b': [1.0, None], 'c': [2, 'x']}
+    """
+    if isinstance(obj, Mapping):
+        return {str(k) if not isinstance(k, str) else k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return finite_json(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def dumps_json(obj: Any, **kw: Any) -> str:
+    """The JSON text of ``obj`` after :func:`finite_json` (never NaN or Infinity in the text)."""
+    return json.dumps(finite_json(obj), allow_nan=False, **kw)
+
+
 def to_json(metadata: Mapping[str, Any] | None, *, error: type[WorkbenchError] = WorkbenchError) -> str:
     """The JSON text of a metadata mapping (numpy scalars and arrays, paths converted).
 

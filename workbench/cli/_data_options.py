@@ -19,11 +19,51 @@ def _names(text: str) -> list[str]:
     return names
 
 
+def sample_ranges(text: str) -> list[tuple[int | None, int | None]]:
+    """``--samples``: ``START:STOP`` or several, comma-separated (either end may be left out).
+
+    Examples
+    --------
+    >>> sample_ranges("8192:"), sample_ranges("400:8592,9000:17192")
+    ([(8192, None)], [(400, 8592), (9000, 17192)])
+    """
+    out = []
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            out.append((int(lo) if lo.strip() else None, int(hi) if hi.strip() else None))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected START:STOP[,START:STOP...] in samples, got {text!r}") from None
+    return out
+
+
+def _band(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        band = (float(lo), float(hi))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO:HI in Hz, got {text!r}") from None
+    if not (sep and 0 <= band[0] < band[1]):
+        raise argparse.ArgumentTypeError(f"expected LO:HI in Hz with 0 <= LO < HI, got {text!r}")
+    return band
+
+
 def add_data_arguments(p: argparse.ArgumentParser, *, required: bool = True) -> None:
     """``DATA...`` and the CSV options (``--open-loop``, ``--inputs``, ``--outputs``, ...)."""
     p.add_argument("data", metavar="DATA", nargs="+" if required else "*",
                    help="dataset file(s) (workbench.dataset/1: .npz, .mat or .csv); several files are the "
                         "experiments of one dataset, e.g. one CSV per input excited")
+    p.add_argument("--samples", type=sample_ranges, default=None, metavar="START:STOP[,...]",
+                   help="use these samples of each experiment (from 0; e.g. 8192: drops a transient first period "
+                        "of 8192 samples); several ranges make each an experiment of its own, e.g. the "
+                        "realizations of a multisine recorded one after the other, each after its lead-in")
+    p.add_argument("--lines-hz", type=_band, default=None, dest="lines_hz", metavar="LO:HI",
+                   help="use only the excited lines in this band (Hz) for the FRF (default: every excited line)")
+    p.add_argument("--lines-snr", type=float, default=None, dest="lines_snr", metavar="RATIO",
+                   help="a line is excited when the power of the excitation's period mean is RATIO times its "
+                        "period-to-period noise floor (default 100, i.e. 20 dB; docs/dataset.md)")
     g = p.add_argument_group("CSV files (override their '# key: value' header lines; see docs/dataset.md)")
     g.add_argument("--open-loop", action="store_true", dest="open_loop",
                    help="open-loop data: no excitation columns, the input u is the excitation (r = u); "
@@ -58,4 +98,21 @@ def load(args: argparse.Namespace):
     kw["open_loop"] = bool(kw["open_loop"])
     if not given:
         kw = {}
-    return load_dataset(paths[0] if len(paths) == 1 else paths, **kw)
+    ranges = getattr(args, "samples", None)
+    if ranges is not None and kw.get("period") is not None:
+        period, kw["period"] = kw["period"], 0  # the whole-period check applies to the samples kept
+        ds = load_dataset(paths[0] if len(paths) == 1 else paths, **kw)
+        return _with_lines(ds.samples(ranges).replace(period=period), args)
+    ds = load_dataset(paths[0] if len(paths) == 1 else paths, **kw)
+    return _with_lines(ds if ranges is None else ds.samples(ranges), args)
+
+
+def _with_lines(ds, args: argparse.Namespace):
+    """``ds`` with ``--lines-hz`` / ``--lines-snr`` recorded for the FRF (:data:`workbench.frf.LINES_KEY`)."""
+    from ..frf import LINES_KEY
+
+    opts = {k: v for k, v in (("band_hz", getattr(args, "lines_hz", None)), ("snr", getattr(args, "lines_snr", None)))
+            if v is not None}
+    if not opts:
+        return ds
+    return ds.replace(metadata={**ds.metadata, LINES_KEY: {**ds.metadata.get(LINES_KEY, {}), **opts}})

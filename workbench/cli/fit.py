@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
 from pathlib import Path
 
+from ..io import dumps_json, finite_json
 from ._data_options import add_data_arguments, load
 
 
@@ -53,7 +53,13 @@ def register(subparsers) -> None:
                    help="fit one input delay common to all inputs (e.g. a computation or amplifier delay), "
                         "starting at SECONDS (default 0; the fit stays within the sample interval that holds it)")
     g.add_argument("--fit-feedthrough", action="store_true", dest="fit_feedthrough",
-                   help="fit the feedthrough D (held at zero otherwise: a force-driven plant is strictly proper)")
+                   help="fit the feedthrough D (held at zero otherwise: a force-driven plant is strictly proper; "
+                        "fitted for acceleration outputs)")
+    g.add_argument("--output-kind", choices=("displacement", "velocity", "acceleration"), default=None,
+                   dest="output_kind",
+                   help="what the outputs measure (default: from the units of the CSV columns, e.g. 'acc1 [m/s^2]', "
+                        "else displacement): velocities and accelerations have no rigid mode, accelerations a "
+                        "fitted feedthrough")
     g.add_argument("--parasitic-stiffness", nargs="?", const="all", default=None, dest="parasitic",
                    metavar="MODE,...",
                    help="fit a parasitic stiffness and damping on every rigid mode, or on the named ones "
@@ -86,18 +92,19 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", FitWarning)
         out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
                           progress=not args.no_progress and not args.json, refine=args.refine,
+                          output_kind=args.output_kind,
                           sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
         res = out.result
         check, check_note = _self_check(res, out.frf, ds.fs)
-    errors = {"start": frf_errors(res.start, out.frf, ds.fs)}
+    bands = error_bands(ds.fs, out.frf.f_hz)  # over the excited band
+    errors = {"start": frf_errors(res.start, out.frf, ds.fs, bands=bands)}
     if len(res.history) > 1:
-        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs)
-    errors["refined"] = frf_errors(res.model, out.frf, ds.fs)
+        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs, bands=bands)
+    errors["refined"] = frf_errors(res.model, out.frf, ds.fs, bands=bands)
     low_snr = out.frf.low_snr_bands_hz() if hasattr(out.frf, "low_snr_bands_hz") else ()
     trusted = _trusted_lines(out.frf)
     if trusted is not None:  # bands without such lines: None
-        ok = frf_errors(res.model, trusted, ds.fs)
-        errors["refined_snr_ok"] = {k: (v if v == v else None) for k, v in ok.items()}
+        errors["refined_snr_ok"] = frf_errors(res.model, trusted, ds.fs, bands=bands)
     else:
         errors["refined_snr_ok"] = None
     meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
@@ -105,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             "estimate": args.estimate}
     if check is not None:
         meta["self_check"] = check.as_dict()
-    save_fitted_model(args.out, res, metadata=meta)
+    save_fitted_model(args.out, res, metadata=finite_json(meta))
     if args.plots:
         _plots(Path(args.plots), res, out.frf)
     seconds = dict(out.timings, wall=time.perf_counter() - t0)
@@ -128,18 +135,18 @@ def run(args: argparse.Namespace) -> int:
                        low_snr_bands_hz=[list(b) for b in low_snr])
         if check_note:
             summary["self_check_note"] = check_note
-        print(json.dumps(summary, indent=2))
+        print(dumps_json(summary, indent=2))
     else:
         for note in _identify_notes(out.identified) + list(out.start_notes):
             print(f"start: {note}")
         for row in res.parameter_table():
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
-        labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}
+        labels = {k: b["label"] for k, b in bands.items()}
         # relative errors only where G_hat is the plant's response (u's SNR >= 3), when known
         shown, where = ((errors["refined_snr_ok"], "lines with u SNR >= 3") if errors.get("refined_snr_ok")
                         else (errors["refined"], "all lines"))
-        parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None and v == v]
+        parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None]
         if parts:
             print(f"FRF error against the measured FRF (median, {where}): " + ", ".join(parts))
         status = "converged" if res.converged else "NOT CONVERGED"

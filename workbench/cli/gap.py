@@ -4,10 +4,10 @@ missing, and the model with it added (:func:`workbench.gap.find_gap`, ``docs/gap
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from ..io import dumps_json, finite_json
 from ._data_options import add_data_arguments, load
 
 
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         if nl:
             meta["nonlinear"] = [{"effect": f.name, "stage_effect": f.effect.to_text(), "parameters": f.parameters}
                                  for f in nl]
-        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=meta, fs=ds.fs)
+        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=finite_json(meta), fs=ds.fs)
     if args.plots:
         from ..plots import save_figure
         from ..sections import gap_figures
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in gap_figures(res).items():
             save_figure(fig, out / f"{name}.png")
     if args.json:
-        print(json.dumps(res.as_dict(), indent=2, default=float))
+        print(dumps_json(res.as_dict(), indent=2))
     else:
         b, a = res.gap_before, res.gap_after
         print(f"effect: {res.effect}  (found: {', '.join(res.effects) or 'none'}); normalised residual "

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from ..io import dumps_json, finite_json
 from ._data_options import add_data_arguments, load
 
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     }
     notes = list(res.diagnostics.get("notes", []))
     meta["notes"] = notes
-    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta, fs=data.fs)
+    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=finite_json(meta), fs=data.fs)
     if args.plots:
         from pathlib import Path
 
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in (("singular_values.png", singular_values(res)), ("poles.png", poles(res))):
             save_figure(fig, out / name)
     if args.json:
-        print(json.dumps({"order": res.order, "order_auto": res.order_auto,
+        print(dumps_json({"order": res.order, "order_auto": res.order_auto,
                           "singular_values": res.singular_values.tolist(),
                           "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "fs": data.fs,
                           "method": res.method, "notes": notes, "modes": modes,

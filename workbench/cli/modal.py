@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+
+from ..io import dumps_json
 
 
 def _load(path: str):
@@ -29,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
         conv = to_modal(model, rigid_tol_hz=tol)
     crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None)
     if args.json:
-        print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
+        print(dumps_json(modal_dict(conv.modal, crit, conv), indent=2))
     else:
         how = "exact: the model is in the modal class" if conv.exact else "see the warnings"
         print(f"conversion error (largest relative FRF error over {conv.f_hz.min():.3g}-{conv.f_hz.max():.3g} Hz): "

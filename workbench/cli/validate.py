@@ -9,8 +9,9 @@ printed as met / not met and ``--check`` turns a missed one into exit status 1.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from ..io import dumps_json
 
 
 def register(subparsers) -> None:
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plots:
         _plots(Path(args.plots), resp, closed_loop_poles(plant, K, fs), fs, m, scan)
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(dumps_json(out, indent=2))
     else:
         print(f"{K.name} on {plant_name} at {fs:g} Hz: {'stable' if m.stable else 'UNSTABLE'} "
               f"(spectral radius {m.spectral_radius:.6f})")

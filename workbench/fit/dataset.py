@@ -82,7 +82,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
                 identified: Identified | StateSpaceModel | None = None, rigid_tol_hz: float | None = None,
                 identify_options: Mapping[str, Any] | None = None, start_delay: float | None = None,
                 refine: str = "auto",
-                sml_settings=None) -> DatasetFit:
+                sml_settings=None, output_kind: str | None = None) -> DatasetFit:
     """Identify (ORT), convert to modal form, fit to the estimate, refine on the FRF.
 
     Parameters
@@ -124,6 +124,13 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         note saying why.
     sml_settings : SMLSettings, optional
         Settings of the SML refinement.
+    output_kind : {"displacement", "velocity", "acceleration"}, optional
+        What the outputs measure; the structure follows from it: displacements have rigid modes
+        (double integrators, from the data) and no feedthrough; velocities and accelerations of
+        a structure have no rigid mode (a free body's velocity is a single integrator, its
+        acceleration a constant) and accelerations a feedthrough, which is then fitted.
+        Default: from the units of the output columns (:func:`workbench.data.output_kind`),
+        else ``"displacement"``. ``rigid`` and ``options.fit_feedthrough`` given explicitly win.
 
     Returns
     -------
@@ -155,6 +162,9 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
             bar.set_postfix_str(name)
             bar.update(1)
 
+    options = options or StructureOptions()
+    kind_notes: list[str] = []
+    rigid, options = _structure_for_output(dataset, output_kind, rigid, options, kind_notes)
     try:
         frf = estimate_frf(dataset)
         done("frf")
@@ -163,8 +173,9 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         else:
             _check_estimate(identified, dataset)
         done("identify")
-        start, notes, conversion = default_start(identified, frf, dataset.fs, rigid=rigid, rigid_tol_hz=rigid_tol_hz)
-        options = options or StructureOptions()
+        start, notes, conversion = default_start(identified, frf, dataset.fs, rigid=rigid, rigid_tol_hz=rigid_tol_hz,
+                                                 keep_feedthrough=options.fit_feedthrough)
+        notes.extend(kind_notes)
         if start_delay is not None:
             if not (np.isfinite(start_delay) and start_delay >= 0):
                 raise FitError(f"start_delay: expected an input delay >= 0 s, got {start_delay!r}")
@@ -197,6 +208,32 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
     timings["total"] = sum(timings.values())
     evidence = rigid_evidence(conversion)
     return DatasetFit(frf, identified, conversion, start, tuple(notes), result, timings, evidence)
+
+
+def _structure_for_output(dataset, output_kind: str | None, rigid, options: StructureOptions,
+                          notes: list) -> tuple[Any, StructureOptions]:
+    """The rigid choice and the structure options that follow from what the outputs measure."""
+    from ..data import OUTPUT_KINDS
+    from ..data import output_kind as kind_of
+
+    if output_kind is None:
+        found, why = kind_of(dataset)
+        kind, how = (found, f"from the data: {why}") if found else ("displacement", f"displacement assumed ({why})")
+    elif output_kind in OUTPUT_KINDS:
+        kind, how = output_kind, "as given"
+    else:
+        raise ConfigError(f"output_kind: expected one of {list(OUTPUT_KINDS)} or None, got {output_kind!r}")
+    changes = []
+    if kind in ("velocity", "acceleration") and rigid is None:
+        rigid = "none"
+        changes.append("no rigid mode (a free body's " + ("velocity is a single integrator, not a double one)"
+                                                          if kind == "velocity" else "acceleration is a constant)"))
+    if kind == "acceleration" and not options.fit_feedthrough:
+        options = dataclasses.replace(options, fit_feedthrough=True)
+        changes.append("the feedthrough fitted (an acceleration responds to the force directly)")
+    if kind != "displacement" or output_kind is not None:
+        notes.append(f"outputs: {kind} ({how})" + (": " + "; ".join(changes) if changes else ""))
+    return rigid, options
 
 
 #: How many neighbouring sample intervals a fitted input delay may walk into (see :func:`_follow_delay`).
@@ -303,17 +340,28 @@ def _edge_text(hz: float) -> str:
     return f"{hz / 1000:g} kHz" if hz >= 1000 else f"{hz:g} Hz"
 
 
-def error_bands(fs: float) -> dict[str, dict[str, Any]]:
+#: With the data's lines, the errors are taken over the excited band: one band if it spans at most
+#: this ratio, else its lowest part up to this times the lowest line (1-20 Hz for an excitation
+#: from 1 Hz, the stage's rigid band) and the rest.
+DATA_BAND_RATIO = 20.0
+
+
+def error_bands(fs: float, f_hz=None) -> dict[str, dict[str, Any]]:
     """The bands :func:`frf_errors` takes its medians over, for data sampled at ``fs``.
 
-    The nominal bands (:data:`ERROR_BANDS_HZ`: 1-20 Hz, the rigid band, and 20 Hz-3 kHz) with
-    each upper edge capped at Nyquist (a capped band holds the lines below ``fs / 2``). Each is
-    named by its actual edges.
+    Without ``f_hz``: the nominal bands of the stage (:data:`ERROR_BANDS_HZ`: 1-20 Hz, the
+    rigid band, and 20 Hz-3 kHz) with each upper edge capped at Nyquist (a capped band holds
+    the lines below ``fs / 2``). With ``f_hz`` (the FRF's excited lines): the bands follow
+    the excited band ``[f_lo, f_hi]``: the whole of it when ``f_hi <= 20 f_lo``
+    (:data:`DATA_BAND_RATIO`), else ``[f_lo, 20 f_lo]`` and ``[20 f_lo, f_hi]``; every band
+    then holds lines. Each is named by its actual edges.
 
     Parameters
     ----------
     fs : float
         Sample rate of the data in Hz.
+    f_hz : array_like, optional
+        The excited lines in Hz.
 
     Returns
     -------
@@ -328,9 +376,23 @@ def error_bands(fs: float) -> dict[str, dict[str, Any]]:
     >>> b = error_bands(2000.0)["band_20hz_1khz"]
     >>> b["hz"], b["label"]
     ((20.0, 1000.0), '20 Hz-1 kHz')
+    >>> {k: b["label"] for k, b in error_bands(400.0, [2.0, 7.5, 15.0]).items()}
+    {'band_2hz_15hz': '2 Hz-15 Hz'}
     """
     nyquist = 0.5 * float(fs)
     out = {}
+    if f_hz is not None:
+        f = np.asarray(f_hz, float)
+        f = f[np.isfinite(f) & (f > 0)]
+        if f.size == 0:
+            return out
+        lo, hi = float(f.min()), float(f.max())
+        edges = [lo, hi] if hi <= DATA_BAND_RATIO * lo else [lo, DATA_BAND_RATIO * lo, hi]
+        for a, b in zip(edges[:-1], edges[1:]):
+            key = f"band_{_edge_name(_round(a))}_{_edge_name(_round(b))}"
+            out[key] = {"hz": (a, b), "label": f"{_edge_text(_round(a))}-{_edge_text(_round(b))}",
+                        "below_nyquist": False}
+        return out
     for k, (lo, hi) in enumerate(ERROR_BANDS_HZ):
         capped = hi >= nyquist
         hi = min(hi, nyquist)
@@ -342,6 +404,11 @@ def error_bands(fs: float) -> dict[str, dict[str, Any]]:
             key, label = f"band_{_edge_name(lo)}_{_edge_name(hi)}", f"{_edge_text(lo)}-{_edge_text(hi)}"
         out[key] = {"hz": (lo, hi), "label": label, "below_nyquist": capped}
     return out
+
+
+def _round(hz: float) -> float:
+    """An edge to three significant digits, for names and labels."""
+    return float(f"{hz:.3g}")
 
 
 def band_lines(f_hz, band: Mapping[str, Any]) -> np.ndarray:
@@ -358,19 +425,22 @@ def band_lines(f_hz, band: Mapping[str, Any]) -> np.ndarray:
     return (f >= lo) & ((f < hi) if band["below_nyquist"] else (f <= hi))
 
 
-def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None) -> dict[str, float]:
+def frf_errors(model: ModalModel, frf, fs: float | None = None, G_ref=None, *,
+               bands: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, float | None]:
     """Relative error ``||G_model - G_ref||_F / ||G_ref||_F`` per line at the FRF's lines:
-    the median over each band of :func:`error_bands` (1-20 Hz and 20 Hz-3 kHz, capped at
-    Nyquist), keyed by the band's edges (e.g. ``rigid_1_20hz``, ``band_20hz_3khz``, or
-    ``band_20hz_1khz`` for data at 2 kHz; NaN for a band without lines). ``G_ref`` defaults
-    to the measured ``frf.G`` (pass a true model's response at ``frf.f_hz`` to compare with it)."""
+    the median over each band of ``bands`` (default :func:`error_bands` of ``fs``: 1-20 Hz and
+    20 Hz-3 kHz, capped at Nyquist; pass ``error_bands(fs, frf.f_hz)`` for bands that follow
+    the excited band), keyed by the band's edges (e.g. ``rigid_1_20hz``, ``band_20hz_3khz``,
+    or ``band_20hz_1khz`` for data at 2 kHz; None for a band without lines). ``G_ref``
+    defaults to the measured ``frf.G`` (pass a true model's response at ``frf.f_hz`` to
+    compare with it)."""
     fs = fs or frf.fs
     f = np.asarray(frf.f_hz, float)
     e = relative_frf_error(model, np.asarray(frf.G if G_ref is None else G_ref), f, fs)
-    out = {}
-    for key, band in error_bands(fs).items():
-        sel = band_lines(f, band)
-        out[key] = float(np.median(e[sel])) if np.any(sel) else float("nan")
+    out: dict[str, float | None] = {}
+    for key, band in (error_bands(fs) if bands is None else bands).items():
+        sel = band_lines(f, band) & np.isfinite(e)
+        out[key] = float(np.median(e[sel])) if np.any(sel) else None
     return out
 
 

@@ -79,11 +79,13 @@ def _evidence_text(ev: dict | None) -> str:
 
 def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LIGHT_DAMPING,
                    rigid_band_hz: tuple[float, float] = (1.0, 20.0), rigid: RigidChoice = None,
-                   evidence: dict | None = None) -> tuple[ModalModel, list[str]]:
+                   evidence: dict | None = None, keep_feedthrough: bool = False) -> tuple[ModalModel, list[str]]:
     """A usable start for the fits from a modal conversion, with notes on every decision.
 
     The estimate's feedthrough is set to zero (it is held fixed unless fitted, and a subspace
-    estimate's small ``D`` is not physical for a force-driven stage).
+    estimate's small ``D`` is not physical for a force-driven stage), unless
+    ``keep_feedthrough`` (the feedthrough is fitted, e.g. of acceleration outputs): then the
+    estimate's ``D`` is the start.
 
     Keeps the rigid modes and the lightly damped resonances (``0 < zeta <= max_damping``,
     below Nyquist); drops unstable, overdamped or real-pole modes below the lowest kept
@@ -117,6 +119,8 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
         Number of rigid modes (None: from the data).
     evidence : dict, optional
         :func:`rigid_evidence` of the conversion, quoted in the notes.
+    keep_feedthrough : bool
+        Start from the estimate's feedthrough (when it is fitted) instead of zero.
 
     Returns
     -------
@@ -163,7 +167,9 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
         start, renamed = _renumber(start)
         if renamed:
             notes.append("modes renumbered after the dropped fragment: " + ", ".join(f"{a} -> {b}" for a, b in renamed))
-    if np.any(start.D):
+    if np.any(start.D) and keep_feedthrough:
+        notes.append(f"feedthrough: fitted, from the estimate's (max |D| {np.max(np.abs(start.D)):.3g})")
+    elif np.any(start.D):
         notes.append(f"feedthrough of the estimate (max |D| {np.max(np.abs(start.D)):.3g}) set to 0: a force-driven "
                      "plant is strictly proper (fit it with StructureOptions(fit_feedthrough=True), "
                      "workbench fit --fit-feedthrough)")
@@ -254,7 +260,7 @@ def _replace_rigid(start: ModalModel, frf, fs: float, rigid_band_hz: tuple[float
 
 
 def default_start(identified, frf=None, fs: float | None = None, *, rigid: RigidChoice = None,
-                  rigid_tol_hz: float | None = None):
+                  rigid_tol_hz: float | None = None, keep_feedthrough: bool = False):
     """The default start of the fits, with the modal conversion it came from.
 
     Parameters
@@ -272,6 +278,8 @@ def default_start(identified, frf=None, fs: float | None = None, *, rigid: Rigid
     rigid_tol_hz : float, optional
         Rigid tolerance of the conversion (default: the estimate's ``rigid_tol_hz``, e.g. the
         one ``workbench identify`` records in its model file).
+    keep_feedthrough : bool
+        Start from the estimate's feedthrough (see :func:`starting_model`).
 
     Returns
     -------
@@ -292,7 +300,8 @@ def default_start(identified, frf=None, fs: float | None = None, *, rigid: Rigid
         f = np.geomspace(1.0, 20.0, 40)
         G = model.frequency_response(f) if model.is_discrete else model.c2d(1.0 / fs).frequency_response(f)
         frf = _Response(f, G)
-    start, notes = starting_model(conversion.modal, frf, float(fs), rigid=rigid, evidence=rigid_evidence(conversion))
+    start, notes = starting_model(conversion.modal, frf, float(fs), rigid=rigid, evidence=rigid_evidence(conversion),
+                                  keep_feedthrough=keep_feedthrough)
     if fold_note:
         notes.append(fold_note)
     return start, notes, conversion

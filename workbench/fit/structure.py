@@ -47,6 +47,14 @@ __all__ = ["StructureOptions", "ParameterBlock", "ModalStructure"]
 _TAYLOR_ORDER = 16
 
 
+#: Bounds of the damping ratio of a fitted mode, by kind: an underdamped (flexible) pair and a
+#: pair of real poles (an overdamped "real" mode).
+ZETA_BOUNDS = {"flexible": (1e-5, 0.999), "real": (1.0001, 1e3)}
+#: A start at or beyond a damping bound starts this factor inside it (1 %, in the log scale of
+#: the parameter), so the fit that follows one ended at its bound can move.
+ZETA_INSIDE = 1.01
+
+
 @dataclass(frozen=True, kw_only=True)
 class StructureOptions:
     """What the modal structure fits.
@@ -282,12 +290,10 @@ class ModalStructure:
                 raise ConfigError(f"model: mode {name} needs omega > 0 and zeta > 0, got {w0}, {z0}")
             lr = np.log1p(opts.frequency_range)
             blocks.append(_block(f"{name}.omega", [w0], "log", 1.0, lower=-lr, upper=lr))
-            if kind == "flexible":
-                zlo, zhi = np.log(1e-5 / z0), np.log(0.999 / z0)
-            else:
-                zlo, zhi = np.log(1.0001 / z0), np.log(1e3 / z0)
-            if not zlo < 0 < zhi:
-                raise ConfigError(f"model: damping of mode {name} ({z0}) does not match its kind {kind!r}")
+            z_lo, z_hi = ZETA_BOUNDS["flexible" if kind == "flexible" else "real"]
+            # a start at or beyond a bound (e.g. a previous fit that ended there) is moved inside it
+            z0 = min(max(z0, z_lo * ZETA_INSIDE), z_hi / ZETA_INSIDE)
+            zlo, zhi = np.log(z_lo / z0), np.log(z_hi / z0)
             blocks.append(_block(f"{name}.zeta", [z0], "log", 1.0, lower=zlo, upper=zhi))
             blocks.append(_block(f"{name}.b", model.b[i], "linear", _rms(model.b[i])))
             cq = model.c_q[:, i]
