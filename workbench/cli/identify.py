@@ -33,8 +33,10 @@ def register(subparsers) -> None:
                    help="projection onto r (default auto: periodic when r is periodic, raw when r is u, "
                         "i.e. open-loop data, else projection)")
     p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz", metavar="HZ",
-                   help="poles below this |s|/2pi are rigid-body modes (default: 5 x the lowest excited line, "
-                        "at least min(0.5 Hz, 5e-5 fs)); recorded in the model file for 'modal' and 'fit'")
+                   help="poles below this |s|/2pi are rigid-body modes (default: from the data, between the "
+                        "poles near zero and the lowest lightly damped resonance above the lowest excited line, at "
+                        "most 5 x that line, at least min(0.5 Hz, 5e-5 fs); the note says which); recorded in the "
+                        "model file for 'modal' and 'fit'")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object: order, order_auto, singular_values, seconds, rigid_tol_hz, fs, "
                         "method, notes, modes, fit_percent (simulation VAF per output, on the data identified from)")
@@ -58,9 +60,10 @@ def run(args: argparse.Namespace) -> int:
         "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
-    notes = list(res.diagnostics.get("notes", []))
+    notes = list(res.diagnostics.get("notes", [])) + [res.rigid_tol_reason]
     meta["notes"] = notes
-    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=finite_json(meta), fs=data.fs)
+    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=finite_json(meta),
+               fs=data.fs)
     if args.plots:
         from pathlib import Path
 

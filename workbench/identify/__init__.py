@@ -61,6 +61,7 @@ from ._core import (
     identify_ort,
     load_identified,
     modes_from_poles,
+    rigid_tolerance,
 )
 from ._projection import CG_MAX_ITERATIONS, CG_TOLERANCE, DIRECT_FIR_PARAMETERS, project_onto_excitation
 from ._subspace import BD_REWEIGHTING_PASSES, N4SID_TRUNCATION, select_order, simulation_vaf
@@ -75,6 +76,7 @@ __all__ = [
     "select_order",
     "simulation_vaf",
     "modes_from_poles",
+    "rigid_tolerance",
     "Weighting",
     "Method",
     "RIGID_TOLERANCE_HZ",

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
-from ..models import StateSpaceModel
+from ..models import LIGHT_DAMPING, StateSpaceModel
 from ._projection import is_periodic, project_onto_excitation, project_periodic
 from ._subspace import DeterministicData, ExcitedLines, SubspaceFit, default_horizon, subspace_step
 
@@ -90,15 +90,23 @@ class Identified:
     @property
     def rigid_tol_hz(self) -> float:
         """Rigid-body pole tolerance for this estimate (Hz): ``settings.rigid_tol_hz`` if it was
-        given, else the larger of :data:`RIGID_TOLERANCE_LINES` times the lowest excited
-        frequency of the data (``diagnostics["lowest_excited_hz"]``) and a floor,
-        :data:`RIGID_TOLERANCE_HZ` or :data:`RIGID_TOLERANCE_FS_FRACTION` times the sample rate
-        if that is less."""
+        given, else from the poles the estimate shows near zero frequency relative to the lowest
+        excited line (:func:`rigid_tolerance`)."""
         if self.settings is not None and self.settings.rigid_tol_hz is not None:
             return self.settings.rigid_tol_hz
+        return self._rigid_tolerance()[0]
+
+    @property
+    def rigid_tol_reason(self) -> str:
+        """Why :attr:`rigid_tol_hz` has its value (for the notes)."""
+        if self.settings is not None and self.settings.rigid_tol_hz is not None:
+            return f"rigid tolerance {self.settings.rigid_tol_hz:.3g} Hz as given"
+        return self._rigid_tolerance()[1]
+
+    def _rigid_tolerance(self) -> tuple[float, str]:
         f_lo = float(self.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
         fs = float(self.diagnostics.get("fs", 0.0) or 0.0) or 1.0 / self.model.dt
-        return max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
+        return rigid_tolerance(self.model, f_lo, fs)
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -658,6 +666,52 @@ def _is_open_loop(r: np.ndarray, u: np.ndarray) -> bool:
         return False
     scale = max(float(np.max(np.abs(u))), 1e-300)
     return bool(np.max(np.abs(r - u)) <= 1e-12 * scale)
+
+
+def rigid_tolerance(model: StateSpaceModel, f_lo_hz: float, fs: float) -> tuple[float, str]:
+    """The rigid-body tolerance (Hz) of an estimate from data excited from ``f_lo_hz`` up, and why.
+
+    A double integrator estimated from data that start at ``f_lo`` scatters into poles of up
+    to a few ``f_lo`` (the square-root sensitivity of a Jordan block), which the data cannot
+    tell from ``s = 0``: the tolerance is at most :data:`RIGID_TOLERANCE_LINES` ``x f_lo``
+    (and at least the floor ``min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION fs)``). A
+    lightly damped pole pair (damping ratio at most :data:`workbench.models.LIGHT_DAMPING`)
+    at or above ``f_lo`` is a resonance the data show, not scatter: when the lowest one lies
+    below that cap, the tolerance is the geometric mean of it and the largest pole below it
+    (the near-zero cluster; the floor when there is none), so the resonances stay flexible.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from workbench.models import StateSpaceModel
+    >>> w, z = 2 * np.pi * 3.9, 0.01                      # one resonance at 3.9 Hz, excited from 2 Hz
+    >>> A = np.array([[0.0, 1.0], [-w**2, -2 * z * w]])
+    >>> ss = StateSpaceModel(A, np.array([[0.0], [1.0]]), np.eye(2)[:1], np.zeros((1, 1)))
+    >>> round(rigid_tolerance(ss, 2.0, 400.0)[0], 3)      # not 5 x 2 Hz = 10 Hz
+    0.279
+    """
+    floor = min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs)
+    cap = max(floor, RIGID_TOLERANCE_LINES * f_lo_hz)
+    why = (f"rigid tolerance {cap:.3g} Hz: {RIGID_TOLERANCE_LINES:g} x the lowest excited line {f_lo_hz:.3g} Hz"
+           if cap > floor else f"rigid tolerance {cap:.3g} Hz: the floor min({RIGID_TOLERANCE_HZ:g} Hz, "
+                               f"{RIGID_TOLERANCE_FS_FRACTION:g} fs)")
+    p = model.poles().astype(complex)
+    if model.is_discrete:
+        p = p[p != 0]
+        p = np.log(p) / model.dt
+    f = np.abs(p) / (2 * np.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeta = np.where(np.abs(p) > 0, -p.real / np.abs(p), 1.0)
+    resonant = (np.abs(p.imag) > 1e-9 * np.abs(p)) & (zeta > 0) & (zeta <= LIGHT_DAMPING) & (f >= f_lo_hz) & (f < cap)
+    if not np.any(resonant):
+        return cap, why
+    f_res = float(f[resonant].min())
+    below = f[(f < f_res) & ~resonant]
+    near = max(float(below.max()) if below.size else 0.0, floor)
+    tol = max(floor, float(np.sqrt(near * f_res)))
+    return tol, (f"rigid tolerance {tol:.3g} Hz: between the poles near zero (up to {near:.3g} Hz) and the lowest "
+                 f"lightly damped resonance the data show, {f_res:.4g} Hz (above the lowest excited line "
+                 f"{f_lo_hz:.3g} Hz; {RIGID_TOLERANCE_LINES:g} x that line would be {cap:.3g} Hz)")
 
 
 def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:
