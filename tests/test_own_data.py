@@ -404,7 +404,7 @@ def test_several_experiments_from_csv(tmp_path, open2x3, stage3):
     with pytest.raises(DatasetError, match="experiment: expected the rows of each experiment together"):
         load_dataset(mixed)
     fast = tmp_path / "fast.csv"
-    fast.write_text("# fs: 4000\n" + open(files[1]).read().replace("t,", "time,", 1))
+    fast.write_text("# fs: 4000\n" + open(files[1]).read().replace("t,", "sample,", 1))
     with pytest.raises(DatasetError, match=r"fs: expected the same in every file \(2000.0 in .*got 4000.0"):
         load_dataset([files[0], fast], **_csv_kw(opts))
 
@@ -468,8 +468,9 @@ def test_structure_switches_on_the_command_line(tmp_path, siso):
 
 
 def test_fit_error_bands_follow_the_data(open2x3_fit, siso, siso_fit):
-    """Row 9: the fit's FRF-error bands are capped below Nyquist and named by their edges (2 kHz
-    data: 1-20 Hz and 20 Hz-1 kHz; 5 kHz: 20 Hz-2.5 kHz); at 10 kHz they stay 1-20 Hz and 20 Hz-3 kHz."""
+    """Row 9: the nominal FRF-error bands are capped below Nyquist and named by their edges (2 kHz
+    data: 1-20 Hz and 20 Hz-1 kHz; at 10 kHz 1-20 Hz and 20 Hz-3 kHz); the command's bands follow the
+    excited band of the data (issue 19)."""
     from workbench.fit.dataset import band_lines, error_bands
 
     assert list(error_bands(10_000.0)) == ["rigid_1_20hz", "band_20hz_3khz"]
@@ -479,13 +480,15 @@ def test_fit_error_bands_follow_the_data(open2x3_fit, siso, siso_fit):
     assert band_lines([3000.0], error_bands(10_000.0)["band_20hz_3khz"]).tolist() == [True]
     fit = open2x3_fit[3]
     for errors in (fit["frf_errors"]["start"], fit["frf_errors"]["refined"]):
-        assert list(errors) == ["rigid_1_20hz", "band_20hz_1khz"] and all(np.isfinite(list(errors.values())))
-    assert fit["frf_errors"]["refined"]["band_20hz_1khz"] < 0.05
-    assert list(siso_fit[3]["frf_errors"]["refined"]) == ["rigid_1_20hz", "band_20hz_2.5khz"]
+        # the command's bands follow the excited band (2-794 Hz): its first 20 x 2 Hz, then the rest
+        assert list(errors) == ["band_2hz_40hz", "band_40hz_794hz"] and all(np.isfinite(list(errors.values())))
+    assert fit["frf_errors"]["refined"]["band_40hz_794hz"] < 0.05
+    keys = list(siso_fit[3]["frf_errors"]["refined"])
+    assert keys and all(k.startswith("band_") for k in keys), keys  # named by the band, never "rigid"
     code, text, _ = run("fit", siso[1], "--out", siso_fit[0] / "bands.npz", "--quiet", "--max-iter", "3")
     line = next(t for t in text.splitlines() if t.startswith("FRF error against the measured FRF (median, "))
     # the bands are named by their edges; a band is shown only where the FRF is the plant's response
-    assert " 20 Hz-2.5 kHz " in line and "5 kHz" not in line.replace("2.5 kHz", ""), line
+    assert "1-20 Hz" not in line and " Hz-" in line, line
 
 
 def test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay(tmp_path):

@@ -240,6 +240,27 @@ def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: n
 LINES_KEY = "excited_lines"
 
 
+def excited_band_hz(dataset) -> tuple[float, float] | None:
+    """The lowest and highest excited line (Hz) of a periodic dataset, by the rule of
+    :func:`excited_lines` on the periods after the transient one(s) (as :func:`estimate_frf`);
+    None for data that are not periodic or have too few periods."""
+    period = int(getattr(dataset, "period", 0) or 0)
+    md = dataset.metadata if isinstance(dataset.metadata, dict) else {}
+    n_transient = int(md.get("transient_periods", 1))
+    if period <= 0 or dataset.n_periods - n_transient < 2:
+        return None
+    opts = md.get(LINES_KEY, {}) if isinstance(md.get(LINES_KEY, {}), dict) else {}
+    R = np.fft.rfft(dataset.periods().r[:, n_transient:], axis=2)
+    try:
+        k = excited_lines(R.mean(axis=1), float(opts.get("threshold", 1e-8)), periods=R,
+                          snr=float(opts.get("snr", EXCITED_SNR)), band_hz=opts.get("band_hz"),
+                          bin_hz=dataset.fs / period)
+    except DatasetError:
+        return None
+    k = k[k < period / 2]
+    return None if k.size == 0 else (float(k[0] * dataset.fs / period), float(k[-1] * dataset.fs / period))
+
+
 def _input_snr(Uk: np.ndarray, Cuu: np.ndarray) -> np.ndarray:
     """Smallest singular value of ``Cuu^(-1/2) U`` per line (NaN where ``Cuu`` is singular)."""
     out = np.full(Uk.shape[0], np.nan)

@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         errors["refined_snr_ok"] = None
     meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
             "frf_errors": errors, "start_notes": list(out.start_notes), "rigid_evidence": out.rigid_evidence,
-            "estimate": args.estimate}
+            "estimate": args.estimate, "excited_hz": [float(out.frf.f_hz.min()), float(out.frf.f_hz.max())]}
     if check is not None:
         meta["self_check"] = check.as_dict()
     save_fitted_model(args.out, res, metadata=finite_json(meta))

@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
         "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
+    from ..frf import excited_band_hz
+
+    band = excited_band_hz(data)
+    meta["excited_hz"] = list(band) if band else None
     notes = list(res.diagnostics.get("notes", [])) + [res.rigid_tol_reason]
     meta["notes"] = notes
     save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=finite_json(meta),

@@ -10,12 +10,14 @@ from ..io import dumps_json
 
 
 def _load(path: str):
-    """The model and the rigid tolerance its producer recorded (``workbench identify``)."""
+    """The model, the rigid tolerance and the excited band its producer recorded (``workbench identify``)."""
     from ..modelfile import load_model_file
 
     model, _, metadata = load_model_file(path)
     tol = (metadata or {}).get("rigid_tol_hz")
-    return model, (float(tol) if isinstance(tol, (int, float)) else None)
+    band = (metadata or {}).get("excited_hz")
+    low = float(band[0]) if isinstance(band, list) and band and isinstance(band[0], (int, float)) else None
+    return model, (float(tol) if isinstance(tol, (int, float)) else None), low
 
 
 def run(args: argparse.Namespace) -> int:
@@ -23,12 +25,12 @@ def run(args: argparse.Namespace) -> int:
 
     from ..modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
 
-    model, recorded_tol = _load(args.model)
+    model, recorded_tol, low_hz = _load(args.model)
     tol = args.rigid_tol_hz if args.rigid_tol_hz is not None else recorded_tol
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModalWarning)  # reported below instead
         conv = to_modal(model, rigid_tol_hz=tol)
-    crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None)
+    crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None, low_hz=low_hz)
     if args.json:
         print(dumps_json(modal_dict(conv.modal, crit, conv), indent=2))
     else:
@@ -74,5 +76,6 @@ def register(subparsers) -> None:
                    help="poles below this |s|/2pi (Hz) are rigid (default: the tolerance recorded by "
                         "'workbench identify' in the model file, else 1e-3 x the largest pole)")
     p.add_argument("--band-hz", type=float, nargs=2, default=None, dest="band_hz", metavar=("LO", "HI"),
-                   help="band of the per-mode H2 norms in Hz (default: 1 Hz to the lowest non-rigid mode)")
+                   help="band of the per-mode H2 norms in Hz (default: from the lowest excited line the model file "
+                        "records, else 1 Hz, to the lowest non-rigid mode; the decade below that mode if it is lower)")
     p.set_defaults(func=run)

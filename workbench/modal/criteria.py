@@ -193,15 +193,18 @@ def _band_h2(modal: ModalModel, i: int, band_hz: tuple[float, float]) -> float:
 
 
 def modal_criteria(modal: ModalModel, *, band_hz: tuple[float, float] | None = None,
-                   tol: float = 1e-9) -> Criteria:
+                   tol: float = 1e-9, low_hz: float | None = None) -> Criteria:
     """Paper criteria, exact PBH tests and Hankel / band-H2 measures of every mode.
 
     Parameters
     ----------
     modal : ModalModel
     band_hz : (float, float), optional
-        Band of the H2 norms; default from 1 Hz to the first non-rigid frequency (1 kHz if
-        there is none).
+        Band of the H2 norms; default from ``low_hz`` to the first non-rigid frequency (1 kHz
+        if there is none), or the decade below that frequency when it is not above ``low_hz``.
+    low_hz : float, optional
+        Lower edge of the default band: the lowest excited line of the data the model came from
+        (default 1 Hz).
     tol : float
         Relative threshold for "zero" vectors, parallel rows and numerical rank.
 
@@ -219,10 +222,17 @@ def modal_criteria(modal: ModalModel, *, band_hz: tuple[float, float] | None = N
     k = modal.n_modes
     nonrigid = modal.omega[modal.omega > 0]
     if band_hz is None:
-        band_hz = (1.0, float(nonrigid.min() / (2 * np.pi)) if nonrigid.size else 1000.0)
-    band = tuple(float(x) for x in band_hz)
+        hi = float(nonrigid.min() / (2 * np.pi)) if nonrigid.size else 1000.0
+        lo = 1.0 if low_hz is None or not (np.isfinite(low_hz) and low_hz > 0) else float(low_hz)
+        band_hz = (lo if lo < hi else hi / 10, hi)
+    try:
+        band = tuple(float(x) for x in band_hz)
+    except (TypeError, ValueError):
+        band = ()
     if len(band) != 2 or not (0 < band[0] < band[1] < np.inf):
-        raise ModalError(f"band_hz: expected (f_low, f_high) with 0 < f_low < f_high, got {band_hz}")
+        raise ModalError(f"band_hz: expected (f_low, f_high) in Hz with 0 < f_low < f_high, got {band_hz}; give "
+                         "the band of the per-mode H2 norms with modal_criteria(band_hz=...) or workbench modal "
+                         "--band-hz LO HI")
 
     b, cq, cv = modal.b, modal.c_q, modal.c_v
     nb = np.linalg.norm(b, axis=1)
