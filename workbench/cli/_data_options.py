@@ -9,6 +9,33 @@ from __future__ import annotations
 
 import argparse
 
+#: The exit codes of the commands that read a dataset (their ``--help`` epilog; docs/dataset.md).
+EXIT_CODES = {
+    0: "done (fit: every fit converged)",
+    1: "fit only: a fit did not converge (stopped at its iteration limit, --max-iter, or stalled); the model is "
+       "written and flagged, --json says which fit ('status', 'iteration_limit')",
+    2: "bad input, or a step that cannot finish: the one-line message names the argument or the step and why "
+       "(fit keeps the identified model beside --out when only the fit failed)",
+}
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter that keeps the lines of an ``exit codes:`` epilog (each wrapped on its own)."""
+
+    def _fill_text(self, text, width, indent):
+        if not text.startswith("exit codes:"):
+            return super()._fill_text(text, width, indent)
+        import textwrap
+
+        return "\n".join(textwrap.fill(line, width, initial_indent=indent, subsequent_indent=indent + "     ")
+                         for line in text.splitlines())
+
+
+def exit_codes_epilog(codes=(0, 2)) -> str:
+    """The ``--help`` epilog listing the exit codes ``codes`` of :data:`EXIT_CODES`."""
+    return "exit codes:\n" + "\n".join(f"  {c}  {EXIT_CODES[c]}" for c in codes)
+
+
 CSV_OPTIONS = ("fs", "period", "inputs", "outputs", "references", "r_entry", "open_loop")
 
 

@@ -10,12 +10,13 @@ import warnings
 from pathlib import Path
 
 from ..io import dumps_json, finite_json
-from ._data_options import add_data_arguments, load
+from ._data_options import HelpFormatter, add_data_arguments, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "fit",
+        epilog=exit_codes_epilog((0, 1, 2)), formatter_class=HelpFormatter,
         help="fit the modal model (CasADi) to a dataset: identify, modal conversion, two fits",
         description=(
             "Identify a subspace model (ORT) from DATA, convert it to the paper's modal form, fit the "
@@ -78,6 +79,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import WorkbenchError
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
     from ..fit.dataset import error_bands
     from ..fit.sml import SMLSettings
@@ -90,10 +92,13 @@ def run(args: argparse.Namespace) -> int:
     start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
-        out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
-                          progress=not args.no_progress and not args.json, refine=args.refine,
-                          output_kind=args.output_kind,
-                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        try:
+            out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
+                              progress=not args.no_progress and not args.json, refine=args.refine,
+                              output_kind=args.output_kind,
+                              sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        except WorkbenchError as exc:
+            raise _stopped(exc, args, ds) from exc
         res = out.result
         check, check_note = _self_check(res, out.frf, ds.fs)
     bands = error_bands(ds.fs, out.frf.f_hz)  # over the excited band
@@ -128,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
                        identify_notes=_identify_notes(out.identified), delay_note=delay_note or None,
                        identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
                                                                                 "method")})
+        summary.update(status=_status(res), iteration_limit=[r.step for r in res.reports if _at_limit(r)],
+                       exit_code=0 if res.converged else 1)
         summary.update(consistent=None if check is None else bool(check.consistent),
                        cost_per_dof=None if check is None else float(check.cost_per_dof),
                        p_value=None if check is None else float(check.p_value),
@@ -149,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
         parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None]
         if parts:
             print(f"FRF error against the measured FRF (median, {where}): " + ", ".join(parts))
-        status = "converged" if res.converged else "NOT CONVERGED"
+        status = {"converged": "converged", "iteration_limit": "NOT CONVERGED (stopped at its iteration limit "
+                  f"--max-iter {args.max_iter})"}.get(_status(res), "NOT CONVERGED")
         if check is not None:
             quality = (f"self-check {check.summary()}; normalised residual {check.normalised_residual:.3g} "
                        "(1 expected)")
@@ -157,6 +165,42 @@ def run(args: argparse.Namespace) -> int:
             quality = f"self-check unavailable ({check_note})"
         print(f"fit {status}; {quality}; {seconds['wall']:.1f} s; wrote {args.out}")
     return 0 if res.converged else 1
+
+
+#: Solver statuses of a fit that stopped at its iteration limit (Gauss-Newton, SML trust region, IPOPT).
+ITERATION_LIMIT = ("max_iter", "Maximum_Iterations_Exceeded")
+
+
+def _at_limit(report) -> bool:
+    return not report.converged and report.status in ITERATION_LIMIT
+
+
+def _status(res) -> str:
+    """``converged``, ``iteration_limit`` (a fit stopped at ``--max-iter``) or ``not_converged``."""
+    if res.converged:
+        return "converged"
+    return "iteration_limit" if any(_at_limit(r) for r in res.reports) else "not_converged"
+
+
+def _stopped(exc, args: argparse.Namespace, ds):
+    """The error of a fit that stopped at a step, saying which; the identified model is kept
+    (beside ``--out``, as ``NAME.identified.npz``) when the identification was done."""
+    step = getattr(exc, "step", None)
+    if step is None:
+        return exc
+    kept = ""
+    identified = getattr(exc, "partial", {}).get("identified")
+    if identified is not None and args.estimate is None and hasattr(identified, "model"):
+        from ..modelfile import save_model
+
+        path = Path(args.out).with_suffix(".identified.npz")
+        meta = {"kind": "identified (ORT)", "order": int(identified.order), "rigid_tol_hz": identified.rigid_tol_hz,
+                "method": identified.method, "weighting": identified.weighting, "notes": list(identified.notes),
+                "dataset": args.data[0] if len(args.data) == 1 else list(args.data)}
+        save_model(path, identified.model, extras={"singular_values": identified.singular_values},
+                   metadata=finite_json(meta), fs=ds.fs)
+        kept = f"; the identified model (order {identified.order}) is kept in {path} (fit from it with --from {path})"
+    return type(exc)(f"step '{step}' stopped: {exc}{kept}")
 
 
 def _parasitic(text):

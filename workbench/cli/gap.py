@@ -8,12 +8,13 @@ import sys
 from pathlib import Path
 
 from ..io import dumps_json, finite_json
-from ._data_options import add_data_arguments, load
+from ._data_options import HelpFormatter, add_data_arguments, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "gap",
+        epilog=exit_codes_epilog((0, 2)), formatter_class=HelpFormatter,
         help="find the effect the model misses in a dataset, name it, add it and show the gap shrink",
         description=(
             "Compare a nominal model (default: the simulation's, the paper's stage without effects) with "

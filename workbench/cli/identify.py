@@ -6,12 +6,13 @@ import argparse
 import sys
 
 from ..io import dumps_json, finite_json
-from ._data_options import add_data_arguments, load
+from ._data_options import HelpFormatter, add_data_arguments, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "identify",
+        epilog=exit_codes_epilog((0, 2)), formatter_class=HelpFormatter,
         help="identify a discrete state-space model from closed- or open-loop data (orthogonal decomposition)",
         description=(
             "Project u and y onto the exogenous excitation r (period average for periodic r, "

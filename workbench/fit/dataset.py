@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..data import load_dataset
-from ..errors import ConfigError, FitError
+from ..errors import ConfigError, FitError, WorkbenchError
 from ..frf import FRF, estimate_frf
 from ..identify import Identified, identify_ort
 from ..modal import ModalConversion
@@ -165,14 +165,19 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
     options = options or StructureOptions()
     kind_notes: list[str] = []
     rigid, options = _structure_for_output(dataset, output_kind, rigid, options, kind_notes)
+    step, partial = STEPS[0], {}
     try:
         frf = estimate_frf(dataset)
+        partial["frf"] = frf
         done("frf")
+        step = "identify"
         if identified is None:
             identified = identify_ort(dataset, order, **dict(identify_options or {}))
         else:
             _check_estimate(identified, dataset)
+        partial["identified"] = identified
         done("identify")
+        step = "modal"
         start, notes, conversion = default_start(identified, frf, dataset.fs, rigid=rigid, rigid_tol_hz=rigid_tol_hz,
                                                  keep_feedthrough=options.fit_feedthrough)
         notes.extend(kind_notes)
@@ -188,7 +193,9 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
             notes.append(f"rigid output columns: {n_rigid} rigid mode(s) for {start.n_outputs} outputs, so the "
                          f"start's unit columns on {[start.mode_names[i] for i in start.indices('rigid')]} are "
                          f"kept (rigid_outputs='fixed') and the rigid b rows fitted")
+        partial["start"] = start
         done("modal")
+        step = "fit"
         if refine == "auto":
             why = sml_applicable(frf)
             refine = "sml" if why is None else "frf"
@@ -202,6 +209,13 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
             result = _restart_first_fit(result, identified, frf, dataset.fs, options, settings,
                                         _refinement(refine, sml_settings), notes)
         done("fit")
+    except WorkbenchError as exc:
+        exc.step, exc.partial = step, partial  # which step stopped, and what the steps before it made
+        raise
+    except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+        err = FitError(f"{step}: the step stopped ({type(exc).__name__}: {exc})")
+        err.step, err.partial = step, partial
+        raise err from exc
     finally:
         if bar is not None:
             bar.close()
