@@ -29,6 +29,10 @@ RIGID_TOLERANCE_FS_FRACTION = 5e-5
 #: pairs of a few f_lo (the square-root sensitivity of a Jordan block), which the data cannot
 #: tell apart from s = 0.
 RIGID_TOLERANCE_LINES = 5.0
+#: The fewest block rows of past and future a record must support when the default horizon is
+#: reduced to what it holds (an explicit order ``n`` needs ``n // l + 1`` as well): fewer than
+#: this cannot separate a structure's modes, so a shorter record is refused naming ``samples``.
+MIN_HORIZON = 4
 #: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
 PAST_SECONDS = 0.4
 
@@ -606,7 +610,18 @@ def _horizon_for(sig: _Signals, method: str, settings: IdentifySettings) -> tupl
         i_max = (E * (n + 1)) // (2 * E + k)
     if i_max >= i0:
         return i0, ""
-    i = max(i_max, 2)
+    i_min = max(MIN_HORIZON, (settings.order // l + 1) if settings.order else 0)
+    if i_max < i_min:
+        if method == "periodic":
+            need, have, what = max(4 * i_min, -(-k * i_min // E)), sig.period, "samples per period"
+        else:
+            need, have, what = p + -(-k * i_min // E) + 2 * i_min - 1, N, "samples per experiment"
+        why = f"order {settings.order}" if settings.order and i_min > MIN_HORIZON else "the subspace step"
+        raise IdentificationError(
+            f"samples: expected at least {need} {what} for {why} ({i_min} block rows of {l} outputs and {m} "
+            f"inputs, {E} experiment(s)), got {have}; a longer record (or more periods' worth of samples) is needed"
+        )
+    i = i_max
     return i, (f"horizon: the default {i0} block rows need a longer record; using {i}, the most the "
                f"{E} record(s) of {sig.period if method == 'periodic' else N} samples support")
 
