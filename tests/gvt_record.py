@@ -9,7 +9,8 @@ held over each sample); the drive voltage is recorded as well, with a period-to-
 The simulation is independent of the code under test: the physical model (mass, stiffness and
 damping matrices) is integrated either exactly for the held force with scipy's matrix
 exponential (:func:`scipy.signal.cont2discrete` and :func:`scipy.signal.dlsim`) or, with a cubic
-spring at one mount, by a classical Runge-Kutta scheme at 8 steps per sample. The CSV has a
+spring at one mount, at 8 steps per sample: the linear part exactly over each step, the cubic
+force held over it at the mean of its values at both ends (predictor-corrector). The CSV has a
 trailing comma on every line (an empty last column name) and an ``Fs`` column filled only on
 the first rows, as a data logger writes it.
 """
@@ -56,7 +57,7 @@ def simulate(force: np.ndarray, *, cubic: float = 0.0, substeps: int = 8) -> np.
     """Accelerations ``(n, 3)`` of :data:`ACC_DOFS` for the held ``force`` from rest.
 
     ``cubic``: a cubic spring ``cubic * x**3`` between :data:`MOUNT_DOF` and the ground (then
-    Runge-Kutta at ``substeps`` steps per sample; else the exact ZOH discretization).
+    ``substeps`` steps per sample; else the exact ZOH discretization).
     """
     M, C, K = structure()
     Mi = np.linalg.inv(M)
@@ -68,25 +69,23 @@ def simulate(force: np.ndarray, *, cubic: float = 0.0, substeps: int = 8) -> np.
     if cubic == 0.0:
         _, y, _ = scipy.signal.dlsim(scipy.signal.cont2discrete((A, B, Cy, Dy), 1 / FS, method="zoh"), force)
         return y
-    e = np.zeros(2 * n)
-    e[n:] = Mi[:, MOUNT_DOF]
+    # the linear part exactly over each of ``substeps`` steps per sample, the mount's cubic force
+    # held over a step at the mean of its values before and after it (predictor-corrector)
     h = 1.0 / (FS * substeps)
-
-    def f(x, bu):
-        return A @ x + bu - e * (cubic * x[MOUNT_DOF] ** 3)
-
+    E = np.zeros((2 * n, 2))
+    E[:, 0], E[n:, 1] = B[:, 0], -Mi[:, MOUNT_DOF]
+    Phi, Gam = scipy.signal.cont2discrete((A, E, np.eye(2 * n), np.zeros((2 * n, 2))), h, method="zoh")[:2]
+    g_u, g_n, phi_m, m = Gam[:, 0], Gam[:, 1], Phi[MOUNT_DOF], MOUNT_DOF
     x = np.zeros(2 * n)
     out = np.empty((force.size, 3))
+    acc_rows, acc_b, acc_e = A[n:][list(ACC_DOFS)], B[n:, 0][list(ACC_DOFS)], Mi[list(ACC_DOFS), MOUNT_DOF]
     for i, fi in enumerate(force):
-        bu = B[:, 0] * fi
-        acc = (A[n:] @ x + bu[n:] - e[n:] * cubic * x[MOUNT_DOF] ** 3)
-        out[i] = acc[list(ACC_DOFS)]
+        out[i] = acc_rows @ x + acc_b * fi - acc_e * cubic * x[m] ** 3
         for _ in range(substeps):
-            k1 = f(x, bu)
-            k2 = f(x + 0.5 * h * k1, bu)
-            k3 = f(x + 0.5 * h * k2, bu)
-            k4 = f(x + h * k3, bu)
-            x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+            f0 = cubic * x[m] ** 3
+            base = Phi @ x + g_u * fi
+            x_m = base[m] + g_n[m] * f0
+            x = base + g_n * (0.5 * (f0 + cubic * x_m**3))
     return out
 
 

@@ -250,8 +250,9 @@ def read_csv(path: Path, **kw: Any) -> dict[str, Any]:
             if row and any(c.strip() for c in row)]
     if not rows:
         raise DatasetError(f"path: expected data rows after the header row (line {header_row}) of {src!r}, found none")
+    n_min = max(j for j, c in enumerate(columns) if c) + 1  # empty trailing names may have no cells
     for line_no, row in rows:
-        if len(row) < len(named) or (len(row) > len(columns) and any(c.strip() for c in row[len(columns):])):
+        if not n_min <= len(row) <= len(columns):
             raise DatasetError(
                 f"path: expected {len(columns)} values per row in {src!r} (as the header row, line {header_row}), "
                 f"got {len(row)} on line {line_no}"

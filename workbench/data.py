@@ -314,7 +314,7 @@ class Dataset:
         sl = slice(ii, ii + 1 if ii != -1 else None)
         return dataclasses.replace(self, r=self.r[sl], u=self.u[sl], y=self.y[sl])
 
-    def samples(self, ranges) -> Dataset:
+    def samples(self, ranges, period: int | None = None) -> Dataset:
         """The samples ``ranges`` of every experiment: one ``(start, stop)`` (or a ``slice``) keeps
         that part of each experiment; several make each part an experiment of its own (in order:
         the parts of experiment 0, then of experiment 1, ...), e.g. the realizations of a
@@ -322,8 +322,9 @@ class Dataset:
 
         ``start`` and ``stop`` count samples from 0 (``None``: the record's start or end;
         negative: from the end). The parts must be non-empty, inside the record, of one length
-        and, for periodic data, a whole number of periods. ``metadata["samples"]`` records the
-        ranges kept (as ``[start, stop]`` of the original record).
+        and, for periodic data, a whole number of periods (``period``: of the parts, default
+        ``self.period``; for a record whose whole length is not periodic). ``metadata["samples"]``
+        records the ranges kept (as ``[start, stop]`` of the original record).
 
         Examples
         --------
@@ -352,16 +353,17 @@ class Dataset:
             raise DatasetError(f"samples: expected ranges of one length (each becomes an experiment), got lengths "
                                f"{[b - a for a, b in parts]}")
         length = lengths.pop()
-        if self.period and length % self.period:
-            raise DatasetError(f"samples: expected a whole number of periods of {self.period} samples, got "
-                               f"{length} samples ({length / self.period:.6g} periods)")
+        period = self.period if period is None else _integer(period, "period")
+        if period and length % period:
+            raise DatasetError(f"samples: expected a whole number of periods of {period} samples, got "
+                               f"{length} samples ({length / period:.6g} periods)")
         md = dict(self.metadata)
         md["samples"] = [[a, b] for a, b in parts]
 
         def cut(x: np.ndarray) -> np.ndarray:
             return np.concatenate([x[e:e + 1, a:b] for e in range(x.shape[0]) for a, b in parts])
 
-        return dataclasses.replace(self, r=cut(self.r), u=cut(self.u), y=cut(self.y), metadata=md)
+        return dataclasses.replace(self, r=cut(self.r), u=cut(self.u), y=cut(self.y), metadata=md, period=period)
 
     def periods(self) -> Periods:
         """Read-only views ``(n_exp, n_periods, period, n)`` of ``r``, ``u`` and ``y``."""

@@ -129,7 +129,7 @@ def load(args: argparse.Namespace):
     if ranges is not None and kw.get("period") is not None:
         period, kw["period"] = kw["period"], 0  # the whole-period check applies to the samples kept
         ds = load_dataset(paths[0] if len(paths) == 1 else paths, **kw)
-        return _with_lines(ds.samples(ranges).replace(period=period), args)
+        return _with_lines(ds.samples(ranges, period=period), args)
     ds = load_dataset(paths[0] if len(paths) == 1 else paths, **kw)
     return _with_lines(ds if ranges is None else ds.samples(ranges), args)
 

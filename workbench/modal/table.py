@@ -41,13 +41,14 @@ def band_note(modal: ModalModel, criteria: Criteria) -> str:
     nonrigid = modal.frequency_hz[[i for i in range(modal.n_modes) if modal.kinds[i] != "rigid"]]
     text = f"Band of the H2 norms: {lo:.4g}-{hi:.4g} Hz"
     if nonrigid.size and np.isclose(hi, nonrigid.min(), rtol=1e-12):
-        text += (f", from {lo:.4g} Hz (the lowest excited line, or 1 Hz, or a decade below when that is not lower) up "
-                 f"to the lowest non-rigid mode ({hi:.4g} Hz): the band below the "
+        text += (f", from {lo:.4g} Hz up to the lowest non-rigid mode ({hi:.4g} Hz): the band below the "
                  "resonances, where the rigid modes act; each mode's 'band H2' is its response's H2 norm over it")
         if not modal.indices("rigid").size:
             text += " (without rigid modes it ranks the modes' quasi-static contributions)"
     else:
         text += ": each mode's 'band H2' is its response's H2 norm over it"
+    text += ("; by default it starts at the lowest excited line the model file records, else at 1 Hz, or a "
+             "decade below the lowest non-rigid mode when that is lower")
     return text + " (set it with modal_criteria(band_hz=...) or workbench modal --band-hz LO HI)."
 
 
