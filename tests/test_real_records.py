@@ -148,6 +148,35 @@ def test_samples_option_on_identify_fit_and_gap(tmp_path):
         assert info.value.code == 2 and "expected START:STOP" in err.getvalue()
 
 
+def test_realizations_of_one_period_each_are_experiments_of_one_input(tmp_path):
+    """'ten realizations of an odd random-phase multisine, each one period after a lead-in: fit and
+    gap refuse it (period: expected at least 2 periods, got 1)': --samples START:STOP,... makes each
+    realization (after its lead-in) an experiment; the FRF's noise is their spread (a note says that it
+    holds the nonlinear distortion too)."""
+    n_real, lead = 6, 3 * PERIOD
+    u = np.concatenate([np.tile(small_record(1, seed=10 + i, noise=0.0)[0][:, 0], 4) for i in range(n_real)])
+    w = 2 * np.pi * F_SMALL
+    A = np.zeros((4, 4))
+    A[[0, 1], [2, 3]] = 1.0
+    A[2:, :2], A[2:, 2:] = -np.diag(w**2), -np.diag(2 * Z_SMALL * w)
+    C = np.array([[1.0, 0.5, 0.0, 0.0], [0.4, -1.0, 0.0, 0.0]])
+    sys_d = scipy.signal.cont2discrete((A, np.array([[0.0], [0.0], [1.0], [0.7]]), C, np.zeros((2, 1))), 1 / FS)
+    _, y, _ = scipy.signal.dlsim(sys_d, u)
+    y = y + 2e-3 * np.std(y, axis=0) * np.random.default_rng(3).standard_normal(y.shape)
+    path = tmp_path / "real.csv"
+    path.write_text("t,force,x1,x2\n" + "\n".join(f"{i / FS},{u[i]:.12g},{y[i, 0]:.12g},{y[i, 1]:.12g}"
+                                                  for i in range(u.size)) + "\n")
+    starts = [i * 4 * PERIOD + lead for i in range(n_real)]
+    ranges = ",".join(f"{a}:{a + PERIOD}" for a in starts)
+    cols = ["--open-loop", "--inputs", "force", "--outputs", "x1,x2", "--period", str(PERIOD)]
+    code, out, err = run("fit", path, *cols, "--samples", ranges, "--out", tmp_path / "f.npz", "--json", "--quiet")
+    assert code == 0, err
+    fit = json.loads(out)
+    assert any("6 realizations of one period each" in n and "nonlinear distortion" in n for n in fit["start_notes"])
+    flex = sorted(m["frequency_hz"] for m in fit["modes"] if m["kind"] == "flexible")
+    np.testing.assert_allclose(flex, F_SMALL, rtol=1e-3)
+
+
 def test_exit_codes_in_help_and_iteration_limit_in_json(tmp_path, capsys):
     """'fit exits 1 at its iteration limit, undocumented'."""
     for cmd in ("identify", "fit", "gap"):

@@ -127,7 +127,11 @@ class Dataset:
         and stored read-only.
     period : int
         Samples per period of a periodic excitation, or ``0`` if not periodic. When
-        ``> 0`` the record must hold a whole number (at least two) of periods.
+        ``> 0`` the record must hold a whole number (at least two) of periods, or exactly one
+        in each of several experiments: the *realizations* of a multisine (e.g. random-phase
+        realizations recorded one after the other, each cut after its lead-in with
+        :meth:`samples`), whose FRF noise then comes from the spread across them
+        (:func:`workbench.frf.estimate_frf`).
     input_names, output_names, reference_names : sequence of str, optional
         Signal names; defaults ``u1..``, ``y1..``, ``r1..``.
     r_entry : {"input", "reference"} or None
@@ -190,10 +194,11 @@ class Dataset:
                     f"period: expected n_samples = {n_samples} to be a whole number of periods, got "
                     f"period = {period} ({n_samples / period:.6g} periods)"
                 )
-            if n_samples // period < 2:
+            if n_samples // period < 2 and n_exp < 2:
                 raise DatasetError(
                     f"period: expected at least 2 periods, got {n_samples // period} "
-                    f"(n_samples = {n_samples}, period = {period})"
+                    f"(n_samples = {n_samples}, period = {period}), or several experiments of one period each "
+                    "(the realizations of a multisine)"
                 )
         r_entry = self.r_entry
         if r_entry is not None and r_entry not in _R_ENTRIES:

@@ -92,6 +92,8 @@ class FRF:
         ``(C_uu / P)^(-1/2) U_lines`` (``C_uu`` the input block of ``noise_cov``; NaN where it
         cannot be inverted). ``G = Y U^-1`` is biased by about ``1 / u_snr^2`` relative
         (toward the inverse controller in closed loop); see :meth:`low_snr_bands_hz`.
+    notes : tuple of str
+        How the estimate was made when it is not the period average (realizations).
     """
 
     f_hz: np.ndarray
@@ -117,6 +119,7 @@ class FRF:
     noise_cov: np.ndarray | None = None
     noise_dof: int = 0
     u_snr: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def std(self) -> np.ndarray:
@@ -195,7 +198,9 @@ def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: n
     given, the power of the period mean exceeds ``snr`` times its noise floor
     ``sum_p |R_p - mean|^2 / (P (P - 1))`` in that channel (:data:`EXCITED_SNR`). A noise-free
     excitation (no spread) keeps every non-zero line; a measured one keeps the lines that stand
-    out of its own noise. ``band_hz`` (with ``bin_hz``, the bin spacing) keeps only the bins in
+    out of its own noise. With one period per experiment (``P = 1``, realizations) the floor
+    is the median bin power of the period (mean over the experiments), which holds while fewer
+    than half of the bins are excited (``band_hz`` otherwise). ``band_hz`` (with ``bin_hz``, the bin spacing) keeps only the bins in
     that band (both edges included).
 
     Examples
@@ -217,7 +222,14 @@ def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: n
     if top == 0:
         raise DatasetError("r: expected a periodic excitation, got an all-zero r")
     keep = amp > threshold * top
-    if periods is not None and periods.shape[-3] >= 2:
+    if periods is not None and periods.shape[-3] == 1:
+        # one period (realizations): the floor is the median bin power, valid while fewer than half
+        # of the bins are excited
+        power = np.mean(np.abs(periods[..., 0, :, :]) ** 2, axis=tuple(range(periods.ndim - 3))).max(axis=-1)
+        power[0] = 0.0
+        floor = np.median(power[1:])
+        keep &= power > snr * floor if floor > 0 else power > 0
+    elif periods is not None and periods.shape[-3] >= 2:
         P = periods.shape[-3]
         mean = periods.mean(axis=-3, keepdims=True)
         floor = np.sum(np.abs(periods - mean) ** 2, axis=-3) / (P * (P - 1))   # (n_exp, n_bins, n_r)
@@ -259,6 +271,57 @@ def excited_band_hz(dataset) -> tuple[float, float] | None:
         return None
     k = k[k < period / 2]
     return None if k.size == 0 else (float(k[0] * dataset.fs / period), float(k[-1] * dataset.fs / period))
+
+
+#: The note of an FRF from realizations (:func:`estimate_frf` on one period per experiment).
+REALIZATIONS_NOTE = ("FRF from {n} realizations of one period each: G is their least-squares average and its "
+                     "variance comes from the spread across the realizations ({dof} degrees of freedom), which holds "
+                     "the noise and the stochastic nonlinear distortion alike (the best linear approximation); no "
+                     "period-to-period noise covariance, so no SML refinement")
+
+
+def _realizations_frf(dataset, threshold, snr, band_hz) -> FRF:
+    """The FRF of experiments of one period each: least squares across them, variance from its residual."""
+    m, l, n_exp, N = dataset.n_inputs, dataset.n_outputs, dataset.n_experiments, dataset.period
+    if n_exp < m + 1:
+        raise DatasetError(f"n_experiments: expected at least {m + 1} realizations of one period each (inputs + 1, "
+                           f"for a variance from their spread), got {n_exp}")
+    opts = dataset.metadata.get(LINES_KEY, {}) if isinstance(dataset.metadata, dict) else {}
+    opts = opts if isinstance(opts, dict) else {}
+    threshold = float(opts.get("threshold", 1e-8)) if threshold is None else threshold
+    snr = float(opts.get("snr", EXCITED_SNR)) if snr is None else snr
+    band_hz = (tuple(opts["band_hz"]) if opts.get("band_hz") is not None else None) if band_hz is None else band_hz
+    R = np.fft.rfft(dataset.r[:, None], axis=2)                      # (n_exp, 1, bins, n_r)
+    k = excited_lines(R[:, 0], threshold, periods=R, snr=snr, band_hz=band_hz, bin_hz=dataset.fs / N)
+    k = k[k < N / 2]
+    if k.size == 0:
+        raise DatasetError("r: no excited line found below the Nyquist frequency")
+    U = np.fft.rfft(dataset.u, axis=1)                               # (n_exp, bins, m)
+    Y = np.fft.rfft(dataset.y, axis=1)
+    Uk, Yk = U[:, k, :].transpose(1, 2, 0), Y[:, k, :].transpose(1, 2, 0)   # (n_k, m, n_exp), (n_k, l, n_exp)
+    W = np.linalg.pinv(Uk)
+    G = Yk @ W
+    dof = n_exp - m
+    E = Yk - G @ Uk
+    sigma2 = np.sum(np.abs(E) ** 2, axis=2) / dof                   # (n_k, l)
+    var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, sigma2)
+    inside = np.arange(k.min(), k.max() + 1)
+    free = np.setdiff1d(inside, k)
+    det, even = free[free % 2 == 1], free[free % 2 == 0]
+
+    def levels(bins):
+        level = np.mean(np.abs(Y[:, bins, :]) ** 2, axis=0) if bins.size else np.zeros((0, l))
+        return level, np.full_like(level, np.nan)  # no floor without periods
+
+    det_level, det_floor = levels(det)
+    even_level, even_floor = levels(even)
+    return FRF(
+        f_hz=k * dataset.fs / N, G=G, var=var, lines=k, detection_lines=det, detection_level=det_level,
+        detection_floor=det_floor, even_lines=even, even_level=even_level, even_floor=even_floor,
+        noise_y=sigma2, n_periods=1, n_transient=0, fs=float(dataset.fs), period=N,
+        input_names=tuple(dataset.input_names), output_names=tuple(dataset.output_names),
+        Y_lines=Yk, U_lines=Uk, notes=(REALIZATIONS_NOTE.format(n=n_exp, dof=dof),),
+    )
 
 
 def _input_snr(Uk: np.ndarray, Cuu: np.ndarray) -> np.ndarray:
@@ -332,6 +395,8 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float | 
     if int(n_transient) != n_transient or n_transient < 0:
         raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
     n_transient = int(n_transient)
+    if dataset.n_periods == 1:
+        return _realizations_frf(dataset, threshold, snr, band_hz)
     P = dataset.n_periods - n_transient
     if P < 2:
         raise DatasetError(

@@ -180,7 +180,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         step = "modal"
         start, notes, conversion = default_start(identified, frf, dataset.fs, rigid=rigid, rigid_tol_hz=rigid_tol_hz,
                                                  keep_feedthrough=options.fit_feedthrough)
-        notes.extend(kind_notes)
+        notes.extend(kind_notes + list(getattr(frf, "notes", ())))
         if start_delay is not None:
             if not (np.isfinite(start_delay) and start_delay >= 0):
                 raise FitError(f"start_delay: expected an input delay >= 0 s, got {start_delay!r}")
