@@ -75,7 +75,7 @@ def simulate(force: np.ndarray, *, cubic: float = 0.0, substeps: int = 8) -> np.
     E = np.zeros((2 * n, 2))
     E[:, 0], E[n:, 1] = B[:, 0], -Mi[:, MOUNT_DOF]
     Phi, Gam = scipy.signal.cont2discrete((A, E, np.eye(2 * n), np.zeros((2 * n, 2))), h, method="zoh")[:2]
-    g_u, g_n, phi_m, m = Gam[:, 0], Gam[:, 1], Phi[MOUNT_DOF], MOUNT_DOF
+    g_u, g_n, m = Gam[:, 0], Gam[:, 1], MOUNT_DOF
     x = np.zeros(2 * n)
     out = np.empty((force.size, 3))
     acc_rows, acc_b, acc_e = A[n:][list(ACC_DOFS)], B[n:, 0][list(ACC_DOFS)], Mi[list(ACC_DOFS), MOUNT_DOF]

@@ -15,11 +15,11 @@ import json
 import math
 import warnings
 
+import gvt_record
 import numpy as np
 import pytest
 import scipy.signal
 
-import gvt_record
 from workbench.cli import main
 from workbench.data import Dataset, load_dataset, output_kind
 from workbench.errors import DatasetError, IdentificationError, ModalError
@@ -225,8 +225,11 @@ def test_a_step_that_stops_names_it_and_keeps_the_identified_model(tmp_path):
     assert code == 2 and "step 'modal' stopped: rigid: expected at most" in err, err
     kept = tmp_path / "f.identified.npz"
     assert kept.is_file() and f"kept in {kept}" in err
-    code, _, err = run("fit", path, *SMALL, "--from", kept, "--out", tmp_path / "g.npz", "--quiet")
+    code, out, err = run("fit", path, *SMALL, "--from", kept, "--out", tmp_path / "g.npz", "--quiet", "--json",
+                         "--fit-feedthrough")
     assert code == 0, err
+    notes = json.loads(out)["start_notes"]     # 'the note still says the feedthrough was "set to 0"'
+    assert any(n.startswith("feedthrough: fitted") for n in notes) and not any("set to 0" in n for n in notes)
 
 
 # -- item 2: defaults from the data -----------------------------------------------------------------

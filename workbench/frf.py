@@ -200,8 +200,8 @@ def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: n
     excitation (no spread) keeps every non-zero line; a measured one keeps the lines that stand
     out of its own noise. With one period per experiment (``P = 1``, realizations) the floor
     is the median bin power of the period (mean over the experiments), which holds while fewer
-    than half of the bins are excited (``band_hz`` otherwise). ``band_hz`` (with ``bin_hz``, the bin spacing) keeps only the bins in
-    that band (both edges included).
+    than half of the bins are excited (``band_hz`` otherwise). ``band_hz`` (with ``bin_hz``,
+    the bin spacing) keeps only the bins in that band (both edges included).
 
     Examples
     --------
