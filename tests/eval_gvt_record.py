@@ -88,10 +88,11 @@ def main_eval(argv=None) -> int:
     p.add_argument("--periods", type=int, default=9)
     p.add_argument("--cubic", type=float, default=5e6, help="cubic mount stiffness (N/m^3)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--nonlinear-only", action="store_true", help="only the record with the cubic mount")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        for name, cubic in (("linear", 0.0), (f"cubic spring {a.cubic:g} N/m^3 at mount {gvt_record.MOUNT_DOF}",
-                                               a.cubic)):
+        records = [("linear", 0.0), (f"cubic spring {a.cubic:g} N/m^3 at mount {gvt_record.MOUNT_DOF}", a.cubic)]
+        for name, cubic in records[1:] if a.nonlinear_only else records:
             d = Path(tmp) / ("nl" if cubic else "lin")
             d.mkdir()
             t0 = time.perf_counter()

@@ -46,7 +46,7 @@ from .errors import ControllerError, ModelError, WorkbenchError
 
 __all__ = [
     "StateSpaceModel", "LinearController", "Controller", "ModalModel", "ModeKind", "paper_model", "zoh",
-    "control_name", "control_names", "recorded_names", "LIGHT_DAMPING",
+    "control_name", "control_names", "recorded_names",
 ]
 
 ModeKind = Literal["rigid", "flexible", "real"]
@@ -63,15 +63,6 @@ def _delay_vector(value, m: int, error=ModelError) -> np.ndarray:
 
 
 # -- the linear-systems maths -----------------------------------------------------------------
-#: Flexible modes with ``0 < zeta <=`` this are the lightly damped resonances: named ``m1, m2, ...``
-#: by the modal conversion (the modes a fit starts from, :func:`workbench.fit.start.starting_model`;
-#: the others, unstable or heavily damped, typically fragments of a badly identified cluster, are
-#: ``s1, s2, ...``, so that they do not shift the numbers of the physical modes), and the poles an
-#: identification takes as resonances the data show, not as rigid-body scatter
-#: (:func:`workbench.identify.rigid_tolerance`).
-LIGHT_DAMPING = 0.2
-
-
 def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order hold over ``h`` seconds: ``(exp(A h), int_0^h exp(A s) ds B)``.
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
-from ..models import LIGHT_DAMPING, StateSpaceModel
+from ..models import StateSpaceModel
 from ._projection import is_periodic, project_onto_excitation, project_periodic
 from ._subspace import DeterministicData, ExcitedLines, SubspaceFit, default_horizon, subspace_step
 
@@ -33,6 +33,9 @@ RIGID_TOLERANCE_LINES = 5.0
 #: reduced to what it holds (an explicit order ``n`` needs ``n // l + 1`` as well): fewer than
 #: this cannot separate a structure's modes, so a shorter record is refused naming ``samples``.
 MIN_HORIZON = 4
+#: A pole pair with at most this damping ratio, at or above the lowest excited line, is a resonance
+#: the data show (a structure's mode), not the scatter of a rigid cluster (:func:`rigid_tolerance`).
+RESONANCE_DAMPING = 0.05
 #: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
 PAST_SECONDS = 0.4
 
@@ -690,8 +693,8 @@ def rigid_tolerance(model: StateSpaceModel, f_lo_hz: float, fs: float) -> tuple[
     to a few ``f_lo`` (the square-root sensitivity of a Jordan block), which the data cannot
     tell from ``s = 0``: the tolerance is at most :data:`RIGID_TOLERANCE_LINES` ``x f_lo``
     (and at least the floor ``min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION fs)``). A
-    lightly damped pole pair (damping ratio at most :data:`workbench.models.LIGHT_DAMPING`)
-    at or above ``f_lo`` is a resonance the data show, not scatter: when the lowest one lies
+    lightly damped pole pair (damping ratio at most :data:`RESONANCE_DAMPING`) at or above
+    ``f_lo`` is a resonance the data show, not scatter: when the lowest one lies
     below that cap, the tolerance is the geometric mean of it and the largest pole below it
     (the near-zero cluster; the floor when there is none), so the resonances stay flexible.
 
@@ -717,7 +720,7 @@ def rigid_tolerance(model: StateSpaceModel, f_lo_hz: float, fs: float) -> tuple[
     f = np.abs(p) / (2 * np.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
         zeta = np.where(np.abs(p) > 0, -p.real / np.abs(p), 1.0)
-    resonant = (np.abs(p.imag) > 1e-9 * np.abs(p)) & (zeta > 0) & (zeta <= LIGHT_DAMPING) & (f >= f_lo_hz) & (f < cap)
+    resonant = (np.abs(p.imag) > 1e-9 * np.abs(p)) & (zeta > 0) & (zeta <= RESONANCE_DAMPING) & (f >= f_lo_hz) & (f < cap)
     if not np.any(resonant):
         return cap, why
     f_res = float(f[resonant].min())

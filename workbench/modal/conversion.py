@@ -59,7 +59,7 @@ import scipy.linalg
 
 from .._checks import as_real_array
 from ..errors import ModalError, ModelError
-from ..models import LIGHT_DAMPING, ModalModel, StateSpaceModel
+from ..models import ModalModel, StateSpaceModel
 
 __all__ = ["ModalConversion", "ModalWarning", "to_modal", "default_grid", "LIGHT_DAMPING"]
 
@@ -596,8 +596,11 @@ def _non_rigid_modes(rest: _Part, how: Normalization, real_pair_tol: float) -> _
     return _NonRigidModes(tuple(modes), tuple(notes))
 
 
-# LIGHT_DAMPING (workbench.models): flexible modes with ``0 < zeta <=`` it are the lightly damped
-# resonances named ``m1, m2, ...``; the others ``s1, s2, ...``.
+#: Flexible modes with ``0 < zeta <=`` this are the lightly damped resonances named ``m1, m2, ...``
+#: (the modes a fit starts from, :func:`workbench.fit.start.starting_model`); the others
+#: (unstable or heavily damped, typically fragments of a badly identified cluster) are
+#: ``s1, s2, ...``, so that they do not shift the numbers of the physical modes.
+LIGHT_DAMPING = 0.2
 
 
 def _mode_names(modes, taken=()) -> list[str]:
