@@ -720,7 +720,8 @@ def rigid_tolerance(model: StateSpaceModel, f_lo_hz: float, fs: float) -> tuple[
     f = np.abs(p) / (2 * np.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
         zeta = np.where(np.abs(p) > 0, -p.real / np.abs(p), 1.0)
-    resonant = (np.abs(p.imag) > 1e-9 * np.abs(p)) & (zeta > 0) & (zeta <= RESONANCE_DAMPING) & (f >= f_lo_hz) & (f < cap)
+    pair = np.abs(p.imag) > 1e-9 * np.abs(p)
+    resonant = pair & (zeta > 0) & (zeta <= RESONANCE_DAMPING) & (f >= f_lo_hz) & (f < cap)
     if not np.any(resonant):
         return cap, why
     f_res = float(f[resonant].min())
