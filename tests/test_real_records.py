@@ -128,6 +128,8 @@ def test_samples_ranges_cut_and_split_experiments():
     assert cut.n_samples == 32 and cut.u[0, 0, 0] == 8.0 and cut.metadata["samples"] == [[8, 40]]
     two = ds.samples([(0, 8), (-8, None)])
     assert two.n_experiments == 2 and two.u[1, :, 0].tolist() == list(range(32, 40))
+    per = two.samples([[(0, 4)], [(4, 8)]])                     # each experiment its own range
+    assert per.u[:, :, 0].tolist() == [[0.0, 1.0, 2.0, 3.0], [36.0, 37.0, 38.0, 39.0]]
     for ranges, text in (([(0, 50)], "0 <= START < STOP <= 40"), ([(0, 8), (8, 20)], "lengths [8, 12]"),
                          ([(0, 10)], "whole number of periods of 4 samples")):
         with pytest.raises(DatasetError, match="^samples: expected") as info:

@@ -323,7 +323,9 @@ class Dataset:
         """The samples ``ranges`` of every experiment: one ``(start, stop)`` (or a ``slice``) keeps
         that part of each experiment; several make each part an experiment of its own (in order:
         the parts of experiment 0, then of experiment 1, ...), e.g. the realizations of a
-        multisine recorded one after the other, each after its own lead-in.
+        multisine recorded one after the other, each after its own lead-in. A list of such lists,
+        one per experiment, gives each experiment its own ranges (e.g. files whose lead-ins
+        differ).
 
         ``start`` and ``stop`` count samples from 0 (``None``: the record's start or end;
         negative: from the end). The parts must be non-empty, inside the record, of one length
@@ -337,36 +339,49 @@ class Dataset:
         >>> ds = Dataset.open_loop(10.0, r, 2 * r, period=2)
         >>> ds.samples([(4, None)]).n_samples, ds.samples([(0, 4), (6, 10)]).n_experiments
         (8, 2)
+        >>> two = ds.samples([(0, 4), (6, 10)])
+        >>> two.samples([[(0, 2)], [(2, 4)]]).u[:, :, 0].tolist()     # one range per experiment
+        [[0.0, 1.0], [8.0, 9.0]]
         """
-        parts = []
         items = [ranges] if isinstance(ranges, slice) or (isinstance(ranges, tuple) and len(ranges) == 2
                                                           and not isinstance(ranges[0], (tuple, slice))) else ranges
         if not items:
             raise DatasetError("samples: expected at least one range START:STOP, got none")
+        per_experiment = all(isinstance(item, list) for item in items)
+        if per_experiment and len(items) != self.n_experiments:
+            raise DatasetError(f"samples: expected one group of ranges per experiment ({self.n_experiments}), got "
+                               f"{len(items)}")
+        groups = items if per_experiment else [items] * self.n_experiments
         n = self.n_samples
-        for item in items:
-            lo, hi = (item.start, item.stop) if isinstance(item, slice) else item
-            lo_i = 0 if lo is None else _integer(lo, "samples")
-            hi_i = n if hi is None else _integer(hi, "samples")
-            lo_i, hi_i = (lo_i + n if lo_i < 0 else lo_i), (hi_i + n if hi_i < 0 else hi_i)
-            if not 0 <= lo_i < hi_i <= n:
-                raise DatasetError(f"samples: expected a range START:STOP with 0 <= START < STOP <= {n} (the "
-                                   f"record's samples), got {lo}:{hi}")
-            parts.append((lo_i, hi_i))
-        lengths = {b - a for a, b in parts}
+        parts: list[list[tuple[int, int]]] = []
+        for group in groups:
+            if not group:
+                raise DatasetError("samples: expected at least one range START:STOP per experiment, got none")
+            parts.append([])
+            for item in group:
+                lo, hi = (item.start, item.stop) if isinstance(item, slice) else item
+                lo_i = 0 if lo is None else _integer(lo, "samples")
+                hi_i = n if hi is None else _integer(hi, "samples")
+                lo_i, hi_i = (lo_i + n if lo_i < 0 else lo_i), (hi_i + n if hi_i < 0 else hi_i)
+                if not 0 <= lo_i < hi_i <= n:
+                    raise DatasetError(f"samples: expected a range START:STOP with 0 <= START < STOP <= {n} (the "
+                                       f"record's samples), got {lo}:{hi}")
+                parts[-1].append((lo_i, hi_i))
+        lengths = {b - a for group in parts for a, b in group}
         if len(lengths) != 1:
             raise DatasetError(f"samples: expected ranges of one length (each becomes an experiment), got lengths "
-                               f"{[b - a for a, b in parts]}")
+                               f"{[b - a for group in parts for a, b in group]}")
         length = lengths.pop()
         period = self.period if period is None else _integer(period, "period")
         if period and length % period:
             raise DatasetError(f"samples: expected a whole number of periods of {period} samples, got "
                                f"{length} samples ({length / period:.6g} periods)")
         md = dict(self.metadata)
-        md["samples"] = [[a, b] for a, b in parts]
+        md["samples"] = [[[a, b] for a, b in group] for group in parts] if per_experiment else \
+            [[a, b] for a, b in parts[0]]
 
         def cut(x: np.ndarray) -> np.ndarray:
-            return np.concatenate([x[e:e + 1, a:b] for e in range(x.shape[0]) for a, b in parts])
+            return np.concatenate([x[e:e + 1, a:b] for e in range(x.shape[0]) for a, b in parts[e]])
 
         return dataclasses.replace(self, r=cut(self.r), u=cut(self.u), y=cut(self.y), metadata=md, period=period)
 

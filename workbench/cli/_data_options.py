@@ -46,24 +46,31 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def sample_ranges(text: str) -> list[tuple[int | None, int | None]]:
-    """``--samples``: ``START:STOP`` or several, comma-separated (either end may be left out).
+def sample_ranges(text: str) -> list:
+    """``--samples``: ``START:STOP`` or several, comma-separated (either end may be left out); groups
+    separated by ``/`` are the ranges of each experiment in turn.
 
     Examples
     --------
     >>> sample_ranges("8192:"), sample_ranges("400:8592,9000:17192")
     ([(8192, None)], [(400, 8592), (9000, 17192)])
+    >>> sample_ranges("100:1100/250:1250")
+    [[(100, 1100)], [(250, 1250)]]
     """
-    out = []
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition(":")
-        try:
-            if not sep:
-                raise ValueError
-            out.append((int(lo) if lo.strip() else None, int(hi) if hi.strip() else None))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected START:STOP[,START:STOP...] in samples, got {text!r}") from None
-    return out
+    groups = []
+    for group in text.split("/"):
+        out = []
+        for part in group.split(","):
+            lo, sep, hi = part.strip().partition(":")
+            try:
+                if not sep:
+                    raise ValueError
+                out.append((int(lo) if lo.strip() else None, int(hi) if hi.strip() else None))
+            except ValueError:
+                raise argparse.ArgumentTypeError(
+                    f"expected START:STOP[,START:STOP...][/...] in samples, got {text!r}") from None
+        groups.append(out)
+    return groups[0] if len(groups) == 1 else groups
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -85,7 +92,8 @@ def add_data_arguments(p: argparse.ArgumentParser, *, required: bool = True) -> 
     p.add_argument("--samples", type=sample_ranges, default=None, metavar="START:STOP[,...]",
                    help="use these samples of each experiment (from 0; e.g. 8192: drops a transient first period "
                         "of 8192 samples); several ranges make each an experiment of its own, e.g. the "
-                        "realizations of a multisine recorded one after the other, each after its lead-in")
+                        "realizations of a multisine recorded one after the other, each after its lead-in; "
+                        "groups separated by / are the ranges of each experiment (file) in turn")
     p.add_argument("--lines-hz", type=_band, default=None, dest="lines_hz", metavar="LO:HI",
                    help="use only the excited lines in this band (Hz) for the FRF (default: every excited line)")
     p.add_argument("--lines-snr", type=float, default=None, dest="lines_snr", metavar="RATIO",
