@@ -89,6 +89,8 @@ def main_eval(argv=None) -> int:
     p.add_argument("--cubic", type=float, default=5e6, help="cubic mount stiffness (N/m^3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--nonlinear-only", action="store_true", help="only the record with the cubic mount")
+    p.add_argument("--order", type=int, default=None,
+                   help="also fit each record with this subspace order (e.g. 12, the structure's)")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         records = [("linear", 0.0), (f"cubic spring {a.cubic:g} N/m^3 at mount {gvt_record.MOUNT_DOF}", a.cubic)]
@@ -99,6 +101,15 @@ def main_eval(argv=None) -> int:
             csv = gvt_record.write_csv(d / "record.csv", gvt_record.record(a.periods, cubic=cubic, seed=a.seed))
             print(f"\n(simulated {a.periods} periods in {time.perf_counter() - t0:.1f} s)")
             report(name, chain(csv, d))
+            if a.order:
+                code, out, err, s = run("fit", csv, *COLUMNS, "--order", a.order, "--out", d / "fo.npz", "--json",
+                                        "--quiet")
+                fit = {**(json.loads(out) if code in (0, 1) else {"error": err}), "code": code, "wall": s}
+                print(f"\n### {name}: fit --order {a.order}: exit {code}, {s:.1f} s")
+                if "modes" in fit:
+                    print(f"- {fit['status']}, consistent {fit['consistent']}, cost/dof {fit['cost_per_dof']:.3g}")
+                    for (f0, z0), (m, df, dz) in zip(gvt_record.true_modes(), modes_against_truth(fit)):
+                        print(f"| {f0:.3f} | {z0:.4f} | {m} | {100 * df:+.3f} % | {100 * dz:+.1f} % |")
     return 0
 
 
