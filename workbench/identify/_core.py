@@ -594,6 +594,14 @@ def identify_ort(data, order: int | None = None, *, settings: IdentifySettings |
                                    "open_loop": open_loop, **prepared.diagnostics}
     if horizon_note:
         diagnostics["horizon_note"] = horizon_note
+    if method != "periodic" and getattr(data, "period", 0):
+        # periodic data identified without the period average: the lowest excited line, not the
+        # record's resolution, is where the data start (the rigid tolerance is relative to it)
+        from ..frf import excited_band_hz
+
+        band = excited_band_hz(data)
+        if band is not None:
+            diagnostics["lowest_excited_hz"] = band[0]
     return _identified(fit, i, settings, method, time.perf_counter() - t0, diagnostics)
 
 
