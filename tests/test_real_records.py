@@ -304,7 +304,7 @@ def test_a_record_too_short_is_refused_naming_samples():
 @pytest.fixture(scope="module")
 def gvt_chain(tmp_path_factory):
     d = tmp_path_factory.mktemp("gvt")
-    csv = gvt_record.write_csv(d / "record.csv", gvt_record.record(8, seed=0))
+    csv = gvt_record.write_csv(d / "record.csv", gvt_record.record(7, seed=0))  # 1 transient + 6 for SML
     cols = ["--open-loop", "--inputs", "force", "--outputs", "acc1,acc2,acc3", "--period", str(gvt_record.PERIOD)]
     out = {}
     for name, argv in (("identify", ["identify", csv, *cols, "--out", d / "id.npz"]),
