@@ -1,6 +1,6 @@
 """The ground-vibration record (tests/gvt_record.py) through ``identify -> modal -> fit -> gap``.
 
-Run once (not collected by pytest): ``python tests/eval_gvt_record.py [--periods 9] [--cubic 5e6]``.
+Run once (not collected by pytest): ``python tests/eval_gvt_record.py [--periods 9] [--cubic 1e3]``.
 For the linear structure and the same structure with a cubic spring at one mount, it writes the
 CSV as a logger does, runs the four commands with default options (only the column names and
 the period given) and prints, per record: each command's exit code and time, the fitted modes
@@ -86,7 +86,7 @@ def report(name: str, res: dict) -> None:
 def main_eval(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--periods", type=int, default=9)
-    p.add_argument("--cubic", type=float, default=5e6, help="cubic mount stiffness (N/m^3)")
+    p.add_argument("--cubic", type=float, default=1e3, help="cubic mount stiffness (N/m^3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--nonlinear-only", action="store_true", help="only the record with the cubic mount")
     p.add_argument("--order", type=int, default=None,
