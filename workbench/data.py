@@ -39,6 +39,8 @@ __all__ = [
     "REntry",
     "load_dataset",
     "save_dataset",
+    "output_kind",
+    "OUTPUT_KINDS",
 ]
 
 REntry = Literal["input", "reference"]
@@ -125,7 +127,11 @@ class Dataset:
         and stored read-only.
     period : int
         Samples per period of a periodic excitation, or ``0`` if not periodic. When
-        ``> 0`` the record must hold a whole number (at least two) of periods.
+        ``> 0`` the record must hold a whole number (at least two) of periods, or exactly one
+        in each of several experiments: the *realizations* of a multisine (e.g. random-phase
+        realizations recorded one after the other, each cut after its lead-in with
+        :meth:`samples`), whose FRF noise then comes from the spread across them
+        (:func:`workbench.frf.estimate_frf`).
     input_names, output_names, reference_names : sequence of str, optional
         Signal names; defaults ``u1..``, ``y1..``, ``r1..``.
     r_entry : {"input", "reference"} or None
@@ -188,10 +194,11 @@ class Dataset:
                     f"period: expected n_samples = {n_samples} to be a whole number of periods, got "
                     f"period = {period} ({n_samples / period:.6g} periods)"
                 )
-            if n_samples // period < 2:
+            if n_samples // period < 2 and n_exp < 2:
                 raise DatasetError(
                     f"period: expected at least 2 periods, got {n_samples // period} "
-                    f"(n_samples = {n_samples}, period = {period})"
+                    f"(n_samples = {n_samples}, period = {period}), or several experiments of one period each "
+                    "(the realizations of a multisine)"
                 )
         r_entry = self.r_entry
         if r_entry is not None and r_entry not in _R_ENTRIES:
@@ -312,6 +319,72 @@ class Dataset:
         sl = slice(ii, ii + 1 if ii != -1 else None)
         return dataclasses.replace(self, r=self.r[sl], u=self.u[sl], y=self.y[sl])
 
+    def samples(self, ranges, period: int | None = None) -> Dataset:
+        """The samples ``ranges`` of every experiment: one ``(start, stop)`` (or a ``slice``) keeps
+        that part of each experiment; several make each part an experiment of its own (in order:
+        the parts of experiment 0, then of experiment 1, ...), e.g. the realizations of a
+        multisine recorded one after the other, each after its own lead-in. A list of such lists,
+        one per experiment, gives each experiment its own ranges (e.g. files whose lead-ins
+        differ).
+
+        ``start`` and ``stop`` count samples from 0 (``None``: the record's start or end;
+        negative: from the end). The parts must be non-empty, inside the record, of one length
+        and, for periodic data, a whole number of periods (``period``: of the parts, default
+        ``self.period``; for a record whose whole length is not periodic). ``metadata["samples"]``
+        records the ranges kept (as ``[start, stop]`` of the original record).
+
+        Examples
+        --------
+        >>> r = np.arange(12.0)[:, None]
+        >>> ds = Dataset.open_loop(10.0, r, 2 * r, period=2)
+        >>> ds.samples([(4, None)]).n_samples, ds.samples([(0, 4), (6, 10)]).n_experiments
+        (8, 2)
+        >>> two = ds.samples([(0, 4), (6, 10)])
+        >>> two.samples([[(0, 2)], [(2, 4)]]).u[:, :, 0].tolist()     # one range per experiment
+        [[0.0, 1.0], [8.0, 9.0]]
+        """
+        items = [ranges] if isinstance(ranges, slice) or (isinstance(ranges, tuple) and len(ranges) == 2
+                                                          and not isinstance(ranges[0], (tuple, slice))) else ranges
+        if not items:
+            raise DatasetError("samples: expected at least one range START:STOP, got none")
+        per_experiment = all(isinstance(item, list) for item in items)
+        if per_experiment and len(items) != self.n_experiments:
+            raise DatasetError(f"samples: expected one group of ranges per experiment ({self.n_experiments}), got "
+                               f"{len(items)}")
+        groups = items if per_experiment else [items] * self.n_experiments
+        n = self.n_samples
+        parts: list[list[tuple[int, int]]] = []
+        for group in groups:
+            if not group:
+                raise DatasetError("samples: expected at least one range START:STOP per experiment, got none")
+            parts.append([])
+            for item in group:
+                lo, hi = (item.start, item.stop) if isinstance(item, slice) else item
+                lo_i = 0 if lo is None else _integer(lo, "samples")
+                hi_i = n if hi is None else _integer(hi, "samples")
+                lo_i, hi_i = (lo_i + n if lo_i < 0 else lo_i), (hi_i + n if hi_i < 0 else hi_i)
+                if not 0 <= lo_i < hi_i <= n:
+                    raise DatasetError(f"samples: expected a range START:STOP with 0 <= START < STOP <= {n} (the "
+                                       f"record's samples), got {lo}:{hi}")
+                parts[-1].append((lo_i, hi_i))
+        lengths = {b - a for group in parts for a, b in group}
+        if len(lengths) != 1:
+            raise DatasetError(f"samples: expected ranges of one length (each becomes an experiment), got lengths "
+                               f"{[b - a for group in parts for a, b in group]}")
+        length = lengths.pop()
+        period = self.period if period is None else _integer(period, "period")
+        if period and length % period:
+            raise DatasetError(f"samples: expected a whole number of periods of {period} samples, got "
+                               f"{length} samples ({length / period:.6g} periods)")
+        md = dict(self.metadata)
+        md["samples"] = [[[a, b] for a, b in group] for group in parts] if per_experiment else \
+            [[a, b] for a, b in parts[0]]
+
+        def cut(x: np.ndarray) -> np.ndarray:
+            return np.concatenate([x[e:e + 1, a:b] for e in range(x.shape[0]) for a, b in parts[e]])
+
+        return dataclasses.replace(self, r=cut(self.r), u=cut(self.u), y=cut(self.y), metadata=md, period=period)
+
     def periods(self) -> Periods:
         """Read-only views ``(n_exp, n_periods, period, n)`` of ``r``, ``u`` and ``y``."""
         if not self.period:
@@ -325,6 +398,55 @@ class Dataset:
         if unknown:
             raise DatasetError(f"replace: unknown field(s) {unknown}")
         return dataclasses.replace(self, **changes)
+
+
+#: What an output measures, by the unit of its column (``metadata["units"]``, e.g. ``acc1 [m/s^2]``).
+OUTPUT_KINDS = ("displacement", "velocity", "acceleration")
+_LENGTH_UNITS = ("m", "mm", "um", "µm", "nm", "in", "rad", "mrad", "urad", "deg", "counts", "cts")
+
+
+def _unit_kind(unit: str) -> str | None:
+    u = unit.strip().replace(" ", "").replace("²", "^2").replace("**", "^").lower()
+    if u in ("g", "mg"):
+        return "acceleration"
+    base, sep, per = u.partition("/")
+    if base not in _LENGTH_UNITS:
+        return None
+    if not sep:
+        return "displacement"
+    per = per.replace("(", "").replace(")", "")
+    if per in ("s", "sec"):
+        return "velocity"
+    if per in ("s^2", "s2", "s/s", "sec^2"):
+        return "acceleration"
+    return None
+
+
+def output_kind(ds: Dataset) -> tuple[str | None, str]:
+    """What the outputs of ``ds`` measure, from the units of their columns, and why.
+
+    ``("acceleration", ...)`` when every output's unit is an acceleration (``m/s^2``, ``g``,
+    ...), likewise ``"velocity"`` (``m/s``) and ``"displacement"`` (``m``, ``um``, ``rad``,
+    ...); ``(None, reason)`` when the units are absent or differ.
+
+    Examples
+    --------
+    >>> y = np.zeros((4, 2))
+    >>> ds = Dataset.open_loop(100.0, y[:, :1], y, output_names=["a1", "a2"],
+    ...                        metadata={"units": {"a1": "m/s^2", "a2": "g"}})
+    >>> output_kind(ds)[0]
+    'acceleration'
+    """
+    units = ds.metadata.get("units") if isinstance(ds.metadata, dict) else None
+    units = units if isinstance(units, dict) else {}
+    kinds = {name: _unit_kind(str(units[name])) if name in units else None for name in ds.output_names}
+    found = set(kinds.values())
+    if len(found) == 1 and None not in found:
+        kind = found.pop()
+        return kind, f"the outputs' units {sorted({str(units[n]) for n in ds.output_names})} are of {kind}"
+    if not units:
+        return None, "no units of the outputs in the data"
+    return None, f"the outputs' units do not name one kind ({ {n: units.get(n) for n in ds.output_names} })"
 
 
 # ---------------------------------------------------------------------------------------

@@ -4,8 +4,9 @@ For a periodic dataset with ``n_exp >= m`` experiments (the orthogonal multisine
 :mod:`workbench.excitation`), :func:`estimate_frf`
 
 1. drops the transient period(s) and takes the DFT of every remaining period;
-2. finds the excited lines from the spectrum of ``r`` (bins whose amplitude is above
-   ``threshold`` times the largest);
+2. finds the excited lines from the spectrum of ``r`` relative to its own noise (bins whose
+   period mean stands :data:`EXCITED_SNR` above its period-to-period spread, and above
+   ``threshold`` times the largest amplitude; :func:`excited_lines`);
 3. averages ``U`` and ``Y`` over the ``P`` periods and solves ``G = Y U^-1`` at every
    excited line (``U`` is ``m x n_exp``: one column per experiment; least squares when
    ``n_exp > m``). This is the *closed-loop* estimate: it uses the measured plant input,
@@ -39,7 +40,7 @@ import numpy as np
 
 from .errors import DatasetError
 
-__all__ = ["FRF", "estimate_frf", "excited_lines", "relative_error", "U_SNR_MIN"]
+__all__ = ["FRF", "estimate_frf", "excited_lines", "relative_error", "U_SNR_MIN", "EXCITED_SNR", "LINES_KEY"]
 
 #: Default threshold of :meth:`FRF.low_snr_bands_hz` (input SNR below which ``Y U^-1`` is biased
 #: by more than about 10 %).
@@ -91,6 +92,8 @@ class FRF:
         ``(C_uu / P)^(-1/2) U_lines`` (``C_uu`` the input block of ``noise_cov``; NaN where it
         cannot be inverted). ``G = Y U^-1`` is biased by about ``1 / u_snr^2`` relative
         (toward the inverse controller in closed loop); see :meth:`low_snr_bands_hz`.
+    notes : tuple of str
+        How the estimate was made when it is not the period average (realizations).
     """
 
     f_hz: np.ndarray
@@ -116,6 +119,7 @@ class FRF:
     noise_cov: np.ndarray | None = None
     noise_dof: int = 0
     u_snr: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def std(self) -> np.ndarray:
@@ -208,18 +212,149 @@ def relative_error(G: np.ndarray, G_ref: np.ndarray, *, floor: float = 1e-300) -
     return np.linalg.norm(G - G_ref, axis=(1, 2)) / np.maximum(np.linalg.norm(G_ref, axis=(1, 2)), floor)
 
 
-def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8) -> np.ndarray:
+#: A bin of a measured excitation is excited when the power of its period mean is this many times
+#: the noise floor of that mean (its period-to-period variance divided by the periods): 20 dB. A
+#: bin without excitation has a ratio of about 1 (F-distributed: above 100 with probability
+#: ``(1 + 100 / (P - 1))^-(P - 1)``, 5e-9 for 8 periods); the lines of a multisine measured with
+#: a 1e-3 noise are above 1e6.
+EXCITED_SNR = 100.0
+
+
+def excited_lines(r_spectrum: np.ndarray, threshold: float = 1e-8, *, periods: np.ndarray | None = None,
+                  snr: float = EXCITED_SNR, band_hz: tuple[float, float] | None = None,
+                  bin_hz: float | None = None) -> np.ndarray:
     """Bins excited in ``r_spectrum`` ``(..., n_bins, n_r)`` (one-sided, DC and Nyquist excluded).
 
-    A bin is excited if any channel's amplitude exceeds ``threshold`` times the largest.
+    The rule, relative to the excitation's own spectrum: a bin is excited if any channel's
+    amplitude exceeds ``threshold`` times the largest (a numerically non-zero line) and, when
+    ``periods`` (the spectra of the single periods, ``(n_exp, P, n_bins, n_r)``, ``P >= 2``) are
+    given, the power of the period mean exceeds ``snr`` times its noise floor
+    ``sum_p |R_p - mean|^2 / (P (P - 1))`` in that channel (:data:`EXCITED_SNR`). A noise-free
+    excitation (no spread) keeps every non-zero line; a measured one keeps the lines that stand
+    out of its own noise. With one period per experiment (``P = 1``, realizations) the floor
+    is the median bin power of the period (mean over the experiments), which holds while fewer
+    than half of the bins are excited (``band_hz`` otherwise). ``band_hz`` (with ``bin_hz``,
+    the bin spacing) keeps only the bins in that band (both edges included).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> R = np.zeros((1, 3, 9, 1), complex); R[:, :, 2:5] = 10.0
+    >>> R = R + 0.01 * rng.standard_normal(R.shape)        # three periods of a measured r
+    >>> excited_lines(R.mean(axis=1), periods=R).tolist(), excited_lines(R.mean(axis=1)).size
+    ([2, 3, 4], 8)
     """
+    if not (np.isfinite(snr) and snr >= 0):
+        raise DatasetError(f"snr: expected a power ratio >= 0 for the excited lines, got {snr!r}")
+    if not (np.isfinite(threshold) and 0 <= threshold < 1):
+        raise DatasetError(f"threshold: expected a relative amplitude in [0, 1) for the excited lines, got "
+                           f"{threshold!r}")
     amp = np.abs(r_spectrum).reshape(-1, r_spectrum.shape[-2], r_spectrum.shape[-1]).max(axis=(0, 2))
     amp[0] = 0.0
     top = amp.max()
     if top == 0:
         raise DatasetError("r: expected a periodic excitation, got an all-zero r")
-    k = np.flatnonzero(amp > threshold * top)
-    return k
+    keep = amp > threshold * top
+    if periods is not None and periods.shape[-3] == 1:
+        # one period (realizations): the floor is the median bin power, valid while fewer than half
+        # of the bins are excited
+        power = np.mean(np.abs(periods[..., 0, :, :]) ** 2, axis=tuple(range(periods.ndim - 3))).max(axis=-1)
+        power[0] = 0.0
+        floor = np.median(power[1:])
+        keep &= power > snr * floor if floor > 0 else power > 0
+    elif periods is not None and periods.shape[-3] >= 2:
+        P = periods.shape[-3]
+        mean = periods.mean(axis=-3, keepdims=True)
+        floor = np.sum(np.abs(periods - mean) ** 2, axis=-3) / (P * (P - 1))   # (n_exp, n_bins, n_r)
+        power = np.abs(mean[..., 0, :, :]) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            stands_out = (power > snr * floor) | ((floor == 0) & (power > 0))
+        keep &= np.any(stands_out.reshape(-1, stands_out.shape[-2], stands_out.shape[-1]), axis=(0, 2))
+    if band_hz is not None:
+        lo, hi = band_hz
+        if bin_hz is None or not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+            raise DatasetError(f"band_hz: expected a band (LO, HI) in Hz with 0 <= LO < HI, got {band_hz!r}")
+        f = np.arange(keep.size) * bin_hz
+        keep &= (f >= lo * (1 - 1e-12)) & (f <= hi * (1 + 1e-12))
+    return np.flatnonzero(keep)
+
+
+#: ``dataset.metadata`` key of the excited-line options (``snr``, ``threshold``, ``band_hz``) that
+#: :func:`estimate_frf` takes as its defaults (set by the command line's ``--lines-hz`` and
+#: ``--lines-snr``).
+LINES_KEY = "excited_lines"
+
+
+def excited_band_hz(dataset) -> tuple[float, float] | None:
+    """The lowest and highest excited line (Hz) of a periodic dataset, by the rule of
+    :func:`excited_lines` on the periods after the transient one(s) (as :func:`estimate_frf`);
+    None for data that are not periodic or have too few periods."""
+    period = int(getattr(dataset, "period", 0) or 0)
+    md = dataset.metadata if isinstance(dataset.metadata, dict) else {}
+    n_transient = int(md.get("transient_periods", 1))
+    if period <= 0 or dataset.n_periods - n_transient < 2:
+        return None
+    opts = md.get(LINES_KEY, {}) if isinstance(md.get(LINES_KEY, {}), dict) else {}
+    R = np.fft.rfft(dataset.periods().r[:, n_transient:], axis=2)
+    try:
+        k = excited_lines(R.mean(axis=1), float(opts.get("threshold", 1e-8)), periods=R,
+                          snr=float(opts.get("snr", EXCITED_SNR)), band_hz=opts.get("band_hz"),
+                          bin_hz=dataset.fs / period)
+    except DatasetError:
+        return None
+    k = k[k < period / 2]
+    return None if k.size == 0 else (float(k[0] * dataset.fs / period), float(k[-1] * dataset.fs / period))
+
+
+#: The note of an FRF from realizations (:func:`estimate_frf` on one period per experiment).
+REALIZATIONS_NOTE = ("FRF from {n} realizations of one period each: G is their least-squares average and its "
+                     "variance comes from the spread across the realizations ({dof} degrees of freedom), which holds "
+                     "the noise and the stochastic nonlinear distortion alike (the best linear approximation); no "
+                     "period-to-period noise covariance, so no SML refinement")
+
+
+def _realizations_frf(dataset, threshold, snr, band_hz) -> FRF:
+    """The FRF of experiments of one period each: least squares across them, variance from its residual."""
+    m, l, n_exp, N = dataset.n_inputs, dataset.n_outputs, dataset.n_experiments, dataset.period
+    if n_exp < m + 1:
+        raise DatasetError(f"n_experiments: expected at least {m + 1} realizations of one period each (inputs + 1, "
+                           f"for a variance from their spread), got {n_exp}")
+    opts = dataset.metadata.get(LINES_KEY, {}) if isinstance(dataset.metadata, dict) else {}
+    opts = opts if isinstance(opts, dict) else {}
+    threshold = float(opts.get("threshold", 1e-8)) if threshold is None else threshold
+    snr = float(opts.get("snr", EXCITED_SNR)) if snr is None else snr
+    band_hz = (tuple(opts["band_hz"]) if opts.get("band_hz") is not None else None) if band_hz is None else band_hz
+    R = np.fft.rfft(dataset.r[:, None], axis=2)                      # (n_exp, 1, bins, n_r)
+    k = excited_lines(R[:, 0], threshold, periods=R, snr=snr, band_hz=band_hz, bin_hz=dataset.fs / N)
+    k = k[k < N / 2]
+    if k.size == 0:
+        raise DatasetError("r: no excited line found below the Nyquist frequency")
+    U = np.fft.rfft(dataset.u, axis=1)                               # (n_exp, bins, m)
+    Y = np.fft.rfft(dataset.y, axis=1)
+    Uk, Yk = U[:, k, :].transpose(1, 2, 0), Y[:, k, :].transpose(1, 2, 0)   # (n_k, m, n_exp), (n_k, l, n_exp)
+    W = np.linalg.pinv(Uk)
+    G = Yk @ W
+    dof = n_exp - m
+    E = Yk - G @ Uk
+    sigma2 = np.sum(np.abs(E) ** 2, axis=2) / dof                   # (n_k, l)
+    var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, sigma2)
+    inside = np.arange(k.min(), k.max() + 1)
+    free = np.setdiff1d(inside, k)
+    det, even = free[free % 2 == 1], free[free % 2 == 0]
+
+    def levels(bins):
+        level = np.mean(np.abs(Y[:, bins, :]) ** 2, axis=0) if bins.size else np.zeros((0, l))
+        return level, np.full_like(level, np.nan)  # no floor without periods
+
+    det_level, det_floor = levels(det)
+    even_level, even_floor = levels(even)
+    return FRF(
+        f_hz=k * dataset.fs / N, G=G, var=var, lines=k, detection_lines=det, detection_level=det_level,
+        detection_floor=det_floor, even_lines=even, even_level=even_level, even_floor=even_floor,
+        noise_y=sigma2, n_periods=1, n_transient=0, fs=float(dataset.fs), period=N,
+        input_names=tuple(dataset.input_names), output_names=tuple(dataset.output_names),
+        Y_lines=Yk, U_lines=Uk, notes=(REALIZATIONS_NOTE.format(n=n_exp, dof=dof),),
+    )
 
 
 def _input_snr(Uk: np.ndarray, Cuu: np.ndarray) -> np.ndarray:
@@ -263,8 +398,9 @@ def _check_excitation_rank(Rk: np.ndarray, m: int, f_hz: np.ndarray) -> None:
         )
 
 
-def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 1e-8,
-                 full_covariance: bool = False) -> FRF:
+def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float | None = None,
+                 full_covariance: bool = False, snr: float | None = None,
+                 band_hz: tuple[float, float] | None = None) -> FRF:
     """Nonparametric FRF of a periodic multi-experiment dataset (see the module docstring).
 
     Parameters
@@ -273,8 +409,11 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         Periodic (``period > 0``), ``n_experiments >= n_inputs``.
     n_transient : int, optional
         Leading periods to drop; default ``dataset.metadata["transient_periods"]`` or 1.
-    threshold : float
-        Relative amplitude of ``r`` above which a bin counts as excited.
+    threshold, snr, band_hz : optional
+        The excited lines (:func:`excited_lines`): relative amplitude of ``r`` (default 1e-8),
+        power over the noise floor of the period mean (default :data:`EXCITED_SNR`) and a band
+        in Hz (default: all); each defaults to ``dataset.metadata["excited_lines"]`` when it
+        holds it (:data:`LINES_KEY`).
     full_covariance : bool
         Also return the full covariance of ``vec(G)`` per line.
 
@@ -290,6 +429,8 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
     if int(n_transient) != n_transient or n_transient < 0:
         raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
     n_transient = int(n_transient)
+    if dataset.n_periods == 1:
+        return _realizations_frf(dataset, threshold, snr, band_hz)
     P = dataset.n_periods - n_transient
     if P < 2:
         raise DatasetError(
@@ -304,7 +445,12 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float = 
         )
     per = dataset.periods()
     R = np.fft.rfft(per.r[:, n_transient:], axis=2)
-    k = excited_lines(R.mean(axis=1), threshold)
+    opts = dataset.metadata.get(LINES_KEY, {}) if isinstance(dataset.metadata, dict) else {}
+    opts = opts if isinstance(opts, dict) else {}
+    threshold = float(opts.get("threshold", 1e-8)) if threshold is None else threshold
+    snr = float(opts.get("snr", EXCITED_SNR)) if snr is None else snr
+    band_hz = (tuple(opts["band_hz"]) if opts.get("band_hz") is not None else None) if band_hz is None else band_hz
+    k = excited_lines(R.mean(axis=1), threshold, periods=R, snr=snr, band_hz=band_hz, bin_hz=dataset.fs / N)
     k = k[k < N / 2]  # the Nyquist bin of an even period is real: not usable
     if k.size == 0:
         raise DatasetError("r: no excited line found below the Nyquist frequency")

@@ -42,7 +42,7 @@ import numpy as np
 from .errors import WorkbenchError
 
 __all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json",
-           "jsonable"]
+           "jsonable", "dumps_json"]
 
 SCHEMA_KEY = "schema"
 METADATA_KEY = "metadata"
@@ -116,6 +116,11 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def dumps_json(obj: Any, **kw: Any) -> str:
+    """The JSON text of ``obj`` after :func:`jsonable` (never NaN or Infinity in the text)."""
+    return json.dumps(jsonable(obj), allow_nan=False, **kw)
 
 
 def to_json(metadata: Mapping[str, Any] | None, *, error: type[WorkbenchError] = WorkbenchError) -> str:

@@ -4,18 +4,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
 from pathlib import Path
 
-from ._data_options import add_data_arguments, data_notes, load
+from ..io import dumps_json, jsonable
+from ._data_options import HelpFormatter, add_data_arguments, data_notes, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "fit",
+        epilog=exit_codes_epilog((0, 1, 2)), formatter_class=HelpFormatter,
         help="fit the modal model (CasADi) to a dataset: identify, modal conversion, two fits",
         description=(
             "Identify a subspace model (ORT) from DATA, convert it to the paper's modal form, fit the "
@@ -53,7 +54,13 @@ def register(subparsers) -> None:
                    help="fit one input delay common to all inputs (e.g. a computation or amplifier delay), "
                         "starting at SECONDS (default 0; the fit stays within the sample interval that holds it)")
     g.add_argument("--fit-feedthrough", action="store_true", dest="fit_feedthrough",
-                   help="fit the feedthrough D (held at zero otherwise: a force-driven plant is strictly proper)")
+                   help="fit the feedthrough D (held at zero otherwise: a force-driven plant is strictly proper; "
+                        "fitted for acceleration outputs)")
+    g.add_argument("--output-kind", choices=("displacement", "velocity", "acceleration"), default=None,
+                   dest="output_kind",
+                   help="what the outputs measure (default: from the units of the CSV columns, e.g. 'acc1 [m/s^2]', "
+                        "else displacement): velocities and accelerations have no rigid mode, accelerations a "
+                        "fitted feedthrough")
     g.add_argument("--parasitic-stiffness", nargs="?", const="all", default=None, dest="parasitic",
                    metavar="MODE,...",
                    help="fit a parasitic stiffness and damping on every rigid mode, or on the named ones "
@@ -72,6 +79,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import WorkbenchError
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
     from ..fit.dataset import error_bands
     from ..fit.files import modal_std_arrays
@@ -85,29 +93,33 @@ def run(args: argparse.Namespace) -> int:
     start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
-        out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
-                          progress=not args.no_progress and not args.json, refine=args.refine,
-                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        try:
+            out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
+                              progress=not args.no_progress and not args.json, refine=args.refine,
+                              output_kind=args.output_kind,
+                              sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        except WorkbenchError as exc:
+            raise _stopped(exc, args, ds) from exc
         res = out.result
         check, check_note = _self_check(res, out.frf, ds.fs)
-    errors = {"start": frf_errors(res.start, out.frf, ds.fs)}
+    bands = error_bands(ds.fs, out.frf.f_hz)  # over the excited band
+    errors = {"start": frf_errors(res.start, out.frf, ds.fs, bands=bands)}
     if len(res.history) > 1:
-        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs)
-    errors["refined"] = frf_errors(res.model, out.frf, ds.fs)
+        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs, bands=bands)
+    errors["refined"] = frf_errors(res.model, out.frf, ds.fs, bands=bands)
     low_snr = out.frf.low_snr_bands_hz() if hasattr(out.frf, "low_snr_bands_hz") else ()
     trusted = _trusted_lines(out.frf)
     if trusted is not None:  # bands without such lines: None
-        ok = frf_errors(res.model, trusted, ds.fs)
-        errors["refined_snr_ok"] = {k: (v if v == v else None) for k, v in ok.items()}
+        errors["refined_snr_ok"] = frf_errors(res.model, trusted, ds.fs, bands=bands)
     else:
         errors["refined_snr_ok"] = None
     meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
             "frf_errors": errors, "start_notes": list(out.start_notes), "rigid_evidence": out.rigid_evidence,
             "data_notes": data_notes(ds),
-            "estimate": args.estimate}
+            "estimate": args.estimate, "excited_hz": [float(out.frf.f_hz.min()), float(out.frf.f_hz.max())]}
     if check is not None:
         meta["self_check"] = check.as_dict()
-    save_fitted_model(args.out, res, metadata=meta)
+    save_fitted_model(args.out, res, metadata=jsonable(meta))
     if args.plots:
         _plots(Path(args.plots), res, out.frf)
     seconds = dict(out.timings, wall=time.perf_counter() - t0)
@@ -124,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
                        data_notes=data_notes(ds),
                        identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
                                                                                 "method")})
+        summary.update(status=_status(res), iteration_limit=[r.step for r in res.reports if _at_limit(r)],
+                       exit_code=0 if res.converged else 1)
         summary.update(consistent=None if check is None else bool(check.consistent),
                        cost_per_dof=None if check is None else float(check.cost_per_dof),
                        p_value=None if check is None else float(check.p_value),
@@ -131,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
                        low_snr_bands_hz=[list(b) for b in low_snr])
         if check_note:
             summary["self_check_note"] = check_note
-        print(json.dumps(summary, indent=2))
+        print(dumps_json(summary, indent=2))
     else:
         for note in data_notes(ds):
             print(f"data: {note}")
@@ -149,14 +163,15 @@ def run(args: argparse.Namespace) -> int:
                 continue
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
-        labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}
+        labels = {k: b["label"] for k, b in bands.items()}
         # relative errors only where G_hat is the plant's response (u's SNR >= 3), when known
         shown, where = ((errors["refined_snr_ok"], "lines with u SNR >= 3") if errors.get("refined_snr_ok")
                         else (errors["refined"], "all lines"))
-        parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None and v == v]
+        parts = [f"{labels[k]} {v:.2e}" for k, v in shown.items() if v is not None]
         if parts:
             print(f"FRF error against the measured FRF (median, {where}): " + ", ".join(parts))
-        status = "converged" if res.converged else "NOT CONVERGED"
+        status = {"converged": "converged", "iteration_limit": "NOT CONVERGED (stopped at its iteration limit "
+                  f"--max-iter {args.max_iter})"}.get(_status(res), "NOT CONVERGED")
         if check is not None:
             quality = (f"self-check {check.summary()}; normalised residual {check.normalised_residual:.3g} "
                        "(1 expected)")
@@ -164,6 +179,42 @@ def run(args: argparse.Namespace) -> int:
             quality = f"self-check unavailable ({check_note})"
         print(f"fit {status}; {quality}; {seconds['wall']:.1f} s; wrote {args.out}")
     return 0 if res.converged else 1
+
+
+#: Solver statuses of a fit that stopped at its iteration limit (Gauss-Newton, SML trust region, IPOPT).
+ITERATION_LIMIT = ("max_iter", "Maximum_Iterations_Exceeded")
+
+
+def _at_limit(report) -> bool:
+    return not report.converged and report.status in ITERATION_LIMIT
+
+
+def _status(res) -> str:
+    """``converged``, ``iteration_limit`` (a fit stopped at ``--max-iter``) or ``not_converged``."""
+    if res.converged:
+        return "converged"
+    return "iteration_limit" if any(_at_limit(r) for r in res.reports) else "not_converged"
+
+
+def _stopped(exc, args: argparse.Namespace, ds):
+    """The error of a fit that stopped at a step, saying which; the identified model is kept
+    (beside ``--out``, as ``NAME.identified.npz``) when the identification was done."""
+    step = getattr(exc, "step", None)
+    if step is None:
+        return exc
+    kept = ""
+    identified = getattr(exc, "partial", {}).get("identified")
+    if identified is not None and args.estimate is None and hasattr(identified, "model"):
+        from ..modelfile import save_model
+
+        path = Path(args.out).with_suffix(".identified.npz")
+        meta = {"kind": "identified (ORT)", "order": int(identified.order), "rigid_tol_hz": identified.rigid_tol_hz,
+                "method": identified.method, "weighting": identified.weighting, "notes": list(identified.notes),
+                "dataset": args.data[0] if len(args.data) == 1 else list(args.data)}
+        save_model(path, identified.model, extras={"singular_values": identified.singular_values},
+                   metadata=jsonable(meta), fs=ds.fs)
+        kept = f"; the identified model (order {identified.order}) is kept in {path} (fit from it with --from {path})"
+    return type(exc)(f"step '{step}' stopped: {exc}{kept}")
 
 
 def _parasitic(text):

@@ -4,16 +4,17 @@ missing, and the model with it added (:func:`workbench.gap.find_gap`, ``docs/gap
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from ._data_options import add_data_arguments, load
+from ..io import dumps_json, jsonable
+from ._data_options import HelpFormatter, add_data_arguments, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "gap",
+        epilog=exit_codes_epilog((0, 2)), formatter_class=HelpFormatter,
         help="find the effect the model misses in a dataset, name it, add it and show the gap shrink",
         description=(
             "Compare a nominal model (default: the simulation's, the paper's stage without effects) with "
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         if nl:
             meta["nonlinear"] = [{"effect": f.name, "stage_effect": f.effect.to_text(), "parameters": f.parameters}
                                  for f in nl]
-        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=meta, fs=ds.fs)
+        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=jsonable(meta), fs=ds.fs)
     if args.plots:
         from ..plots import save_figure
         from ..sections import gap_figures
@@ -77,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in gap_figures(res).items():
             save_figure(fig, out / f"{name}.png")
     if args.json:
-        print(json.dumps(res.as_dict(), indent=2, default=float))
+        print(dumps_json(res.as_dict(), indent=2))
     else:
         b, a = res.gap_before, res.gap_after
         print(f"effect: {res.effect}  (found: {', '.join(res.effects) or 'none'}); normalised residual "

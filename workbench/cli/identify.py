@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-from ._data_options import add_data_arguments, data_notes, load
+from ..io import dumps_json, jsonable
+from ._data_options import HelpFormatter, add_data_arguments, data_notes, exit_codes_epilog, load
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "identify",
+        epilog=exit_codes_epilog((0, 2)), formatter_class=HelpFormatter,
         help="identify a discrete state-space model from closed- or open-loop data (orthogonal decomposition)",
         description=(
             "Project u and y onto the exogenous excitation r (period average for periodic r, "
@@ -33,8 +34,10 @@ def register(subparsers) -> None:
                    help="projection onto r (default auto: periodic when r is periodic, raw when r is u, "
                         "i.e. open-loop data, else projection)")
     p.add_argument("--rigid-tol-hz", type=float, default=None, dest="rigid_tol_hz", metavar="HZ",
-                   help="poles below this |s|/2pi are rigid-body modes (default: 5 x the lowest excited line, "
-                        "at least min(0.5 Hz, 5e-5 fs)); recorded in the model file for 'modal' and 'fit'")
+                   help="poles below this |s|/2pi are rigid-body modes (default: from the data, between the "
+                        "poles near zero and the lowest lightly damped resonance above the lowest excited line, at "
+                        "most 5 x that line, at least min(0.5 Hz, 5e-5 fs); the note says which); recorded in the "
+                        "model file for 'modal' and 'fit'")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object: order, order_auto, singular_values, seconds, rigid_tol_hz, fs, "
                         "method, notes, modes, fit_percent (simulation VAF per output, on the data identified from)")
@@ -58,9 +61,14 @@ def run(args: argparse.Namespace) -> int:
         "fit_percent": res.fit_percent.tolist(), "modes": modes, "rigid_tol_hz": res.rigid_tol_hz,
         "diagnostics": res.diagnostics,
     }
-    notes = data_notes(data) + list(res.diagnostics.get("notes", []))
+    from ..frf import excited_band_hz
+
+    band = excited_band_hz(data)
+    meta["excited_hz"] = list(band) if band else None
+    notes = data_notes(data) + list(res.diagnostics.get("notes", [])) + [res.rigid_tol_reason]
     meta["notes"] = notes
-    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=meta, fs=data.fs)
+    save_model(args.out, res.model, extras={"singular_values": res.singular_values}, metadata=jsonable(meta),
+               fs=data.fs)
     if args.plots:
         from pathlib import Path
 
@@ -71,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in (("singular_values.png", singular_values(res)), ("poles.png", poles(res))):
             save_figure(fig, out / name)
     if args.json:
-        print(json.dumps({"order": res.order, "order_auto": res.order_auto,
+        print(dumps_json({"order": res.order, "order_auto": res.order_auto,
                           "singular_values": res.singular_values.tolist(),
                           "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "fs": data.fs,
                           "method": res.method, "notes": notes, "modes": modes,

@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+from ..io import dumps_json
+
 
 def _load(path: str):
-    """The model and the rigid tolerance its producer recorded (``workbench identify``)."""
+    """The model, the rigid tolerance and the excited band its producer recorded (``workbench identify``)."""
     from ..modelfile import load_model_file
 
     model, _, metadata = load_model_file(path)
     tol = (metadata or {}).get("rigid_tol_hz")
-    return model, (float(tol) if isinstance(tol, (int, float)) else None), metadata or {}
+    band = (metadata or {}).get("excited_hz")
+    low = float(band[0]) if isinstance(band, list) and band and isinstance(band[0], (int, float)) else None
+    return model, (float(tol) if isinstance(tol, (int, float)) else None), low, metadata or {}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,16 +27,16 @@ def run(args: argparse.Namespace) -> int:
     from ..fit.start import viscous_min_hz
     from ..modal import ModalWarning, modal_criteria, modal_dict, modal_table, to_modal
 
-    model, recorded_tol, metadata = _load(args.model)
+    model, recorded_tol, low_hz, metadata = _load(args.model)
     tol = args.rigid_tol_hz if args.rigid_tol_hz is not None else recorded_tol
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModalWarning)  # reported below instead
         # viscous rigid modes where the identification's lowest excited line resolves their real pole
         conv = to_modal(model, rigid_tol_hz=tol,
                         viscous_min_hz=viscous_min_hz(SimpleNamespace(diagnostics=metadata.get("diagnostics"))))
-    crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None)
+    crit = modal_criteria(conv.modal, band_hz=tuple(args.band_hz) if args.band_hz else None, low_hz=low_hz)
     if args.json:
-        print(json.dumps(modal_dict(conv.modal, crit, conv), indent=2))
+        print(dumps_json(modal_dict(conv.modal, crit, conv), indent=2))
     else:
         how = "exact: the model is in the modal class" if conv.exact else "see the warnings"
         print(f"conversion error (largest relative FRF error over {conv.f_hz.min():.3g}-{conv.f_hz.max():.3g} Hz): "
@@ -79,5 +82,6 @@ def register(subparsers) -> None:
                    help="poles below this |s|/2pi (Hz) are rigid (default: the tolerance recorded by "
                         "'workbench identify' in the model file, else 1e-3 x the largest pole)")
     p.add_argument("--band-hz", type=float, nargs=2, default=None, dest="band_hz", metavar=("LO", "HI"),
-                   help="band of the per-mode H2 norms in Hz (default: 1 Hz to the lowest non-rigid mode)")
+                   help="band of the per-mode H2 norms in Hz (default: from the lowest excited line the model file "
+                        "records, else 1 Hz, to the lowest non-rigid mode; the decade below that mode if it is lower)")
     p.set_defaults(func=run)

@@ -33,6 +33,13 @@ RIGID_TOLERANCE_LINES = 5.0
 #: A simulation VAF (``Identified.fit_percent``) below this (percent) on any output is a warning in
 #: the notes (``diagnostics["fit_warning"]``): the model simulates the data worse than their mean.
 FIT_WARNING_PERCENT = 0.0
+#: The fewest block rows of past and future a record must support when the default horizon is
+#: reduced to what it holds (an explicit order ``n`` needs ``n // l + 1`` as well): fewer than
+#: this cannot separate a structure's modes, so a shorter record is refused naming ``samples``.
+MIN_HORIZON = 4
+#: A pole pair with at most this damping ratio, at or above the lowest excited line, is a resonance
+#: the data show (a structure's mode), not the scatter of a rigid cluster (:func:`rigid_tolerance`).
+RESONANCE_DAMPING = 0.05
 #: Default FIR window of the projection method in seconds (see ``identify_ort``'s ``past``).
 PAST_SECONDS = 0.4
 
@@ -94,15 +101,23 @@ class Identified:
     @property
     def rigid_tol_hz(self) -> float:
         """Rigid-body pole tolerance for this estimate (Hz): ``settings.rigid_tol_hz`` if it was
-        given, else the larger of :data:`RIGID_TOLERANCE_LINES` times the lowest excited
-        frequency of the data (``diagnostics["lowest_excited_hz"]``) and a floor,
-        :data:`RIGID_TOLERANCE_HZ` or :data:`RIGID_TOLERANCE_FS_FRACTION` times the sample rate
-        if that is less."""
+        given, else from the poles the estimate shows near zero frequency relative to the lowest
+        excited line (:func:`rigid_tolerance`)."""
         if self.settings is not None and self.settings.rigid_tol_hz is not None:
             return self.settings.rigid_tol_hz
+        return self._rigid_tolerance()[0]
+
+    @property
+    def rigid_tol_reason(self) -> str:
+        """Why :attr:`rigid_tol_hz` has its value (for the notes)."""
+        if self.settings is not None and self.settings.rigid_tol_hz is not None:
+            return f"rigid tolerance {self.settings.rigid_tol_hz:.3g} Hz as given"
+        return self._rigid_tolerance()[1]
+
+    def _rigid_tolerance(self) -> tuple[float, str]:
         f_lo = float(self.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
         fs = float(self.diagnostics.get("fs", 0.0) or 0.0) or 1.0 / self.model.dt
-        return max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
+        return rigid_tolerance(self.model, f_lo, fs)
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -608,6 +623,14 @@ def identify_ort(data, order: int | None = None, *, settings: IdentifySettings |
                                    "open_loop": open_loop, **prepared.diagnostics}
     if horizon_note:
         diagnostics["horizon_note"] = horizon_note
+    if method != "periodic" and getattr(data, "period", 0):
+        # periodic data identified without the period average: the lowest excited line, not the
+        # record's resolution, is where the data start (the rigid tolerance is relative to it)
+        from ..frf import excited_band_hz
+
+        band = excited_band_hz(data)
+        if band is not None:
+            diagnostics["lowest_excited_hz"] = band[0]
     return _identified(fit, i, settings, method, time.perf_counter() - t0, diagnostics)
 
 
@@ -627,7 +650,18 @@ def _horizon_for(sig: _Signals, method: str, settings: IdentifySettings) -> tupl
         i_max = (E * (n + 1)) // (2 * E + k)
     if i_max >= i0:
         return i0, ""
-    i = max(i_max, 2)
+    i_min = max(MIN_HORIZON, (settings.order // l + 1) if settings.order else 0)
+    if i_max < i_min:
+        if method == "periodic":
+            need, have, what = max(4 * i_min, -(-k * i_min // E)), sig.period, "samples per period"
+        else:
+            need, have, what = p + -(-k * i_min // E) + 2 * i_min - 1, N, "samples per experiment"
+        why = f"order {settings.order}" if settings.order and i_min > MIN_HORIZON else "the subspace step"
+        raise IdentificationError(
+            f"samples: expected at least {need} {what} for {why} ({i_min} block rows of {l} outputs and {m} "
+            f"inputs, {E} experiment(s)), got {have}; a longer record (or more periods' worth of samples) is needed"
+        )
+    i = i_max
     return i, (f"horizon: the default {i0} block rows need a longer record; using {i}, the most the "
                f"{E} record(s) of {sig.period if method == 'periodic' else N} samples support")
 
@@ -687,6 +721,53 @@ def _is_open_loop(r: np.ndarray, u: np.ndarray) -> bool:
         return False
     scale = max(float(np.max(np.abs(u))), 1e-300)
     return bool(np.max(np.abs(r - u)) <= 1e-12 * scale)
+
+
+def rigid_tolerance(model: StateSpaceModel, f_lo_hz: float, fs: float) -> tuple[float, str]:
+    """The rigid-body tolerance (Hz) of an estimate from data excited from ``f_lo_hz`` up, and why.
+
+    A double integrator estimated from data that start at ``f_lo`` scatters into poles of up
+    to a few ``f_lo`` (the square-root sensitivity of a Jordan block), which the data cannot
+    tell from ``s = 0``: the tolerance is at most :data:`RIGID_TOLERANCE_LINES` ``x f_lo``
+    (and at least the floor ``min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION fs)``). A
+    lightly damped pole pair (damping ratio at most :data:`RESONANCE_DAMPING`) at or above
+    ``f_lo`` is a resonance the data show, not scatter: when the lowest one lies
+    below that cap, the tolerance is the geometric mean of it and the largest pole below it
+    (the near-zero cluster; the floor when there is none), so the resonances stay flexible.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from workbench.models import StateSpaceModel
+    >>> w, z = 2 * np.pi * 3.9, 0.01                      # one resonance at 3.9 Hz, excited from 2 Hz
+    >>> A = np.array([[0.0, 1.0], [-w**2, -2 * z * w]])
+    >>> ss = StateSpaceModel(A, np.array([[0.0], [1.0]]), np.eye(2)[:1], np.zeros((1, 1)))
+    >>> round(rigid_tolerance(ss, 2.0, 400.0)[0], 3)      # not 5 x 2 Hz = 10 Hz
+    0.279
+    """
+    floor = min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs)
+    cap = max(floor, RIGID_TOLERANCE_LINES * f_lo_hz)
+    why = (f"rigid tolerance {cap:.3g} Hz: {RIGID_TOLERANCE_LINES:g} x the lowest excited line {f_lo_hz:.3g} Hz"
+           if cap > floor else f"rigid tolerance {cap:.3g} Hz: the floor min({RIGID_TOLERANCE_HZ:g} Hz, "
+                               f"{RIGID_TOLERANCE_FS_FRACTION:g} fs)")
+    p = model.poles().astype(complex)
+    if model.is_discrete:
+        p = p[p != 0]
+        p = np.log(p) / model.dt
+    f = np.abs(p) / (2 * np.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeta = np.where(np.abs(p) > 0, -p.real / np.abs(p), 1.0)
+    pair = np.abs(p.imag) > 1e-9 * np.abs(p)
+    resonant = pair & (zeta > 0) & (zeta <= RESONANCE_DAMPING) & (f >= f_lo_hz) & (f < cap)
+    if not np.any(resonant):
+        return cap, why
+    f_res = float(f[resonant].min())
+    below = f[(f < f_res) & ~resonant]
+    near = max(float(below.max()) if below.size else 0.0, floor)
+    tol = max(floor, float(np.sqrt(near * f_res)))
+    return tol, (f"rigid tolerance {tol:.3g} Hz: between the poles near zero (up to {near:.3g} Hz) and the lowest "
+                 f"lightly damped resonance the data show, {f_res:.4g} Hz (above the lowest excited line "
+                 f"{f_lo_hz:.3g} Hz; {RIGID_TOLERANCE_LINES:g} x that line would be {cap:.3g} Hz)")
 
 
 def modes_from_poles(model: StateSpaceModel, rigid_tol_hz: float = RIGID_TOLERANCE_HZ) -> list[dict]:

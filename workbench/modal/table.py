@@ -47,6 +47,8 @@ def band_note(modal: ModalModel, criteria: Criteria) -> str:
             text += " (without rigid modes it ranks the modes' quasi-static contributions)"
     else:
         text += ": each mode's 'band H2' is its response's H2 norm over it"
+    text += ("; by default it starts at the lowest excited line the model file records, else at 1 Hz, or a "
+             "decade below the lowest non-rigid mode when that is lower")
     return text + " (set it with modal_criteria(band_hz=...) or workbench modal --band-hz LO HI)."
 
 
