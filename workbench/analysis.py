@@ -274,8 +274,8 @@ class LoopMetrics:
     sensitivity_bandwidth_hz: float  # first crossing of sigma_max(S) above -3 dB
     S_peak_db: float                # ||S||inf (inverse modulus margin) in dB
     S_peak_hz: float
-    spectral_radius: float
-    stable: bool
+    spectral_radius: float          # nan for a measured response alone (no poles)
+    stable: bool | None             # None: not determined (a measured response without a model)
     flexible_band_hz: tuple[float, float]  # envelope of flexible_bands_hz (nan, nan without modes)
     flexible_poles: np.ndarray      # closed-loop z-poles in the bands (upper half plane)
     flexible_frequency_hz: np.ndarray
@@ -301,8 +301,8 @@ class LoopMetrics:
             "sensitivity_bandwidth_hz": fl(self.sensitivity_bandwidth_hz),
             "S_peak_db": fl(self.S_peak_db),
             "S_peak_hz": fl(self.S_peak_hz),
-            "stable": bool(self.stable),
-            "spectral_radius": float(self.spectral_radius),
+            "stable": None if self.stable is None else bool(self.stable),
+            "spectral_radius": fl(self.spectral_radius),
             "flexible_damping": fl(self.min_flexible_damping),
             "flexible_poles": [{"frequency_hz": float(f), "damping": float(d)}
                                for f, d in zip(self.flexible_frequency_hz, self.flexible_damping)],
@@ -328,8 +328,10 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
 
     Parameters
     ----------
-    stage_or_model : Stage, ModalModel or StateSpaceModel
-        The plant (continuous; discretized by ZOH at ``fs`` with its input delays).
+    stage_or_model : Stage, ModalModel, StateSpaceModel or None
+        The plant (continuous; discretized by ZOH at ``fs`` with its input delays). None with
+        a measured ``response`` (:func:`workbench.simulate.measured_loop_response`): the
+        frequency-domain numbers only, no poles (``stable`` None, no flexible damping).
     controller : LinearController
         Discrete controller at ``dt = 1/fs`` (feedback sign inside).
     fs : float
@@ -348,6 +350,8 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
     -------
     LoopMetrics
     """
+    if stage_or_model is None and response is None:
+        raise ControllerError("response: expected a measured loop response when no plant model is given")
     resp = response or loop_response(stage_or_model, controller, fs, f_hz)
     f = resp.f_hz
     l = resp.L.shape[1]
@@ -358,10 +362,15 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
     sS = resp.sigma_S[:, 0]
     s_bw = _first_crossing(f, sS, 10 ** (-3 / 20), False)
     i_pk = int(np.argmax(sS))
-    z = closed_loop_poles(stage_or_model, controller, fs)
-    rho = float(np.max(np.abs(z))) if z.size else 0.0
+    if stage_or_model is None:   # a measured response alone: no poles
+        z, rho = np.zeros(0, complex), float("nan")
+    else:
+        z = closed_loop_poles(stage_or_model, controller, fs)
+        rho = float(np.max(np.abs(z))) if z.size else 0.0
     fn, zeta = pole_damping(z, fs)
-    modes = np.array(flexible_modes_hz(stage_or_model) if modes_hz is None else sorted(modes_hz), float)
+    if modes_hz is None:
+        modes_hz = () if stage_or_model is None else flexible_modes_hz(stage_or_model)
+    modes = np.array(sorted(modes_hz), float)
     if flexible_band_hz is not None:
         lo, hi = (float(v) for v in flexible_band_hz)
         if not 0 <= lo < hi:
@@ -389,7 +398,8 @@ def loop_metrics(stage_or_model, controller: LinearController, fs: float, *,
         axes=tuple(resp.output_names) or tuple(f"y{i + 1}" for i in range(l)),
         crossover_hz=xo, bandwidth_hz=bw, sensitivity_bandwidth_hz=s_bw,
         S_peak_db=float(20 * np.log10(sS[i_pk])), S_peak_hz=float(f[i_pk]),
-        spectral_radius=rho, stable=bool(rho < 1.0), flexible_band_hz=(float(lo), float(hi)),
+        spectral_radius=rho, stable=None if stage_or_model is None else bool(rho < 1.0),
+        flexible_band_hz=(float(lo), float(hi)),
         flexible_poles=z[sel][order], flexible_frequency_hz=fz, flexible_damping=dz,
         min_flexible_damping=float(dz.min()) if dz.size else float("nan"),
         flexible_mode_hz=modes, SG_peak_db=np.array(pk, float), flexible_bands_hz=bands,
@@ -539,9 +549,10 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
                          measured=f"{got:.1f} Hz ({which})", met=bool(np.isfinite(got) and got >= (1 - tol) * xo)))
     smax = spec.get("s_max_db")
     if smax is not None:
+        verdict = {True: "stable", False: "UNSTABLE", None: "stability not determined (no model)"}[m.stable]
         rows.append(dict(target="s_max_db", required=f"stable, ||S||inf <= {smax:.2f} dB",
-                         measured=f"{'stable' if m.stable else 'UNSTABLE'}, {m.S_peak_db:.2f} dB",
-                         met=bool(m.stable and m.S_peak_db <= smax + 1e-9)))
+                         measured=f"{verdict}, {m.S_peak_db:.2f} dB",
+                         met=bool(m.stable is not False and m.S_peak_db <= smax + 1e-9)))
     zt = spec.get("flexible_damping")
     if zt is not None:
         got = m.min_flexible_damping
@@ -553,8 +564,8 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
         limit = float(spec.get("robust_s_max_db", (smax if smax is not None else 6.0) + 1.5))
         parts, ok = [], True
         for scale in (1 - shift, 1 + shift):
-            other = shifted_plant(plant, scale)
-            if other is None or not flexible_modes_hz(plant):
+            other = None if plant is None else shifted_plant(plant, scale)
+            if other is None or not flexible_modes_hz(plant):   # (or a measured response alone)
                 parts, ok = ["not evaluated (no separable flexible modes)"], None
                 break
             ms = loop_metrics(other, controller, fs)

@@ -91,6 +91,17 @@ class FRF:
         ``(C_uu / P)^(-1/2) U_lines`` (``C_uu`` the input block of ``noise_cov``; NaN where it
         cannot be inverted). ``G = Y U^-1`` is biased by about ``1 / u_snr^2`` relative
         (toward the inverse controller in closed loop); see :meth:`low_snr_bands_hz`.
+    method : str
+        How the response was obtained: ``"periodic"`` (this module), ``"lpm"`` / ``"three-point"``
+        (:mod:`workbench.frf_lpm`), ``"robust-bla"`` (:mod:`workbench.frf_bla`) or ``"imported"``
+        (:mod:`workbench.frf_files`). ``fs = 0`` marks a continuous-time (analogue) response.
+    var_noise, var_nonlinear : ndarray, shape (n_freq, l, m), or None
+        The part of ``var`` due to noise and to stochastic nonlinear distortion, where the
+        estimate separates them (the robust best linear approximation).
+    units : str
+        Units of the response (default ``"stage units"``).
+    notes : tuple of str
+        What the estimate decided on its own (method, window, degrees of freedom).
     """
 
     f_hz: np.ndarray
@@ -116,6 +127,11 @@ class FRF:
     noise_cov: np.ndarray | None = None
     noise_dof: int = 0
     u_snr: np.ndarray | None = None
+    method: str = "periodic"
+    var_noise: np.ndarray | None = None
+    var_nonlinear: np.ndarray | None = None
+    units: str = "stage units"
+    notes: tuple[str, ...] = ()
 
     @property
     def std(self) -> np.ndarray:

@@ -35,7 +35,7 @@ from .errors import ConfigError, ControllerError, ModelError
 from .models import Controller, LinearController, ModalModel, StateSpaceModel
 
 __all__ = ["ClosedLoopResult", "LoopResponse", "ClosedLoopResponse", "simulate_closed_loop", "plant_model",
-           "closed_loop_response", "closed_loop_matrix"]
+           "closed_loop_response", "measured_loop_response", "closed_loop_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,13 +361,43 @@ def closed_loop_response(plant, controller: LinearController, f_hz, *, fs: float
     G_d = plant_model(plant, fs)
     _check_pair(G_d, controller)
     f = np.asarray(f_hz, float).reshape(-1)
-    G = G_d.frequency_response(f)
+    return _loop(f, G_d.frequency_response(f), controller, fs, tuple(G_d.output_names))
+
+
+def _loop(f: np.ndarray, G: np.ndarray, controller: LinearController, fs: float, names) -> LoopResponse:
     z = np.exp(2j * np.pi * f / fs)
     K = controller.frequency_response(f) / z[:, None, None]
     L = -G @ K
     eye = np.eye(G.shape[1])[None]
     S = np.linalg.inv(eye + L)
-    return LoopResponse(f, G, K, L, S, eye - S, S @ G, tuple(G_d.output_names))
+    return LoopResponse(f, G, K, L, S, eye - S, S @ G, tuple(names))
+
+
+def measured_loop_response(f_hz, G, controller: LinearController, *, output_names=()) -> LoopResponse:
+    """The loop of :func:`closed_loop_response` closed on a measured discrete response ``G``.
+
+    Parameters
+    ----------
+    f_hz : array_like, shape (n_freq,)
+        Frequencies in Hz of the measurement.
+    G : array_like, shape (n_freq, l, m)
+        The measured response from the plant input to the output at the controller's rate
+        (a sampled measurement holds the ZOH and any delay already).
+    controller : LinearController
+    output_names : sequence of str
+
+    Returns
+    -------
+    LoopResponse
+    """
+    f = np.asarray(f_hz, float).reshape(-1)
+    H = np.asarray(G, complex)
+    if H.ndim != 3 or H.shape[0] != f.size:
+        raise ModelError(f"G: expected shape (n_freq, l, m) with n_freq = {f.size}, got {H.shape}")
+    if controller.n_inputs != H.shape[1] or controller.n_outputs != H.shape[2]:
+        raise ControllerError(f"controller: expected {H.shape[1]} inputs and {H.shape[2]} outputs to match the "
+                              f"measured plant, got {controller.n_inputs} inputs and {controller.n_outputs} outputs")
+    return _loop(f, H, controller, 1.0 / controller.dt, tuple(output_names))
 
 
 def closed_loop_matrix(plant, controller: LinearController, fs: float | None = None) -> np.ndarray:

@@ -1,5 +1,6 @@
 """``workbench fit DATA --out MODEL.npz``: identify, convert to modal form, fit, save
-(:func:`workbench.fit.fit_dataset`, the same orchestration as the demo)."""
+(:func:`workbench.fit.fit_dataset`, the same orchestration as the demo); ``DATA`` may be one
+FRF file instead (:func:`workbench.fit.from_frf.fit_frf`)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,10 @@ def register(subparsers) -> None:
             "Either way the fit checks itself: its SML cost against the cost's distribution for a right "
             "model (consistent, cost per degree of freedom, p-value; docs/fit.md). Writes the "
             "continuous-time fitted model (workbench.model/1) with the modal parameters and their "
-            "standard deviations as extras."
+            "standard deviations as extras. DATA may instead be one FRF file (workbench.frf/1 .npz, .mat, "
+            ".csv or .uff; 'workbench frf' or an analyser's): the start is then the subspace estimate of its "
+            "noise-free periodic equivalent and the fits run on the FRF (SML with its noise covariance, else "
+            "weighted by its variance; without a variance the sigmas are not available)."
         ),
     )
     add_data_arguments(p)
@@ -74,29 +78,33 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
     from ..fit.dataset import error_bands
+    from ..fit.from_frf import fit_frf
     from ..fit.sml import SMLSettings
 
     t0 = time.perf_counter()
-    ds = load(args)
+    frf_input = frf_argument(args)
+    ds = load(args) if frf_input is None else None
+    fs = ds.fs if ds is not None else frf_input.fs
     settings = FitSettings(method=args.solver, max_iter=args.max_iter)
     options = StructureOptions(rigid_outputs=args.rigid_outputs, fit_delay=args.fit_delay is not None,
                                fit_feedthrough=args.fit_feedthrough, parasitic=_parasitic(args.parasitic))
     start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
-        out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
-                          progress=not args.no_progress and not args.json, refine=args.refine,
-                          sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        fit = fit_dataset if frf_input is None else fit_frf
+        out = fit(ds if frf_input is None else frf_input, order=args.order, options=options, settings=settings,
+                  **start_kw, progress=not args.no_progress and not args.json, refine=args.refine,
+                  sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
         res = out.result
-        check, check_note = _self_check(res, out.frf, ds.fs)
-    errors = {"start": frf_errors(res.start, out.frf, ds.fs)}
+        check, check_note = _self_check(res, out.frf, fs)
+    errors = {"start": frf_errors(res.start, out.frf, fs)}
     if len(res.history) > 1:
-        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs)
-    errors["refined"] = frf_errors(res.model, out.frf, ds.fs)
+        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, fs)
+    errors["refined"] = frf_errors(res.model, out.frf, fs)
     low_snr = out.frf.low_snr_bands_hz() if hasattr(out.frf, "low_snr_bands_hz") else ()
     trusted = _trusted_lines(out.frf)
     if trusted is not None:  # bands without such lines: None
-        ok = frf_errors(res.model, trusted, ds.fs)
+        ok = frf_errors(res.model, trusted, fs)
         errors["refined_snr_ok"] = {k: (v if v == v else None) for k, v in ok.items()}
     else:
         errors["refined_snr_ok"] = None
@@ -111,13 +119,13 @@ def run(args: argparse.Namespace) -> int:
     seconds = dict(out.timings, wall=time.perf_counter() - t0)
     for w in caught:
         print(f"workbench fit: warning: {w.message}", file=sys.stderr)
-    delay_note = _delay_note(res, ds.fs) if options.fit_delay else ""
+    delay_note = _delay_note(res, fs) if options.fit_delay else ""
     if delay_note:
         print(f"workbench fit: warning: {delay_note}", file=sys.stderr)
     if args.json:
         summary = fit_summary(res)
         summary.update(order=int(out.identified.order), frf_errors=errors, seconds=seconds, out=str(args.out),
-                       fs=float(ds.fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
+                       fs=float(fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
                        identify_notes=_identify_notes(out.identified), delay_note=delay_note or None,
                        identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
                                                                                 "method")})
@@ -135,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         for row in res.parameter_table():
             print(f"{row['mode']}: {row['frequency_hz']:.3f} +- {row['frequency_hz_std']:.2g} Hz, "
                   f"zeta {row['damping_ratio']:.5f} +- {row['damping_ratio_std']:.2g}")
-        labels = {k: b["label"] for k, b in error_bands(ds.fs).items()}
+        labels = {k: b["label"] for k, b in error_bands(fs).items()}
         # relative errors only where G_hat is the plant's response (u's SNR >= 3), when known
         shown, where = ((errors["refined_snr_ok"], "lines with u SNR >= 3") if errors.get("refined_snr_ok")
                         else (errors["refined"], "all lines"))
@@ -150,6 +158,27 @@ def run(args: argparse.Namespace) -> int:
             quality = f"self-check unavailable ({check_note})"
         print(f"fit {status}; {quality}; {seconds['wall']:.1f} s; wrote {args.out}")
     return 0 if res.converged else 1
+
+
+def frf_argument(args: argparse.Namespace):
+    """The FRF of ``DATA`` when it is one FRF file (:func:`workbench.frf_files.is_frf_file`), else None.
+
+    ``--fs`` sets (or overrides) its sample rate; the other CSV options do not apply to it.
+    """
+    from ..errors import DatasetError
+    from ..frf_files import is_frf_file, load_frf
+
+    paths = list(args.data)
+    if len(paths) != 1 or not is_frf_file(paths[0]):
+        if any(is_frf_file(p) for p in paths):
+            raise DatasetError(f"DATA: expected one FRF file or dataset files, got {paths}")
+        return None
+    given = [k for k in ("period", "inputs", "outputs", "references", "r_entry") if getattr(args, k, None)]
+    if given or getattr(args, "open_loop", False):
+        name = given[0] if given else "open_loop"
+        raise DatasetError(f"--{name.replace('_', '-')}: applies to dataset CSV files, not to the FRF file "
+                           f"{paths[0]}")
+    return load_frf(paths[0], fs=args.fs)
 
 
 def _parasitic(text):

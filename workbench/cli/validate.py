@@ -1,9 +1,11 @@
-"""``workbench validate CONTROLLER.npz [--plant MODEL.npz]``: close the controller on a plant.
+"""``workbench validate CONTROLLER.npz [--plant MODEL.npz] [--plant-frf FRF]``: close a controller on a plant.
 
 The plant is the simulated stage (default, with ``--effect``) or any model file
 (``--plant``: a fitted model, an identified one or a user's own ``workbench.model/1``, any
-number of channels). The metrics are per loop; the targets stored in the controller file are
-printed as met / not met and ``--check`` turns a missed one into exit status 1.
+number of channels), or a measured FRF (``--plant-frf``: the loop's frequency responses on the
+measured response, the poles from ``--plant`` when given). The metrics are per loop; the
+targets stored in the controller file are printed as met / not met and ``--check`` turns a
+missed one into exit status 1.
 """
 
 from __future__ import annotations
@@ -36,6 +38,12 @@ def register(subparsers) -> None:
     p.add_argument("controller", help="controller file (workbench.controller/1, .npz)")
     p.add_argument("--plant", default=None, metavar="MODEL.npz",
                    help="plant model file (workbench.model/1: fitted, identified or your own); default the stage")
+    p.add_argument("--plant-frf", default=None, dest="plant_frf", metavar="FRF",
+                   help="close the loop on a measured FRF (workbench.frf/1 .npz, .mat, .csv or .uff at the "
+                        "controller's rate): S, T, margins and ||S||inf on the measured response; the poles "
+                        "(stability, damping) from --plant MODEL when given")
+    p.add_argument("--fs", type=float, default=None, metavar="HZ",
+                   help="sample rate of the --plant-frf file when it has none (UFF 58)")
     p.add_argument("--effect", action="append", default=[], metavar="SPEC",
                    help="stage effect, e.g. mode_shift:mode=m1,frequency_scale=0.97 (repeatable)")
     p.add_argument("--model", default=None,
@@ -100,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
     if isinstance(stored, (int, float)) and not np.isclose(stored, fs, rtol=1e-9):
         raise ControllerError(f"{args.controller}: expected dt = 1/fs for its stored fs = {stored:g} Hz, "
                               f"got dt = {K.dt:g} s")
+    if args.plant_frf:
+        return _run_on_frf(args, K, meta, fs)
+    if args.fs is not None:
+        raise ConfigError(f"--fs: expected only with --plant-frf (the rate of the FRF file), got {args.fs:g}")
     if args.plant:
         if args.effect:
             raise ConfigError("--effect: expected no stage effects with --plant (they act on the simulated stage), "
@@ -191,6 +203,60 @@ def run(args: argparse.Namespace) -> int:
     if args.check and not out["targets_met"]:
         return 1
     return 0 if m.stable else 1
+
+
+def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
+    """``--plant-frf``: S, T, margins on the measured response (poles from ``--plant`` if given)."""
+    import numpy as np
+
+    from ..analysis import FLEXIBLE_BAND_MARGIN, check_targets, closed_loop_poles, flexible_modes_hz, loop_metrics
+    from ..errors import ConfigError, ControllerError
+    from ..frf_files import load_frf
+    from ..simulate import measured_loop_response
+
+    if args.effect:
+        raise ConfigError(f"--effect: expected no stage effects with --plant-frf, got {args.effect}")
+    frf = load_frf(args.plant_frf, fs=args.fs)
+    if not frf.fs:
+        raise ControllerError(f"--plant-frf: expected an FRF sampled at the controller's rate {fs:g} Hz, got a "
+                              f"continuous-time response in {args.plant_frf} (give its rate: workbench frf / --fs)")
+    if not np.isclose(frf.fs, fs, rtol=1e-6):
+        raise ControllerError(f"controller: expected the measured FRF's sample rate {frf.fs:g} Hz, got a controller "
+                              f"at {fs:g} Hz")
+    model = load_plant(args.plant)[0] if args.plant else None
+    margin = FLEXIBLE_BAND_MARGIN if args.band_margin is None else args.band_margin
+    resp = measured_loop_response(frf.f_hz, frf.G, K, output_names=frf.output_names)
+    modes = flexible_modes_hz(model) if model is not None else ()
+    m = loop_metrics(model, K, fs, response=resp, band_margin=margin, modes_hz=modes)
+    out = m.to_dict()
+    targets = check_targets(model, K, fs, meta.get("specification") or {}, metrics=m)
+    out.update(targets=targets, targets_met=all(t["met"] is not False for t in targets), ma=None, msd=None,
+               controller=K.name, plant=f"measured FRF {args.plant_frf}", plant_model=args.plant, fs=fs,
+               effects=[], frf_method=frf.method, n_lines=int(frf.f_hz.size))
+    if args.plots:
+        poles = closed_loop_poles(model, K, fs) if model is not None else np.zeros(0, complex)
+        _plots(Path(args.plots), resp, poles, fs, m, None)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        stab = ("stability not determined (no model; give --plant)" if m.stable is None
+                else ("stable" if m.stable else "UNSTABLE") + f" (poles of {args.plant})")
+        print(f"{K.name} on the measured FRF {args.plant_frf} ({frf.method}, {frf.f_hz.size} lines) at {fs:g} Hz: "
+              f"{stab}")
+        w = max(len(a) for a in m.axes)
+        print(f"  {'loop':<{w}}  crossover [Hz]  bandwidth [Hz]  gain margin [dB]  phase margin [deg]  disk margin")
+        for a in m.axes:
+            print(f"  {a:<{w}}  {_fmt(out['crossover_hz'][a]):>14}  {_fmt(out['bandwidth_hz'][a]):>14}  "
+                  f"{_fmt(out['gain_margin_db'][a]):>16}  {_fmt(out['phase_margin_deg'][a]):>18}  "
+                  f"{_fmt(out['disk_margin'][a], '.3f'):>11}")
+        print(f"  ||S||inf {m.S_peak_db:.2f} dB at {m.S_peak_hz:.0f} Hz; multiloop disk margin "
+              f"{m.disk_margin_mimo:.3f}")
+        for t in targets:
+            verdict = {True: "met", False: "NOT MET", None: "not evaluated"}[t["met"]]
+            print(f"    {t['target']}: {verdict} (required {t['required']}; measured {t['measured']})")
+    if args.check and not out["targets_met"]:
+        return 1
+    return 0 if m.stable is not False else 1
 
 
 def _plots(out_dir: Path, resp, poles, fs, metrics, scan) -> None:

@@ -82,7 +82,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
                 identified: Identified | StateSpaceModel | None = None, rigid_tol_hz: float | None = None,
                 identify_options: Mapping[str, Any] | None = None, start_delay: float | None = None,
                 refine: str = "auto",
-                sml_settings=None) -> DatasetFit:
+                sml_settings=None, frf: FRF | None = None) -> DatasetFit:
     """Identify (ORT), convert to modal form, fit to the estimate, refine on the FRF.
 
     Parameters
@@ -124,6 +124,9 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         note saying why.
     sml_settings : SMLSettings, optional
         Settings of the SML refinement.
+    frf : FRF, optional
+        The nonparametric FRF to refine on (default :func:`workbench.frf.estimate_frf` of the
+        dataset), e.g. an LPM estimate or a measured FRF (:func:`workbench.fit.from_frf.fit_frf`).
 
     Returns
     -------
@@ -156,7 +159,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
             bar.update(1)
 
     try:
-        frf = estimate_frf(dataset)
+        frf = estimate_frf(dataset) if frf is None else frf
         done("frf")
         if identified is None:
             identified = identify_ort(dataset, order, **dict(identify_options or {}))

@@ -9,6 +9,7 @@ import scipy.fft
 import scipy.linalg
 
 from ..errors import IdentificationError
+from ..frf_methods import is_periodic
 
 __all__ = ["PeriodicProjection", "is_periodic", "project_periodic", "project_onto_excitation",
            "DIRECT_FIR_PARAMETERS", "CG_TOLERANCE", "CG_MAX_ITERATIONS"]
@@ -55,17 +56,6 @@ class PeriodicProjection:
     Y: np.ndarray
     info: dict
     noise: np.ndarray | None = None
-
-
-def is_periodic(r: np.ndarray, period: int) -> bool:
-    """Whether ``r`` (n_exp, n, channels) repeats exactly with ``period`` samples, at least twice."""
-    n = r.shape[1]
-    if period <= 0 or n < 2 * period:
-        return False
-    k = n // period
-    blocks = r[:, : k * period].reshape(r.shape[0], k, period, r.shape[2])
-    scale = max(np.max(np.abs(r)), 1e-300)
-    return bool(np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale)
 
 
 def project_periodic(r, u, y, period: int, transient_periods: int | None) -> PeriodicProjection:
