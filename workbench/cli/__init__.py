@@ -20,7 +20,7 @@ import sys
 
 from ..errors import WorkbenchError
 
-COMMANDS = ("experiment", "identify", "modal", "frf", "fit", "design", "validate", "gap", "demo", "sweep")
+COMMANDS = ("experiment", "excitation", "identify", "modal", "frf", "fit", "design", "validate", "gap", "demo", "sweep")
 
 #: Environment variables that set the thread count of a BLAS or OpenMP; when the user sets any
 #: of them, the command leaves the threads alone.

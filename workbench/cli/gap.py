@@ -49,17 +49,41 @@ def _nominal(path):
     return model
 
 
+def gap_data(args: argparse.Namespace):
+    """``(data, fs)`` for :func:`find_gap`: a periodic dataset as it is; an FRF file, or a dataset
+    the periodic FRF cannot take (non-periodic, too few periods), as its FRF
+    (:func:`workbench.frf_methods.estimate_frf_auto`, a note on stderr)."""
+    from ..errors import DatasetError
+    from ..frf_methods import choose_frf_method, estimate_frf_auto
+    from .fit import frf_argument
+
+    frf = frf_argument(args)
+    if frf is None:
+        ds = load(args)
+        method, why = choose_frf_method(ds)
+        if method == "periodic":
+            return ds, ds.fs
+        print(f"workbench gap: note: {why}; the time-domain checks of the nonlinear effects need periodic data",
+              file=sys.stderr)
+        frf = estimate_frf_auto(ds)
+    if frf.Y_lines is None or frf.noise_cov is None or not frf.noise_dof:
+        raise DatasetError(f"DATA: expected an FRF with its line spectra and noise covariance (a workbench.frf/1 "
+                           f"file of 'workbench frf'), got a {frf.method} FRF without them; estimate it from the "
+                           "time record with 'workbench frf'")
+    return frf, frf.fs
+
+
 def run(args: argparse.Namespace) -> int:
     from ..fit.files import save_model
     from ..gap import GapSettings, find_gap
 
-    ds = load(args)
+    data, fs = gap_data(args)
     model = _nominal(args.model) if args.model else None
     kw = {}
     if args.effects:
         kw["effects"] = tuple(e.strip() for e in args.effects.split(",") if e.strip())
     settings = GapSettings(alpha=args.alpha, max_effects=args.max_effects, **kw)
-    res = find_gap(ds, model, settings=settings, progress=sys.stderr.isatty() and not args.json)
+    res = find_gap(data, model, settings=settings, progress=sys.stderr.isatty() and not args.json)
     if args.out:
         meta = {"kind": "gap-augmented model", "effects": [f.as_dict() for f in res.findings],
                 "nominal": args.model or "paper stage", "data": [str(p) for p in args.data]}
@@ -67,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         if nl:
             meta["nonlinear"] = [{"effect": f.name, "stage_effect": f.effect.to_text(), "parameters": f.parameters}
                                  for f in nl]
-        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=meta, fs=ds.fs)
+        save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=meta, fs=fs)
     if args.plots:
         from ..plots import save_figure
         from ..sections import gap_figures

@@ -56,6 +56,28 @@ def _grid(frf) -> tuple[int, np.ndarray, str]:
                   f"{moved:.2g} relative; the fits use the exact frequencies)")
 
 
+#: Lines whose relative standard deviation ``||std(G)||_F / ||G||_F`` exceeds this are left out
+#: of the periodic equivalent (the start only; the fits weight every line by its variance).
+START_MAX_REL_STD = 0.3
+
+
+def _reliable_lines(frf):
+    """``frf`` without its noise-dominated lines (when it has a variance), and a note."""
+    var = np.asarray(frf.var, float)
+    if not np.all(np.isfinite(var)):
+        return frf, ""
+    rel = np.sqrt(var.sum(axis=(1, 2)) / np.maximum(np.sum(np.abs(np.asarray(frf.G)) ** 2, axis=(1, 2)), 1e-300))
+    keep = rel <= START_MAX_REL_STD
+    if np.all(keep) or np.sum(keep) < 8:
+        return frf, ""
+    sub = {"f_hz": np.asarray(frf.f_hz)[keep], "G": np.asarray(frf.G)[keep], "var": var[keep]}
+    if getattr(frf, "lines", None) is not None and np.size(frf.lines) == keep.size:
+        sub["lines"] = np.asarray(frf.lines)[keep]
+    return dataclasses.replace(frf, **sub), (f"start: {int(np.sum(~keep))} of {keep.size} lines with a relative "
+                                            f"standard deviation above {START_MAX_REL_STD:g} left out of the "
+                                            "subspace estimate")
+
+
 def periodic_equivalent(frf) -> tuple[Dataset, str]:
     """The noise-free periodic open-loop record whose response at its lines is ``frf.G``.
 
@@ -65,7 +87,10 @@ def periodic_equivalent(frf) -> tuple[Dataset, str]:
     if not getattr(frf, "fs", 0):
         raise FitError("frf.fs: the fit's structure is sampled (ZOH at the sample rate); a continuous-time FRF "
                        "needs the sample rate it will be used at (load_frf(..., fs=), --fs)")
+    frf, dropped = _reliable_lines(frf)
     N, k, note = _grid(frf)
+    if dropped:
+        note = "; ".join(x for x in (note, dropped) if x)
     G = np.asarray(frf.G)
     l, m = G.shape[1:]
     n_bins = N // 2 + 1
