@@ -91,10 +91,13 @@ def run(args: argparse.Namespace) -> int:
     start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
-        fit = fit_dataset if frf_input is None else fit_frf
-        out = fit(ds if frf_input is None else frf_input, order=args.order, options=options, settings=settings,
-                  **start_kw, progress=not args.no_progress and not args.json, refine=args.refine,
-                  sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        common = dict(order=args.order, options=options, settings=settings, **start_kw,
+                      progress=not args.no_progress and not args.json, refine=args.refine,
+                      sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+        if frf_input is not None:
+            out = fit_frf(frf_input, **common)
+        else:
+            out = fit_dataset(ds, frf=_dataset_frf(ds), **common)
         res = out.result
         check, check_note = _self_check(res, out.frf, fs)
     errors = {"start": frf_errors(res.start, out.frf, fs)}
@@ -158,6 +161,19 @@ def run(args: argparse.Namespace) -> int:
             quality = f"self-check unavailable ({check_note})"
         print(f"fit {status}; {quality}; {seconds['wall']:.1f} s; wrote {args.out}")
     return 0 if res.converged else 1
+
+
+def _dataset_frf(ds):
+    """The FRF the fit refines on when periodic averaging cannot give it (non-periodic records,
+    too few periods for its noise covariance): :func:`workbench.frf_methods.estimate_frf_auto`,
+    with its note on stderr; None (the periodic FRF) otherwise."""
+    from ..frf_methods import choose_frf_method, estimate_frf_auto
+
+    method, why = choose_frf_method(ds)
+    if method in ("periodic", "robust-bla"):
+        return None
+    print(f"workbench fit: note: {why}", file=sys.stderr)
+    return estimate_frf_auto(ds)
 
 
 def frf_argument(args: argparse.Namespace):
