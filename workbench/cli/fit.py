@@ -164,14 +164,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dataset_frf(ds):
-    """The FRF the fit refines on when periodic averaging cannot give it (non-periodic records,
-    too few periods for its noise covariance): :func:`workbench.frf_methods.estimate_frf_auto`,
-    with its note on stderr; None (the periodic FRF) otherwise."""
-    from ..frf_methods import choose_frf_method, estimate_frf_auto
+    """The FRF the fit refines on when periodic averaging cannot give one (a non-periodic record, r
+    not exactly periodic, fewer than two periods after the transient):
+    :func:`workbench.frf_methods.estimate_frf_auto`, with its note on stderr; None (the periodic
+    FRF, as before) otherwise."""
+    from ..frf_methods import choose_frf_method, estimate_frf_auto, is_periodic
 
-    method, why = choose_frf_method(ds)
-    if method in ("periodic", "robust-bla"):
+    n_tr = int(ds.metadata.get("transient_periods", 1))
+    if ds.period and is_periodic(ds.r, ds.period) and ds.n_periods - n_tr >= 2:
         return None
+    method, why = choose_frf_method(ds)
     print(f"workbench fit: note: {why}", file=sys.stderr)
     return estimate_frf_auto(ds)
 
