@@ -54,7 +54,8 @@ def run(frf_path: str, fitted_path: str, band: tuple[float, float], order: int =
     fit_f, fit_z = model.frequency_hz[fl], model.zeta[fl]
     inside = (fit_f >= band[0]) & (fit_f <= band[1])
     t0 = time.perf_counter()
-    peer = ema.Model(frf=full, freq=grid, lower=band[0], upper=band[1] + df, pol_order_high=order, frf_form="receptance")
+    peer = ema.Model(frf=full, freq=grid, lower=band[0], upper=band[1] + df, pol_order_high=order,
+                     frf_form="receptance")
     peer.get_poles(method="lscf", show_progress=False)
     peer.select_closest_poles(list(fit_f[inside]), f_window=20)
     H, _ = peer.get_constants(method="lsfd", whose_poles="own", FRF_ind="all")
