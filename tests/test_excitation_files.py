@@ -18,7 +18,7 @@ from workbench.experiment import ExperimentConfig, run_experiment
 from workbench.simulate import simulate_closed_loop
 from workbench.stage import Stage
 
-ARGS = ["--fs", "2000", "--periods", "4", "--seed", "3"]
+ARGS = ["--fs", "2000", "--period", "1000", "--periods", "4", "--seed", "3"]
 
 
 def play_from_file(path, noise_std, sim_rng):
@@ -41,7 +41,7 @@ def play_from_file(path, noise_std, sim_rng):
 
 
 def test_files_played_as_the_rig_give_the_built_in_experiment(tmp_path):
-    built_in = run_experiment(None, ExperimentConfig(fs=2000.0, period=2000, n_periods=4, band=(1.0, 800.0)), 3)
+    built_in = run_experiment(None, ExperimentConfig(fs=2000.0, period=1000, n_periods=4, band=(1.0, 800.0)), 3)
     out = run_json("excitation", "--out", tmp_path / "r.csv", *ARGS, "--crest-tries", "1")
     assert len(out["files"]) == 6 and out["transient_periods"] == 2
     # the built-in experiment's noise stream: the simulation's half of the seed, one child per call
@@ -50,7 +50,7 @@ def test_files_played_as_the_rig_give_the_built_in_experiment(tmp_path):
     for j, f in enumerate(out["files"]):
         recorded.append(play_from_file(Path(f), built_in.metadata["noise_std"], sim_rng if j == 0 else None))
     ds = load_dataset(recorded)       # the recorded files, read without editing
-    assert ds.period == 2000 and ds.n_periods == 4 and ds.r_entry == "input"
+    assert ds.period == 1000 and ds.n_periods == 4 and ds.r_entry == "input"
     assert ds.metadata["transient_periods"] == 2
     np.testing.assert_array_equal(ds.r, built_in.r)
     # the loop from the files is the built-in loop (noise-free parts; the noise streams differ)
