@@ -40,8 +40,9 @@ def register(subparsers) -> None:
                    help="plant model file (workbench.model/1: fitted, identified or your own); default the stage")
     p.add_argument("--plant-frf", default=None, dest="plant_frf", metavar="FRF",
                    help="close the loop on a measured FRF (workbench.frf/1 .npz, .mat, .csv or .uff at the "
-                        "controller's rate): S, T, margins and ||S||inf on the measured response; the poles "
-                        "(stability, damping) from --plant MODEL when given")
+                        "controller's rate): S, T, margins and ||S||inf on the measured response (--plots adds "
+                        "Nyquist plots, per loop and the characteristic loci); the poles (stability, damping) "
+                        "from --plant MODEL when given")
     p.add_argument("--fs", type=float, default=None, metavar="HZ",
                    help="sample rate of the --plant-frf file when it has none (UFF 58)")
     p.add_argument("--effect", action="append", default=[], metavar="SPEC",
@@ -235,7 +236,7 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
                effects=[], frf_method=frf.method, n_lines=int(frf.f_hz.size))
     if args.plots:
         poles = closed_loop_poles(model, K, fs) if model is not None else np.zeros(0, complex)
-        _plots(Path(args.plots), resp, poles, fs, m, None)
+        _plots(Path(args.plots), resp, poles, fs, m, None, nyquist=True)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -259,8 +260,9 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
     return 0 if m.stable is not False else 1
 
 
-def _plots(out_dir: Path, resp, poles, fs, metrics, scan) -> None:
+def _plots(out_dir: Path, resp, poles, fs, metrics, scan, nyquist: bool = False) -> None:
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -269,8 +271,11 @@ def _plots(out_dir: Path, resp, poles, fs, metrics, scan) -> None:
     from ..plots import save_figure
 
     band = metrics.flexible_bands_hz or None
-    figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp),
-            "pole_map.png": pc.damping_map(poles, fs, band_hz=band)}
+    figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp)}
+    if nyquist:   # the measured loop: per-axis and characteristic-loci Nyquist plots
+        figs["nyquist.png"] = pc.loop_nyquist(resp)
+    if np.size(poles):
+        figs["pole_map.png"] = pc.damping_map(poles, fs, band_hz=band)
     if scan is not None:
         figs["scan_error.png"] = pc.scan_error(scan)
     for name, fig in figs.items():

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from . import save_figure
 from ._common import continuous_poles, db, figure_axes, pole_sets
 
-__all__ = ["loop_bode", "sensitivity_sigma", "damping_map", "scan_error", "add_control_section"]
+__all__ = ["loop_bode", "sensitivity_sigma", "loop_nyquist", "damping_map", "scan_error", "add_control_section"]
 
 
 def _responses(resp):
@@ -75,6 +75,33 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     ax.set_ylim(-60, 20)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8)
+    return fig
+
+
+def loop_nyquist(resp, fig=None, *, radius: float = 3.0):
+    """Nyquist plots near -1: each loop's ``L_ii`` (left) and the characteristic loci, the
+    eigenvalues of ``L`` per frequency (right, the MIMO loop), with the unit circle around -1."""
+    fig = fig or Figure(figsize=(10, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    L = np.asarray(resp.L)
+    names = list(resp.output_names) or [f"loop {i + 1}" for i in range(L.shape[1])]
+    for i, name in enumerate(names):
+        axes[0].plot(L[:, i, i].real, L[:, i, i].imag, lw=0.8, label=name)
+    eig = np.linalg.eigvals(L)
+    for j in range(eig.shape[1]):
+        axes[1].plot(eig[:, j].real, eig[:, j].imag, ".", ms=1.0, color=f"C{j % 10}")
+    t = np.linspace(0, 2 * np.pi, 200)
+    for ax, title in zip(axes, ("loops L_ii", "characteristic loci (eigenvalues of L)")):
+        ax.plot(-1 + np.cos(t), np.sin(t), "k:", lw=0.6)
+        ax.plot([-1], [0], "k+", ms=8)
+        ax.set_xlim(-radius, radius)
+        ax.set_ylim(-radius, radius)
+        ax.set_aspect("equal")
+        ax.grid(True, lw=0.3)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("Re")
+    axes[0].set_ylabel("Im")
+    axes[0].legend(fontsize=7)
     return fig
 
 
