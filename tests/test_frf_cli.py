@@ -108,3 +108,11 @@ def test_frf_command_on_a_non_periodic_record(tmp_path):
     assert frf.f_hz.size == out["n_lines"] and np.isfinite(frf.var).all()
     code, _, err = run("frf", tmp_path / "noise.npz", "--out", tmp_path / "g.npz", "--method", "robust-bla")
     assert code == 2 and "period: the robust BLA needs a periodic dataset" in err
+
+
+def test_gap_refuses_an_analyser_frf_without_its_noise_model(tmp_path, measured):
+    """The gap workflow needs the line spectra and the noise covariance (an FRF of 'workbench frf')."""
+    Gm, var = measured
+    write("csv", tmp_path / "g.csv", Gm, var)
+    code, _, err = run("gap", tmp_path / "g.csv")
+    assert code == 2 and "DATA: expected an FRF with its line spectra and noise covariance" in err
