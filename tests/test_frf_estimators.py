@@ -112,7 +112,7 @@ def test_three_periods_with_a_transient():
     assert abs(e.mean() - 1.0) < 0.35, e.mean()       # leverage-corrected noise: mean about 1
 
 
-def duffing(A, M=10, seed=0, noise=1e-4, cubic=1.0, N=256, n_periods=3, sub=4):
+def duffing(A, M=10, seed=0, noise=1e-4, cubic=1.0, N=256, n_periods=3, sub=4, transient=None):
     """``x'' + 2 zeta w x' + w^2 (x + cubic x^3) = w^2 f(t)``, f a random-phase odd multisine
     (continuous, sampled exactly), RK4 at ``sub`` steps per sample; ``M`` realizations."""
     fs = float(N)
@@ -145,7 +145,7 @@ def duffing(A, M=10, seed=0, noise=1e-4, cubic=1.0, N=256, n_periods=3, sub=4):
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     y = y + noise * rng.standard_normal(y.shape)
     ds = Dataset(fs=fs, r=u[..., None], u=u[..., None], y=y[..., None], period=N, r_entry="input",
-                 metadata={"transient_periods": n_periods - 1})
+                 metadata={"transient_periods": n_periods - 1 if transient is None else transient})
     U = np.fft.rfft(u[:, -N:], axis=1)[:, lines]
     return ds, U, noise**2 * N
 
@@ -172,11 +172,18 @@ def test_robust_bla_separates_noise_and_nonlinear_distortion(bla_levels):
     np.testing.assert_allclose(noise_ratio, 1.0, atol=0.3)         # the noise does not rise with the level
 
 
-def test_robust_bla_of_a_linear_system_has_no_nonlinear_variance():
-    ds, _, _ = duffing(0.3, cubic=0.0, seed=4)
+@pytest.mark.parametrize("n_periods, transient", [(3, 2), (5, 2)])
+def test_robust_bla_of_a_linear_system_has_no_nonlinear_variance(n_periods, transient):
+    """One period per realization (noise from the even lines) or three (from the periods)."""
+    ds, U, s2 = duffing(0.3, cubic=0.0, seed=4, n_periods=n_periods, transient=transient)
     frf = robust_bla(ds)
+    assert frf.n_periods == n_periods - transient
     ratio = np.mean(frf.var[:, 0, 0] / frf.var_noise[:, 0, 0])
     assert 0.6 < ratio < 1.5, ratio                              # total = noise (F-distributed, 9 dof)
+    # the noise variance of the BLA: the output noise N sigma^2 / |U|^2 per realization and period, over M P
+    P = frf.n_periods
+    level = np.median(U.shape[0] * P * frf.var_noise[:, 0, 0] * np.mean(np.abs(U) ** 2, axis=0)) / s2
+    assert abs(level - 1) < 0.3, level
 
 
 def test_estimators_refuse_bad_data():
