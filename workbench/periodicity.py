@@ -39,7 +39,7 @@ import numpy as np
 
 from .errors import DatasetError
 
-__all__ = ["PeriodDetection", "TransientCheck", "period_spread", "detect_period", "detect_transient",
+__all__ = ["PeriodDetection", "is_periodic", "TransientCheck", "period_spread", "detect_period", "detect_transient",
            "prepare_periodic", "MAX_SPREAD", "DECORRELATED", "HARMONIC_FACTOR", "TRANSIENT_RATIO"]
 
 #: A signal repeats when its periods differ by at most this fraction of its rms (the rms of a
@@ -303,3 +303,19 @@ def prepare_periodic(ds, *, detect: bool = True):
                              f"{TRANSIENT_RATIO:g}): all {check.n_periods} periods used")
             ds = ds.replace(metadata=md)
     return ds, notes
+
+
+def is_periodic(r: np.ndarray, period: int, max_spread: float = MAX_SPREAD) -> bool:
+    """Whether ``r`` (n_exp, n, channels) repeats with ``period`` samples, at least twice: exactly,
+    or within its noise (a spread between periods of at most ``max_spread`` of its rms,
+    :func:`period_spread`; the periodic methods average the periods)."""
+    r = np.asarray(r)
+    n = r.shape[1]
+    if period <= 0 or n < 2 * period:
+        return False
+    k = n // period
+    blocks = r[:, : k * period].reshape(r.shape[0], k, period, r.shape[2])
+    scale = max(float(np.max(np.abs(r))), 1e-300)
+    if np.max(np.abs(blocks - blocks[:, :1])) <= 1e-9 * scale:
+        return True
+    return bool(period_spread(r, int(period)) <= max_spread)

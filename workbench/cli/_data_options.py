@@ -125,8 +125,9 @@ NOTES_KEY = "data_notes"
 
 
 def data_notes(ds) -> list[str]:
-    """What :func:`load` decided about the record (the detected period, a transient first period)."""
-    return list(ds.metadata.get(NOTES_KEY, []))
+    """What :func:`load` decided about the record (the detected period, a transient first period);
+    none for ``ds = None`` (an FRF file given instead of a record)."""
+    return [] if ds is None else list(ds.metadata.get(NOTES_KEY, []))
 
 
 def load(args: argparse.Namespace):

@@ -1,5 +1,6 @@
 """``workbench fit DATA --out MODEL.npz``: identify, convert to modal form, fit, save
-(:func:`workbench.fit.fit_dataset`, the same orchestration as the demo)."""
+(:func:`workbench.fit.fit_dataset`, the same orchestration as the demo); ``DATA`` may be one
+FRF file instead (:func:`workbench.fit.from_frf.fit_frf`)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,10 @@ def register(subparsers) -> None:
             "Either way the fit checks itself: its SML cost against the cost's distribution for a right "
             "model (consistent, cost per degree of freedom, p-value; docs/fit.md). Writes the "
             "continuous-time fitted model (workbench.model/1) with the modal parameters and their "
-            "standard deviations as extras."
+            "standard deviations as extras. DATA may instead be one FRF file (workbench.frf/1 .npz, .mat, "
+            ".csv or .uff; 'workbench frf' or an analyser's): the start is then the subspace estimate of its "
+            "noise-free periodic equivalent and the fits run on the FRF (SML with its noise covariance, else "
+            "weighted by its variance; without a variance the sigmas are not available)."
         ),
     )
     add_data_arguments(p)
@@ -83,34 +87,40 @@ def run(args: argparse.Namespace) -> int:
     from ..fit import FitSettings, FitWarning, StructureOptions, fit_dataset, fit_summary, frf_errors, save_fitted_model
     from ..fit.dataset import error_bands
     from ..fit.files import modal_std_arrays
+    from ..fit.from_frf import fit_frf
     from ..fit.sml import SMLSettings
 
     t0 = time.perf_counter()
-    ds = load(args)
+    frf_input = frf_argument(args)
+    ds = load(args) if frf_input is None else None
+    fs = ds.fs if ds is not None else frf_input.fs
     settings = FitSettings(method=args.solver, max_iter=args.max_iter)
     options = StructureOptions(rigid_outputs=args.rigid_outputs, fit_delay=args.fit_delay is not None,
                                fit_feedthrough=args.fit_feedthrough, parasitic=_parasitic(args.parasitic))
     start_kw = _start_options(args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
+        common = dict(order=args.order, options=options, settings=settings, **start_kw,
+                      progress=not args.no_progress and not args.json, refine=args.refine,
+                      sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
         try:
-            out = fit_dataset(ds, order=args.order, options=options, settings=settings, **start_kw,
-                              progress=not args.no_progress and not args.json, refine=args.refine,
-                              output_kind=args.output_kind,
-                              sml_settings=SMLSettings(max_iter=args.max_iter) if args.refine != "frf" else None)
+            if frf_input is not None:
+                out = fit_frf(frf_input, **common)
+            else:
+                out = fit_dataset(ds, frf=_dataset_frf(ds), output_kind=args.output_kind, **common)
         except WorkbenchError as exc:
-            raise _stopped(exc, args, ds) from exc
+            raise _stopped(exc, args, fs) from exc
         res = out.result
-        check, check_note = _self_check(res, out.frf, ds.fs)
-    bands = error_bands(ds.fs, out.frf.f_hz)  # over the excited band
-    errors = {"start": frf_errors(res.start, out.frf, ds.fs, bands=bands)}
+        check, check_note = _self_check(res, out.frf, fs)
+    bands = error_bands(fs, out.frf.f_hz)  # over the excited band
+    errors = {"start": frf_errors(res.start, out.frf, fs, bands=bands)}
     if len(res.history) > 1:
-        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, ds.fs, bands=bands)
-    errors["refined"] = frf_errors(res.model, out.frf, ds.fs, bands=bands)
+        errors["subspace_fit"] = frf_errors(res.history[0], out.frf, fs, bands=bands)
+    errors["refined"] = frf_errors(res.model, out.frf, fs, bands=bands)
     low_snr = out.frf.low_snr_bands_hz() if hasattr(out.frf, "low_snr_bands_hz") else ()
     trusted = _trusted_lines(out.frf)
     if trusted is not None:  # bands without such lines: None
-        errors["refined_snr_ok"] = frf_errors(res.model, trusted, ds.fs, bands=bands)
+        errors["refined_snr_ok"] = frf_errors(res.model, trusted, fs, bands=bands)
     else:
         errors["refined_snr_ok"] = None
     meta = {"source": args.data[0] if len(args.data) == 1 else list(args.data), "order": int(out.identified.order),
@@ -125,13 +135,13 @@ def run(args: argparse.Namespace) -> int:
     seconds = dict(out.timings, wall=time.perf_counter() - t0)
     for w in caught:
         print(f"workbench fit: warning: {w.message}", file=sys.stderr)
-    delay_note = _delay_note(res, ds.fs) if options.fit_delay else ""
+    delay_note = _delay_note(res, fs) if options.fit_delay else ""
     if delay_note:
         print(f"workbench fit: warning: {delay_note}", file=sys.stderr)
     if args.json:
         summary = fit_summary(res)
         summary.update(order=int(out.identified.order), frf_errors=errors, seconds=seconds, out=str(args.out),
-                       fs=float(ds.fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
+                       fs=float(fs), start_notes=list(out.start_notes), rigid_evidence=out.rigid_evidence,
                        identify_notes=_identify_notes(out.identified), delay_note=delay_note or None,
                        data_notes=data_notes(ds),
                        identified={k: getattr(out.identified, k, None) for k in ("order", "horizon", "weighting",
@@ -196,7 +206,7 @@ def _status(res) -> str:
     return "iteration_limit" if any(_at_limit(r) for r in res.reports) else "not_converged"
 
 
-def _stopped(exc, args: argparse.Namespace, ds):
+def _stopped(exc, args: argparse.Namespace, fs: float):
     """The error of a fit that stopped at a step, saying which; the identified model is kept
     (beside ``--out``, as ``NAME.identified.npz``) when the identification was done."""
     step = getattr(exc, "step", None)
@@ -212,9 +222,45 @@ def _stopped(exc, args: argparse.Namespace, ds):
                 "method": identified.method, "weighting": identified.weighting, "notes": list(identified.notes),
                 "dataset": args.data[0] if len(args.data) == 1 else list(args.data)}
         save_model(path, identified.model, extras={"singular_values": identified.singular_values},
-                   metadata=jsonable(meta), fs=ds.fs)
+                   metadata=jsonable(meta), fs=fs)
         kept = f"; the identified model (order {identified.order}) is kept in {path} (fit from it with --from {path})"
     return type(exc)(f"step '{step}' stopped: {exc}{kept}")
+
+
+def _dataset_frf(ds):
+    """The FRF the fit refines on when periodic averaging cannot give one (a non-periodic record, r
+    not exactly periodic, fewer than two periods after the transient):
+    :func:`workbench.frf_methods.estimate_frf_auto`, with its note on stderr; None (the periodic
+    FRF, as before) otherwise."""
+    from ..frf_methods import choose_frf_method, estimate_frf_auto, is_periodic
+
+    n_tr = int(ds.metadata.get("transient_periods", 1))
+    if ds.period and is_periodic(ds.r, ds.period) and ds.n_periods - n_tr >= 2:
+        return None
+    method, why = choose_frf_method(ds)
+    print(f"workbench fit: note: {why}", file=sys.stderr)
+    return estimate_frf_auto(ds)
+
+
+def frf_argument(args: argparse.Namespace):
+    """The FRF of ``DATA`` when it is one FRF file (:func:`workbench.frf_files.is_frf_file`), else None.
+
+    ``--fs`` sets (or overrides) its sample rate; the other CSV options do not apply to it.
+    """
+    from ..errors import DatasetError
+    from ..frf_files import is_frf_file, load_frf
+
+    paths = list(args.data)
+    if len(paths) != 1 or not is_frf_file(paths[0]):
+        if any(is_frf_file(p) for p in paths):
+            raise DatasetError(f"DATA: expected one FRF file or dataset files, got {paths}")
+        return None
+    given = [k for k in ("period", "inputs", "outputs", "references", "r_entry") if getattr(args, k, None)]
+    if given or getattr(args, "open_loop", False):
+        name = given[0] if given else "open_loop"
+        raise DatasetError(f"--{name.replace('_', '-')}: applies to dataset CSV files, not to the FRF file "
+                           f"{paths[0]}")
+    return load_frf(paths[0], fs=args.fs)
 
 
 def _parasitic(text):

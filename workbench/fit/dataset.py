@@ -82,7 +82,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
                 identified: Identified | StateSpaceModel | None = None, rigid_tol_hz: float | None = None,
                 identify_options: Mapping[str, Any] | None = None, start_delay: float | None = None,
                 refine: str = "auto",
-                sml_settings=None, output_kind: str | None = None) -> DatasetFit:
+                sml_settings=None, output_kind: str | None = None, frf: FRF | None = None) -> DatasetFit:
     """Identify (ORT), convert to modal form, fit to the estimate, refine on the FRF.
 
     Parameters
@@ -131,6 +131,9 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
         acceleration a constant) and accelerations a feedthrough, which is then fitted.
         Default: from the units of the output columns (:func:`workbench.data.output_kind`),
         else ``"displacement"``. ``rigid`` and ``options.fit_feedthrough`` given explicitly win.
+    frf : FRF, optional
+        The nonparametric FRF to refine on (default :func:`workbench.frf.estimate_frf` of the
+        dataset), e.g. an LPM estimate or a measured FRF (:func:`workbench.fit.from_frf.fit_frf`).
 
     Returns
     -------
@@ -167,7 +170,7 @@ def fit_dataset(dataset, *, order: int | None = None, options: StructureOptions 
     rigid, options = _structure_for_output(dataset, output_kind, rigid, options, kind_notes)
     step, partial = STEPS[0], {}
     try:
-        frf = estimate_frf(dataset)
+        frf = estimate_frf(dataset) if frf is None else frf
         partial["frf"] = frf
         done("frf")
         step = "identify"
