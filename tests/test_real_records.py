@@ -174,7 +174,9 @@ def test_realizations_of_one_period_each_are_experiments_of_one_input(tmp_path):
     code, out, err = run("fit", path, *cols, "--samples", ranges, "--out", tmp_path / "f.npz", "--json", "--quiet")
     assert code == 0, err
     fit = json.loads(out)
-    assert any("6 realizations of one period each" in n and "nonlinear distortion" in n for n in fit["start_notes"])
+    # the robust best linear approximation over the realizations (the FRF layer's choice for them):
+    # its note says the spread holds the nonlinear distortion (the nonlinear variance)
+    assert any("6 realizations" in n and "nonlinear" in n for n in fit["start_notes"]), fit["start_notes"]
     flex = sorted(m["frequency_hz"] for m in fit["modes"] if m["kind"] == "flexible")
     np.testing.assert_allclose(flex, F_SMALL, rtol=1e-3)
 

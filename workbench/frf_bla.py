@@ -57,7 +57,8 @@ def robust_bla(dataset, *, n_transient: int | None = None, threshold: float = 1e
         Periodic; ``n_experiments = M m`` with ``M >= 2`` (realization ``i`` is experiments
         ``i m .. i m + m - 1``); at least one period after the transient.
     n_transient : int, optional
-        Leading periods to drop; default ``dataset.metadata["transient_periods"]`` or 1.
+        Leading periods to drop; default ``dataset.metadata["transient_periods"]`` or 1, at most
+        ``n_periods - 1`` (one period per realization drops none).
     threshold : float
         Relative amplitude of ``r`` above which a line counts as excited.
 
@@ -70,7 +71,8 @@ def robust_bla(dataset, *, n_transient: int | None = None, threshold: float = 1e
     if not getattr(dataset, "period", 0):
         raise DatasetError("period: the robust BLA needs a periodic dataset (period > 0), got period = 0")
     if n_transient is None:
-        n_transient = int(dataset.metadata.get("transient_periods", 1))
+        # one period per realization: nothing to drop (a lead-in is cut before, e.g. --samples)
+        n_transient = min(int(dataset.metadata.get("transient_periods", 1)), dataset.n_periods - 1)
     if int(n_transient) != n_transient or n_transient < 0:
         raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
     n_transient = int(n_transient)

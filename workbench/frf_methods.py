@@ -50,10 +50,13 @@ def choose_frf_method(dataset) -> tuple[str, str]:
     m, l, n_exp = dataset.n_inputs, dataset.n_outputs, dataset.n_experiments
     if not dataset.period:
         return "lpm", "method lpm: the record is not periodic (period = 0)"
+    if dataset.n_periods == 1 and _realizations_differ(dataset.r, m):
+        return "robust-bla", (f"method robust-bla: {n_exp // m} realizations of {m} experiment(s) with different "
+                              "excitations, one period each")
     if not is_periodic(dataset.r, dataset.period):
         return "lpm", (f"method lpm: r does not repeat exactly with the period {dataset.period} (a measured "
                        "excitation); the record is treated as non-periodic")
-    n_tr = int(dataset.metadata.get("transient_periods", 1))
+    n_tr = min(int(dataset.metadata.get("transient_periods", 1)), dataset.n_periods - 1)
     P = dataset.n_periods - n_tr
     if _realizations_differ(dataset.r, m) and P >= 1:
         return "robust-bla", (f"method robust-bla: {n_exp // m} realizations of {m} experiment(s) with different "
