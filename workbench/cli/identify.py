@@ -23,7 +23,9 @@ def register(subparsers) -> None:
     add_data_arguments(p)
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
     p.add_argument("--order", type=int, default=None, metavar="N",
-                   help="model order (default: automatic, at most what the data support)")
+                   help="model order (default: automatic: for a non-periodic record the order whose estimate "
+                        "simulates held-out parts of the record best, else from the singular values; at most what "
+                        "the data support; the evidence is in the notes and --json)")
     p.add_argument("--weighting", choices=("n4sid", "moesp", "cva"), default="moesp",
                    help="subspace weighting (default moesp)")
     p.add_argument("--horizon", type=int, default=None, metavar="I",
@@ -37,7 +39,8 @@ def register(subparsers) -> None:
                         "at least min(0.5 Hz, 5e-5 fs)); recorded in the model file for 'modal' and 'fit'")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object: order, order_auto, singular_values, seconds, rigid_tol_hz, fs, "
-                        "method, notes, modes, fit_percent (simulation VAF per output, on the data identified from)")
+                        "method, notes, modes, fit_percent (simulation VAF per output, on the data identified from), "
+                        "order_selection (the automatic order's criterion per candidate order, or null)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write singular_values.png and poles.png to DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -75,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
                           "singular_values": res.singular_values.tolist(),
                           "seconds": res.seconds, "rigid_tol_hz": res.rigid_tol_hz, "fs": data.fs,
                           "method": res.method, "notes": notes, "modes": modes,
-                          "fit_percent": res.fit_percent.tolist()}))
+                          "fit_percent": res.fit_percent.tolist(),
+                          "order_selection": res.diagnostics.get("order_selection")}))
     else:
         flex = [m for m in modes if m["kind"] == "flexible"]
         n_rigid = sum(m["kind"] == "rigid" for m in modes)

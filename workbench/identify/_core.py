@@ -13,8 +13,17 @@ import numpy as np
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
 from ..models import StateSpaceModel
+from ._order import OrderSelection, order_by_validation, reestimate_stable
 from ._projection import is_periodic, project_onto_excitation, project_periodic
-from ._subspace import DeterministicData, ExcitedLines, SubspaceFit, default_horizon, subspace_step
+from ._subspace import (
+    DeterministicData,
+    ExcitedLines,
+    SubspaceFit,
+    default_horizon,
+    model_of_order,
+    subspace_step,
+    subspace_svd,
+)
 
 Weighting = Literal["n4sid", "moesp", "cva"]
 Method = Literal["auto", "periodic", "projection", "raw"]
@@ -344,14 +353,19 @@ class IdentifySettings:
         :attr:`Identified.rigid_tol_hz`).
     progress : bool
         Show a progress bar (tqdm). Default False.
-    noise_compensation : bool
+    noise_compensation : bool or None
         Periodic method: remove the expected contribution of the noise left in the averaged
         period from the Gram matrix of the subspace step, with the noise covariance per line
         estimated from the period-to-period spread (needs at least two steady-state
         periods; see ``subspace_step``). Without it the noise biases the poles (damping up,
         frequency down) in proportion to the noise power per excited line: small for the
         project's default experiment, not for a full multisine (the excitation power spread
-        over every line) with 8-10 % measurement noise at 12 kHz. Default False.
+        over every line) with 8-10 % measurement noise at 12 kHz. Default None: decided from
+        the data (:func:`_compensation_decision`, with a note): on when the noise left in the
+        averaged period is above :data:`NOISE_COMPENSATION_MIN_RATIO` of its power and its
+        covariance has at least ``m + l`` degrees of freedom, unless compensating changes the
+        automatic order or the number of rigid-body poles (then off, with a note saying so);
+        for the MOESP weighting only (the others: off unless asked for).
 
     Examples
     --------
@@ -373,7 +387,7 @@ class IdentifySettings:
     feedthrough: bool = True
     rigid_tol_hz: float | None = None
     progress: bool = False
-    noise_compensation: bool = False
+    noise_compensation: bool | None = None
 
     def __post_init__(self):
         _choice(self.weighting, _WEIGHTINGS, "weighting")
@@ -382,8 +396,12 @@ class IdentifySettings:
             object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
         for name in ("feedthrough", "progress", "noise_compensation"):
             value = getattr(self, name)
+            if value is None and name == "noise_compensation":
+                continue
             if not isinstance(value, (bool, np.bool_)):
-                raise IdentificationError(f"{name}: expected True or False, got {value!r}")
+                raise IdentificationError(f"{name}: expected True or False"
+                                          f"{' (or None: from the data)' if name == 'noise_compensation' else ''}, "
+                                          f"got {value!r}")
             object.__setattr__(self, name, bool(value))
         tol = self.rigid_tol_hz
         if tol is not None:
@@ -513,7 +531,139 @@ def _subspace_options(settings: IdentifySettings) -> dict:
     """The keyword arguments of :func:`subspace_step` that come from the settings."""
     return dict(order=settings.order, max_order=settings.max_order, weighting=settings.weighting,
                 feedthrough=settings.feedthrough, progress=settings.progress,
-                noise_compensation=settings.noise_compensation)
+                noise_compensation=bool(settings.noise_compensation))
+
+
+def _max_horizon(n_samples: int, n_exp: int, m: int, l: int) -> int:
+    """The largest horizon ``i`` whose Hankel matrices of ``n_exp`` records of ``n_samples``
+    samples have at least twice as many columns as rows (``n_exp (n - 2 i + 1) >= 4 (m + l) i``)."""
+    return (n_exp * (n_samples + 1)) // (2 * n_exp + 4 * (m + l))
+
+
+def _estimate(prepared: _Prepared, fs: float, i: int, settings: IdentifySettings,
+              extra: dict) -> tuple[SubspaceFit, OrderSelection | None]:
+    """The subspace step with the order chosen by what predicts when none is given.
+
+    Open-loop non-periodic records (a stable structure):
+    :func:`~workbench.identify._order.order_by_validation` (the order whose estimates on part of
+    the record simulate the held-out parts best), then the estimate on the whole record
+    (:func:`~workbench.identify._order.reestimate_stable`: unstable poles lower the order unless
+    their reflection simulates no worse). Periodic data: the noise compensation decided from the
+    data (:func:`_compensation_decision`) and the singular-value rule of :func:`subspace_step`, as
+    for closed-loop projected records and records too short to hold a part out.
+    """
+    data = prepared.data
+    opts = _subspace_options(settings)
+    bd_weighting = extra.get("bd_weighting", "relative")
+    stable = extra.get("stable_beyond_hz")
+    if data.excited is not None and settings.noise_compensation is None:
+        fit, note = _compensation_decision(prepared, fs, i, settings, extra)
+        if fit is None:
+            fit = _fixed_order(data, fs, i, dataclasses.replace(settings, noise_compensation=False), extra)
+        return (dataclasses.replace(fit, order_note="; ".join(x for x in (fit.order_note, note) if x)), None)
+    if settings.order is not None or data.excited is not None or stable is None:
+        return _fixed_order(data, fs, i, settings, extra), None
+    E, _, m = data.u.shape
+    l = data.y.shape[2]
+    selection = order_by_validation(data, fs=fs, horizon=i, max_order=settings.max_order,
+                                    weighting=settings.weighting, feedthrough=settings.feedthrough,
+                                    bd_weighting=bd_weighting, stable_beyond_hz=stable,
+                                    horizon_for=lambda n: _max_horizon(n, E, m, l))
+    if selection is None:
+        return subspace_step(data, fs=fs, horizon=i, **opts, **extra), None
+    svd = subspace_svd(data, fs=fs, horizon=i, weighting=settings.weighting, progress=settings.progress)
+    n = min(selection.order, svd.n_max)
+    est, n_used, note = reestimate_stable(svd, n, feedthrough=settings.feedthrough, bd_weighting=bd_weighting,
+                                          stable_beyond_hz=stable, tolerance=selection.details["tolerance"])
+    cap = "" if n == selection.order else (f"order: the validated order {selection.order} is capped at {n}, the "
+                                           f"most the whole record's horizon {i} supports")
+    fit = SubspaceFit(model=est.model, singular_values=svd.s, order=n_used, order_auto=selection.order,
+                      fit_percent=est.fit_percent, order_note="; ".join(x for x in (selection.note, cap, note) if x))
+    return fit, selection
+
+
+#: The subspace step's noise compensation is applied by default when the noise left in the
+#: averaged period holds at least this fraction of the averaged data's power (mean over the
+#: channels): below it the correction changes nothing that matters (the paper stage's default
+#: experiment: 3e-6), the realistic full-multisine conditions are near 1e-2.
+NOISE_COMPENSATION_MIN_RATIO = 1e-4
+
+
+def _noise_ratio(data: DeterministicData) -> float:
+    """The power of the noise left in the averaged period relative to the averaged data's power,
+    mean over the channels (Parseval on the excited lines: ``(2 / T^2) sum_k C_k,cc``)."""
+    ex = data.excited
+    T = ex.period
+    power = np.concatenate([np.mean(data.u**2, axis=(0, 1)), np.mean(data.y**2, axis=(0, 1))])
+    noise = 2.0 / T**2 * np.real(np.einsum("kcc->c", ex.noise))
+    return float(np.mean(noise / np.maximum(power, 1e-300)))
+
+
+def _rigid_poles(model, tol_hz: float) -> int:
+    """Poles of a discrete model within ``tol_hz`` of ``s = 0``."""
+    z = model.poles().astype(complex)
+    with np.errstate(divide="ignore"):
+        return int(np.sum(np.abs(np.log(np.where(z == 0, 1e-300, z))) / model.dt < 2 * np.pi * tol_hz))
+
+
+def _compensation_decision(prepared: _Prepared, fs: float, i: int, settings: IdentifySettings,
+                           extra: dict) -> tuple[SubspaceFit | None, str]:
+    """The periodic estimate with the noise compensation decided from the data, and the note.
+
+    Returns ``(fit, note)``, ``fit`` None when the default (uncompensated) estimate is to be made."""
+    data = prepared.data
+    ex = data.excited
+    if ex is None or ex.noise is None:
+        return None, ""
+    if settings.weighting != "moesp":
+        return None, (f"noise: not compensated in the subspace step (the default compensation is for the MOESP "
+                      f"weighting; with {settings.weighting!r} ask for it with noise_compensation=True)")
+    m, l = data.u.shape[2], data.y.shape[2]
+    nu = ex.U.shape[0] * (int(prepared.diagnostics.get("periods_averaged", 1)) - 1)
+    ratio = _noise_ratio(data)
+    if ratio < NOISE_COMPENSATION_MIN_RATIO:
+        return None, (f"noise: not compensated in the subspace step (the noise left in the averaged period is "
+                      f"{ratio:.2g} of its power, below {NOISE_COMPENSATION_MIN_RATIO:g})")
+    if nu < m + l:
+        return None, (f"noise: not compensated in the subspace step (its covariance has {nu} degrees of freedom, "
+                      f"fewer than the {m + l} channels; more periods or experiments would give it)")
+    opts = {**_subspace_options(settings), **extra}
+    on = subspace_step(data, fs=fs, horizon=i, **{**opts, "noise_compensation": True})
+    off = subspace_step(data, fs=fs, horizon=i, **{**opts, "noise_compensation": False})
+    f_lo = float(prepared.diagnostics.get("lowest_excited_hz", 0.0) or 0.0)
+    tol = settings.rigid_tol_hz if settings.rigid_tol_hz is not None else \
+        max(min(RIGID_TOLERANCE_HZ, RIGID_TOLERANCE_FS_FRACTION * fs), RIGID_TOLERANCE_LINES * f_lo)
+    r_on, r_off = _rigid_poles(on.model, tol), _rigid_poles(off.model, tol)
+    if on.order != off.order or r_on != r_off:
+        change = (f"the order from {off.order} to {on.order}" if on.order != off.order
+                  else f"the rigid-body poles from {r_off} to {r_on}")
+        return off, (f"noise: not compensated in the subspace step although the noise is {ratio:.2g} of the averaged "
+                     f"period's power: compensating would change {change}")
+    return on, (f"noise: compensated in the subspace step (the noise left in the averaged period is {ratio:.2g} of "
+                f"its power, covariance from {nu} degrees of freedom)")
+
+
+def _fixed_order(data: DeterministicData, fs: float, i: int, settings: IdentifySettings,
+                 extra: dict) -> SubspaceFit:
+    """The subspace step at the given order (or the singular-value rule); on a stable structure a
+    reflected estimate is compared with the highest lower order that is stable as estimated, and
+    the note says which simulates better."""
+    fit = subspace_step(data, fs=fs, horizon=i, **_subspace_options(settings), **extra)
+    stable = extra.get("stable_beyond_hz")
+    if stable is None or "stability:" not in fit.order_note:
+        return fit
+    svd = subspace_svd(data, fs=fs, horizon=i, weighting=settings.weighting)
+    kw = dict(feedthrough=settings.feedthrough, bd_weighting=extra.get("bd_weighting", "relative"),
+              stable_beyond_hz=stable, reflect=False)
+    for n in range(fit.order - 1, 0, -1):
+        cand = model_of_order(svd, n, **kw)
+        if not cand.unstable:
+            ours, theirs = float(np.mean(fit.fit_percent)), float(np.mean(cand.fit_percent))
+            verdict = "worse" if ours < theirs else "no worse"
+            note = (f"stability: the reflected order-{fit.order} model simulates the data {verdict} than the "
+                    f"order-{n} estimate, stable as estimated (VAF {ours:.2f} % against {theirs:.2f} %)")
+            return dataclasses.replace(fit, order_note=f"{fit.order_note}; {note}")
+    return fit
 
 
 # ---------------------------------------------------------------------------------------------
@@ -574,9 +724,11 @@ def identify_ort(data, order: int | None = None, *, settings: IdentifySettings |
     else:
         prepared = _raw_data(sig, i)
     extra = _open_loop_options() if method == "raw" and open_loop else {}
-    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings), **extra)
+    fit, selection = _estimate(prepared, sig.fs, i, settings, extra)
     diagnostics: dict[str, Any] = {"n_experiments": sig.n_experiments, "fs": sig.fs,
                                    "open_loop": open_loop, **prepared.diagnostics}
+    if selection is not None:
+        diagnostics["order_selection"] = selection.to_dict()
     if horizon_note:
         diagnostics["horizon_note"] = horizon_note
     return _identified(fit, i, settings, method, time.perf_counter() - t0, diagnostics)
@@ -644,9 +796,10 @@ def identify_open_loop(data, order: int | None = None, *, experiments: Sequence[
         sig = dataclasses.replace(sig, u=sig.u[idx], y=sig.y[idx], r=None if sig.r is None else sig.r[idx])
     i, horizon_note = (settings.horizon, "") if settings.horizon is not None else _horizon_for(sig, "raw", settings)
     prepared = _raw_data(sig, i)
-    fit = subspace_step(prepared.data, fs=sig.fs, horizon=i, **_subspace_options(settings),
-                        **_open_loop_options())
+    fit, selection = _estimate(prepared, sig.fs, i, settings, _open_loop_options())
     diagnostics = {"n_experiments": sig.n_experiments, "fs": sig.fs, **prepared.diagnostics}
+    if selection is not None:
+        diagnostics["order_selection"] = selection.to_dict()
     if horizon_note:
         diagnostics["horizon_note"] = horizon_note
     return _identified(fit, i, settings, "raw", time.perf_counter() - t0, diagnostics)

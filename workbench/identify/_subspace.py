@@ -12,8 +12,10 @@ import scipy.linalg
 from ..errors import IdentificationError
 from ..models import StateSpaceModel
 
-__all__ = ["DeterministicData", "ExcitedLines", "SubspaceFit", "subspace_step", "default_horizon", "select_order",
-           "simulation_vaf", "N4SID_TRUNCATION", "BD_REWEIGHTING_PASSES", "BD_WEIGHT_LINES", "GRAM_MIN_DIAGONAL_RATIO",
+__all__ = ["DeterministicData", "ExcitedLines", "SubspaceFit", "SubspaceSVD", "OrderEstimate", "subspace_step",
+           "subspace_svd", "model_of_order", "unstable_poles", "default_horizon", "select_order",
+           "simulation_vaf", "simulation_residual", "forced_and_free_response",
+           "N4SID_TRUNCATION", "BD_REWEIGHTING_PASSES", "BD_WEIGHT_LINES", "GRAM_MIN_DIAGONAL_RATIO",
            "RESOLVENT_EIG_MAX_CONDITION"]
 
 N4SID_TRUNCATION = 3.0
@@ -679,8 +681,39 @@ def simulation_vaf(model: StateSpaceModel, u: np.ndarray, y: np.ndarray) -> np.n
     >>> bool(abs(simulation_vaf(model, u, y)[0] - 100.0) < 1e-9)
     True
     """
-    A, B, C, D = model.A, model.B, model.C, model.D
+    y = np.asarray(y, float)
+    r = simulation_residual(model, u, y)
+    if r is None:
+        return np.full(model.C.shape[0], -np.inf)
+    yc = y - y.mean(axis=(0, 1))
+    den = np.maximum(np.einsum("etc,etc->c", yc, yc), 1e-300)
+    return 100.0 * (1.0 - np.einsum("etc,etc->c", r, r) / den)
+
+
+def simulation_residual(model: StateSpaceModel, u: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+    """``y`` minus the simulation of ``model`` on ``u`` (both ``(n_exp, n_samples, .)``), each
+    experiment from its initial state fitted by least squares; None when the simulation
+    overflows (see :func:`simulation_vaf`)."""
     u, y = np.asarray(u, float), np.asarray(y, float)
+    l = model.C.shape[0]
+    yf, O, ok = forced_and_free_response(model, u)
+    if not ok:
+        return None
+    E, N, _ = u.shape
+    n = model.A.shape[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        Phi = O.reshape(N * l, n)
+        R = (y - yf).transpose(1, 2, 0).reshape(N * l, E)
+        x0 = np.linalg.lstsq(Phi, R, rcond=None)[0]
+        r = (R - Phi @ x0).reshape(N, l, E).transpose(2, 0, 1)
+    return r if np.all(np.isfinite(r)) else None
+
+
+def forced_and_free_response(model: StateSpaceModel, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The response of a discrete ``model`` to ``u`` ``(n_exp, n_samples, m)`` from a zero state,
+    ``(n_exp, n_samples, l)``, the free response ``C A^t`` ``(n_samples, l, n)`` (the output is
+    the first plus the second times the initial state), and whether both are finite."""
+    A, B, C, D = model.A, model.B, model.C, model.D
     E, N, _ = u.shape
     l, n = C.shape
     with np.errstate(over="ignore", invalid="ignore"):
@@ -695,19 +728,8 @@ def simulation_vaf(model: StateSpaceModel, u: np.ndarray, y: np.ndarray) -> np.n
             x = x @ At + Bu[:, t]
             O[t] = Ct
             Ct = Ct @ A
-        r = y - (xs.transpose(1, 0, 2) @ C.T + u @ D.T)  # (E, N, l)
-        ok = bool(np.all(np.isfinite(O)) and np.all(np.isfinite(r)))
-        if ok:
-            Phi = O.reshape(N * l, n)
-            R = r.transpose(1, 2, 0).reshape(N * l, E)
-            x0 = np.linalg.lstsq(Phi, R, rcond=None)[0]
-            r = (R - Phi @ x0).reshape(N, l, E).transpose(2, 0, 1)
-            ok = bool(np.all(np.isfinite(r)))
-    yc = y - y.mean(axis=(0, 1))
-    den = np.maximum(np.einsum("etc,etc->c", yc, yc), 1e-300)
-    if not ok:
-        return np.full(l, -np.inf)
-    return 100.0 * (1.0 - np.einsum("etc,etc->c", r, r) / den)
+        yf = xs.transpose(1, 0, 2) @ C.T + u @ D.T
+    return yf, O, bool(np.all(np.isfinite(O)) and np.all(np.isfinite(yf)))
 
 
 def _reflect_unstable(A: np.ndarray, fs: float, beyond_hz: float) -> tuple[np.ndarray, int, float]:
@@ -781,9 +803,68 @@ def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: in
     (:func:`simulation_vaf`; for periodic data the steady-state response at the excited
     lines, which is the simulation of the periodic record).
     """
-    ud = data.u
-    E, _, m = ud.shape
-    l = data.y.shape[2]
+    svd = subspace_svd(data, fs=fs, horizon=horizon, weighting=weighting, progress=progress,
+                       noise_compensation=noise_compensation)
+    chosen = _choose_order(svd.s, weighting, horizon, svd.l, order, max_order)
+    est = model_of_order(svd, chosen.order, feedthrough=feedthrough, bd_weighting=bd_weighting,
+                         stable_beyond_hz=stable_beyond_hz)
+    return SubspaceFit(model=est.model, singular_values=svd.s, order=chosen.order, order_auto=chosen.order_auto,
+                       fit_percent=est.fit_percent, order_note="; ".join(x for x in (chosen.note, est.note) if x))
+
+
+@dataclass(frozen=True, eq=False)
+class SubspaceSVD:
+    """The weighted SVD of one data set (:func:`subspace_svd`), from which the model of any
+    order follows (:func:`model_of_order`)."""
+
+    data: DeterministicData
+    fs: float
+    horizon: int
+    weighting: str
+    scaled: _Scaled
+    spectra: np.ndarray | None
+    Us: np.ndarray
+    s: np.ndarray
+    W1inv: np.ndarray | None
+    noise_compensated: bool
+
+    @property
+    def m(self) -> int:
+        return self.data.u.shape[2]
+
+    @property
+    def l(self) -> int:  # noqa: E743 (the number of outputs, as everywhere in the package)
+        return self.data.y.shape[2]
+
+    @property
+    def circulant(self) -> bool:
+        return self.data.excited is not None
+
+    @property
+    def n_max(self) -> int:
+        """The largest order the horizon and the data support."""
+        s = self.s
+        supported = int(np.sum(s > s[0] * 1e-12 * s.size)) if s.size else 0
+        return min(self.l * (self.horizon - 1), supported)
+
+
+@dataclass(frozen=True, eq=False)
+class OrderEstimate:
+    """The model of one order from a :class:`SubspaceSVD` (:func:`model_of_order`)."""
+
+    model: StateSpaceModel
+    fit_percent: np.ndarray
+    note: str = ""
+    reflected: int = 0  # poles reflected into the unit circle
+    unstable: int = 0  # poles outside the unit circle (beyond the rigid tolerance) before any reflection
+    max_abs_pole: float = 0.0
+
+
+def subspace_svd(data: DeterministicData, *, fs: float, horizon: int, weighting: str = "moesp",
+                 progress: bool = False, noise_compensation: bool = False) -> SubspaceSVD:
+    """The LQ factor and the weighted SVD of the subspace step (see :func:`subspace_step` for the
+    arguments)."""
+    E, _, m = data.u.shape
     i = horizon
     scaled = _scale_channels(data)
     circulant = data.excited is not None
@@ -794,36 +875,62 @@ def subspace_step(data: DeterministicData, *, fs: float, horizon: int, order: in
         scale = np.concatenate([scaled.su, scaled.sy])
         noise_gram = E * _noise_hankel_gram(ex.noise, ex.lines, ex.period, 2 * i, scale)
     L = _lq(scaled.w, m, i, circulant, progress, spectra, noise_gram)
-    Us, s, W1inv = _weighted_svd(L, m, l, i, weighting)
-    chosen = _choose_order(s, weighting, i, l, order, max_order)
-    n = chosen.order
-    Gam = Us[:, :n] * np.sqrt(s[:n])
-    if W1inv is not None:
-        Gam = W1inv @ Gam
+    Us, s, W1inv = _weighted_svd(L, m, data.y.shape[2], i, weighting)
+    return SubspaceSVD(data=data, fs=fs, horizon=i, weighting=weighting, scaled=scaled, spectra=spectra, Us=Us, s=s,
+                       W1inv=W1inv, noise_compensated=noise_gram is not None)
+
+
+def unstable_poles(A: np.ndarray, fs: float, beyond_hz: float) -> tuple[int, float]:
+    """The number of eigenvalues of ``A`` outside the unit circle farther than ``beyond_hz`` from
+    ``z = 1`` (``|ln z| fs / 2 pi``), and the largest modulus."""
+    lam = np.linalg.eigvals(A).astype(complex) if A.size else np.zeros(0, complex)
+    if lam.size == 0:
+        return 0, 0.0
+    with np.errstate(divide="ignore"):
+        far = np.abs(np.log(np.where(lam == 0, 1e-300, lam))) * fs / (2 * np.pi) >= beyond_hz
+    return int(np.sum((np.abs(lam) > 1.0) & far)), float(np.max(np.abs(lam)))
+
+
+def model_of_order(svd: SubspaceSVD, n: int, *, feedthrough: bool = True, bd_weighting: str = "relative",
+                   stable_beyond_hz: float | None = None, reflect: bool = True) -> OrderEstimate:
+    """The order-``n`` model of a :class:`SubspaceSVD`: ``A``, ``C`` from the shift invariance,
+    ``B``, ``D`` by least squares in the frequency domain, and its simulation VAF on the data.
+
+    With ``stable_beyond_hz`` the poles outside the unit circle farther than that from ``z = 1``
+    are counted (``unstable``) and, with ``reflect``, reflected into it
+    (:func:`_reflect_unstable`, noted) before ``B`` and ``D`` are estimated.
+    """
+    data, scaled = svd.data, svd.scaled
+    m, l = svd.m, svd.l
+    Gam = svd.Us[:, :n] * np.sqrt(svd.s[:n])
+    if svd.W1inv is not None:
+        Gam = svd.W1inv @ Gam
     A, Cs = _ac_from_gamma(Gam, l)
+    note, moved, n_unstable, rho = "", 0, 0, 0.0
     if stable_beyond_hz is not None:
-        A, moved, rho = _reflect_unstable(A, fs, stable_beyond_hz)
-        if moved:
-            note = (f"stability: {moved} pole(s) of the order-{n} estimate lay outside the unit circle (max |z| "
-                    f"{rho:.4g}); reflected into it (z -> 1/conj(z), frequency kept) before B and D were estimated")
-            chosen = _OrderChoice(order=chosen.order, order_auto=chosen.order_auto,
-                                  note="; ".join(x for x in (chosen.note, note) if x))
+        n_unstable, rho = unstable_poles(A, svd.fs, stable_beyond_hz)
+        if reflect and n_unstable:
+            A, moved, rho = _reflect_unstable(A, svd.fs, stable_beyond_hz)
+            if moved:
+                note = (f"stability: {moved} pole(s) of the order-{n} estimate lay outside the unit circle (max |z| "
+                        f"{rho:.4g}); reflected into it (z -> 1/conj(z), frequency kept) before B and D were "
+                        f"estimated")
     # B, D by least squares in the frequency domain on the scaled data
-    if circulant:
+    if svd.circulant:
         ex = data.excited
         lines = _LineData(z=np.exp(2j * np.pi * ex.lines / ex.period), U=ex.U / scaled.su, Y=ex.Y / scaled.sy)
     else:
-        lines = _dft_lines(scaled.w, m, spectra=spectra)
-    bd = _estimate_bd(A, Cs, lines, 0 if circulant else E, feedthrough, bd_weighting)
+        lines = _dft_lines(scaled.w, m, spectra=svd.spectra)
+    bd = _estimate_bd(A, Cs, lines, 0 if svd.circulant else data.u.shape[0], feedthrough, bd_weighting)
     su, sy = scaled.su, scaled.sy
-    model = StateSpaceModel(A, bd.B / su[None, :], Cs * sy[:, None], sy[:, None] * bd.D / su[None, :], 1.0 / fs,
+    model = StateSpaceModel(A, bd.B / su[None, :], Cs * sy[:, None], sy[:, None] * bd.D / su[None, :], 1.0 / svd.fs,
                             input_names=data.input_names, output_names=data.output_names)
-    if circulant:  # periodic steady state: the line residual is the simulation error (Parseval)
+    if svd.circulant:  # periodic steady state: the line residual is the simulation error (Parseval)
         vaf = 100.0 * (1.0 - (1.0 - bd.fit_percent / 100.0) ** 2)
     else:
-        vaf = simulation_vaf(StateSpaceModel(A, bd.B, Cs, bd.D, 1.0 / fs), scaled.w[..., :m], scaled.w[..., m:])
-    return SubspaceFit(model=model, singular_values=s, order=n, order_auto=chosen.order_auto,
-                       fit_percent=vaf, order_note=chosen.note)
+        vaf = simulation_vaf(StateSpaceModel(A, bd.B, Cs, bd.D, 1.0 / svd.fs), scaled.w[..., :m], scaled.w[..., m:])
+    return OrderEstimate(model=model, fit_percent=vaf, note=note, reflected=moved, unstable=n_unstable,
+                         max_abs_pole=rho)
 
 
 def default_horizon(l: int) -> int:
