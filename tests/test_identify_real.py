@@ -45,6 +45,7 @@ def test_robot_arm_full_record_stable_low_order_high_vaf(robot_arm_csv):
     u, y = _robot_arm()
     res = identify_ort(_open_loop(u, y))
     assert res.method == "raw" and res.diagnostics["open_loop"]
+    assert res.diagnostics["order_selection"]["criterion"] == "validation"
     assert res.order <= 8
     assert _max_pole(res) < 1.0
     assert res.fit_percent[0] >= 99.8
@@ -157,6 +158,8 @@ def test_unstable_poles_of_an_open_loop_estimate_are_reflected_and_noted():
         if any("stability:" in note for note in res.notes):
             found = True
             assert simulation_vaf(res.model, u[None], y_clean[None])[0] > 99.0
+            # a reflected model is compared with the highest lower order stable as estimated
+            assert any("simulates the data" in note and "stable as estimated" in note for note in res.notes)
     assert found
 
 

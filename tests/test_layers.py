@@ -30,7 +30,7 @@ LAYERS: dict[int, tuple[str, tuple[str, ...]]] = {
     3: ("simulate", ("workbench.simulate",)),
     4: ("baseline", ("workbench.baseline",)),
     5: ("data", ("workbench.excitation", "workbench._dataset_files", "workbench.data", "workbench.experiment")),
-    6: ("frf", ("workbench.frf", "workbench.noise_weighting")),
+    6: ("frf", ("workbench.frf",)),
     7: ("identify", ("workbench.identify",)),
     8: ("modal", ("workbench.modal",)),
     9: ("fit", ("workbench.fit",)),

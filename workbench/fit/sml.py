@@ -54,7 +54,6 @@ import scipy.stats
 from .._checks import as_real_array
 from ..errors import ConfigError, FitError
 from ..models import ModalModel
-from ..noise_weighting import cost_moments, whiten, whitened
 from .fitting import FitReport, FitResult, FitWarning, continued_start, gauss_newton_covariance
 from .structure import ModalStructure, StructureOptions
 
@@ -336,6 +335,60 @@ def normalised_elements(G, G_hat, U, Cz, P: int) -> np.ndarray:
     W = np.linalg.pinv(U)                                                # (n, n_exp, m)
     var = np.einsum("kjb,ka->kab", np.abs(W) ** 2, Ce)
     return np.abs(G_hat - G) ** 2 / np.maximum(var, np.finfo(float).tiny)
+
+
+def _residual_cholesky(G, Cz, P: int) -> np.ndarray:
+    """Cholesky factor ``L`` of ``C_e = [I, -G] C_Z [I, -G]^H / P`` at every line."""
+    l = G.shape[1]
+    Cyy, Cyu, Cuu = Cz[:, :l, :l], Cz[:, :l, l:], Cz[:, l:, l:]
+    X = G @ Cyu.conj().transpose(0, 2, 1)                              # G C_uy
+    Ce = (Cyy - X - X.conj().transpose(0, 2, 1) + G @ Cuu @ G.conj().transpose(0, 2, 1)) / P
+    Ce = 0.5 * (Ce + Ce.conj().transpose(0, 2, 1))
+    try:
+        return np.linalg.cholesky(Ce)
+    except np.linalg.LinAlgError:
+        raise FitError("frf.noise_cov: the residual covariance [I, -G] C_Z [I, -G]^H is not positive definite "
+                       "at some line (too few periods, or noise-free data)") from None
+
+
+def whiten(G, Y, U, Cz, P: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SML whitening at every line: ``(L^-1, L^-1 E)`` with ``E = Y - G U`` and
+    ``L L^H = C_e = [I, -G] C_Z [I, -G]^H / P``.
+
+    Parameters
+    ----------
+    G : ndarray, shape (n, l, m)
+        Model response at the lines.
+    Y, U : ndarray, shape (n, l, n_exp) / (n, m, n_exp)
+        Period means of the output and input spectra.
+    Cz : ndarray, shape (n, l+m, l+m)
+        Joint noise covariance of one period's ``[Y; U]``.
+    P : int
+        Periods averaged.
+    """
+    Linv = np.linalg.inv(_residual_cholesky(G, Cz, P))
+    return Linv, Linv @ (Y - G @ U)
+
+
+def whitened(G, Y, U, Cz, P: int) -> np.ndarray:
+    """``L^-1 E`` of :func:`whiten` alone, by forward substitution (no inverse formed)."""
+    L = _residual_cholesky(G, Cz, P)
+    E = Y - G @ U
+    r = np.empty_like(E)
+    for i in range(E.shape[1]):
+        acc = E[:, i] - np.einsum("kj,kje->ke", L[:, i, :i], r[:, :i]) if i else E[:, i]
+        r[:, i] = acc / L[:, i, i][:, None]
+    return r
+
+
+def cost_moments(nu: int, l: int, n_exp: int, n_lines: int, n_params: int) -> tuple[float, float]:
+    """Mean and variance of the SML cost at the true model (see the module docstring), for
+    ``nu`` noise degrees of freedom, ``l`` outputs, ``n_exp`` experiments, ``n_lines`` lines and
+    ``n_params`` fitted parameters."""
+    q = nu - l
+    per_var = nu**3 * n_exp * l * (q + n_exp) / (q**2 * (q**2 - 1))
+    frac = max(1.0 - 0.5 * n_params / (n_lines * n_exp * l), 1e-6)
+    return nu / q * (n_lines * n_exp * l - 0.5 * n_params), n_lines * per_var * frac
 
 
 def parameter_covariance_factor(nu: int, l: int) -> float:

@@ -1,20 +1,15 @@
-"""The automatic model order chosen by what predicts.
+"""The automatic model order chosen by what predicts (open-loop, non-periodic records).
 
-Two criteria, each with its evidence (the criterion per candidate order):
+:func:`order_by_validation`: the subspace step on all but a held-out part of every experiment
+(its last part, then its first), the simulation of the held-out part (initial state by least
+squares, :func:`~workbench.identify.simulation_vaf`) for every candidate order; the smallest
+order whose held-out error is not significantly above the smallest one is chosen, then
+re-estimated on the whole record (:func:`reestimate_stable`). The criterion per candidate order
+is the evidence (:class:`OrderSelection`).
 
-* **Non-periodic records** (:func:`order_by_validation`): the subspace step on the first part
-  of every experiment, the simulation of the held-out last part (its initial state fitted by
-  least squares, :func:`~workbench.identify.simulation_vaf`) for every candidate order; the
-  smallest order whose held-out error is not significantly above the smallest one is chosen,
-  then re-estimated on the whole record (:func:`reestimate_stable`).
-* **Periodic records** (:func:`order_by_mdl`): the noise-weighted residual of every candidate
-  order at the excited lines, ``V_n = sum_k tr(E_k^H C_e,k^-1 E_k)`` with ``E_k = Y_k - G_n U_k``
-  and ``C_e,k = [I, -G_n] C_k [I, -G_n]^H`` (``C_k`` the covariance of the noise left in the
-  averaged spectra, from the period-to-period spread), against its expectation at the true
-  model, and penalised by the parameter count (MDL).
-
-A candidate with poles outside the unit circle when the structure is stable (open-loop data)
-is not a candidate: unstable poles lower the order instead of being reflected.
+A candidate with poles outside the unit circle (the structure is stable) is reflected into it
+only when the reflected model simulates the held-out part no worse; otherwise it is no
+candidate: unstable poles lower the order instead of being reflected.
 """
 
 from __future__ import annotations
@@ -23,8 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import IdentificationError
-from ..noise_weighting import cost_moments, noise_weighted_cost
 from ._subspace import (
     DeterministicData,
     OrderEstimate,
@@ -35,7 +28,7 @@ from ._subspace import (
     subspace_svd,
 )
 
-__all__ = ["OrderSelection", "order_by_validation", "order_by_mdl", "reestimate_stable", "VALIDATION_FRACTION",
+__all__ = ["OrderSelection", "order_by_validation", "reestimate_stable", "VALIDATION_FRACTION",
            "VALIDATION_MIN_SAMPLES", "VALIDATION_MIN_GAIN_PERCENT", "error_tolerance"]
 
 #: Fraction of every experiment's samples held out by :func:`order_by_validation`: its last part
@@ -56,8 +49,7 @@ class OrderSelection:
     Attributes
     ----------
     criterion : str
-        ``"validation"`` (held-out simulation VAF, percent, higher is better) or ``"mdl"``
-        (noise-weighted residual plus the parameter penalty, lower is better).
+        ``"validation"`` (``values``: held-out simulation VAF, percent, higher is better).
     order : int
         The chosen order.
     orders : tuple of int
@@ -71,7 +63,7 @@ class OrderSelection:
         Candidate orders whose poles outside the unit circle were reflected into it, the
         reflected model simulating no worse (poles within their uncertainty of the circle).
     details : dict
-        Criterion-specific numbers (held-out samples, tolerance, expected cost, ...).
+        Held-out samples, estimation samples, horizon, tolerance, best order.
     note : str
         One sentence for the notes.
     """
@@ -273,62 +265,3 @@ def reestimate_stable(svd: SubspaceSVD, order: int, *, feedthrough: bool, bd_wei
             return refl, n, note
     refl = model_of_order(svd, order, reflect=True, **kw)
     return refl, order, refl.note + " (no order gives a stable estimate that simulates as well)"
-
-
-def order_by_mdl(svd: SubspaceSVD, *, nu: int, feedthrough: bool, max_order: int | None,
-                 bd_weighting: str = "relative", stable_beyond_hz: float | None = None) -> OrderSelection | None:
-    """The order minimising the noise-weighted residual at the excited lines plus the MDL
-    penalty, ``V_n + (p_n / 2) ln(2 K E l)``, for periodic data with the noise covariance of the
-    averaged spectra (``svd.data.excited.noise``).
-
-    ``V_n = sum_k tr(E_k^H C_e,k^-1 E_k)`` (``E_k = Y_k - G_n U_k``, ``C_e,k = [I, -G_n] C_k
-    [I, -G_n]^H``) is, at the true model, a sum of ``K E l`` unit-variance complex terms (its
-    expectation ``K E l`` times the small-sample factor ``nu / (nu - l)`` for ``nu`` noise
-    degrees of freedom, less half the parameters); ``p_n = n (l + m) + l m`` (``l m`` only with
-    a feedthrough) is the parameter count of an order-``n`` model, ``2 K E l`` the number of
-    real data. Returns None without a noise covariance.
-    """
-    ex = svd.data.excited
-    if ex is None or ex.noise is None:
-        return None
-    E, K = ex.U.shape[0], ex.lines.size
-    m, l = svd.m, svd.l
-    n_hi = svd.n_max if max_order is None else min(svd.n_max, max_order)
-    orders = tuple(range(1, max(n_hi, 1) + 1))
-    C = np.empty_like(ex.noise)  # [U; Y] -> [Y; U]
-    C[:, :l, :l], C[:, :l, l:] = ex.noise[:, m:, m:], ex.noise[:, m:, :m]
-    C[:, l:, :l], C[:, l:, l:] = ex.noise[:, :m, m:], ex.noise[:, :m, :m]
-    Y, U = ex.Y.transpose(1, 2, 0), ex.U.transpose(1, 2, 0)  # (K, l, E), (K, m, E)
-    n_data = 2 * K * E * l
-    values: list[float | None] = []
-    costs: list[float | None] = []
-    unstable: list[int] = []
-    for n in orders:
-        cand = model_of_order(svd, n, feedthrough=feedthrough, bd_weighting=bd_weighting,
-                              stable_beyond_hz=stable_beyond_hz, reflect=False)
-        if cand.unstable:
-            unstable.append(n)
-            values.append(None)
-            costs.append(None)
-            continue
-        G = cand.model.frequency_response(ex.lines * svd.fs / ex.period)
-        try:
-            V = noise_weighted_cost(G, Y, U, C, 1, IdentificationError)
-        except IdentificationError:
-            return None
-        p = n * (l + m) + (l * m if feedthrough else 0)
-        costs.append(V)
-        values.append(V + 0.5 * p * np.log(n_data) if np.isfinite(V) else None)
-    finite = [(v, n) for v, n in zip(values, orders) if v is not None]
-    if not finite:
-        return None
-    chosen = min(finite)[1]
-    p_chosen = chosen * (l + m) + (l * m if feedthrough else 0)
-    expected = cost_moments(nu, l, E, K, p_chosen)[0] if nu > l + 1 else float(K * E * l)
-    note = (f"order: {chosen} chosen by MDL on the {K} excited lines (noise-weighted residual "
-            f"{costs[orders.index(chosen)]:.4g}, {costs[orders.index(chosen)] / expected:.3g} x its expectation "
-            f"{expected:.4g} at the true model; penalty (parameters / 2) ln {n_data})")
-    return OrderSelection(criterion="mdl", order=chosen, orders=orders, values=tuple(values), unstable=tuple(unstable),
-                          details={"residual": [None if c is None else float(c) for c in costs],
-                                   "expected": float(expected), "n_real_data": int(n_data),
-                                   "noise_dof": int(nu)}, note=note)
