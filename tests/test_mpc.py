@@ -14,6 +14,7 @@ from workbench.analysis import loop_metrics
 from workbench.controllers import LinearController, load_controller, pole_placement, save_controller
 from workbench.controllers.mpc import ModalMPC, MPCTargets, load_mpc, modal_mpc, mpc_design
 from workbench.controllers.mpc_qp import DAQPSolver, SparseQP, have_daqp
+from workbench.controllers.qp_native import NativeSolver, have_native
 from workbench.controllers.saturation import (
     BoundedController,
     aggressive_setpoint,
@@ -22,7 +23,7 @@ from workbench.controllers.saturation import (
 )
 from workbench.designs import mpc_modal
 from workbench.effects import ModeShift
-from workbench.errors import ControllerError
+from workbench.errors import ConfigError, ControllerError
 from workbench.models import paper_model
 from workbench.servo import feedforward
 from workbench.stage import Stage
@@ -127,18 +128,62 @@ def _closed_loop(stage, K, sp, model, n=None, reference=None):
 
 
 @needs_daqp
-def test_osqp_first_move_agrees_with_the_exact_reference_at_every_step(mpc, fitted):
+@pytest.mark.parametrize("solver", ["osqp", "native"])
+def test_first_move_agrees_with_the_exact_reference_at_every_step(mpc, fitted, solver):
+    if solver == "native" and not have_native():
+        pytest.skip("no C compiler for the native QP solver")
+    K = mpc.with_solver(solver)
     sp = aggressive_setpoint(fitted, FS, mpc.u_max, post_s=0.005)
     cache = {}
 
     def ref(K):
         return cache.setdefault("daqp", DAQPSolver(K.qp.qp))
 
-    s, worst = _closed_loop(Stage(), mpc, sp, fitted, reference=ref)
+    s, worst = _closed_loop(Stage(), K, sp, fitted, reference=ref)
     assert s.qp_solved >= 100          # the bounds were active
-    assert s.uncertified == 0
-    assert worst <= 1e-4
+    assert s.uncertified == 0 and s.failed == 0
+    assert worst <= (1e-4 if solver == "osqp" else 1e-6)     # measured: osqp 6e-9, native 1e-15
     assert len({id(x) for x in s.solvers}) == 1   # one solver, set up (factorized) once
+    assert type(s.solvers[0]).__name__ == {"osqp": "CondensedOSQP", "native": "NativeSolver"}[solver]
+
+
+@pytest.mark.skipif(not have_native(), reason="no C compiler for the native QP solver")
+def test_native_solver_is_the_default_and_reports_contradicting_bounds():
+    """``auto`` runs the native solver (the C export's QP) unless an output bound is soft; bounds
+    that contradict raise (the MPC then applies its clipped LQR move and counts a failure)."""
+    K = mpc_modal.design(paper_model(), horizon=10)
+    assert K.targets.solver == "auto" and K.solver == "native"
+    soft = modal_mpc(paper_model(), FS, horizon=5, u_max=1.0, y_max=1e-6)
+    assert soft.solver == "osqp"
+    sol = NativeSolver(K.qp)
+    l, u = np.full(K.qp.qp.n_constraints, -1.0), np.full(K.qp.qp.n_constraints, 1.0)
+    l[0], u[0] = 0.5, 0.6                  # the first input's row, and its slew row (the same function) at 0
+    l[K.qp.horizon * 6] = u[K.qp.horizon * 6] = 0.0
+    with pytest.raises(ControllerError, match="qp: expected a solution from the native solver, got contradicting"):
+        sol.solve(l, u)
+    l[0], u[0] = 0.5, 0.6                  # feasible: an active first row
+    l[K.qp.horizon * 6], u[K.qp.horizon * 6] = -1.0, 1.0
+    x = sol.solve(l, u)                    # the same solver again: its state was reset by the failure
+    x_ref = DAQPSolver(K.qp.qp).solve(l, u) if have_daqp() else x
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9 * np.abs(x_ref).max())
+    with pytest.raises(ControllerError, match="solver: the native solver expects the plain condensed QP"):
+        NativeSolver(soft.qp)
+
+
+def test_native_library_is_compiled_once_into_the_cache(tmp_path, monkeypatch):
+    from workbench.controllers import qp_native
+
+    if qp_native.find_compiler() is None:
+        pytest.skip("no C compiler")
+    lib = qp_native.native_library(tmp_path)
+    files = list(tmp_path.iterdir())
+    assert len(files) == 1 and files[0].suffix == ".so"     # no temporary left behind
+    mtime = files[0].stat().st_mtime_ns
+    assert qp_native.native_library(tmp_path) is lib and files[0].stat().st_mtime_ns == mtime
+    monkeypatch.setenv("PATH", "")
+    monkeypatch.delenv("CC", raising=False)
+    with pytest.raises(ConfigError, match="solver: expected a C compiler"):
+        qp_native.native_library(tmp_path)
 
 
 @needs_daqp
@@ -222,7 +267,7 @@ def test_targets_and_errors_name_the_field():
         MPCTargets(horizon=0)
     with pytest.raises(ControllerError, match="u_max: expected a value > 0, got -1"):
         MPCTargets(u_max=-1)
-    with pytest.raises(ControllerError, match="solver: expected 'osqp' or 'daqp'"):
+    with pytest.raises(ControllerError, match="solver: expected one of 'auto', 'native', 'osqp', 'daqp', got 'ipopt'"):
         MPCTargets(solver="ipopt")
     with pytest.raises(ControllerError, match="horizn: not an MPC target"):
         modal_mpc(paper_model(), FS, horizn=3)

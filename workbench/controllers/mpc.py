@@ -44,11 +44,13 @@ protocol); when the LQR prediction already respects every bound the QP is skippe
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -57,8 +59,19 @@ from .._checks import real_number
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 from .mpc_qp import Bounds, CondensedOSQP, CondensedQP, make_solver
+from .qp_native import NativeSolver, have_native
 
 __all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc", "load_mpc"]
+
+
+#: The QP solvers of :class:`MPCTargets` (``solver``).
+SOLVERS = ("auto", "native", "osqp", "daqp")
+
+
+@functools.lru_cache(maxsize=1)
+def _warn_no_native() -> None:
+    warnings.warn("solver: 'auto' found no C compiler (or the native QP solver did not compile); the MPC uses "
+                  "OSQP with the exact active-set step", RuntimeWarning, stacklevel=4)
 
 
 def _number(value, name: str, *, low: float | None = None, positive: bool = False, allow_inf: bool = False) -> float:
@@ -122,8 +135,13 @@ class MPCTargets:
         per bounded output. Default inf.
     slack_weight : float
         Weight (> 0) of the output bounds' slacks (quadratic and linear, scaled). Default 1e3.
-    solver : str
-        ``"osqp"`` or the exact reference ``"daqp"`` (optional package). Default ``"osqp"``.
+    solver : {"auto", "native", "osqp", "daqp"}
+        ``"native"``: the dual active-set solver of the exported MPC in C
+        (:mod:`~workbench.controllers.qp_native`, compiled once with the system compiler;
+        no soft output bounds); ``"osqp"``: OSQP, then the exact active-set step; ``"daqp"``:
+        the exact reference (optional package). ``"auto"``: native when a C compiler is found
+        and no output bound is soft, else osqp (with a warning when the compiler is missing).
+        Default ``"auto"``.
     eps : float
         OSQP's absolute and relative tolerance (> 0) before the exact active-set step. Default 1e-3.
 
@@ -151,7 +169,7 @@ class MPCTargets:
     du_max: float | tuple[float, ...] = float("inf")
     y_max: float | tuple[float, ...] = float("inf")
     slack_weight: float = 1e3
-    solver: str = "osqp"
+    solver: Literal["auto", "native", "osqp", "daqp"] = "auto"
     eps: float = 1e-3
 
     def __post_init__(self):
@@ -173,8 +191,8 @@ class MPCTargets:
         if isinstance(h, (bool, np.bool_)) or not isinstance(h, (int, np.integer)) or h < 1:
             raise ControllerError(f"horizon: expected an integer >= 1, got {h!r}")
         put("horizon", int(h))
-        if self.solver not in ("osqp", "daqp"):
-            raise ControllerError(f"solver: expected 'osqp' or 'daqp', got {self.solver!r}")
+        if self.solver not in SOLVERS:
+            raise ControllerError(f"solver: expected one of {', '.join(map(repr, SOLVERS))}, got {self.solver!r}")
 
     @classmethod
     def fields(cls) -> tuple[str, ...]:
@@ -502,6 +520,22 @@ class ModalMPC(LinearController):
             pad = np.concatenate([f, np.repeat(f[:, -1:], N + 1, axis=1)], axis=1)
         put(self, "_ff_pad", pad)
         put(self, "_dff_pad", np.diff(pad, axis=1))
+        put(self, "_fast", self._step_data() if not soft.size else None)
+
+    def _step_data(self) -> dict[str, Any]:
+        """What :meth:`step` reads per sample, formed once: the estimator's gains stacked, the LQR
+        move and the QP's bound offsets as one matrix, the bounds and the feedforward scaled by
+        the rows' scale (the rows of step ``i`` and input ``j`` are scaled by ``u_scale_j``)."""
+        d, qp, N = self.design, self.qp, self.targets.horizon
+        m, nv = self.n_outputs, N * self.n_outputs
+        iu = 1.0 / qp.u_scale
+        a = np.tile(self.u_max * iu, N)
+        if qp.rate:
+            a = np.concatenate([a, np.tile(self.du_max * self.dt * iu, N)])
+        return {"KF": np.ascontiguousarray(np.vstack([-d.K, qp._Fs[:qp.n_rows_hard]])),
+                "AB": np.ascontiguousarray(np.hstack([d.Ad, d.Bd])), "iu": iu, "a": a,
+                "ff": self._ff_pad * iu, "dff": -self._dff_pad * iu, "s": np.zeros(a.size), "lo": np.zeros(a.size),
+                "hi": np.zeros(a.size), "nv": nv, "m": m}
 
     def _schedule(self, r1) -> np.ndarray:
         a = np.asarray(r1, float)
@@ -522,17 +556,33 @@ class ModalMPC(LinearController):
         return ModalMPC(self.design, r1, self.name)
 
     def with_solver(self, solver: str, eps: float | None = None) -> ModalMPC:
-        """The same MPC with another QP solver (``"osqp"`` or the exact ``"daqp"``) or OSQP tolerance."""
+        """The same MPC with another QP solver (:data:`SOLVERS`: ``"native"``, ``"osqp"``, the exact
+        ``"daqp"`` or ``"auto"``) or OSQP tolerance."""
         kw = {"solver": solver} if eps is None else {"solver": solver, "eps": eps}
         d = dataclasses.replace(self.design, targets=dataclasses.replace(self.targets, **kw))
         out = ModalMPC(d, None, self.name)
         object.__setattr__(out, "feedforward", self.feedforward)
         return out
 
+    @property
+    def solver(self) -> str:
+        """The QP solver the steps run: ``"native"``, ``"osqp"`` or ``"daqp"`` (``"auto"`` resolved)."""
+        name = self.targets.solver
+        if name == "auto":
+            if self.qp.n_soft:
+                return "osqp"
+            if not have_native():
+                _warn_no_native()
+                return "osqp"
+            return "native"
+        return name
+
     def _new_solver(self):
-        t = self.targets
-        if t.solver == "osqp":
-            return CondensedOSQP(self.qp, eps=t.eps)
+        name = self.solver
+        if name == "native":
+            return NativeSolver(self.qp)
+        if name == "osqp":
+            return CondensedOSQP(self.qp, eps=self.targets.eps)
         return make_solver("daqp", self.qp.qp)
 
     # -- the Controller protocol -------------------------------------------------------------
@@ -576,38 +626,83 @@ class ModalMPC(LinearController):
         e = np.asarray(e, float).reshape(state.x.shape[0], -1)
         n, m = self.design.n_states, self.n_outputs
         U = np.empty((e.shape[0], m))
+        fast = self._fast
+        if fast is None:
+            for b in range(e.shape[0]):
+                t0 = time.perf_counter()
+                U[b] = self._step_general(state, e[b], b)
+                state.times.append(time.perf_counter() - t0)
+            state.k += 1
+            return state, U
+        # the same law as _step_general without soft bounds, on preformed matrices (what the C export runs)
+        C, M, KF, AB, qp = self.design.C, self.design.M, fast["KF"], fast["AB"], self.qp
+        nv, N, k = fast["nv"], self.targets.horizon, state.k
+        sbuf, lo, hi, a = fast["s"], fast["lo"], fast["hi"], fast["a"]
+        rate = qp.rate
         for b in range(e.shape[0]):
             t0 = time.perf_counter()
-            z0, dc, l, u = self.problem(state, e[b], b)
-            v0 = -self.design.K @ z0
-            if l is not None and not (np.all(l <= 1e-12) and np.all(u >= -1e-12)):
-                if state.solvers[b] is None:
-                    state.solvers[b] = self._new_solver()
-                sol = state.solvers[b]
-                state.qp_solved += 1
-                try:
-                    x = sol.solve(l, u, warm=state.warm[b], z0=z0)
-                except ControllerError:   # no solution (e.g. bounds that contradict): the LQR move, clipped
-                    state.failed += 1
-                    state.warm[b] = None
-                    bnd = self.bounds(b, state.k, dc)
-                    lo = np.maximum(bnd.v_lo[0], bnd.dv_lo[0] + z0[n:])
-                    hi = np.minimum(bnd.v_hi[0], bnd.dv_hi[0] + z0[n:])
-                    v0 = np.clip(v0, np.minimum(lo, hi), hi)
+            xk = state.x[b]
+            zd = xk[:n + m] + M @ (e[b] - C @ xk[:n])         # [x(k|k), d(k|k)]: the current estimator
+            dc = zd[n:]
+            z0 = zd.copy()
+            z0[n:] += xk[n + m:]                              # z0 = [x, u_a + d]
+            vo = KF @ z0                                      # [-K z0, the bound offsets F z0]
+            v0 = vo[:m]
+            if self.bounded:
+                bi = min(b, self._ff_pad.shape[0] - 1)
+                kk = min(k, self._ff_pad.shape[1] - N - 1)
+                np.subtract(dc * fast["iu"], fast["ff"][bi, kk + 1:kk + N + 1], out=sbuf[:nv].reshape(N, m))
+                if rate:
+                    sbuf[nv:] = fast["dff"][bi, kk:kk + N].reshape(-1)
+                np.subtract(sbuf, vo[m:], out=sbuf)
+                np.subtract(sbuf, a, out=lo)
+                np.add(sbuf, a, out=hi)
+                if lo.max() > 1e-12 or hi.min() < -1e-12:
+                    v0 = self._solve(state, b, lo, hi, z0, dc, v0)
                 else:
-                    v0 = self.qp.first_move(x, z0)
-                    state.warm[b] = self.qp.shift(x)
-                    state.iterations.append(sol.iterations)
-                    state.uncertified += not getattr(sol, "certified", True)
-            else:
-                state.warm[b] = None
+                    state.warm[b] = None
             uk = v0 - dc
-            xc = z0[:n]
-            state.x[b] = np.concatenate([self.design.Ad @ xc + self.design.Bd @ z0[n:], dc, uk])
+            np.matmul(AB, z0, out=xk[:n])
+            xk[n:n + m] = dc
+            xk[n + m:] = uk
             U[b] = uk
             state.times.append(time.perf_counter() - t0)
         state.k += 1
         return state, U
+
+    def _solve(self, state: MPCState, b: int, l, u, z0, dc, v0) -> np.ndarray:
+        """The first move ``v_0`` with the QP of loop ``b`` (a bound is active)."""
+        n = self.design.n_states
+        if state.solvers[b] is None:
+            state.solvers[b] = self._new_solver()
+        sol = state.solvers[b]
+        state.qp_solved += 1
+        try:
+            x = sol.solve(l, u, warm=state.warm[b], z0=z0)
+        except ControllerError:   # no solution (e.g. bounds that contradict): the LQR move, clipped
+            state.failed += 1
+            state.warm[b] = None
+            bnd = self.bounds(b, state.k, dc)
+            lo = np.maximum(bnd.v_lo[0], bnd.dv_lo[0] + z0[n:])
+            hi = np.minimum(bnd.v_hi[0], bnd.dv_hi[0] + z0[n:])
+            return np.clip(v0, np.minimum(lo, hi), hi)
+        state.warm[b] = self.qp.shift(x)
+        state.iterations.append(sol.iterations)
+        state.uncertified += not getattr(sol, "certified", True)
+        return self.qp.first_move(x, z0)
+
+    def _step_general(self, state: MPCState, e: np.ndarray, b: int) -> np.ndarray:
+        """One sample of loop ``b`` through :meth:`problem` (any bounds, soft output bounds included)."""
+        n = self.design.n_states
+        z0, dc, l, u = self.problem(state, e, b)
+        v0 = -self.design.K @ z0
+        if l is not None and not (np.all(l <= 1e-12) and np.all(u >= -1e-12)):
+            v0 = self._solve(state, b, l, u, z0, dc, v0)
+        else:
+            state.warm[b] = None
+        uk = v0 - dc
+        state.x[b] = np.concatenate([self.design.Ad @ z0[:n] + self.design.Bd @ z0[n:], dc, uk])
+        return uk
 
     def first_move(self, state: MPCState, e: np.ndarray, b: int = 0, solver=None) -> np.ndarray:
         """The first move at this sample solved by ``solver`` (a fresh exact solve by default),

@@ -10,7 +10,6 @@ step's time the fastest of the repeats). What ``make test`` cross-checks and ``b
 from __future__ import annotations
 
 import os
-import shutil
 import struct
 import subprocess
 import tempfile
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controllers.qp_native import find_compiler
 from ..errors import ConfigError
 
 __all__ = ["C_FLAGS", "find_compiler", "compile_check", "run_exported", "ExportRun", "Recording", "record_scan"]
@@ -107,14 +107,6 @@ class ExportRun:
     times_float: np.ndarray
     x: np.ndarray
     x_float: np.ndarray
-
-
-def find_compiler() -> str | None:
-    """The system C compiler (``$CC``, ``cc`` or ``gcc`` on PATH), or None."""
-    for name in (os.environ.get("CC"), "cc", "gcc"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
 
 
 def _compiler() -> str:

@@ -30,15 +30,12 @@ import numpy as np
 
 from ..controllers.mpc import ModalMPC
 from ..controllers.mpc_qp import Bounds
+from ..controllers.qp_native import MAX_ITER, QP_CORE_C
 from ..errors import ControllerError
 from .c_linear import _names_block, c_array, c_header_comment, c_identifier
 from .realization import _reset_map
 
-__all__ = ["mpc_c_sources", "mpc_arrays"]
-
-#: The iteration cap of the exported active-set solver, per QP (added plus dropped rows).
-MAX_ITER = 400
-
+__all__ = ["mpc_c_sources", "mpc_arrays", "MAX_ITER"]
 
 def mpc_arrays(mpc: ModalMPC) -> dict[str, np.ndarray]:
     """The matrices the C step needs, read from the MPC's design and QP (public members)."""
@@ -128,162 +125,7 @@ void {p}_reset(const double u0[NM])
     }}
 }}
 
-/* l = L^-1 M[A, p]; returns M_pp - |l|^2 (the Schur complement of p) */
-static double chol_col(int p)
-{{
-    int i, k;
-    double d2 = Mg[p * NR + p];
-    for (i = 0; i < na; ++i) {{
-        double s = Mg[act[i] * NR + p];
-        for (k = 0; k < i; ++k) s -= Lc[i * NV + k] * lv[k];
-        lv[i] = s / Lc[i * NV + i];
-        d2 -= lv[i] * lv[i];
-    }}
-    return d2;
-}}
-
-static int chol_add(int p, int s, double y)
-{{
-    int k;
-    double d2;
-    if (na >= NV) return 0;
-    d2 = chol_col(p);
-    if (!(d2 > 1e-10 * Mg[p * NR + p])) return 0;
-    for (k = 0; k < na; ++k) Lc[na * NV + k] = lv[k];
-    Lc[na * NV + na] = sqrt(d2);
-    act[na] = p; sg[na] = s; yv[na] = y; isact[p] = 1; ++na;
-    return 1;
-}}
-
-static void chol_rebuild(void)
-{{
-    int i, n0 = na, a[NV], s[NV];
-    double y[NV];
-    for (i = 0; i < n0; ++i) {{ a[i] = act[i]; s[i] = sg[i]; y[i] = yv[i]; isact[act[i]] = 0; }}
-    na = 0;
-    for (i = 0; i < n0; ++i) chol_add(a[i], s[i], y[i]);
-}}
-
-static void remove_at(int k)
-{{
-    int i;
-    isact[act[k]] = 0;
-    for (i = k; i < na - 1; ++i) {{ act[i] = act[i + 1]; sg[i] = sg[i + 1]; yv[i] = yv[i + 1]; }}
-    --na;
-    chol_rebuild();
-}}
-
-/* w = L^-T lv */
-static void solve_lt(void)
-{{
-    int i, k;
-    for (i = na - 1; i >= 0; --i) {{
-        double s = lv[i];
-        for (k = i + 1; k < na; ++k) s -= Lc[k * NV + i] * wv[k];
-        wv[i] = s / Lc[i * NV + i];
-    }}
-}}
-
-static void residuals(void)
-{{
-    int i, j;
-    for (j = 0; j < NR; ++j) rr[j] = 0.0;
-    for (i = 0; i < na; ++i) {{
-        const double *row = Mg + act[i] * NR;
-        double y = yv[i];
-        for (j = 0; j < NR; ++j) rr[j] -= y * row[j];
-    }}
-}}
-
-/* the equality-constrained solution on the current set: M_AA y = -b_A (signs checked by the caller) */
-static void equality_solution(const double *lo, const double *hi)
-{{
-    int i, k;
-    for (i = 0; i < na; ++i) {{
-        double s = -(sg[i] > 0 ? hi[act[i]] : lo[act[i]]);
-        for (k = 0; k < i; ++k) s -= Lc[i * NV + k] * lv[k];
-        lv[i] = s / Lc[i * NV + i];
-    }}
-    solve_lt();
-    for (i = 0; i < na; ++i) yv[i] = wv[i];
-}}
-
-/* 1: solved, -1: bounds contradict, -2: iteration cap */
-static int qp_solve(const double *lo, const double *hi, int *iters)
-{{
-    int i, j, it = 0, round;
-    for (j = 0; j < NR; ++j) isact[j] = 0;
-    na = 0;
-    for (i = 0; i < pna; ++i) {{                 /* warm start: the previous active set, one step on */
-        int q = pact[i], step = (q % (NH * NM)) / NM;
-        double b;
-        if (step == 0) continue;
-        q -= NM;
-        b = psg[i] > 0 ? hi[q] : lo[q];
-        if (b > -HUGE_VAL && b < HUGE_VAL && !isact[q]) chol_add(q, psg[i], 0.0);
-    }}
-    for (round = 0; round <= NV && na > 0; ++round) {{
-        int bad = 0;
-        equality_solution(lo, hi);
-        for (i = na - 1; i >= 0; --i)
-            if (sg[i] * yv[i] < 0.0) {{ isact[act[i]] = 0; act[i] = -1; bad = 1; }}
-        if (!bad) break;
-        for (i = 0, j = 0; i < na; ++i)
-            if (act[i] >= 0) {{ act[j] = act[i]; sg[j] = sg[i]; ++j; }}
-        na = j;
-        chol_rebuild();
-    }}
-    residuals();
-    while (it < MAXIT) {{
-        int p = -1, sp = 0;
-        double vmax = TOL, b, yp = 0.0;
-        for (j = 0; j < NR; ++j) {{
-            double v;
-            if (isact[j]) continue;
-            v = rr[j] - hi[j];
-            if (v > vmax) {{ vmax = v; p = j; sp = 1; }}
-            v = lo[j] - rr[j];
-            if (v > vmax) {{ vmax = v; p = j; sp = -1; }}
-        }}
-        if (p < 0) {{ *iters = it; return 1; }}
-        b = sp > 0 ? hi[p] : lo[p];
-        for (;;) {{
-            double d2, tf, tau, taud = HUGE_VAL, tauf = HUGE_VAL;
-            int kd = -1;
-            ++it;
-            d2 = chol_col(p);
-            solve_lt();
-            for (j = 0; j < NR; ++j) dr[j] = Mg[p * NR + j];
-            for (i = 0; i < na; ++i) {{
-                const double *row = Mg + act[i] * NR;
-                double w = wv[i];
-                for (j = 0; j < NR; ++j) dr[j] -= w * row[j];
-            }}
-            if (d2 > 1e-10 * Mg[p * NR + p]) {{ tf = (rr[p] - b) / d2; tauf = tf * sp; }}
-            for (i = 0; i < na; ++i) {{
-                double c = sp * wv[i] * sg[i];
-                if (c > 0.0) {{
-                    double t = sg[i] * yv[i] / c;
-                    if (t < taud) {{ taud = t; kd = i; }}
-                }}
-            }}
-            if (kd < 0 && tauf == HUGE_VAL) {{ *iters = it; return -1; }}
-            tau = tauf <= taud ? tauf : taud;
-            for (i = 0; i < na; ++i) yv[i] -= sp * tau * wv[i];
-            yp += sp * tau;
-            for (j = 0; j < NR; ++j) rr[j] -= sp * tau * dr[j];
-            if (tauf <= taud) {{
-                if (!chol_add(p, sp, yp)) {{ *iters = it; return -1; }}
-                break;
-            }}
-            remove_at(kd);
-            if (it >= MAXIT) {{ *iters = it; return -2; }}
-        }}
-    }}
-    *iters = it;
-    return -2;
-}}
-
+{qp_core}
 int {p}_iterations;   /* active-set iterations of the last step */
 
 int {p}_step_ff(const double y[NL], const double ff[(NH + 1) * NM], double u[NM])
@@ -325,15 +167,13 @@ int {p}_step_ff(const double y[NL], const double ff[(NH + 1) * NM], double u[NM]
     {p}_iterations = 0;
     if (!skip) {{
         int it = 0, k;
-        status = qp_solve(lo, hi, &it);
+        status = qp_run(lo, hi, &it);
         {p}_iterations = it;
         if (status == 1) {{
             for (k = 0; k < na; ++k) {{
                 const double *w = W0 + act[k] * NM;
                 for (j = 0; j < NM; ++j) v[j] -= yv[k] * w[j];
             }}
-            for (k = 0; k < na; ++k) {{ pact[k] = act[k]; psg[k] = sg[k]; }}
-            pna = na;
         }} else {{                              /* fallback: the LQR move clipped to the first step's bounds */
             for (j = 0; j < NM; ++j) {{
                 double fut = ff[NM + j], dff = ff[NM + j] - ff[j];
@@ -347,7 +187,6 @@ int {p}_step_ff(const double y[NL], const double ff[(NH + 1) * NM], double u[NM]
                 if (v[j] < l0) v[j] = l0;
                 if (v[j] > h0) v[j] = h0;
             }}
-            pna = 0;
             status = -1;
         }}
     }} else {{
@@ -440,5 +279,5 @@ def mpc_c_sources(mpc: ModalMPC, prefix: str, info: dict, *, output_transform=No
         src.append(c_array(name, a[key]))
     src.append(c_array("Ty", Ty))
     src.append(_MPC_BODY.format(p=p, n=a["n"], m=m, l=l, N=N, rows=a["rows"], nv=a["nv"], rate=a["rate"],
-                                maxit=MAX_ITER))
+                                maxit=MAX_ITER, qp_core=QP_CORE_C))
     return header, "".join(src)
