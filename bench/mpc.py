@@ -6,7 +6,9 @@ on the model fitted to the default experiment (``--model paper``: the paper's mo
 on the simulated stage over the aggressive scan (:func:`workbench.controllers.saturation.
 aggressive_setpoint`: the feedforward reaches the force bound, so the bounds are active in
 the acceleration phases). The workbench's per-step wall time is that of ``ModalMPC.step`` in
-the run (observer, QP vectors, OSQP, the exact active-set step; Python call included). Every
+the run (observer, QP vectors, the QP: by default the native dual active-set solver, the C
+export's, through ctypes; Python call included); ``workbench-osqp`` is the same run with OSQP
+and the exact active-set step. Every
 other tool replays the same sequence of problems (state estimate, disturbance estimate and
 bounds of every sample) and is timed per step the same way (bound vectors, solve, first move):
 
@@ -327,7 +329,18 @@ def mpc_benchmark(*, model: str = "fitted", horizons=(10, 20), do_mpc_steps: int
                    median_qp_us=float(np.median(qp) * 1e6) if qp.size else None,
                    p99_qp_us=float(np.percentile(qp, 99) * 1e6) if qp.size else None,
                    osqp_iterations_median=float(np.median(state.iterations)) if state.iterations else None)
+        row["solver"] = K.solver
         rows.append(row)
+        if K.solver != "osqp":
+            say(f"horizon {N}: workbench closed loop, OSQP + exact active-set step")
+            mo = mpc.with_solver("osqp")
+            _, so, steps_o = _closed_loop(mo, M, sp)
+            t_o = np.asarray(so.times, float)
+            for _ in range(repeats - 1):
+                t_o = np.minimum(t_o, np.asarray(_closed_loop(mo, M, sp)[1].times, float))
+            e_o = ([_errors(s_["u_mpc"], u_ref[i], K.u_max) for i, s_ in enumerate(steps_o)]
+                   if u_ref is not None and len(steps_o) == len(steps) else [])
+            rows.append({"tool": "workbench-osqp", "horizon": int(N), "solver": "osqp", **_stats(t_o, e_o)})
         if u_ref is not None:
             rows.append({"tool": "daqp", "horizon": int(N), **_stats(ref_times, [0.0])})
         if u_ref is not None and export:

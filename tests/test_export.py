@@ -100,6 +100,51 @@ def test_exported_baseline_is_closer_to_the_exact_output_than_the_python_double(
     assert np.abs(run.u - rec.u).max() <= 1e-10 * rng
 
 
+def _roundoff_bound(K: LinearController, e: np.ndarray) -> float:
+    """A first-order bound of the double round-off in the outputs of ``K`` run on ``e``: every
+    update ``A x + B e`` (and output) rounded by at most ``(n + l) eps`` of ``|A||x| + |B||e|``
+    per entry, each rounding propagated to the outputs by ``sum_k |C A^k|``."""
+    A, B, C, D = K.Ak, K.Bk, K.Ck, K.Dk
+    n, l = A.shape[0], e.shape[1]
+    g = (n + l) * np.finfo(float).eps
+    x, X = np.zeros(n), np.empty((e.shape[0], n))
+    for k, ek in enumerate(e):
+        X[k] = x
+        x = A @ x + B @ ek
+    local = ((np.abs(X) @ np.abs(A).T + np.abs(e) @ np.abs(B).T) * g).max(axis=0)
+    S, P = np.zeros_like(C), np.eye(n)
+    for _ in range(e.shape[0]):
+        S += np.abs(C @ P)
+        P = A @ P
+    out = ((np.abs(X) @ np.abs(C).T + np.abs(e) @ np.abs(D).T) * g).max()
+    return float((S @ local).max() + out)
+
+
+@needs_cc
+def test_exported_baseline_equals_its_realization_in_python_and_the_realization_equals_the_design(linear, pm):
+    """The C step against the Python step of the same (exported) realization at 1e-12; that
+    realization against the designed controller: the same transfer function (a similarity), and
+    on the scan outputs within the round-off bound of the two double realizations."""
+    K, rec, run = linear["baseline"]
+    Kr = deployment_realization(K, rigid_gain=rigid_gain(pm)).to_controller()
+    x, ur = Kr.reset(1), []
+    for ek in rec.e:
+        x, uk = Kr.step(x, ek[None])
+        ur.append(uk[0])
+    ur = np.array(ur)
+    rng = _range(rec.u)
+    assert np.abs(run.u - ur).max() <= 1e-12 * rng                     # measured: 1.2e-15
+    f = np.geomspace(1.0, 4000.0, 200)
+    H, Hr = K.frequency_response(f), Kr.frequency_response(f)
+    rel = np.abs(Hr - H).max(axis=(1, 2)) / np.abs(H).max(axis=(1, 2))
+    # the evaluation of (zI - A)^-1 near the integrator (z = 1) loses digits as 1/f: measured 1.8e-9 at 1 Hz,
+    # 1.4e-10 at 10 Hz, 1.2e-11 at 100 Hz; both realizations are as far from the design's own polynomials
+    assert np.all(rel <= 3e-9 / f) and rel[f >= 10].max() <= 2e-10
+    bound = _roundoff_bound(K, rec.e) + _roundoff_bound(Kr, rec.e)     # 4.5e-8 + 1.5e-12 of the range
+    err = np.abs(ur - rec.u).max()
+    assert err <= bound and _roundoff_bound(Kr, rec.e) <= 1e-11 * rng   # measured: 2.7e-11 of the range
+
+
 @needs_cc
 @pytest.mark.parametrize("name", ["baseline", "pole_placement", "pole_placement_delayed"])
 def test_float_variant_follows_the_double_one_and_is_stable(linear, name):
