@@ -57,12 +57,13 @@ TARGET_HELP = {
     "du_max": ("input units/s", "0.05", "bound of the slew of u + r1 per input (inf: none)"),
     "y_max": ("output units", "inf", "soft bound of the servo error per output (one slack each)"),
     "slack_weight": ("1", "1e3", "weight of the soft bounds' slacks"),
-    "solver": ("-", "osqp", "'osqp' (then the exact active-set step) or the exact reference 'daqp'"),
+    "solver": ("-", "auto", "'native' (the C export's dual active-set QP; 'auto' when a C compiler is found), "
+               "'osqp' (then the exact active-set step) or the exact reference 'daqp'"),
     "eps": ("1", "1e-3", "OSQP tolerance before the exact active-set step"),
     "fs": ("Hz", "10000", "controller rate"),
 }
 
-DESCRIPTION = ("modal MPC (OSQP; unconstrained equivalent = observer + LQR). Targets (--target KEY=VALUE), "
+DESCRIPTION = ("modal MPC (exact dual active-set QP in C, or OSQP; unconstrained equivalent = observer + LQR). Targets (--target KEY=VALUE), "
                "defaults: " + ", ".join(f"{k}={v}" for k, v in TARGETS.items()) + "; also "
                + ", ".join(f for f in MPCTargets.fields() if f not in TARGETS)
                + " (see workbench.controllers.mpc.MPCTargets)")
