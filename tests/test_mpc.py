@@ -142,7 +142,7 @@ def test_first_move_agrees_with_the_exact_reference_at_every_step(mpc, fitted, s
     s, worst = _closed_loop(Stage(), K, sp, fitted, reference=ref)
     assert s.qp_solved >= 100          # the bounds were active
     assert s.uncertified == 0 and s.failed == 0
-    assert worst <= (1e-4 if solver == "osqp" else 1e-6)     # measured: osqp 6e-9, native 1e-15
+    assert worst <= (1e-4 if solver == "osqp" else 1e-6)     # measured: 6.7e-9 both (the reference's own)
     assert len({id(x) for x in s.solvers}) == 1   # one solver, set up (factorized) once
     assert type(s.solvers[0]).__name__ == {"osqp": "CondensedOSQP", "native": "NativeSolver"}[solver]
 

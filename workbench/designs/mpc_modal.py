@@ -63,7 +63,8 @@ TARGET_HELP = {
     "fs": ("Hz", "10000", "controller rate"),
 }
 
-DESCRIPTION = ("modal MPC (exact dual active-set QP in C, or OSQP; unconstrained equivalent = observer + LQR). Targets (--target KEY=VALUE), "
+DESCRIPTION = ("modal MPC (exact dual active-set QP in C, or OSQP; unconstrained equivalent = observer + LQR). "
+               "Targets (--target KEY=VALUE), "
                "defaults: " + ", ".join(f"{k}={v}" for k, v in TARGETS.items()) + "; also "
                + ", ".join(f for f in MPCTargets.fields() if f not in TARGETS)
                + " (see workbench.controllers.mpc.MPCTargets)")
