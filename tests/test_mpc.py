@@ -184,6 +184,12 @@ def test_native_library_is_compiled_once_into_the_cache(tmp_path, monkeypatch):
     monkeypatch.delenv("CC", raising=False)
     with pytest.raises(ConfigError, match="solver: expected a C compiler"):
         qp_native.native_library(tmp_path)
+    from workbench.controllers import mpc as mpc_module
+
+    monkeypatch.setattr(mpc_module, "have_native", lambda: False)     # 'auto' without a compiler: OSQP, a warning
+    mpc_module._warn_no_native.cache_clear()
+    with pytest.warns(RuntimeWarning, match="solver: 'auto' found no C compiler"):
+        assert mpc_modal.design(paper_model(), horizon=5).solver == "osqp"
 
 
 @needs_daqp
