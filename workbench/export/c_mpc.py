@@ -11,6 +11,8 @@ the residuals of all rows are updated with one column of the Gram matrix per act
 the previous sample's active set, shifted by one step, is the warm start. An iteration cap
 bounds every solve; when it is reached or the bounds contradict, the LQR move clipped to the
 first step's bounds is applied and the step returns ``-1`` (``0``: no QP, ``1``: QP solved).
+The solver's text is :data:`~workbench.controllers.qp_native.QP_CORE_C`, the one the Python
+MPC runs as its native solver.
 
     void P_init(void);  void P_reset(const double u0[P_N_OUT]);
     int  P_step(const double y[P_N_IN], double u[P_N_OUT]);                 no feedforward
