@@ -19,7 +19,7 @@ from workbench.controllers import (
 )
 from workbench.controllers.baseline import rigid_gain
 from workbench.controllers.files import SCHEMA
-from workbench.controllers.pole_placement import PolePlacementTargets
+from workbench.controllers.pole_placement import PolePattern
 from workbench.errors import ControllerError
 from workbench.models import paper_model
 
@@ -114,28 +114,28 @@ def test_design_rejects_bad_targets():
 
 
 def test_targets_object_keywords_and_overrides_give_the_same_design(design):
-    targets = PolePlacementTargets(**OPTS)
+    targets = PolePattern(**OPTS)
     assert design.targets == targets
     for d in (pole_placement_design(paper_model(), FS, targets), pole_placement_design(paper_model(), FS, dict(OPTS)),
-              pole_placement_design(paper_model(), FS, PolePlacementTargets(**{**OPTS, "bandwidth_hz": 99.0}),
+              pole_placement_design(paper_model(), FS, PolePattern(**{**OPTS, "bandwidth_hz": 99.0}),
                                     bandwidth_hz=OPTS["bandwidth_hz"])):
         for a in ("A", "F", "M", "feedback_poles", "observer_poles"):
             np.testing.assert_array_equal(getattr(d, a), getattr(design, a))
     K = pole_placement(paper_model(), FS, targets)
     np.testing.assert_array_equal(K.Ak, design.controller.Ak)
-    assert PolePlacementTargets.fields()[0] == "bandwidth_hz"
-    assert PolePlacementTargets(bandwidth_hz=100, flexible_damping=[0.2, 0.3]).flexible_damping == (0.2, 0.3)
+    assert PolePattern.fields()[0] == "bandwidth_hz"
+    assert PolePattern(bandwidth_hz=100, flexible_damping=[0.2, 0.3]).flexible_damping == (0.2, 0.3)
 
 
 def test_targets_errors_name_the_field():
     with pytest.raises(ControllerError, match="bandwidth_hz: expected a number, got 'abc'"):
-        PolePlacementTargets(bandwidth_hz="abc")
+        PolePattern(bandwidth_hz="abc")
     with pytest.raises(ControllerError, match="rigid_damping: expected a number, got True"):
-        PolePlacementTargets(bandwidth_hz=100.0, rigid_damping=True)
+        PolePattern(bandwidth_hz=100.0, rigid_damping=True)
     with pytest.raises(ControllerError, match="observer_damping: expected one damping ratio in"):
-        PolePlacementTargets(bandwidth_hz=100.0, observer_damping=[0.2, 1.0])
+        PolePattern(bandwidth_hz=100.0, observer_damping=[0.2, 1.0])
     with pytest.raises(ControllerError, match="axis_bandwidth_scale: expected positive factors"):
-        PolePlacementTargets(bandwidth_hz=100.0, axis_bandwidth_scale=[1.0, 0.0])
+        PolePattern(bandwidth_hz=100.0, axis_bandwidth_scale=[1.0, 0.0])
     with pytest.raises(ControllerError, match="axis_bandwidth_scale: expected 6 positive factors"):
         pole_placement_design(paper_model(), FS, bandwidth_hz=100.0, axis_bandwidth_scale=[1.0, 1.0])
     with pytest.raises(ControllerError, match="bandwith_hz: not a pole-placement target"):

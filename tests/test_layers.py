@@ -34,7 +34,7 @@ LAYERS: dict[int, tuple[str, tuple[str, ...]]] = {
     7: ("identify", ("workbench.identify",)),
     8: ("modal", ("workbench.modal",)),
     9: ("fit", ("workbench.fit",)),
-    10: ("analysis", ("workbench.analysis", "workbench.servo", "workbench.gap")),
+    10: ("analysis", ("workbench.analysis", "workbench.specification", "workbench.servo", "workbench.gap")),
     11: ("controllers", ("workbench.controllers", "workbench.designs")),
     12: ("presentation", ("workbench.plots", "workbench.report", "workbench.sections")),
     13: ("pipeline", ("workbench.pipeline", "workbench.sweep")),

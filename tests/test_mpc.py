@@ -13,7 +13,7 @@ import pytest
 
 from workbench.analysis import loop_metrics
 from workbench.controllers import LinearController, load_controller, pole_placement, save_controller
-from workbench.controllers.mpc import ModalMPC, MPCTargets, load_mpc, modal_mpc, mpc_design
+from workbench.controllers.mpc import ModalMPC, MPCWeights, load_mpc, modal_mpc, mpc_design
 from workbench.controllers.mpc_qp import DAQPSolver, SparseQP, have_daqp
 from workbench.controllers.saturation import (
     BoundedController,
@@ -222,14 +222,14 @@ def test_antiwindup_finds_the_applied_input_states():
 
 
 def test_targets_and_errors_name_the_field():
-    t = MPCTargets(flexible_weight=[1.0, 2.0], u_max=3.0)
+    t = MPCWeights(flexible_weight=[1.0, 2.0], u_max=3.0)
     assert t.flexible_weight == (1.0, 2.0) and t.u_max == 3.0
     with pytest.raises(ControllerError, match="horizon: expected an integer >= 1, got 0"):
-        MPCTargets(horizon=0)
+        MPCWeights(horizon=0)
     with pytest.raises(ControllerError, match="u_max: expected a value > 0, got -1"):
-        MPCTargets(u_max=-1)
+        MPCWeights(u_max=-1)
     with pytest.raises(ControllerError, match="solver: expected 'osqp' or 'daqp'"):
-        MPCTargets(solver="ipopt")
+        MPCWeights(solver="ipopt")
     with pytest.raises(ControllerError, match="horizn: not an MPC target"):
         modal_mpc(paper_model(), FS, horizn=3)
     with pytest.raises(ControllerError, match="flexible_weight: expected one value or 2"):
@@ -261,7 +261,7 @@ def test_shipped_design_lists_its_targets(capsys):
     out = capsys.readouterr().out
     for key in mpc_modal.TARGETS:
         assert key in out
-    assert set(mpc_modal.TARGET_HELP) - {"fs"} == set(MPCTargets.fields())
+    assert set(mpc_modal.TARGET_HELP) - {"fs"} == set(MPCWeights.fields())
 
 
 def test_design_script_is_the_shipped_design_and_runs(tmp_path):

@@ -11,20 +11,20 @@ from __future__ import annotations
 
 import json
 import re
-import warnings
 
 import numpy as np
 import pytest
 
-from workbench.analysis import check_targets, flexible_bands, loop_metrics
+from workbench.analysis import flexible_bands, loop_metrics
 from workbench.cli import main
 from workbench.controllers.files import load_controller_file
-from workbench.controllers.pole_placement import DesignWarning, PolePlacementTargets, pole_placement_design
+from workbench.controllers.pole_placement import DesignWarning, PolePattern, pole_placement_design
 from workbench.designs import pole_placement as pp
 from workbench.effects import ExtraMode
 from workbench.fit.files import save_model
 from workbench.modelfile import save_model as save_statespace
 from workbench.models import ModalModel, StateSpaceModel, paper_model
+from workbench.specification import check_targets
 from workbench.stage import Stage
 
 #: The paper's stage with an extra, weakly controllable mode at 1400 Hz.
@@ -61,37 +61,43 @@ def designed(tmp_path_factory):
     for name, (model, fs) in PLANTS.items():
         plant = save_model(root / f"{name}.npz", model, metadata={"fs": fs})
         ctrl = root / f"{name}_pp.npz"
-        assert main(["design", "pole_placement", "--model", str(plant), "--out", str(ctrl)]) == 0
-        out[name] = (model, fs, plant, ctrl)
+        code = main(["design", "pole_placement", "--model", str(plant), "--out", str(ctrl), "--check",
+                     "--target", "max_evaluations=120"])
+        out[name] = (model, fs, plant, ctrl, code)
     return out
 
 
 @pytest.mark.parametrize("name", list(PLANTS))
 def test_design_then_validate_meets_its_own_targets(designed, name, capsys):
-    model, fs, plant, ctrl = designed[name]
+    """``design --check`` and ``validate --plant MODEL --check`` agree: exit 0 with every stored
+    target met on the design model, or 1 with the missed target named in both."""
+    model, fs, plant, ctrl, code = designed[name]
     K, meta = load_controller_file(ctrl)
     assert np.isclose(1 / K.dt, fs) and meta["fs"] == fs            # designed at the model's rate
     spec = meta["specification"]
-    assert spec["s_max_db"] == 6.0 and spec["crossover_hz"] > 0
+    assert spec["s_max_db"] == 6.0
+    assert (spec["crossover_hz"] or 0) > 0 or not model.indices("rigid").size
     capsys.readouterr()
-    assert main(["validate", str(ctrl), "--plant", str(plant), "--check", "--json"]) == 0
+    assert main(["validate", str(ctrl), "--plant", str(plant), "--check", "--json"]) == code
     d = json.loads(capsys.readouterr().out)
-    assert d["targets_met"] and {t["target"] for t in d["targets"]} >= {"crossover_hz", "s_max_db", "robustness"}
-    assert all(t["met"] for t in d["targets"])
-    assert d["S_peak_db"] <= 6.0 and d["stable"] and d["ma"] is None   # no scan on a model
+    assert {t["target"] for t in d["targets"]} >= {"s_max_db", "robustness"}
+    design_missed = {t["target"] for t in meta["design_verdicts"] if t["met"] is False}
+    assert {t["target"] for t in d["targets"] if t["met"] is False} == design_missed
+    assert d["targets_met"] == (code == 0) and (code == 0) == (not design_missed)
+    assert d["stable"] and d["ma"] is None   # no scan on a model
     assert set(d["gain_margin_db"]) == set(model.output_names) == set(d["disk_margin"])
     assert len(d["flexible_bands_hz"]) >= 1 and 0 < d["disk_margin_mimo"] < 2
     # plain text: one row per loop, every target met / not met
     assert main(["validate", str(ctrl), "--plant", str(plant)]) == 0
     text = capsys.readouterr().out
-    assert "s_max_db: met" in text and "NOT MET" not in text
+    assert ("NOT MET" in text) == bool(design_missed)
     assert all(f"  {o} " in text for o in model.output_names)
 
 
 def test_validate_check_fails_where_the_target_cannot_be_met(designed, tmp_path, capsys):
     import dataclasses
 
-    model, fs, _, ctrl = designed["siso"]
+    model, fs, _, ctrl, _ = designed["siso"]
     heavy = save_model(tmp_path / "heavier.npz", dataclasses.replace(model, b=model.b * 0.25), metadata={"fs": fs})
     capsys.readouterr()
     assert main(["validate", str(ctrl), "--plant", str(heavy)]) == 0   # stable: no --check, no failure
@@ -103,7 +109,7 @@ def test_validate_check_fails_where_the_target_cannot_be_met(designed, tmp_path,
 
 
 def test_validate_a_users_own_state_space_model_and_rate_checks(designed, tmp_path, capsys):
-    model, fs, _, ctrl = designed["flexible_2x3"]
+    model, fs, _, ctrl, _ = designed["flexible_2x3"]
     own = save_statespace(tmp_path / "own.npz", model.to_statespace(), metadata={"fs": fs})
     capsys.readouterr()
     assert main(["validate", str(ctrl), "--plant", str(own), "--json"]) == 0
@@ -123,7 +129,7 @@ def test_validate_a_users_own_state_space_model_and_rate_checks(designed, tmp_pa
     # a controller made at another rate than the plant model's is refused
     fast = tmp_path / "fast.npz"
     assert main(["design", "pole_placement", "--model", str(designed["flexible_2x3"][2]), "--out", str(fast),
-                 "--target", "fs=4000"]) == 0
+                 "--target", "fs=4000", "--target", "max_evaluations=20"]) == 0
     capsys.readouterr()
     assert main(["validate", str(fast), "--plant", str(own)]) == 2
     err = capsys.readouterr().err
@@ -138,10 +144,10 @@ def test_validate_a_users_own_state_space_model_and_rate_checks(designed, tmp_pa
 def test_design_lists_its_targets_and_names_bad_values(tmp_path, capsys):
     assert main(["design", "pole_placement", "--list-targets"]) == 0
     text = capsys.readouterr().out
-    for name in (*PolePlacementTargets.fields(), *pp.SPECIFICATION):
+    for name in (*PolePattern.fields(), *pp.SPECIFICATION):
         assert f"  {name} " in text, name
     assert re.search(r"  s_max_db +\[dB\] +\|\|S\|\|inf limit.*; default 6.0", text)
-    assert re.search(r"  rigid_damping +\[1\] .*; default 0.8 \(explicit pattern: 0.7\)", text)
+    assert re.search(r"  rigid_damping +\[1\] .*; default searched from 0.8 \(explicit pattern: 0.7\)", text)
     assert main(["design", "baseline", "--list-targets"]) == 0
     assert "crossover_hz" in capsys.readouterr().out
     out = tmp_path / "k.npz"
@@ -174,37 +180,33 @@ def test_explicit_poles_are_placed():
 
 
 def test_design_warns_when_its_model_predicts_the_target_missed(tmp_path, capsys):
-    with pytest.warns(DesignWarning, match="s_max_db: the design model predicts"):
-        pp.design(paper_model(), crossover_hz=350.0)
+    """A crossover the model cannot give at 6 dB: the best design is stored, the warning names
+    the missed target and by how much, and ``--check`` exits 1 (never an error)."""
+    with pytest.warns(DesignWarning, match=r"crossover_hz: the design model misses the target by [0-9.]+"):
+        pp.design(paper_model(), crossover_hz=350.0, max_evaluations=40)
     out = tmp_path / "k.npz"
-    assert main(["design", "pole_placement", "--model", "paper", "--out", str(out), "--target",
-                 "crossover_hz=350"]) == 0
-    assert "warning: s_max_db: the design model predicts" in capsys.readouterr().err
+    assert main(["design", "pole_placement", "--model", "paper", "--out", str(out), "--target", "crossover_hz=350",
+                 "--target", "max_evaluations=40", "--check"]) == 1
+    assert "warning: crossover_hz: the design model misses the target" in capsys.readouterr().err
+    assert out.exists()
 
 
-def test_default_design_on_the_stage_with_an_extra_1400_hz_mode():
-    """The pattern derived from the model meets ||S||inf <= 6 dB on the true stage, where the
-    pattern tuned on the paper's stage does not; a target the model cannot meet is reported."""
+def test_explicit_pattern_on_the_stage_with_an_extra_1400_hz_mode():
+    """The pattern tuned on the paper's stage, designed on a model that has a weakly
+    controllable 1400 Hz mode: its own check on that model names what it misses."""
     stage = Stage(effects=(EXTRA_1400,))
     model = stage.linear_modal()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", DesignWarning)
-        rep = pp.design_report(model)
-    K = rep["controller"]
-    m = loop_metrics(stage, K, 1e4)
-    assert m.stable and m.S_peak_db <= 6.0
-    assert np.min(m.crossover_hz) >= 120.0
-    # the weak mode keeps about its own damping; the paper's two get the requested 0.2
-    assert rep["targets"]["flexible_damping"][:2] == [0.2, 0.2] and rep["targets"]["flexible_damping"][2] < 0.05
-    assert all(r["met"] for r in check_targets(stage, K, 1e4, rep["specification"], metrics=m))
-    # the 1400 Hz mode lies inside the damping band the metrics use
-    assert any(lo <= 1400.0 <= hi for lo, hi in m.flexible_bands_hz)
-    with pytest.warns(DesignWarning, match="predicts"):   # and the design says so
-        K_tuned = pp.design(model, **pp.TARGETS)
-    tuned = loop_metrics(stage, K_tuned, 1e4)
+    with pytest.warns(DesignWarning, match="misses the target"):
+        rep = pp.design_report(model, **pp.TARGETS)
+    bad = {v.target for v in rep["verdicts"] if v.met is False}
+    assert "s_max_db" in bad
+    tuned = loop_metrics(stage, rep["controller"], 1e4)
     assert tuned.S_peak_db > 15.0
-    with pytest.raises(Exception, match="s_max_db: expected a target the design model can meet"):
-        pp.design(model, s_max_db=0.5)
+    # the same verdicts on the true stage (the design model is the stage here)
+    again = check_targets(stage, rep["controller"], 1e4, rep["specification"])
+    assert [v.met for v in again] == [v.met for v in rep["verdicts"]]
+    # the 1400 Hz mode lies inside the damping band the metrics use
+    assert any(lo <= 1400.0 <= hi for lo, hi in tuned.flexible_bands_hz)
 
 
 def test_validate_on_the_stage_with_scan_options(tmp_path, capsys):

@@ -11,7 +11,8 @@ With that, the output loop gain, sensitivity and complementary sensitivity are
 and the process sensitivity (disturbance force to position) is ``S G``. They are evaluated
 by the closed-loop simulator's module (:func:`workbench.simulate.closed_loop_response`, the
 one evaluation of the loop; :func:`loop_response` adds the default frequency grid);
-this module turns them into numbers (:func:`loop_metrics`) and searches designs.
+this module turns them into numbers (:func:`loop_metrics`) and searches designs; the targets
+and their one check are :mod:`workbench.specification`.
 The plant is the simulated stage by default; any model (a fitted or identified model, a
 user's own ``workbench.model/1`` file) can take its place.
 
@@ -67,7 +68,6 @@ __all__ = [
     "search_bandwidth",
     "compare_controllers",
     "shifted_plant",
-    "check_targets",
 ]
 
 
@@ -493,73 +493,3 @@ def shifted_plant(plant, scale: float):
         omega[fl] *= scale
         return dataclasses.replace(plant, omega=omega)
     return None
-
-
-def check_targets(plant, controller: LinearController, fs: float, specification: dict,
-                  metrics: LoopMetrics | None = None) -> list[dict]:
-    """Each target a controller was designed for, measured on ``plant``: met or not.
-
-    ``specification`` holds the verifiable targets (written by ``workbench design`` into the
-    controller file): ``crossover_hz`` (lowest crossover of the loops ``crossover_axes``,
-    default all, at least ``(1 - crossover_tolerance)`` times it), ``s_max_db`` (stable and ``||S||inf`` at most it),
-    ``flexible_damping`` (every closed-loop pole in the flexible bands at least this damped),
-    ``robust_shift`` with ``robust_s_max_db`` (all flexible frequencies scaled by ``1 -/+
-    robust_shift``: stable with ``||S||inf`` at most ``robust_s_max_db``). Missing or ``None``
-    targets are skipped.
-
-    Returns
-    -------
-    list of dict
-        ``{"target", "required", "measured", "met"}`` per target (``met`` is ``None`` when it
-        cannot be evaluated on this plant).
-
-    Examples
-    --------
-    >>> from workbench.baseline import baseline_controller
-    >>> from workbench.models import paper_model
-    >>> K = baseline_controller(paper_model(), 1e4, 30.0)
-    >>> rows = check_targets(paper_model(), K, 1e4, {"crossover_hz": 30.0, "s_max_db": 6.0})
-    >>> [(r["target"], r["met"]) for r in rows]
-    [('crossover_hz', True), ('s_max_db', False)]
-    """
-    spec = dict(specification or {})
-    m = metrics if metrics is not None else loop_metrics(plant, controller, fs)
-    rows = []
-    xo = spec.get("crossover_hz")
-    if xo is not None:
-        tol = float(spec.get("crossover_tolerance", 0.05))
-        axes = spec.get("crossover_axes") or list(m.axes)
-        unknown = [a for a in axes if a not in m.axes]
-        if unknown:
-            raise ControllerError(f"crossover_axes: expected loops among {list(m.axes)}, got {unknown}")
-        xs = np.array([m.crossover_hz[list(m.axes).index(a)] for a in axes], float)
-        got = float(np.nanmin(xs)) if np.any(np.isfinite(xs)) else float("nan")
-        which = "lowest loop" if len(axes) == len(m.axes) else "lowest of " + ", ".join(axes)
-        rows.append(dict(target="crossover_hz", required=f">= {(1 - tol) * xo:.1f} Hz ({xo:.1f} Hz - {tol:.0%})",
-                         measured=f"{got:.1f} Hz ({which})", met=bool(np.isfinite(got) and got >= (1 - tol) * xo)))
-    smax = spec.get("s_max_db")
-    if smax is not None:
-        rows.append(dict(target="s_max_db", required=f"stable, ||S||inf <= {smax:.2f} dB",
-                         measured=f"{'stable' if m.stable else 'UNSTABLE'}, {m.S_peak_db:.2f} dB",
-                         met=bool(m.stable and m.S_peak_db <= smax + 1e-9)))
-    zt = spec.get("flexible_damping")
-    if zt is not None:
-        got = m.min_flexible_damping
-        rows.append(dict(target="flexible_damping", required=f">= {zt:.3f} in the flexible bands",
-                         measured=f"{got:.3f}" if np.isfinite(got) else "no poles in the bands",
-                         met=bool(np.isfinite(got) and got >= zt) if np.isfinite(got) else None))
-    shift = spec.get("robust_shift")
-    if shift:
-        limit = float(spec.get("robust_s_max_db", (smax if smax is not None else 6.0) + 1.5))
-        parts, ok = [], True
-        for scale in (1 - shift, 1 + shift):
-            other = shifted_plant(plant, scale)
-            if other is None or not flexible_modes_hz(plant):
-                parts, ok = ["not evaluated (no separable flexible modes)"], None
-                break
-            ms = loop_metrics(other, controller, fs)
-            parts.append(f"{scale:.2f}: {'stable' if ms.stable else 'UNSTABLE'} {ms.S_peak_db:.2f} dB")
-            ok = ok and bool(ms.stable and ms.S_peak_db <= limit + 1e-9)
-        rows.append(dict(target="robustness", required=f"modes x (1 +/- {shift:g}): stable, ||S||inf <= {limit:.2f} dB",
-                         measured="; ".join(parts), met=ok))
-    return rows

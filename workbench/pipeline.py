@@ -249,13 +249,18 @@ def _designs(state: DemoState) -> dict:
 
 
 def step_control(state: DemoState) -> None:
-    """Design the baseline and the pole-placement controller on the fitted model (with the
-    shipped designs, or ``state.designs_dir``'s scripts) and validate both on the simulated
-    stage: loop metrics, +/-3 % mode shifts, scan servo error."""
+    """Design the baseline and the default pole placement on the fitted model (with the shipped
+    designs, or ``state.designs_dir``'s scripts) and validate both on the simulated stage: the
+    specification each design stored, checked by :func:`workbench.specification.check_targets`
+    (loop metrics, the +/-3 % mode shifts), and the scan servo error."""
+    import warnings
+
     from .analysis import compare_controllers, loop_metrics, search_bandwidth
-    from .controllers.scripts import write_design
+    from .controllers.pole_placement import DesignWarning
+    from .controllers.scripts import run_design, write_design
     from .effects import ModeShift
     from .plots.control import add_control_section
+    from .specification import Specification, check_targets
 
     ds = state.results["experiment"]["dataset"]
     fs = ds.fs
@@ -265,68 +270,58 @@ def step_control(state: DemoState) -> None:
     # the baseline at its edge: highest bandwidth with ||S||inf <= 6 dB on the stage
     edge = search_bandwidth(lambda bw: base_script.design(model, fs=fs, bandwidth_hz=bw), state.stage, fs,
                             s_max_db=6.0, lo=40.0, step=10.0, tol=0.25)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DesignWarning)
+        pp_out = run_design(pp_script, model, {"fs": fs})   # the default specification, searched
     controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
-                   "pole placement": pp_script.design(model, fs=fs, **getattr(pp_script, "TARGETS", {}))}
-    # the verifiable targets stored with each controller (`workbench validate --check`)
-    specs = {"baseline": {"s_max_db": 6.0},
-             "pole placement": {"crossover_hz": 200.0, "crossover_tolerance": 0.0, "crossover_axes": ["x", "y", "z"],
-                                "s_max_db": 6.0,
-                                "flexible_damping": 0.1, "robust_shift": 0.03, "robust_s_max_db": 7.5}}
+                   "pole placement": pp_out["controller"]}
+    specs = {"baseline": Specification(s_max_db=6.0, flexible_damping=None, robust_shift=0.0),
+             "pole placement": Specification.from_dict(pp_out["specification"])}
     paths = {}
     for (name, K), ref in zip(controllers.items(), (base_ref, pp_ref)):
         paths[name] = write_design(state.out_dir / f"controller_{name.replace(' ', '_')}.npz", K, model,
-                                   script=ref, model_spec="fitted_model.npz", specification=specs[name])
+                                   script=ref, model_spec="fitted_model.npz", specification=specs[name],
+                                   verdicts=pp_out.get("verdicts") if name == "pole placement" else None)
     designs, scans = compare_controllers(state.stage, controllers, fs, scan_model=model, rng=state.rng)
     shifted = {}
     for scale in (0.97, 1.03):
         st = state.stage.with_effects(*(ModeShift(i, frequency_scale=scale)
                                         for i in range(state.stage.model.indices("flexible").size)))
         shifted[scale] = loop_metrics(st, controllers["pole placement"], fs)
+    verdicts = {name: check_targets(state.stage, K, fs, specs[name], metrics=designs[name][2])
+                for name, K in controllers.items()}
+    search = pp_out.get("search")
     state.results["control"] = {"controllers": controllers, "designs": designs, "scans": scans,
-                                "baseline_edge": edge, "shifted": shifted, "paths": paths}
+                                "baseline_edge": edge, "shifted": shifted, "paths": paths,
+                                "specifications": specs, "stage_verdicts": verdicts,
+                                "design_warnings": [str(w.message) for w in caught],
+                                "design_seconds": None if search is None else search.elapsed_s}
     add_control_section(state.report, designs, scans=scans,
                         title="Controllers designed on the fitted model, closed on the simulated stage")
-    mb, mp = designs["baseline"][2], designs["pole placement"][2]
-    xo_b = float(np.min(mb.crossover_hz[:3]))
-    xo_p = float(np.min(mp.crossover_hz[:3]))
-    sg = mb.SG_peak_db - mp.SG_peak_db
-    rows = {
-        "target": ["baseline: highest crossover with ||S||inf <= 6 dB (x, y, z)",
-                   "pole placement: crossover on x, y, z >= max(200 Hz, 2x baseline)",
-                   "pole placement: ||S||inf <= 6 dB",
-                   "pole placement: damping of every closed-loop pole in 750-1250 Hz >= 0.1",
-                   "pole placement: S*G peaks at the modes >= 20 dB below the baseline's",
-                   "pole placement: flexible frequencies -3 %: stable, ||S||inf <= 7.5 dB",
-                   "pole placement: flexible frequencies +3 %: stable, ||S||inf <= 7.5 dB",
-                   "pole placement: scan MSD below the baseline's"],
-        "measured": [f"{xo_b:.1f} Hz (bandwidth {edge.parameter:.2f} Hz, ||S||inf {mb.S_peak_db:.2f} dB)",
-                     f"{xo_p:.1f} Hz (2x baseline = {2 * xo_b:.1f} Hz)",
-                     f"{mp.S_peak_db:.2f} dB",
-                     f"{mp.min_flexible_damping:.3f}",
-                     ", ".join(f"{d:.1f} dB at {f:.0f} Hz" for d, f in zip(sg, mp.flexible_mode_hz)),
-                     f"stable {shifted[0.97].stable}, {shifted[0.97].S_peak_db:.2f} dB",
-                     f"stable {shifted[1.03].stable}, {shifted[1.03].S_peak_db:.2f} dB",
-                     (f"{scans['pole placement'].msd_max:.3g} vs {scans['baseline'].msd_max:.3g} (max MSD)"
-                      if {"baseline", "pole placement"} <= set(scans) else "n/a")],
-        "met": ["-", _yes(xo_p >= max(200.0, 2 * xo_b)), _yes(mp.S_peak_db <= 6.0),
-                _yes(mp.min_flexible_damping >= 0.1), _yes(bool(np.all(sg >= 20.0))),
-                _yes(shifted[0.97].stable and shifted[0.97].S_peak_db <= 7.5),
-                _yes(shifted[1.03].stable and shifted[1.03].S_peak_db <= 7.5),
-                _yes({"baseline", "pole placement"} <= set(scans)
-                     and scans["pole placement"].msd_max < scans["baseline"].msd_max)],
-    }
-    state.results["control"]["verdicts"] = [
-        ("baseline", "stable with ||S||inf <= 6 dB at its highest crossover", bool(mb.stable and mb.S_peak_db <= 6.0))
-    ] + [(target.split(":")[0], target.split(": ", 1)[-1], met == "yes")
-         for target, met in zip(rows["target"], rows["met"]) if met != "-"]
-    state.report.add_section(
-        "Control targets on the simulated stage",
-        "Both controllers are designed from the fitted model only (designs "
-        f"`{base_ref}`, `{pp_ref}`) and evaluated on the stage "
-        "with one sample of computation delay. Controller files: "
-        + ", ".join(f"`{p.name}`" for p in paths.values()) + ".",
-        table=rows,
-    )
+    rows = {"controller": [], "target": [], "required": [], "measured": [], "met": []}
+    for name, vs in verdicts.items():
+        for v in vs:
+            rows["controller"].append(name)
+            rows["target"].append(v.target)
+            rows["required"].append(v.required)
+            rows["measured"].append(v.measured)
+            rows["met"].append({True: "yes", False: "NO", None: "-"}[v.met])
+    sc = scans
+    msd_ok = {"baseline", "pole placement"} <= set(sc) and sc["pole placement"].msd_max < sc["baseline"].msd_max
+    state.results["control"]["verdicts"] = [(name, v.target, bool(v.met)) for name, vs in verdicts.items()
+                                            for v in vs if v.met is not None] + [
+        ("pole placement", "scan MSD below the baseline's", bool(msd_ok))]
+    text = ("Both controllers are designed from the fitted model only (designs "
+            f"`{base_ref}`, `{pp_ref}`) and evaluated on the stage with one sample of computation delay, "
+            "each against the specification stored in its controller file (the same records and check as "
+            "`workbench validate --check`). Controller files: " + ", ".join(f"`{p.name}`" for p in paths.values())
+            + ".")
+    if search is not None:
+        text += (f" The pole placement was searched on the fitted model in {search.elapsed_s:.1f} s "
+                 f"({search.n_evaluations} evaluations).")
+    if caught:
+        text += " Design warnings: " + "; ".join(f"`{w.message}`" for w in caught) + "."
+    state.report.add_section("Control targets on the simulated stage", text, table=rows)
 
 
 def _yes(ok: bool) -> str:
@@ -344,7 +339,8 @@ def step_mpc(state: DemoState) -> None:
     from .controllers.scripts import load_design_script, write_design
     from .designs import load_design
     from .effects import ModeShift
-    from .plots.mpc import add_mpc_section, mpc_targets
+    from .plots.mpc import add_mpc_section
+    from .specification import check_targets
 
     fs = state.results["experiment"]["dataset"].fs
     model = state.results["fit"]["result"].model
@@ -371,7 +367,9 @@ def step_mpc(state: DemoState) -> None:
         exact = saturated_scans(state.stage, {"mpc": mpc.with_solver("daqp")}, model, u_max=um, du_max=dm,
                                 setpoint=sp, rng=0)["mpc"]
         reference_error = float(np.max(np.abs(exact.scan.u - scans["mpc"].scan.u) / (2 * um)))
-    verdicts = [("mpc", target, met) for target, _, met in mpc_targets(metrics, shifted)]
+    mpc_verdicts = check_targets(state.stage, mpc, fs, state.results["control"]["specifications"]["pole placement"],
+                                 metrics=metrics)
+    verdicts = [("mpc", v.target, bool(v.met)) for v in mpc_verdicts if v.met is not None]
     if {"mpc", "pole_placement_clipped", "pole_placement_antiwindup"} <= set(scans):
         m = scans["mpc"]
         verdicts.append(("mpc", "bounded scan: stable, within bounds, MSD and MA below both pole-placement variants",
@@ -379,8 +377,8 @@ def step_mpc(state: DemoState) -> None:
                              m.msd < scans[k].msd and m.ma < scans[k].ma
                              for k in ("pole_placement_clipped", "pole_placement_antiwindup")))))
     state.results["mpc"] = {"controller": mpc, "path": path, "metrics": metrics, "shifted": shifted, "scans": scans,
-                            "reference_error": reference_error, "verdicts": verdicts}
-    add_mpc_section(state.report, mpc, metrics, shifted, scans, state.out_dir, reference_error=reference_error,
+                            "reference_error": reference_error, "verdicts": verdicts, "stage_verdicts": mpc_verdicts}
+    add_mpc_section(state.report, mpc, metrics, mpc_verdicts, scans, state.out_dir, reference_error=reference_error,
                     title="MPC designed on the fitted model")
 
 

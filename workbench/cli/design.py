@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     p.add_argument("--list-targets", action="store_true",
                    help="list the design's targets (unit, default, meaning) and exit")
     p.add_argument("--json", action="store_true", help="print a JSON summary of the designed controller")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 when the design model misses a target of the stored specification (the "
+                        "controller is written anyway)")
     p.set_defaults(func=run)
 
 
@@ -100,12 +103,20 @@ def run(args: argparse.Namespace) -> int:
     for w in caught:
         print(f"workbench design: warning: {w.message}", file=sys.stderr)
     K = out["controller"]
+    spec = out.get("specification")
+    verdicts = tuple(out.get("verdicts") or ())
     write_design(args.out, K, model, script=args.script, model_spec=args.model, targets=out.get("targets", targets),
-                 specification=out.get("specification"), predicted=out.get("predicted"))
+                 specification=spec, predicted=out.get("predicted"), verdicts=verdicts)
     summary = dict(name=K.name, n_states=K.n_states, dt=K.dt, fs=1 / K.dt, inputs=list(K.input_names),
                    outputs=list(K.output_names), out=str(args.out), script=str(args.script), model=str(args.model),
-                   specification=out.get("specification"),
+                   specification=spec.to_dict() if hasattr(spec, "to_dict") else spec,
+                   targets=[v.to_dict() for v in verdicts],
+                   targets_met=all(v.met is not False for v in verdicts),
                    warnings=[str(w.message) for w in caught])
+    search = out.get("search")
+    if search is not None:
+        summary["search"] = dict(evaluations=search.n_evaluations, seconds=round(search.elapsed_s, 2),
+                                 feasible=search.feasible)
     pred = out.get("predicted") or {}
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
@@ -115,4 +126,8 @@ def run(args: argparse.Namespace) -> int:
             xo = [v for v in pred.get("crossover_hz", {}).values() if v is not None]
             print(f"  on the design model: crossover >= {min(xo):.1f} Hz, ||S||inf {pred.get('S_peak_db'):.2f} dB"
                   if xo else f"  on the design model: ||S||inf {pred.get('S_peak_db'):.2f} dB")
+        for v in verdicts:
+            print(f"  {v}")
+    if args.check and not summary["targets_met"]:
+        return 1
     return 0

@@ -81,7 +81,6 @@ def run(args: argparse.Namespace) -> int:
 
     from ..analysis import (
         FLEXIBLE_BAND_MARGIN,
-        check_targets,
         closed_loop_poles,
         flexible_modes_hz,
         frequency_grid,
@@ -92,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from ..controllers.scripts import load_design_model, model_rate
     from ..effects import parse_effect
     from ..errors import ConfigError, ControllerError
+    from ..specification import Specification, check_targets
     from ..stage import Stage
 
     K, meta = load_controller_file(args.controller)
@@ -133,10 +133,11 @@ def run(args: argparse.Namespace) -> int:
     resp = loop_response(plant, K, fs, f_hz)
     m = loop_metrics(plant, K, fs, response=resp, band_margin=margin, modes_hz=modes)
     out = m.to_dict()
-    spec = meta.get("specification") or {}
-    targets = check_targets(plant, K, fs, spec, metrics=m)   # (robustness re-evaluates shifted plants)
-    out["targets"] = targets
-    out["targets_met"] = all(t["met"] is not False for t in targets)
+    stored = meta.get("specification")
+    verdicts = check_targets(plant, K, fs, Specification.from_dict(stored), metrics=m) if stored else ()
+    out["specification"] = Specification.from_dict(stored).to_dict() if stored else None
+    out["targets"] = [v.to_dict() for v in verdicts]
+    out["targets_met"] = all(v.met is not False for v in verdicts)
     scan = None
     if not args.no_scan and m.stable and hasattr(plant, "simulator"):
         from ..servo import simulate_scan
@@ -181,11 +182,10 @@ def run(args: argparse.Namespace) -> int:
         if scan is not None:
             print(f"  scan ({scan.axis_name}): MA {scan.ma_max:.3g}, MSD {scan.msd_max:.3g} "
                   f"(window {scan.window} samples)")
-        if targets:
+        if verdicts:
             print("  targets:")
-            for t in targets:
-                verdict = {True: "met", False: "NOT MET", None: "not evaluated"}[t["met"]]
-                print(f"    {t['target']}: {verdict} (required {t['required']}; measured {t['measured']})")
+            for v in verdicts:
+                print(f"    {v}")
         else:
             print("  targets: none stored in the controller file")
     if args.check and not out["targets_met"]:

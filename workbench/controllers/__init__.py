@@ -12,9 +12,9 @@ here; the designs shipped with the package are in :mod:`workbench.designs`.
 from .base import LinearController
 from .baseline import baseline_controller, rigid_gain
 from .files import load_controller, load_controller_file, save_controller
-from .mpc import ModalMPC, MPCTargets, load_mpc, modal_mpc, mpc_design
+from .mpc import ModalMPC, MPCWeights, load_mpc, modal_mpc, mpc_design
 from .pole_placement import PolePlacementDesign, pole_placement, pole_placement_design
 
 __all__ = ["LinearController", "baseline_controller", "rigid_gain", "pole_placement", "pole_placement_design",
            "PolePlacementDesign", "save_controller", "load_controller", "load_controller_file", "ModalMPC",
-           "MPCTargets", "modal_mpc", "mpc_design", "load_mpc"]
+           "MPCWeights", "modal_mpc", "mpc_design", "load_mpc"]

@@ -57,7 +57,7 @@ from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 from .mpc_qp import Bounds, CondensedOSQP, CondensedQP, make_solver
 
-__all__ = ["MPCTargets", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc", "load_mpc"]
+__all__ = ["MPCWeights", "MPCDesign", "ModalMPC", "MPCState", "mpc_design", "modal_mpc", "load_mpc"]
 
 
 def _number(value, name: str, *, low: float | None = None, positive: bool = False, allow_inf: bool = False) -> float:
@@ -92,7 +92,7 @@ def _per(value, n: int, name: str) -> np.ndarray:
 
 
 @dataclass(frozen=True, kw_only=True)
-class MPCTargets:
+class MPCWeights:
     """Weights, bounds and solver settings of a modal MPC (the targets of :func:`mpc_design`).
 
     Attributes
@@ -135,10 +135,10 @@ class MPCTargets:
 
     Examples
     --------
-    >>> t = MPCTargets(flexible_weight=[300.0, 30.0], u_max=2e-5)
+    >>> t = MPCWeights(flexible_weight=[300.0, 30.0], u_max=2e-5)
     >>> t.horizon, t.flexible_weight
     (20, (300.0, 30.0))
-    >>> MPCTargets(horizon=0)
+    >>> MPCWeights(horizon=0)
     Traceback (most recent call last):
     ...
     workbench.errors.ControllerError: horizon: expected an integer >= 1, got 0
@@ -188,18 +188,18 @@ class MPCTargets:
         return tuple(f.name for f in dataclasses.fields(cls))
 
 
-def _resolve(targets, overrides: dict) -> MPCTargets:
-    if isinstance(targets, MPCTargets):
-        base = {k: getattr(targets, k) for k in MPCTargets.fields()}
+def _resolve(targets, overrides: dict) -> MPCWeights:
+    if isinstance(targets, MPCWeights):
+        base = {k: getattr(targets, k) for k in MPCWeights.fields()}
     elif targets is None or isinstance(targets, dict):
         base = dict(targets or {})
     else:
-        raise ControllerError(f"targets: expected MPCTargets or a dict, got {type(targets).__name__}")
+        raise ControllerError(f"targets: expected MPCWeights or a dict, got {type(targets).__name__}")
     merged = {**base, **overrides}
-    unknown = sorted(set(merged) - set(MPCTargets.fields()))
+    unknown = sorted(set(merged) - set(MPCWeights.fields()))
     if unknown:
-        raise ControllerError(f"{unknown[0]}: not an MPC target; expected one of {', '.join(MPCTargets.fields())}")
-    return MPCTargets(**merged)
+        raise ControllerError(f"{unknown[0]}: not an MPC target; expected one of {', '.join(MPCWeights.fields())}")
+    return MPCWeights(**merged)
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,7 +224,7 @@ class MPCDesign:
     Ao, Co : ndarray
         The observer's model of ``[x, d]``.
     model : ModalModel
-    targets : MPCTargets
+    targets : MPCWeights
     u_scale : ndarray
         Input magnitude the QP is scaled by.
     """
@@ -245,7 +245,7 @@ class MPCDesign:
     Ao: np.ndarray
     Co: np.ndarray
     model: ModalModel
-    targets: MPCTargets
+    targets: MPCWeights
     u_scale: np.ndarray
 
     @property
@@ -300,7 +300,7 @@ def _check_model(model, fs) -> None:
                               f"got {model.indices('rigid').size}")
 
 
-def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None = None, **kwargs) -> MPCDesign:
+def mpc_design(model: ModalModel, fs: float, targets: MPCWeights | dict | None = None, **kwargs) -> MPCDesign:
     """Prediction model, cost, LQR and observer of the modal MPC (module docstring).
 
     Parameters
@@ -309,9 +309,9 @@ def mpc_design(model: ModalModel, fs: float, targets: MPCTargets | dict | None =
         Design model (rigid modes, one per input, and flexible modes; ``D = 0``).
     fs : float
         Controller rate in Hz.
-    targets : MPCTargets or dict, optional
+    targets : MPCWeights or dict, optional
     **kwargs
-        Fields of :class:`MPCTargets`, overriding ``targets``.
+        Fields of :class:`MPCWeights`, overriding ``targets``.
 
     Returns
     -------
@@ -631,10 +631,10 @@ class ModalMPC(LinearController):
         """The MPC's own data as plain values (weights, bounds, horizon, solver)."""
         t = self.targets
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in
-                ((f, getattr(t, f)) for f in MPCTargets.fields())}
+                ((f, getattr(t, f)) for f in MPCWeights.fields())}
 
 
-def modal_mpc(model: ModalModel, fs: float, targets: MPCTargets | dict | None = None, **kwargs) -> ModalMPC:
+def modal_mpc(model: ModalModel, fs: float, targets: MPCWeights | dict | None = None, **kwargs) -> ModalMPC:
     """The modal MPC for ``model`` at ``fs`` (see :func:`mpc_design` for the arguments).
 
     Examples

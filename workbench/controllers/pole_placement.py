@@ -63,7 +63,7 @@ from ..errors import ControllerError
 from ..models import ModalModel, StateSpaceModel
 from .base import LinearController
 
-__all__ = ["pole_placement", "PolePlacementDesign", "PolePlacementTargets", "pole_placement_design",
+__all__ = ["pole_placement", "PolePlacementDesign", "PolePattern", "pole_placement_design",
            "DesignWarning", "controllability_weights", "controllability_damping", "TARGET_HELP"]
 
 
@@ -94,7 +94,7 @@ class PolePlacementDesign:
         Requested poles of ``Ad - Ad M C``.
     model : ModalModel
         The design model.
-    targets : PolePlacementTargets or None
+    targets : PolePattern or None
         The targets the design was made for.
     """
 
@@ -109,7 +109,7 @@ class PolePlacementDesign:
     M: np.ndarray
     observer_poles: np.ndarray
     model: ModalModel
-    targets: PolePlacementTargets | None = None
+    targets: PolePattern | None = None
 
 
 def _pair(f_hz: float, zeta: float, dt: float) -> list[complex]:
@@ -222,7 +222,7 @@ def _match(w: np.ndarray, targets: np.ndarray) -> np.ndarray:
 # targets
 # ---------------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class PolePlacementTargets:
+class PolePattern:
     """The pole pattern of a pole-placement design (the targets of :func:`pole_placement_design`).
 
     Every frequency is in Hz and is mapped to the z-plane by ``z = exp(s dt)``, ``dt = 1/fs``.
@@ -275,14 +275,14 @@ class PolePlacementTargets:
 
     Examples
     --------
-    >>> t = PolePlacementTargets(bandwidth_hz=150.0, flexible_damping=[0.2, 0.25])
+    >>> t = PolePattern(bandwidth_hz=150.0, flexible_damping=[0.2, 0.25])
     >>> t.flexible_damping, t.rigid_damping
     ((0.2, 0.25), 0.7)
-    >>> PolePlacementTargets(bandwidth_hz="abc")
+    >>> PolePattern(bandwidth_hz="abc")
     Traceback (most recent call last):
     ...
     workbench.errors.ControllerError: bandwidth_hz: expected a number, got 'abc'
-    >>> PolePlacementTargets(rigid_poles=[(150, 0.8), (160, 0.8)]).bandwidth_hz
+    >>> PolePattern(rigid_poles=[(150, 0.8), (160, 0.8)]).bandwidth_hz
     150.0
     """
 
@@ -389,24 +389,24 @@ def _ratios(value, name: str) -> float | tuple[float, ...]:
     return out if many else out[0]
 
 
-def _resolve_targets(targets, overrides: dict) -> PolePlacementTargets:
-    """``targets`` (a :class:`PolePlacementTargets`, a dict or None) with the keywords ``overrides`` applied."""
-    if isinstance(targets, PolePlacementTargets):
+def _resolve_targets(targets, overrides: dict) -> PolePattern:
+    """``targets`` (a :class:`PolePattern`, a dict or None) with the keywords ``overrides`` applied."""
+    if isinstance(targets, PolePattern):
         if not overrides:
             return targets
-        base = {name: getattr(targets, name) for name in PolePlacementTargets.fields()}
+        base = {name: getattr(targets, name) for name in PolePattern.fields()}
     elif targets is None or isinstance(targets, dict):
         base = dict(targets or {})
     else:
-        raise ControllerError(f"targets: expected PolePlacementTargets or a dict, got {type(targets).__name__}")
+        raise ControllerError(f"targets: expected PolePattern or a dict, got {type(targets).__name__}")
     merged = {**base, **overrides}
-    known = PolePlacementTargets.fields()
+    known = PolePattern.fields()
     unknown = sorted(set(merged) - set(known))
     if unknown:
         raise ControllerError(f"{unknown[0]}: not a pole-placement target; expected one of {', '.join(known)}")
     if merged.get("bandwidth_hz") is None and merged.get("rigid_poles") is None:
         raise ControllerError("bandwidth_hz: expected the rigid poles' natural frequency in Hz, got nothing")
-    return PolePlacementTargets(**merged)
+    return PolePattern(**merged)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -516,7 +516,7 @@ class _PoleList:
 # ---------------------------------------------------------------------------------------------
 # steps
 # ---------------------------------------------------------------------------------------------
-def _check_design_inputs(model, fs, targets: PolePlacementTargets) -> None:
+def _check_design_inputs(model, fs, targets: PolePattern) -> None:
     """Raise :class:`ControllerError` unless ``model`` and ``fs`` fit the targets."""
     if not isinstance(model, ModalModel):
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
@@ -552,7 +552,7 @@ def _check_design_inputs(model, fs, targets: PolePlacementTargets) -> None:
                                   f"({'fs/8' if name == 'rigid_poles' else 'Nyquist'}), got {top:g} Hz")
 
 
-def _flexible_damping(model: ModalModel, targets: PolePlacementTargets) -> _FlexibleDamping:
+def _flexible_damping(model: ModalModel, targets: PolePattern) -> _FlexibleDamping:
     n_flex = model.indices("flexible").size
     feedback = _per_mode(targets.flexible_damping, n_flex, "flexible_damping")
     observer = feedback if targets.observer_damping is None else _per_mode(targets.observer_damping, n_flex,
@@ -598,13 +598,13 @@ def _axis_chain(model: ModalModel, plant: _DesignPlant) -> _AxisChain:
                       n_lags=min(na - 2, plant.n_past // plant.n_inputs))
 
 
-def _delay_poles(targets: PolePlacementTargets, plant: _DesignPlant, chain: _AxisChain, n_rigid: int) -> np.ndarray:
+def _delay_poles(targets: PolePattern, plant: _DesignPlant, chain: _AxisChain, n_rigid: int) -> np.ndarray:
     """The real z-plane poles of the delayed-input states, spread by 1 % each (simple poles)."""
     count = max(plant.n_inputs + plant.n_past, n_rigid * (chain.n_axis - 1))
     return np.exp(-2 * np.pi * targets.delay_pole_hz * (1.0 + 1e-2 * np.arange(count)) * plant.dt)
 
 
-def _axis_bandwidths(targets: PolePlacementTargets, n_rigid: int) -> np.ndarray:
+def _axis_bandwidths(targets: PolePattern, n_rigid: int) -> np.ndarray:
     """Per rigid axis bandwidth (Hz), repeated targets spread by 1 % per axis (simple poles)."""
     if targets.rigid_poles is not None:
         f = np.array([p[0] for p in targets.rigid_poles], float)
@@ -615,7 +615,7 @@ def _axis_bandwidths(targets: PolePlacementTargets, n_rigid: int) -> np.ndarray:
     return targets.bandwidth_hz * scale * (1.0 + 1e-2 * np.arange(n_rigid))
 
 
-def _place_rigid_axes(model: ModalModel, plant: _DesignPlant, chain: _AxisChain, targets: PolePlacementTargets,
+def _place_rigid_axes(model: ModalModel, plant: _DesignPlant, chain: _AxisChain, targets: PolePattern,
                       delay_poles: np.ndarray) -> _RigidPlacement:
     """Step 2: every rigid axis as a single-input chain (a unique placement), feedback and observer.
 
@@ -661,7 +661,7 @@ def _add_remaining_delay_states(feedback: _PoleList, plant: _DesignPlant, chain:
 
 
 def _add_flexible_pairs(feedback: _PoleList, observer: _PoleList, model: ModalModel, damping: _FlexibleDamping,
-                        dt: float, targets: PolePlacementTargets | None = None) -> None:
+                        dt: float, targets: PolePattern | None = None) -> None:
     """Step 3: each flexible pair at its frequency (or the explicit pair), with a chosen eigenvector
     direction: the force pattern with the least rigid-body acceleration (feedback) and the output
     shape (observer)."""
@@ -702,7 +702,7 @@ def _controller(plant: _DesignPlant, F: np.ndarray, M: np.ndarray, model: ModalM
     return LinearController(Ak, Bk, Ck, Dk, plant.dt, model.output_names, model.input_names, name=name)
 
 
-def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTargets | dict | None = None,
+def pole_placement_design(model: ModalModel, fs: float, targets: PolePattern | dict | None = None,
                           **kwargs) -> PolePlacementDesign:
     """Design the modal controller and return it with its design pieces.
 
@@ -713,11 +713,11 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
         modes, ``D = 0``.
     fs : float
         Sample rate of the controller in Hz.
-    targets : PolePlacementTargets or dict, optional
-        The pole pattern (see :class:`PolePlacementTargets` for every field, its unit and
+    targets : PolePattern or dict, optional
+        The pole pattern (see :class:`PolePattern` for every field, its unit and
         default).
     **kwargs
-        Fields of :class:`PolePlacementTargets` given as keywords (``bandwidth_hz=150.0``, ...);
+        Fields of :class:`PolePattern` given as keywords (``bandwidth_hz=150.0``, ...);
         they override those of ``targets``.
 
     Returns
@@ -733,7 +733,7 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
     Examples
     --------
     >>> from workbench.models import paper_model
-    >>> d = pole_placement_design(paper_model(), 1e4, PolePlacementTargets(bandwidth_hz=150.0))
+    >>> d = pole_placement_design(paper_model(), 1e4, PolePattern(bandwidth_hz=150.0))
     >>> d.feedback_poles.size, d.observer_poles.size
     (28, 16)
     """
@@ -762,7 +762,7 @@ def pole_placement_design(model: ModalModel, fs: float, targets: PolePlacementTa
                                model=model, targets=targets)
 
 
-def pole_placement(model: ModalModel, fs: float, targets: PolePlacementTargets | dict | None = None,
+def pole_placement(model: ModalModel, fs: float, targets: PolePattern | dict | None = None,
                    **kwargs) -> LinearController:
     """Modal pole-placement controller (see :func:`pole_placement_design` for the arguments).
 

@@ -96,11 +96,13 @@ def parse_targets(items) -> dict:
 
 
 def write_design(path, controller: LinearController, model: ModalModel, *, script: str = "", model_spec: str = "",
-                 targets: dict | None = None, specification: dict | None = None, predicted: dict | None = None):
+                 targets: dict | None = None, specification=None, predicted: dict | None = None,
+                 verdicts=None):
     """Save a designed controller with what validation needs: the design model's rigid gain
-    (the scan's feedforward), the rate ``fs`` and the verifiable targets ``specification``
-    (``crossover_hz``, ``s_max_db``, ``flexible_damping``, ``robust_shift``, ...; checked by
-    ``workbench validate``), and optionally the design model's own metrics ``predicted``."""
+    (the scan's feedforward), the rate ``fs`` and the :class:`~workbench.specification.Specification`
+    (or its dict; checked by ``workbench validate``), and optionally the design model's own
+    metrics ``predicted`` and the design's check of its own model ``verdicts`` (stored as
+    ``design_verdicts``)."""
     if not isinstance(controller, LinearController):
         raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
     meta = dict(script=_relative(script), model=_relative(model_spec), targets=_json(targets or {}),
@@ -108,7 +110,10 @@ def write_design(path, controller: LinearController, model: ModalModel, *, scrip
     if model.indices("rigid").size:   # the scan's feedforward needs the rigid gain
         meta["rigid_gain"] = np.asarray(rigid_gain(model)).tolist()
     if specification:
-        meta["specification"] = _json(specification)
+        spec = specification.to_dict() if hasattr(specification, "to_dict") else specification
+        meta["specification"] = _json(spec)
+    if verdicts:
+        meta["design_verdicts"] = _json([v.to_dict() for v in verdicts])
     if predicted:
         meta["predicted"] = _json(predicted)
     return save_controller(path, controller, meta)
@@ -182,7 +187,7 @@ def script_main(design: Callable[..., LinearController], description: str, argv=
         K = out["controller"]
         write_design(args.out, K, model, script=script or description, model_spec=args.model,
                      targets=out.get("targets", targets), specification=out.get("specification"),
-                     predicted=out.get("predicted"))
+                     predicted=out.get("predicted"), verdicts=out.get("verdicts"))
     except WorkbenchError as exc:
         print(f"{p.prog}: error: {exc}", file=sys.stderr)
         return 2

@@ -30,6 +30,7 @@ from ..controllers.pole_placement import DesignWarning
 from ..controllers.scripts import load_design_model, script_main
 from ..errors import ControllerError
 from ..models import ModalModel
+from ..specification import Specification
 
 __all__ = ["SHAPE", "SPECIFICATION", "design", "design_report", "search", "main"]
 
@@ -99,11 +100,14 @@ def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: f
         warnings.warn(f"s_max_db: the design model predicts ||S||inf = {m.S_peak_db:.2f} dB "
                       f"({'stable' if m.stable else 'UNSTABLE'}) above the target {s_max_db:g} dB", DesignWarning,
                       stacklevel=3)
-    spec = {"fs": fs, "crossover_hz": float(given), "crossover_tolerance": 0.05, "s_max_db": s_max_db,
-            "flexible_damping": None, "robust_shift": float(robust_shift),
-            "robust_s_max_db": float(s_max_db + 1.5 if robust_s_max_db is None else robust_s_max_db)}
+    spec = Specification(crossover_hz=float(given), crossover_tolerance=0.05, s_max_db=s_max_db,
+                         flexible_damping=None, robust_shift=float(robust_shift),
+                         robust_s_max_db=float(s_max_db + 1.5 if robust_s_max_db is None else robust_s_max_db),
+                         design_margin_db=float(design_margin_db))
+    from ..specification import check_targets
+
     return {"controller": K, "targets": {"bandwidth_hz": float(given), **SHAPE, **shape}, "specification": spec,
-            "predicted": m.to_dict()}
+            "verdicts": check_targets(model, K, fs, spec), "predicted": m.to_dict()}
 
 
 def design(model: ModalModel, *, fs: float | None = None, bandwidth_hz: float | None = None,

@@ -15,7 +15,7 @@ the bandwidth, and the observer's modal filters are narrow for the 918 Hz mode a
 the 1031 Hz one. The design uses only ``model``, so the same targets apply to a fitted model.
 The bounds are the actuators' (force ``4e-5``, slew ``0.05`` per second, stage units; the
 aggressive scan's feedforward needs the whole force range and half the slew range). Every
-target is a field of :class:`~workbench.controllers.mpc.MPCTargets`; see ``docs/mpc.md``.
+target is a field of :class:`~workbench.controllers.mpc.MPCWeights`; see ``docs/mpc.md``.
 """
 
 from __future__ import annotations
@@ -23,13 +23,13 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 
-from ..controllers.mpc import ModalMPC, MPCTargets, modal_mpc
+from ..controllers.mpc import ModalMPC, MPCWeights, modal_mpc
 from ..controllers.scripts import script_main
 from ..models import ModalModel
 
 __all__ = ["TARGETS", "TARGET_HELP", "design", "main"]
 
-#: Weights, bounds and solver settings (fields of MPCTargets).
+#: Weights, bounds and solver settings (fields of MPCWeights).
 TARGETS = dict(
     bandwidth_hz=220.0,                 # rigid weighting: an axis alone has its LQR poles at 220 Hz
     axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.0, 0.5, 1.0),   # x, y, z, thx, thy, thz
@@ -64,8 +64,8 @@ TARGET_HELP = {
 
 DESCRIPTION = ("modal MPC (OSQP; unconstrained equivalent = observer + LQR). Targets (--target KEY=VALUE), "
                "defaults: " + ", ".join(f"{k}={v}" for k, v in TARGETS.items()) + "; also "
-               + ", ".join(f for f in MPCTargets.fields() if f not in TARGETS)
-               + " (see workbench.controllers.mpc.MPCTargets)")
+               + ", ".join(f for f in MPCWeights.fields() if f not in TARGETS)
+               + " (see workbench.controllers.mpc.MPCWeights)")
 
 
 def design(model: ModalModel, *, fs: float = 10_000.0, **targets) -> ModalMPC:

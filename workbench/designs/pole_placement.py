@@ -1,36 +1,28 @@
-"""Pole-placement modal controller designed from what an engineer specifies.
+"""Pole-placement modal controller designed by optimisation on the design model.
 
-``design(model, crossover_hz=..., s_max_db=6, flexible_damping=...)`` returns the controller;
-run as a module::
+``design(model, **targets)`` returns the controller; run as a module::
 
-    python -m workbench.designs.pole_placement --model MODEL.npz --out pp.npz [--target crossover_hz=150]
+    python -m workbench.designs.pole_placement --model MODEL.npz --out pp.npz [--target s_max_db=6]
 
-The pole pattern is derived from the design model, not tuned on one stage:
+The engineer gives a :class:`~workbench.specification.Specification` (its fields as
+keywords: ``crossover_hz`` or none for "as high as possible", ``s_max_db``,
+``flexible_damping``, ``robust_shift`` with ``robust_s_max_db``, ``low_frequency_s_db``,
+``delay_samples``, ``variants``, ...; defaults :func:`~workbench.specification.default_specification`).
+The design then searches the pole pattern (:class:`~workbench.controllers.pole_placement.PolePattern`)
+for the highest lowest crossover that meets every target on the design model and on every
+variant (:func:`workbench.designs.search.optimise_design`, COBYLA): per rigid axis the pair's
+frequency, the rigid damping, the integrator and observer ratios, the rigid observer
+damping, per flexible mode the feedback and the observer damping, and the delayed-input pole.
+The search starts from the pattern derived from the model (:func:`derived_pattern`) and, on a
+model with six rigid axes, from ``TARGETS``, the pattern once tuned by hand on the paper's
+stage (an explicit pattern kept for reference; nothing uses it by default).
 
-- **Flexible modes**: each gets ``flexible_damping`` (default 0.2) scaled by its
-  controllability (:func:`workbench.controllers.pole_placement.controllability_damping`: the
-  mode's Hankel measure over the strongest flexible mode's; a mode below a quarter of it gets
-  proportionally less added damping and keeps at least its own). The observer pairs are damped
-  10 % more (at most 0.95), so a mode a few percent off is still estimated with about the right
-  phase.
-- **Rigid axes**: pairs with damping 0.8, the integrator pole below the pair frequency
-  (``integral_ratio`` 8: at ``bandwidth / 8``), rigid observer pairs at 5 x (damping 0.9),
-  delayed-input states at ``0.39 fs``.
-- **Bandwidth**: with ``crossover_hz`` the rigid pairs' frequency is solved (secant steps)
-  so that the lowest per-axis crossover *on the design model* is ``crossover_hz``; without
-  it, the highest bandwidth whose loop on the design model is stable with ``||S||inf <=
-  s_max_db - design_margin_db`` (a scan and bisection on the design model, :func:`_search`).
-- When the design model predicts ``||S||inf`` above ``s_max_db`` the design warns
-  (:class:`~workbench.controllers.pole_placement.DesignWarning`).
-
-Any field of :class:`~workbench.controllers.pole_placement.PolePlacementTargets` can be given
-(``flexible_poles``, ``observer_ratio``, ...): the given ones replace the derived ones. With
-``bandwidth_hz`` or ``rigid_poles`` the pattern is explicit: it is used as given (the
-fields' own defaults for the rest, ``flexible_damping`` not scaled), exactly
-:func:`~workbench.controllers.pole_placement.pole_placement`. ``TARGETS`` is the pattern
-tuned once on the paper's stage (a local search for the smallest ``||S||inf`` with
-crossovers >= 205 Hz on x, y, z); the demo passes it explicitly, ``design(model,
-**TARGETS)``. See ``docs/controller.md``.
+The result is checked with :func:`~workbench.specification.check_targets` on the design model
+(the grid ``workbench validate`` uses) before it is stored; a missed target is a
+:class:`~workbench.controllers.pole_placement.DesignWarning` naming it and by how much, and
+``workbench design --check`` exits 1. With ``bandwidth_hz`` or ``rigid_poles`` the pattern is
+explicit and used as given (no search), its targets checked the same way. See
+``docs/controller.md``.
 """
 
 from __future__ import annotations
@@ -45,18 +37,27 @@ from ..controllers.base import LinearController
 from ..controllers.pole_placement import (
     TARGET_HELP,
     DesignWarning,
-    PolePlacementTargets,
+    PolePattern,
     controllability_damping,
     pole_placement,
 )
 from ..controllers.scripts import script_main
 from ..errors import ControllerError
 from ..models import ModalModel
+from ..specification import (
+    SPECIFICATION_HELP,
+    Specification,
+    check_targets,
+    default_specification,
+    missed,
+)
+from .search import optimise_design
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
-           "main"]
+           "derived_pattern", "pattern_parameters", "main"]
 
-#: Pole pattern tuned once on the paper's stage (see :func:`pole_placement_design`).
+#: The pole pattern tuned once by hand on the paper's stage (an explicit pattern, for reference
+#: and as one start of the search).
 TARGETS = dict(
     bandwidth_hz=182.5,            # rigid pairs' natural frequency (crossover ~205-212 Hz on x, y, z)
     rigid_damping=0.867,
@@ -69,33 +70,32 @@ TARGETS = dict(
     axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.052, 0.583, 1.100),  # x, y, z, thx, thy, thz
 )
 
-#: What the design is asked for: (unit, default, meaning).
-SPECIFICATION = {
-    "fs": ("Hz", "the model's rate, else 10000", "controller sample rate"),
-    "crossover_hz": ("Hz", "none: highest that meets s_max_db",
-                     "lowest per-axis crossover |L_ii| = 1 on the design model"),
-    "s_max_db": ("dB", "6.0", "||S||inf limit (the bandwidth search's and the validation target)"),
-    "flexible_damping": ("1", "0.2 (explicit pattern: 0.15, not scaled)",
-                         "closed-loop damping of the flexible modes, scaled per mode by its controllability; a list "
-                         "(one per flexible mode) is used as given"),
-    "design_margin_db": ("dB", "0.5", "the bandwidth search aims at s_max_db - design_margin_db on the model"),
-    "robust_shift": ("1", "0.03", "validation target: flexible frequencies scaled by 1 +/- robust_shift"),
-    "robust_s_max_db": ("dB", "s_max_db + 1.5", "validation target: ||S||inf of the shifted plants"),
-}
+#: What the design is asked for: (unit, default, meaning) -- the specification's fields and the rate.
+SPECIFICATION = {"fs": ("Hz", "the model's rate, else 10000", "controller sample rate"), **SPECIFICATION_HELP,
+                 "max_evaluations": ("1", "900", "design evaluations of the search (over all starts)"),
+                 "time_budget_s": ("s", "50", "wall-time budget of the search (the best design found by then)")}
 
-#: The generic rigid-axis pattern of the derived design (fractions of the rigid pairs' frequency).
+#: The generic rigid-axis pattern of the derived start (fractions of the rigid pairs' frequency).
 PATTERN = dict(rigid_damping=0.8, integral_ratio=8.0, observer_ratio=5.0, observer_rigid_damping=0.9)
 
-#: The defaults of the pattern fields in the derived design (``workbench design --list-targets``).
+#: A second derived start: well-damped rigid pairs, a faster rigid observer, slower delay poles.
+DAMPED_PATTERN = dict(rigid_damping=1.2, integral_ratio=6.0, observer_ratio=6.0, observer_rigid_damping=1.05)
+
+#: The defaults of the pattern fields in the searched design (``workbench design --list-targets``).
 DERIVED_DEFAULTS = {
-    "bandwidth_hz": "from crossover_hz, or the search",
-    "rigid_damping": "0.8", "integral_ratio": "8.0", "observer_ratio": "5.0", "observer_rigid_damping": "0.9",
-    "delay_pole_hz": "0.39 fs", "observer_damping": "1.1 x flexible_damping (at most 0.95)",
+    "bandwidth_hz": "searched per axis",
+    "rigid_damping": "searched from 0.8", "integral_ratio": "searched from 8.0", "observer_ratio": "searched from 5.0",
+    "observer_rigid_damping": "searched from 0.9", "delay_pole_hz": "searched from 0.39 fs",
+    "flexible_damping": "searched per mode from 0.2 x controllability",
+    "observer_damping": "searched per mode from 1.1 x flexible_damping",
 }
 
-DESCRIPTION = "pole placement (modal state feedback + observer) from crossover_hz, s_max_db, flexible_damping"
+DESCRIPTION = ("pole placement (modal state feedback + observer) searched for the highest crossover meeting "
+               "s_max_db, flexible_damping, robustness and the other specification fields")
 
-_SPEC_KEYS = ("crossover_hz", "s_max_db", "design_margin_db", "robust_shift", "robust_s_max_db")
+#: Pattern fields given as a fixed value (not searched) when passed to :func:`design`.
+_FIXABLE = ("rigid_damping", "integral_ratio", "observer_ratio", "observer_rigid_damping", "delay_pole_hz",
+            "flexible_damping", "observer_damping")
 
 
 def _spec_number(value, name: str, low: float = 0.0) -> float:
@@ -107,166 +107,190 @@ def _spec_number(value, name: str, low: float = 0.0) -> float:
     return float(value)
 
 
-def _pattern(model: ModalModel, fs: float, flexible_damping, given: dict) -> dict:
-    """The derived pattern with the explicitly given targets on top."""
-    out = dict(PATTERN, delay_pole_hz=0.39 * fs)
-    if "flexible_poles" not in given and "flexible_damping" not in given:
-        d = 0.2 if flexible_damping is None else flexible_damping
-        if isinstance(d, (list, tuple, np.ndarray)):
-            fb = tuple(float(v) for v in d)
-        else:
-            fb = controllability_damping(model, d)
-        out["flexible_damping"] = fb if len(fb) else 0.2
-        if "observer_damping" not in given and "observer_poles" not in given and len(fb):
-            out["observer_damping"] = tuple(min(0.95, 1.1 * v) for v in fb)
-    out.update(given)
+def derived_pattern(model: ModalModel, fs: float, bandwidth_hz: float) -> dict:
+    """The pattern derived from the model: :data:`PATTERN` for the rigid axes at ``bandwidth_hz``,
+    the delayed-input poles at ``0.39 fs``, flexible damping 0.2 scaled per mode by its
+    controllability (:func:`~workbench.controllers.pole_placement.controllability_damping`) and
+    observer damping 10 % above it (at most 0.95)."""
+    out = dict(PATTERN, delay_pole_hz=0.39 * fs, bandwidth_hz=float(bandwidth_hz))
+    if model.indices("flexible").size:
+        fb = controllability_damping(model, 0.2)
+        out["flexible_damping"] = fb
+        out["observer_damping"] = tuple(min(0.95, 1.1 * v) for v in fb)
     return out
 
 
-def _metrics(model, K, fs):
-    from ..analysis import _flexible_hz, frequency_grid, loop_metrics
+class _Layout:
+    """The search vector of a pole pattern: ``[f_rigid (per axis), rigid_damping, integral_ratio,
+    observer_ratio, observer_rigid_damping, flexible_damping (per mode), observer_damping (per
+    mode), delay_pole_hz]`` (the rigid part absent on a model without rigid modes)."""
 
-    return loop_metrics(model, K, fs, f_hz=frequency_grid(fs, n=1200, dense=_flexible_hz(model)))
+    def __init__(self, model: ModalModel, fs: float, spec: Specification, fixed: dict):
+        self.nr, self.nf, self.fs = model.indices("rigid").size, model.indices("flexible").size, fs
+        z0 = np.asarray(model.zeta, float)[model.indices("flexible")]
+        ztar = 0.0 if spec.flexible_damping is None else spec.flexible_damping + spec.design_margin_damping
+        lo, hi, logs = [], [], []
+        if self.nr:
+            lo += [max(1.0, fs / 1000)] * self.nr + [0.4, 2.0, 1.5, 0.4]
+            hi += [0.999 * fs / 8] * self.nr + [1.6, 40.0, 8.0, 1.6]
+            logs += [True] * self.nr + [False, True, True, False]
+        zlo = list(np.clip(np.maximum(z0 * 1.01, min(ztar, 0.6)), 0.005, 0.6))   # observer poles count too
+        lo += zlo + zlo + [0.1 * fs]
+        hi += [0.7] * self.nf + [0.9] * self.nf + [0.48 * fs]
+        logs += [False] * (2 * self.nf) + [True]
+        self.lower, self.upper, self.log = np.array(lo), np.array(hi), np.array(logs)
+        self.fixed = dict(fixed)
+        for name, value in self.fixed.items():
+            for i in self._index(name):
+                v = np.asarray(value, float).reshape(-1)
+                self.lower[i] = self.upper[i] = float(v[0] if v.size == 1 else v[i - self._index(name)[0]])
+
+    def _index(self, name: str) -> list[int]:
+        nr, nf = self.nr, self.nf
+        r0 = nr + 4 if nr else 0
+        table = {"integral_ratio": [nr + 1], "observer_ratio": [nr + 2], "observer_rigid_damping": [nr + 3],
+                 "rigid_damping": [nr]} if nr else {}
+        table.update({"flexible_damping": list(range(r0, r0 + nf)),
+                      "observer_damping": list(range(r0 + nf, r0 + 2 * nf)), "delay_pole_hz": [r0 + 2 * nf]})
+        return table.get(name, [])
+
+    def vector(self, pattern: dict) -> np.ndarray:
+        nr, nf = self.nr, self.nf
+        p = []
+        if nr:
+            scale = pattern.get("axis_bandwidth_scale") or (1.0,) * nr
+            p += [pattern["bandwidth_hz"] * k for k in scale]
+            p += [pattern["rigid_damping"], pattern["integral_ratio"], pattern["observer_ratio"],
+                  pattern["observer_rigid_damping"]]
+        fb = np.broadcast_to(np.asarray(pattern.get("flexible_damping", 0.2), float).reshape(-1), (nf,)) if nf else []
+        ob = np.broadcast_to(np.asarray(pattern.get("observer_damping", fb), float).reshape(-1), (nf,)) if nf else []
+        p += list(fb) + list(ob) + [pattern["delay_pole_hz"]]
+        return np.clip(np.array(p, float), self.lower, self.upper)
+
+    def pattern(self, p: np.ndarray) -> dict:
+        nr, nf = self.nr, self.nf
+        out: dict = {}
+        if nr:
+            zr = float(p[nr])
+            out.update(rigid_poles=tuple((float(f), zr) for f in p[:nr]), rigid_damping=zr,
+                       integral_ratio=float(p[nr + 1]), observer_ratio=float(p[nr + 2]),
+                       observer_rigid_damping=float(p[nr + 3]))
+            r0 = nr + 4
+        else:
+            out["bandwidth_hz"] = self.fs / 100
+            r0 = 0
+        if nf:
+            out["flexible_damping"] = tuple(float(v) for v in p[r0:r0 + nf])
+            out["observer_damping"] = tuple(float(v) for v in p[r0 + nf:r0 + 2 * nf])
+        out["delay_pole_hz"] = float(p[r0 + 2 * nf])
+        return out
 
 
-def _solve_crossover(model, fs, pattern, crossover_hz):
-    """Rigid pairs' frequency that puts the lowest per-axis crossover on the model at ``crossover_hz``."""
-    top = 0.999 * fs / 8
-    bw = min(crossover_hz / 1.15, top)
-    for _ in range(6):
-        K = pole_placement(model, fs, **{**pattern, "bandwidth_hz": bw})
-        m = _metrics(model, K, fs)
-        xo = float(np.nanmin(m.crossover_hz)) if np.any(np.isfinite(m.crossover_hz)) else float("nan")
-        if not np.isfinite(xo) or abs(xo / crossover_hz - 1) < 2e-3:
-            break
-        new = min(bw * crossover_hz / xo, top)
-        if new == bw:
-            break
-        bw = new
-    return bw
+def pattern_parameters(model: ModalModel, fs: float, pattern: dict, spec: Specification | None = None) -> np.ndarray:
+    """The search vector of ``pattern`` (see :class:`_Layout`), for starting a search elsewhere."""
+    return _Layout(model, fs, spec or Specification(), {}).vector(pattern)
 
 
-def _search_grid(model, fs: float) -> np.ndarray:
-    """A lighter grid for the search: 600 log points and 120 points within +/-8 % of each mode."""
-    from ..analysis import _flexible_hz
+def _scan_start(model, fs, layout: _Layout, make, spec: Specification) -> float:
+    """Rigid pairs' frequency of the derived start: the highest on a geometric scan (x1.25) whose
+    loop meets ``s_max_db`` on the design model (the lowest ``||S||inf`` when none does)."""
+    from ..specification import LoopEvaluator
 
-    f = [np.geomspace(1.0, 0.499 * fs, 600)]
-    for fm in _flexible_hz(model):
-        if fm < 0.5 * fs:
-            f.append(np.linspace(0.92 * fm, min(1.08 * fm, 0.499 * fs), 120))
-    return np.unique(np.concatenate(f))
-
-
-def _s_peak(model, K, fs: float, f_hz) -> float:
-    """``||S||inf`` in dB on ``f_hz``, ``inf`` for an unstable loop."""
-    from ..simulate import closed_loop_matrix, closed_loop_response
-
-    if np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(model, K, fs)))) >= 1.0:
-        return float("inf")
-    S = closed_loop_response(model, K, f_hz, fs=fs).S
-    return float(20 * np.log10(np.max(np.linalg.svd(S, compute_uv=False)[:, 0])))
-
-
-def _search(model, fs, pattern, limit_db, s_max_db):
-    """Highest rigid-pair frequency whose loop on the design model is stable with ``||S||inf <= limit_db``.
-
-    A geometric scan (factor 1.15) from ``min(10 Hz, fs/400)`` up to ``fs/8``: ``||S||inf`` is not
-    monotonic in the bandwidth (too low a bandwidth against strongly damped flexible modes
-    fails too), so the scan goes on past early failures and stops at the first failure after
-    a pass (or, with no pass yet, once ``||S||inf`` has risen for four steps 3 dB above its
-    lowest value); the edge is then bisected to 0.5 %.
-    """
-    f_hz = _search_grid(model, fs)
-
-    def peak(bw):
+    ev = LoopEvaluator(model, fs, spec.replace(robust_shift=0.0, variants=(), delay_samples=(1.0, 1.0)))
+    bw, best, best_peak = max(10.0, fs / 500), None, np.inf
+    lowest = (None, np.inf)
+    while bw < fs / 8:
         try:
-            K = pole_placement(model, fs, **{**pattern, "bandwidth_hz": bw})
+            e = ev.evaluate(make(layout.vector(derived_pattern(model, fs, bw))))
+            peak = e.s_peak_db if e.spectral_radius < 1 else np.inf
         except ControllerError:
-            return float("inf")
-        return _s_peak(model, K, fs, f_hz)
-
-    top = 0.999 * fs / 8
-    bw, good, bad = min(10.0, fs / 400), None, None
-    lowest, rising = float("inf"), 0
-    while bw <= top:
-        sp = peak(bw)
-        if sp <= limit_db:
-            good = bw
-        elif good is not None:
-            bad = bw
+            peak = np.inf
+        if peak < lowest[1]:
+            lowest = (bw, peak)
+        if peak <= spec.s_max_db - spec.design_margin_db:
+            best, best_peak = bw, peak
+        elif best is not None:
             break
-        rising = rising + 1 if sp > lowest + 3.0 else 0
-        lowest = min(lowest, sp)
-        if good is None and rising >= 4:
-            break
-        bw *= 1.15
-    if good is None:
-        raise ControllerError(f"s_max_db: expected a target the design model can meet, got {s_max_db:g} dB "
-                              f"(no rigid bandwidth up to fs/8 = {fs / 8:g} Hz keeps ||S||inf <= {limit_db:g} dB "
-                              f"on the design model, lowest {lowest:.2f} dB; lower flexible_damping or raise "
-                              f"s_max_db)")
-    if bad is not None:
-        while bad / good - 1 > 5e-3:
-            mid = np.sqrt(good * bad)
-            good, bad = (mid, bad) if peak(mid) <= limit_db else (good, mid)
-    return float(good)
+        bw *= 1.25
+    del best_peak
+    return best if best is not None else (lowest[0] or fs / 100)
 
 
-def design_report(model: ModalModel, *, fs: float | None = None, crossover_hz: float | None = None,
-                  s_max_db: float = 6.0, flexible_damping=None, design_margin_db: float = 0.5,
-                  robust_shift: float = 0.03, robust_s_max_db: float | None = None, **targets) -> dict:
-    """The design and what it was made for: ``{"controller", "targets", "specification",
-    "predicted"}`` (the pole pattern used, the verifiable targets, the design model's metrics).
+def _is_explicit(targets: dict) -> bool:
+    return targets.get("bandwidth_hz") is not None or targets.get("rigid_poles") is not None
 
-    See :func:`design` for the arguments.
+
+def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations: int = 900,
+                  time_budget_s: float = 50.0, **targets) -> dict:
+    """The design and what it was made for: ``{"controller", "pattern", "targets", "specification",
+    "verdicts", "predicted", "search"}``.
+
+    ``specification`` is the :class:`~workbench.specification.Specification` stored with the
+    controller (a crossover "as high as possible" filled in with the lowest crossover the design
+    reached on its model), ``verdicts`` its :func:`~workbench.specification.check_targets` on
+    the design model, ``pattern`` the :class:`PolePattern` used (``targets`` the same as a dict
+    for the controller file), ``search`` the :class:`~workbench.designs.search.SearchResult`
+    (None for an explicit pattern). See :func:`design` for the arguments.
     """
     fs = 10_000.0 if fs is None else _spec_number(fs, "fs")
-    s_max_db = _spec_number(s_max_db, "s_max_db", low=-np.inf)
-    design_margin_db = _spec_number(design_margin_db, "design_margin_db", low=-np.inf)
-    if crossover_hz is not None:
-        crossover_hz = _spec_number(crossover_hz, "crossover_hz")
     if not isinstance(model, ModalModel):
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
-    unknown = sorted(set(targets) - set(PolePlacementTargets.fields()))
+    spec_keys = set(Specification.fields())
+    pattern_keys = set(PolePattern.fields())
+    unknown = sorted(set(targets) - spec_keys - pattern_keys)
     if unknown:
         raise TypeError(f"{unknown[0]}: not a pole-placement target; expected one of "
                         f"{', '.join(list(SPECIFICATION) + list(TARGET_HELP))}")
-    if targets.get("bandwidth_hz") is not None or targets.get("rigid_poles") is not None:
-        # an explicit pole pattern: used as given (PolePlacementTargets' defaults for the rest)
-        pattern = dict(targets)
-        if flexible_damping is not None:
-            pattern["flexible_damping"] = flexible_damping
+    explicit = _is_explicit(targets)
+    given_pattern = {k: v for k, v in targets.items() if k in pattern_keys and (explicit or k not in spec_keys)}
+    spec_args = {k: v for k, v in targets.items() if k in spec_keys and not (explicit and k in pattern_keys)}
+    for key in ("crossover_hz", "s_max_db"):
+        if key in spec_args and spec_args[key] is not None:
+            spec_args[key] = _spec_number(spec_args[key], key, low=0.0 if key == "crossover_hz" else -np.inf)
+    spec = default_specification(model, **spec_args)
+    search = None
+    if explicit:
+        pattern = dict(given_pattern)
+        K = pole_placement(model, fs, **pattern)
     else:
-        pattern = _pattern(model, fs, flexible_damping, targets)
-    if pattern.get("bandwidth_hz") is None and pattern.get("rigid_poles") is None:
-        if not model.indices("rigid").size:   # no rigid axes: the loop only damps the flexible modes
-            pattern["bandwidth_hz"] = fs / 100
-        elif crossover_hz is not None:
-            pattern["bandwidth_hz"] = _solve_crossover(model, fs, pattern, crossover_hz)
+        fixed = {k: v for k, v in given_pattern.items() if k in _FIXABLE}
+        layout = _Layout(model, fs, spec, fixed)
+        extra = {k: v for k, v in given_pattern.items() if k not in _FIXABLE}
+
+        def make(p):
+            return pole_placement(model, fs, **{**layout.pattern(p), **extra})
+
+        starts = []
+        if layout.nr:
+            bw = _scan_start(model, fs, layout, make, spec)
+            starts.append(layout.vector({**derived_pattern(model, fs, bw), **given_pattern}))
+            starts.append(layout.vector({**derived_pattern(model, fs, bw / 1.1), **DAMPED_PATTERN,
+                                         "delay_pole_hz": 0.3 * fs, **given_pattern}))
+            if layout.nr == len(TARGETS["axis_bandwidth_scale"]):
+                tuned = {**TARGETS, "delay_pole_hz": TARGETS["delay_pole_hz"] / 1e4 * fs, **given_pattern}
+                starts.append(layout.vector(tuned))
         else:
-            pattern["bandwidth_hz"] = _search(model, fs, pattern, s_max_db - design_margin_db, s_max_db)
-    K = pole_placement(model, fs, **pattern)
-    m = _metrics(model, K, fs)
-    predicted = m.to_dict()
-    if not m.stable or m.S_peak_db > s_max_db + 1e-9:
-        warnings.warn(f"s_max_db: the design model predicts ||S||inf = {m.S_peak_db:.2f} dB "
-                      f"({'stable' if m.stable else 'UNSTABLE'}) above the target {s_max_db:g} dB", DesignWarning,
-                      stacklevel=3)
-    xo = float(np.nanmin(m.crossover_hz)) if np.any(np.isfinite(m.crossover_hz)) else None
-    fb = pattern.get("flexible_damping")
-    fb = (min(fb) if isinstance(fb, tuple) else fb) if fb is not None else None
-    if pattern.get("flexible_poles") is not None:
-        fb = min(z for _, z in pattern["flexible_poles"])
-    spec = {
-        "fs": fs,
-        "crossover_hz": crossover_hz if crossover_hz is not None else xo,
-        "crossover_tolerance": 0.05,
-        "s_max_db": s_max_db,
-        "flexible_damping": None if fb is None or not model.indices("flexible").size else 0.9 * float(fb),
-        "robust_shift": float(robust_shift),
-        "robust_s_max_db": float(s_max_db + 1.5 if robust_s_max_db is None else robust_s_max_db),
-    }
-    return {"controller": K, "targets": _jsonable(pattern), "specification": spec, "predicted": predicted}
+            starts.append(layout.vector({**derived_pattern(model, fs, fs / 100), **given_pattern}))
+        search = optimise_design(make, starts, layout.lower, layout.upper, model, fs, spec, log_scale=layout.log,
+                                 maximise_crossover=bool(layout.nr), max_evaluations=max_evaluations,
+                                 time_budget_s=time_budget_s)
+        pattern = {**layout.pattern(search.parameters), **extra}
+        K = search.controller
+    from ..analysis import loop_metrics
+
+    m = loop_metrics(model, K, fs)
+    axes = list(m.axes)
+    primary = [axes.index(a) for a in (spec.crossover_axes or axes)]
+    xo = m.crossover_hz[primary]
+    reached = float(np.nanmin(xo)) if np.any(np.isfinite(xo)) else None
+    if spec.crossover_hz is None and reached is not None and model.indices("rigid").size:
+        spec = spec.replace(crossover_hz=round(reached, 1))
+    verdicts = check_targets(model, K, fs, spec, metrics=m)
+    for v in missed(verdicts):
+        warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required {v.required}; "
+                      f"predicted {v.measured})", DesignWarning, stacklevel=3)
+    return {"controller": K, "pattern": PolePattern(**pattern), "targets": _jsonable(pattern),
+            "specification": spec, "verdicts": verdicts, "predicted": m.to_dict(), "search": search}
 
 
 def _jsonable(d: dict) -> dict:
@@ -280,9 +304,8 @@ def _jsonable(d: dict) -> dict:
     return {k: conv(v) for k, v in d.items()}
 
 
-def design(model: ModalModel, *, fs: float | None = None, crossover_hz: float | None = None, s_max_db: float = 6.0,
-           flexible_damping=None, **targets) -> LinearController:
-    """Modal pole-placement controller for ``model`` at ``fs`` from the engineer's targets.
+def design(model: ModalModel, *, fs: float | None = None, **targets) -> LinearController:
+    """Modal pole-placement controller for ``model`` at ``fs`` from the engineer's specification.
 
     Parameters
     ----------
@@ -290,18 +313,15 @@ def design(model: ModalModel, *, fs: float | None = None, crossover_hz: float | 
         The design model (rigid modes with ``omega = 0``).
     fs : float, optional
         Controller rate in Hz (default 10 kHz; ``workbench design`` passes the model file's rate).
-    crossover_hz : float, optional
-        Lowest per-axis crossover on the design model; default the highest bandwidth that keeps
-        ``||S||inf <= s_max_db - design_margin_db`` on the design model.
-    s_max_db : float
-        ``||S||inf`` limit in dB (default 6).
-    flexible_damping : float or sequence of float, optional
-        Damping of the flexible modes (default 0.2), scaled per mode by its controllability; a
-        sequence (one per flexible mode) is used as given.
     **targets
-        ``design_margin_db``, ``robust_shift``, ``robust_s_max_db`` (see :data:`SPECIFICATION`)
-        or any field of :class:`~workbench.controllers.pole_placement.PolePlacementTargets`
-        (replacing the derived one), e.g. ``**TARGETS`` for the pattern tuned on the paper's stage.
+        Fields of :class:`~workbench.specification.Specification` (``crossover_hz``,
+        ``s_max_db``, ``flexible_damping``, ``robust_shift``, ``low_frequency_s_db``,
+        ``delay_samples``, ``variants``, ...; defaults
+        :func:`~workbench.specification.default_specification`), and pattern fields of
+        :class:`~workbench.controllers.pole_placement.PolePattern` held fixed in the search
+        (``rigid_damping``, ``integral_ratio``, ...). With ``bandwidth_hz`` or ``rigid_poles`` the
+        pattern is explicit (``**TARGETS``: the pattern tuned on the paper's stage) and
+        ``flexible_damping`` / ``observer_damping`` are its placed damping ratios.
 
     Returns
     -------
@@ -310,7 +330,7 @@ def design(model: ModalModel, *, fs: float | None = None, crossover_hz: float | 
     Examples
     --------
     >>> from workbench.models import paper_model
-    >>> K = design(paper_model(), crossover_hz=150.0)
+    >>> K = design(paper_model(), **TARGETS)
     >>> K.n_inputs, K.n_outputs
     (6, 6)
     >>> design(paper_model(), crossover_hz="fast")
@@ -318,12 +338,11 @@ def design(model: ModalModel, *, fs: float | None = None, crossover_hz: float | 
     ...
     workbench.errors.ControllerError: crossover_hz: expected a number, got 'fast'
     """
-    return design_report(model, fs=fs, crossover_hz=crossover_hz, s_max_db=s_max_db,
-                         flexible_damping=flexible_damping, **targets)["controller"]
+    return design_report(model, fs=fs, **targets)["controller"]
 
 
-def specification(model: ModalModel, **targets) -> dict:
-    """The verifiable targets (for the controller file) of ``design(model, **targets)``."""
+def specification(model: ModalModel, **targets) -> Specification:
+    """The specification (for the controller file) of ``design(model, **targets)``."""
     return design_report(model, **targets)["specification"]
 
 

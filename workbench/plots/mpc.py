@@ -47,25 +47,7 @@ def _yes(ok) -> str:
     return "yes" if ok else "NO"
 
 
-def mpc_targets(metrics, shifted: dict) -> list[tuple[str, str, bool]]:
-    """The MPC's linear targets on the stage: ``(target, measured, met)`` per row.
-
-    ``metrics`` are the unconstrained equivalent's loop metrics on the stage, ``shifted`` the
-    same at scaled flexible frequencies (``{scale: LoopMetrics}``).
-    """
-    xo = np.asarray(metrics.crossover_hz)[:3]
-    rows = [("crossover on x, y, z >= 200 Hz", ", ".join(f"{v:.1f}" for v in xo) + " Hz",
-             bool(np.all(xo >= 200.0))),
-            ("||S||inf <= 6 dB", f"{metrics.S_peak_db:.2f} dB", bool(metrics.S_peak_db <= 6.0)),
-            ("damping of every closed-loop pole in 750-1250 Hz >= 0.1", f"{metrics.min_flexible_damping:.3f}",
-             bool(metrics.min_flexible_damping >= 0.1))]
-    rows += [(f"flexible frequencies {100 * (s - 1):+.0f} %: stable, ||S||inf <= 7.5 dB",
-              f"stable {m.stable}, {m.S_peak_db:.2f} dB", bool(m.stable and m.S_peak_db <= 7.5))
-             for s, m in shifted.items()]
-    return rows
-
-
-def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=None, *, reference_error=None,
+def add_mpc_section(report, mpc, metrics, verdicts, scans: dict, out_dir=None, *, reference_error=None,
                     title: str = "MPC on the fitted model"):
     """Add the MPC's design, linear metrics, bounded scan and step times to a report.
 
@@ -75,8 +57,8 @@ def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=No
     mpc : ModalMPC
     metrics : LoopMetrics
         Of the unconstrained linear equivalent on the stage.
-    shifted : dict of scale -> LoopMetrics
-        The same with the flexible frequencies scaled (e.g. 0.97, 1.03).
+    verdicts : sequence of Verdict
+        The linear equivalent's targets on the stage (:func:`workbench.specification.check_targets`).
     scans : dict of name -> SaturatedScan
         The bounded scan per controller (the MPC's ``state`` carries its step times).
     out_dir : path, optional
@@ -100,9 +82,9 @@ def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=No
                   f"{mpc.qp.qp.n_constraints} rows), OSQP eps {t.eps:g} + exact active-set step",
                   str(mpc.n_states)],
     }
-    rows = mpc_targets(metrics, shifted)
-    targets = {"target (linear equivalent on the stage)": [r[0] for r in rows],
-               "measured": [r[1] for r in rows], "met": [_yes(r[2]) for r in rows]}
+    targets = {"target (linear equivalent on the stage)": [f"{v.target}: {v.required}" for v in verdicts],
+               "measured": [v.measured for v in verdicts],
+               "met": [{True: "yes", False: "NO", None: "-"}[v.met] for v in verdicts]}
     msd, ma, sat = "MSD [stage units]", "MA [stage units]", "saturated fraction [1]"
     scan_rows = {"controller": [], msd: [], ma: [], sat: [], "within bounds": [], "stable": []}
     for name, r in scans.items():
@@ -129,7 +111,7 @@ def add_mpc_section(report, mpc, metrics, shifted: dict, scans: dict, out_dir=No
             "state), weights in modal coordinates, the DARE's terminal cost, input-disturbance states for "
             "offset-free tracking (docs/mpc.md). While no bound is active it equals its unconstrained linear "
             "equivalent (observer + LQR, stored as `Ak..Dk` in the controller file), whose loop on the stage is "
-            "checked against the pole-placement targets. The bounded scan: the feedforward reaches the force "
+            "checked against the pole placement's specification. The bounded scan: the feedforward reaches the force "
             "bound in the acceleration phases; pole placement is clipped to the same bounds, without and with an "
             "observer-based anti-windup. Benchmark against do-mpc, OSQP on the sparse formulation and DAQP: "
             "`python -m bench.run --only mpc` (docs/benchmarks.md).")

@@ -15,7 +15,7 @@ Steps, all seeded by the scenario's ``seed``:
 4. the controller closed on the *true* stage (with what ``after_fit`` names on top of the
    experiment's stage): loop metrics (:func:`workbench.analysis.loop_metrics`) and
    the design's verifiable targets, overridden by ``validation``
-   (:func:`workbench.analysis.check_targets`).
+   (:func:`workbench.specification.check_targets`).
 
 Metrics (JSON; ``None`` where a number is not finite):
 
@@ -24,7 +24,7 @@ the crossover target, ``validation.crossover_axes``, default all), ``S_peak_db``
 in dB) and ``S_peak`` (the same, absolute), ``S_peak_hz``, ``stable``, ``spectral_radius``,
 ``disk_margin_mimo``, ``flexible_damping_min`` (least damping of the closed-loop poles in the
 bands around the flexible modes) and ``flexible_poles``, ``targets`` (one row per target,
-:func:`~workbench.analysis.check_targets`) and ``targets_met``, ``specification`` (the targets
+:func:`~workbench.specification.check_targets`) and ``targets_met``, ``specification`` (the targets
 checked), the fit's ``fit_converged``, ``fit_consistent``, ``fit_cost_per_dof`` and
 ``fit_p_value`` (the SML self-check; ``None`` after an FRF refinement), ``fit_frequencies_hz``
 and ``fit_input_delay_s``, the design model's own ``predicted_crossover_min_hz`` and
@@ -67,29 +67,31 @@ def _clean(value):
     return value
 
 
-def _specification(design_spec: Mapping | None, validation: Mapping) -> dict:
-    """The design's verifiable targets with the scenario's ``validation`` on top (0 turns the
-    damping and robustness checks off)."""
-    spec = {k: v for k, v in dict(design_spec or {}).items() if k != "fs"}
-    for key in ("crossover_hz", "crossover_tolerance", "s_max_db", "flexible_damping", "robust_shift",
-                "robust_s_max_db"):
-        if validation.get(key) is not None:
-            spec[key] = validation[key]
+def _specification(design_spec, validation: Mapping):
+    """The design's :class:`~workbench.specification.Specification` with the scenario's
+    ``validation`` on top (0 turns the damping and robustness checks off)."""
+    from ..specification import Specification
+
+    spec = Specification.from_dict(design_spec or {"flexible_damping": None, "robust_shift": 0.0})
+    changes = {key: validation[key] for key in ("crossover_hz", "crossover_tolerance", "s_max_db",
+                                                "flexible_damping", "robust_shift", "robust_s_max_db")
+               if validation.get(key) is not None}
     if validation.get("crossover_axes"):
-        spec["crossover_axes"] = list(validation["crossover_axes"])
-    for key in ("flexible_damping", "robust_shift"):
-        if spec.get(key) == 0:
-            spec[key] = None
-    return spec
+        changes["crossover_axes"] = tuple(validation["crossover_axes"])
+    if changes.get("flexible_damping") == 0:
+        changes["flexible_damping"] = None
+    return spec.replace(**changes)
 
 
-def scenario_metrics(stage, controller, fs: float, specification: Mapping, *, band_margin: float = 0.2) -> dict:
+def scenario_metrics(stage, controller, fs: float, specification, *, band_margin: float = 0.2) -> dict:
     """The loop metrics and the targets of ``controller`` closed on ``stage`` (see the module docstring)."""
-    from ..analysis import check_targets, loop_metrics
+    from ..analysis import loop_metrics
+    from ..specification import Specification, check_targets
 
+    specification = Specification.from_dict(specification)
     m = loop_metrics(stage, controller, fs, band_margin=band_margin)
-    rows = check_targets(stage, controller, fs, dict(specification), metrics=m)
-    axes = list(specification.get("crossover_axes") or m.axes)
+    rows = [v.to_dict() for v in check_targets(stage, controller, fs, specification, metrics=m)]
+    axes = list(specification.crossover_axes or m.axes)
     xo = np.array([m.crossover_hz[list(m.axes).index(a)] for a in axes], float)
     fin = xo[np.isfinite(xo)]
     return {
@@ -176,7 +178,7 @@ def _run(params: Mapping, root: str | None) -> dict:
     predicted = out.get("predicted") or {}
     pxo = [v for v in (predicted.get("crossover_hz") or {}).values() if v is not None]
     metrics.update({
-        "specification": _clean(spec),
+        "specification": _clean(spec.to_dict()),
         "controller": K.name,
         "fit_converged": bool(result.converged),
         "fit_consistent": None if check is None else bool(check.consistent),

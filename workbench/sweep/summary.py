@@ -95,7 +95,7 @@ def _describe(params: Mapping, keys: Iterable[str]) -> str:
 
 def target_failures(rows: Sequence[Row], targets: Sequence[str] = ("crossover_hz", "s_max_db"),
                     parameters: Sequence[str] | None = None) -> list[str]:
-    """The scenarios that do not keep ``targets`` (names of :func:`workbench.analysis.check_targets`
+    """The scenarios that do not keep ``targets`` (names of :func:`workbench.specification.check_targets`
     rows): one line each naming the scenario id, its swept parameters and what was missed. A
     failed scenario, or one whose target was not checked, is listed too. Empty when all keep them.
 

@@ -1,0 +1,262 @@
+"""Design by optimisation on the design model: the highest crossover that meets every target.
+
+A design maps a vector of free parameters ``p`` (in a box ``lower <= p <= upper``) to a
+controller, ``make(p) -> LinearController``. :func:`optimise_design` searches ``p`` with
+scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
+
+    maximise ``t``  subject to  ``xo_i(p) >= t`` (every loop of ``crossover_axes``),
+    ``xo_j(p) >= other_crossover_ratio t`` (the other loops), ``xo_i(p) >= min_crossover_hz``,
+    ``||S(p)||inf <= s_max_db - design_margin_db`` and stable, every variant of the
+    specification stable with ``||S||inf <= robust_s_max_db - design_margin_db``, the
+    flexible poles damped ``>= flexible_damping + design_margin_damping``,
+    ``sigma_max(S)`` at ``low_frequency_hz`` ``<= low_frequency_s_db - design_margin_db``,
+
+all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
+crossover_hz`` when a crossover is asked for (then the remaining freedom lowers
+``||S||inf``). Without rigid modes (no crossover to raise) the objective is ``||S||inf``.
+The search runs from every start (the derived pattern, a tuned one) and keeps the best
+point it has seen: the feasible one with the highest ``t``, else the one with the smallest
+total violation. It never raises where a stable design was seen; the caller checks the result
+with :func:`~workbench.specification.check_targets` and warns with what is missed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..errors import ControllerError
+from ..models import LinearController
+from ..specification import Evaluation, LoopEvaluator, Specification
+
+__all__ = ["SearchResult", "optimise_design", "constraints"]
+
+
+@dataclass(frozen=True, eq=False)
+class SearchResult:
+    """The best point of :func:`optimise_design`.
+
+    Attributes
+    ----------
+    parameters : ndarray
+        The free parameters (in the design's own units).
+    controller : LinearController
+    evaluation : Evaluation
+        Its numbers on the design model (the search grid).
+    crossover_hz : float
+        Its lowest crossover of ``crossover_axes`` on the design model (the objective).
+    feasible : bool
+        Every search constraint met.
+    violation : float
+        Sum of the violated constraints (0 when feasible; constraint units of :func:`constraints`).
+    n_evaluations : int
+    elapsed_s : float
+    starts : tuple of (float, bool)
+        Per start: its crossover and feasibility before the search.
+    """
+
+    parameters: np.ndarray
+    controller: LinearController
+    evaluation: Evaluation
+    crossover_hz: float
+    feasible: bool
+    violation: float
+    n_evaluations: int
+    elapsed_s: float
+    starts: tuple[tuple[float, bool], ...] = ()
+
+
+def _unstable(rho: float) -> float:
+    return -(5.0 + 50.0 * max(rho - 1.0, 0.0))
+
+
+def constraints(ev: Evaluation, spec: Specification, primary: Sequence[int], t: float,
+                damping: bool = True) -> np.ndarray:
+    """The search constraints ``g >= 0`` of an evaluation (dB, 10 x log of crossover ratios,
+    50 x damping), for the objective crossover ``t`` (Hz); ``damping``: the plant has flexible
+    bands (no closed-loop pole in them counts as a violation)."""
+    m = spec.design_margin_db
+    g = [spec.s_max_db - m - ev.s_peak_db if ev.spectral_radius < 1.0 else _unstable(ev.spectral_radius)]
+    for s, r in zip(ev.variant_s_peak_db, ev.variant_radius):
+        g.append(spec.robust_s_max_db - m - s if r < 1.0 else _unstable(r))
+    if spec.flexible_damping is not None and damping:
+        g.append(50.0 * (ev.flexible_damping - spec.flexible_damping - spec.design_margin_damping)
+                 if np.isfinite(ev.flexible_damping) else -1.0)
+    if spec.low_frequency_s_db is not None:
+        g.append(spec.low_frequency_s_db - m - ev.low_frequency_db)
+    xo = np.maximum(np.asarray(ev.crossover_hz, float), 1e-3)
+    if t > 0 and len(primary):
+        g += list(10.0 * np.log(xo[list(primary)] / t))
+        others = [i for i in range(xo.size) if i not in primary]
+        if spec.other_crossover_ratio is not None and others:
+            g += list(10.0 * np.log(xo[others] / (spec.other_crossover_ratio * t)))
+    if spec.min_crossover_hz is not None:
+        g += list(10.0 * np.log(xo / spec.min_crossover_hz))
+    return np.array(g, float)
+
+
+class _Stop(Exception):
+    pass
+
+
+def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequence[np.ndarray],
+                    lower: np.ndarray, upper: np.ndarray, plant, fs: float, spec: Specification, *,
+                    log_scale: np.ndarray | None = None, maximise_crossover: bool = True,
+                    max_evaluations: int = 700, time_budget_s: float = 40.0) -> SearchResult:
+    """Search the design's parameters for the highest crossover meeting ``spec`` on ``plant``.
+
+    Parameters
+    ----------
+    make : callable
+        ``make(p) -> LinearController``; a :class:`~workbench.errors.ControllerError` marks ``p``
+        as infeasible.
+    starts : sequence of ndarray
+        Starting points (clipped into the box).
+    lower, upper : ndarray
+        The box of the parameters.
+    plant : ModalModel
+        The design model.
+    fs : float
+        Controller rate in Hz.
+    spec : Specification
+        The targets (``crossover_hz`` None: as high as possible).
+    log_scale : ndarray of bool, optional
+        Parameters searched on a log scale (positive ones spanning decades).
+    maximise_crossover : bool
+        False: minimise ``||S||inf`` under the constraints (a plant without rigid modes).
+    max_evaluations : int
+        Evaluations of ``make`` over all starts.
+    time_budget_s : float
+        Wall-time budget; the search stops there with the best point seen.
+
+    Returns
+    -------
+    SearchResult
+
+    Raises
+    ------
+    ControllerError
+        When no evaluated point gave a stable loop on the design model.
+    """
+    t0 = time.perf_counter()
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    n = lower.size
+    logs = np.zeros(n, bool) if log_scale is None else np.asarray(log_scale, bool)
+    lo = np.where(logs, np.log(lower), lower)
+    hi = np.where(logs, np.log(upper), upper)
+
+    def to_p(u):
+        v = lo + np.clip(u[:n], 0.0, 1.0) * (hi - lo)
+        return np.where(logs, np.exp(v), v)
+
+    def to_u(p):
+        v = np.where(logs, np.log(np.clip(p, lower, upper)), np.clip(p, lower, upper))
+        return (v - lo) / np.where(hi > lo, hi - lo, 1.0)
+
+    ev_tool = LoopEvaluator(plant, fs, spec)
+    axes = list(ev_tool.axes)
+    primary = list(range(len(axes))) if spec.crossover_axes is None else [axes.index(a) for a in spec.crossover_axes]
+    t_cap = spec.crossover_hz if spec.crossover_hz is not None else 0.49 * fs
+    t_lo = max(1.0, fs / 2000)
+    has_bands = bool(ev_tool.bands)
+    n_g: list[int] = []
+    cache: dict = {}
+    best: dict = {}
+    count = [0]
+
+    def evaluate(p):
+        key = p.tobytes()
+        if key in cache:
+            return cache[key]
+        if count[0] >= max_evaluations or time.perf_counter() - t0 > time_budget_s:
+            raise _Stop
+        count[0] += 1
+        try:
+            K = make(p)
+            ev = ev_tool.evaluate(K)
+        except (ControllerError, np.linalg.LinAlgError, ValueError):
+            K, ev = None, None
+        cache[key] = (K, ev)
+        return K, ev
+
+    def t_of(u):
+        return float(np.exp(np.log(t_lo) + np.clip(u[n], 0.0, 1.0) * (np.log(t_cap) - np.log(t_lo))))
+
+    def g_of(u):
+        p = to_p(u)
+        K, ev = evaluate(p)
+        if ev is None:
+            return np.full(n_g[0] if n_g else 1, -100.0), None, None
+        t = t_of(u) if maximise_crossover else 0.0
+        g = constraints(ev, spec, primary if maximise_crossover else [], t, has_bands)
+        n_g[:] = [g.size]
+        _keep(p, K, ev, g)
+        return g, K, ev
+
+    def _keep(p, K, ev, g):
+        xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
+        score = min(xo, t_cap) if maximise_crossover else -ev.s_peak_db
+        # the point's own objective value: its lowest primary crossover (the epigraph t may lag)
+        g_true = constraints(ev, spec, primary if maximise_crossover else [], xo if maximise_crossover else 0.0,
+                             has_bands)
+        viol = float(-np.sum(np.minimum(g_true, 0.0)))
+        stable = ev.spectral_radius < 1.0
+        cand = dict(p=p.copy(), K=K, ev=ev, xo=xo, viol=viol, score=score, stable=stable)
+        if not best:
+            best.update(cand)
+            return
+        if viol <= 1e-9 and (best["viol"] > 1e-9 or score > best["score"]):
+            best.update(cand)
+        elif viol > 1e-9 and best["viol"] > 1e-9 and (viol < best["viol"] or (stable and not best["stable"])):
+            best.update(cand)
+
+    def objective(u):
+        if maximise_crossover:
+            return -float(u[n])
+        _, ev = evaluate(to_p(u))
+        return 30.0 if ev is None else float(min(ev.s_peak_db, 30.0))
+
+    def cons(u):
+        return g_of(u)[0]
+
+    start_info = []
+    us = []
+    for p0 in starts:
+        u0 = to_u(np.asarray(p0, float))
+        try:
+            K, ev = evaluate(to_p(u0))
+        except _Stop:
+            break
+        if ev is None:   # a start the design rejects: searched last
+            us.append((1e9, 0.0, np.append(u0, 0.5)))
+            start_info.append((float("nan"), False))
+            continue
+        xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
+        tt = min(max(0.97 * xo, t_lo * 1.01), t_cap) if maximise_crossover else t_lo
+        g = constraints(ev, spec, primary if maximise_crossover else [], tt if maximise_crossover else 0.0,
+                        has_bands)
+        n_g[:] = [g.size]
+        _keep(to_p(u0), K, ev, g)
+        start_info.append((xo, bool(np.all(g >= 0))))
+        ut = (np.log(tt) - np.log(t_lo)) / (np.log(t_cap) - np.log(t_lo))
+        us.append((float(-np.sum(np.minimum(g, 0.0))), -xo, np.append(u0, ut)))
+    # the nearly feasible starts first, the highest crossover first; each runs until COBYLA
+    # converges or the budget is spent, the next ones get what is left
+    us.sort(key=lambda r: (r[0] > 1.0, r[1] if r[0] <= 1.0 else r[0]))
+    for _, _, u0 in us:
+        try:
+            minimize(objective, u0, method="COBYLA", constraints=[{"type": "ineq", "fun": cons}],
+                     bounds=[(0.0, 1.0)] * (n + 1),
+                     options=dict(maxiter=max(1, max_evaluations - count[0]), rhobeg=0.08, tol=2e-4))
+        except _Stop:
+            break
+    if not best or best["K"] is None or not best["stable"]:
+        raise ControllerError("model: expected a plant a controller of this structure can stabilise; no searched "
+                              f"design gave a stable loop on the design model ({count[0]} tried)")
+    return SearchResult(parameters=best["p"], controller=best["K"], evaluation=best["ev"], crossover_hz=best["xo"],
+                        feasible=best["viol"] <= 1e-9, violation=best["viol"], n_evaluations=count[0],
+                        elapsed_s=time.perf_counter() - t0, starts=tuple(start_info))
