@@ -1,9 +1,11 @@
 """The demo's numbers are pinned: a change in structure must not change what the demo prints.
 
 The pinned values (``tests/data/demo_numbers.json``) are the demo's own output at seed 0:
-the identified and fitted modes with their standard deviations, each controller's crossovers,
-``||S||inf``, closed-loop damping and the +/-3 % mode-shift checks. Regenerate them only for a
-change that is meant to alter the demo's results::
+the identified and fitted modes with their standard deviations and the baseline's loop. The
+pole placement is searched on the fitted model (its numbers move with the search), so it is
+not pinned: it must meet, on the true stage, the specification it stored (the demo's own
+verdicts, :func:`workbench.specification.check_targets`). Regenerate the pinned numbers only
+for a change that is meant to alter the demo's results::
 
     python tests/test_demo_regression.py  # rewrites tests/data/demo_numbers.json
 """
@@ -46,6 +48,7 @@ def demo_numbers(state) -> dict[str, list[float]]:
     out["baseline_edge_bandwidth_hz"] = [float(control["baseline_edge"].parameter)]
     for name, scan in control["scans"].items():
         out[f"{name.replace(' ', '_')}_scan_msd_ma"] = [float(scan.msd_max), float(scan.ma_max)]
+    out["_verdicts"] = {name: [v.to_dict() for v in vs] for name, vs in control["stage_verdicts"].items()}
     return out
 
 
@@ -66,11 +69,24 @@ def demo_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def numbers(demo_dir):
-    return demo_dir[1]
+    return {k: v for k, v in demo_dir[1].items() if not k.startswith("_")}
+
+
+def test_demo_pole_placement_meets_its_specification_on_the_stage(demo_dir):
+    """The default (searched) design, closed on the true stage: every target it stored is met
+    (the crossover within its stored 5 % of what the design model predicted)."""
+    verdicts = demo_dir[1]["_verdicts"]["pole placement"]
+    assert {v["target"] for v in verdicts} >= {"crossover_hz", "s_max_db", "flexible_damping", "robustness"}
+    assert [v for v in verdicts if v["met"] is False] == []
+
+
+#: Numbers of the searched pole placement (checked against its specification, not pinned).
+SEARCHED = ("pole_placement_", "shift_")
 
 
 def test_demo_numbers_unchanged(numbers):
-    pinned = json.loads(PINNED.read_text())
+    pinned = {k: v for k, v in json.loads(PINNED.read_text()).items() if not k.startswith(SEARCHED)}
+    numbers = {k: v for k, v in numbers.items() if not k.startswith(SEARCHED)}
     assert sorted(numbers) == sorted(pinned)
     for key, want in pinned.items():
         got = numbers[key]
@@ -81,7 +97,8 @@ def test_demo_numbers_unchanged(numbers):
 #: Table columns of the report that hold names, verdicts or free text (every other column is
 #: a quantity and names its unit in brackets, ``[1]`` when it has none).
 NOT_QUANTITIES = {"mode", "kind", "controller", "output", "setting", "quantity", "value", "target",
-                  "target (linear equivalent on the stage)", "measured", "met", "not met", "targets met", "stable",
+                  "target (linear equivalent on the stage)", "measured", "required", "met", "not met", "targets met",
+                  "stable",
                   "within bounds", "controllable (paper / PBH)", "observable (paper / PBH)", "candidate",
                   "significant"}
 
@@ -119,5 +136,5 @@ if __name__ == "__main__":
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        PINNED.write_text(json.dumps(run(tmp), indent=1) + "\n")
+        PINNED.write_text(json.dumps({k: v for k, v in run(tmp).items() if not k.startswith("_")}, indent=1) + "\n")
     print(f"wrote {PINNED}", file=sys.stderr)

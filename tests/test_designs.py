@@ -154,7 +154,8 @@ def test_example_scripts_are_the_shipped_designs(name):
     model = paper_model()
     script = _script(name)
     assert load_design(name).__name__ == f"workbench.designs.{name}"
-    for targets in ({}, {"bandwidth_hz": 70.0}):
+    explicit = {} if name == "baseline" else script.TARGETS   # (the searched default: test_validate, eval script)
+    for targets in (explicit, {"bandwidth_hz": 70.0}):
         a, b = script.design(model, **targets), design(name, model, **targets)
         assert a.name == b.name
         for x, y in ((a.Ak, b.Ak), (a.Bk, b.Bk), (a.Ck, b.Ck), (a.Dk, b.Dk)):
@@ -185,5 +186,6 @@ def test_design_by_name_path_and_errors(tmp_path):
 def test_shipped_design_runs_as_a_module(tmp_path):
     out = tmp_path / "pp.npz"
     r = subprocess.run([sys.executable, "-m", "workbench.designs.pole_placement", "--model", "paper",
-                        "--out", str(out)], check=True, capture_output=True, text=True)
+                        "--out", str(out), "--target", "max_evaluations=30"], check=True, capture_output=True,
+                       text=True)
     assert out.is_file() and "wrote" in r.stdout

@@ -1,0 +1,86 @@
+"""Held-out-style evaluation of the searched designs (run by hand, not collected by pytest).
+
+A closed-loop experiment on the true stage unlike the default one (8 kHz, a 40 Hz baseline
+loop instead of 30 Hz, 2 % measurement noise, another seed), the default ``workbench fit``
+on it, then each design on the fitted model and its loop closed on the true stage (ZOH, one
+sample of computation delay); the same at 10 kHz on the demo's experiment (seed 0). Prints
+one table row per design and writes ``out/eval_design_heldout.json``::
+
+    PYTHONPATH=. python tests/eval_design_heldout.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from workbench.analysis import closed_loop_response, loop_metrics, shifted_plant
+from workbench.designs import mpc_modal
+from workbench.designs import pole_placement as pp
+from workbench.experiment import ExperimentConfig, run_experiment
+from workbench.fit import fit_dataset
+from workbench.stage import Stage
+
+
+def row(name: str, stage, K, fs: float, seconds: float | None) -> dict:
+    m = loop_metrics(stage, K, fs)
+    xo = np.asarray(m.crossover_hz)
+    s10 = closed_loop_response(stage, K, [10.0], fs=fs).S[0]
+    out = {"design": name, "crossover_xyz_hz": xo[:3].round(1).tolist(), "crossover_rot_hz": xo[3:].round(1).tolist(),
+           "S_peak_db": round(m.S_peak_db, 2), "stable": m.stable,
+           "sigma_S_10hz_db": round(float(20 * np.log10(np.linalg.svd(s10, compute_uv=False)[0])), 1),
+           "flexible_damping": round(m.min_flexible_damping, 3),
+           "design_s": None if seconds is None else round(seconds, 1)}
+    for s in (0.97, 1.03):
+        ms = loop_metrics(shifted_plant(stage, s), K, fs)
+        out[f"S_peak_db_x{s}"] = round(ms.S_peak_db, 2) if ms.stable else "UNSTABLE"
+    done = (min(xo[:3]) >= 230 and min(xo[3:]) >= 120 and out["sigma_S_10hz_db"] <= -35 and m.S_peak_db <= 6
+            and m.min_flexible_damping >= 0.1 and all(isinstance(out[f"S_peak_db_x{s}"], float)
+                                                       and out[f"S_peak_db_x{s}"] <= 7.5 for s in (0.97, 1.03)))
+    out["done_when_met"] = bool(done)
+    return out
+
+
+def evaluate(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
+    stage = Stage()
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = fit_dataset(run_experiment(stage, cfg, rng=seed, progress=False)).result.model
+    print(f"[{label}] fit {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    fs = cfg.fs
+    rows = []
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rep = pp.design_report(model, fs=fs)
+    r = row(f"{label}: pole placement (searched, defaults)", stage, rep["controller"], fs, time.perf_counter() - t0)
+    r["design_model_missed"] = [v.target for v in rep["verdicts"] if v.met is False]
+    r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]
+    r["evaluations"] = rep["search"].n_evaluations
+    rows.append(r)
+    t0 = time.perf_counter()
+    K = pp.design(model, fs=fs, **{**pp.TARGETS, "delay_pole_hz": pp.TARGETS["delay_pole_hz"] / 1e4 * fs})
+    rows.append(row(f"{label}: pole placement, TARGETS (hand-tuned)", stage, K, fs, time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    K = mpc_modal.design(model, fs=fs)
+    rows.append(row(f"{label}: mpc_modal, unconstrained equivalent", stage, K, fs, time.perf_counter() - t0))
+    for r in rows:
+        print(json.dumps(r), flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    out = []
+    out += evaluate("8 kHz held-out", ExperimentConfig(fs=8000.0, period=8000, band=(1.0, 3500.0), bandwidth_hz=40.0,
+                                                       noise=0.02), seed=7)
+    out += evaluate("10 kHz demo data", ExperimentConfig(), seed=0)
+    path = Path("out") / "eval_design_heldout.json"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {path}", file=sys.stderr)
