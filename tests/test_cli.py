@@ -86,7 +86,7 @@ def test_demo_command_writes_report(tmp_path):
     assert len(met) == 7 and "NO" not in met, met
     # the MPC's unconstrained equivalent meets the same targets; the bounded scan holds its bounds
     met = re.findall(r"\| (yes|NO) \|", section("MPC designed on the fitted model: linear equivalent"))
-    assert len(met) == 5 and "NO" not in met, met
+    assert len(met) == 6 and "NO" not in met, met   # the pole placement's specification, one row per target
     assert "NO" not in section("MPC designed on the fitted model: bounded scan")
     for name in ("controller_baseline.npz", "controller_pole_placement.npz", "controller_mpc.npz"):
         assert (out / name).is_file()

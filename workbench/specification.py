@@ -474,7 +474,7 @@ class _Plant:
         self.Gf = self.G.frequency_response(f_hz)
 
 
-def _search_grid(fs: float, modes_hz, n: int = 500, n_mode: int = 60) -> np.ndarray:
+def _search_grid(fs: float, modes_hz, n: int = 300, n_mode: int = 40) -> np.ndarray:
     f = [np.geomspace(1.0, 0.499 * fs, n)]
     for fm in modes_hz:
         if 0 < fm < 0.5 * fs:
@@ -487,7 +487,7 @@ class LoopEvaluator:
 
     The plants' discrete models and responses are computed once; a controller's response comes
     from its eigenvalues (``K(z) = Ck V (z - lam)^-1 V^-1 Bk + Dk``), stability from the loop's
-    state matrix. The grid is lighter than :func:`check_targets`' (500 log points, 60 within
+    state matrix. The grid is lighter than :func:`check_targets`' (300 log points, 40 within
     +/-15 % of each flexible mode of the plant and the shifted ones), so a design aims
     ``design_margin_db`` below the limits and is then checked with :func:`check_targets`.
     """

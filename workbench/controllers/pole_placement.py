@@ -143,7 +143,27 @@ def _least_rigid(b_i: np.ndarray, Br: np.ndarray) -> np.ndarray:
 
 
 def _place_siso(A: np.ndarray, b: np.ndarray, poles, what: str) -> np.ndarray:
-    """Unique single-input placement (Ackermann via ``place_poles``)."""
+    """Unique single-input placement: Ackermann's formula ``k = e_n^T W^-1 phi(A)`` (``W`` the
+    controllability matrix, ``phi`` the requested characteristic polynomial), checked against the
+    requested poles; ``scipy.signal.place_poles`` when that check fails."""
+    poles = np.asarray(poles, complex)
+    n = A.shape[0]
+    b = np.asarray(b, float).reshape(-1)
+    W = np.empty((n, n))
+    W[:, 0] = b
+    for j in range(1, n):
+        W[:, j] = A @ W[:, j - 1]
+    coef = np.real(np.poly(poles))
+    phi = np.zeros((n, n))
+    for c in coef:
+        phi = phi @ A + c * np.eye(n)
+    try:
+        k = np.linalg.solve(W.T, np.eye(n)[-1]) @ phi
+        got = np.linalg.eigvals(A - np.outer(b, k))
+        if np.max(np.abs(got[_match(got, poles)] - poles)) < 1e-9:
+            return k.reshape(1, -1)
+    except np.linalg.LinAlgError:
+        pass
     try:
         return scipy.signal.place_poles(A, b.reshape(-1, 1), np.asarray(poles)).gain_matrix
     except (ValueError, np.linalg.LinAlgError) as exc:

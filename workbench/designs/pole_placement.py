@@ -78,8 +78,8 @@ SPECIFICATION = {"fs": ("Hz", "the model's rate, else 10000", "controller sample
 #: The generic rigid-axis pattern of the derived start (fractions of the rigid pairs' frequency).
 PATTERN = dict(rigid_damping=0.8, integral_ratio=8.0, observer_ratio=5.0, observer_rigid_damping=0.9)
 
-#: A second derived start: well-damped rigid pairs, a faster rigid observer, slower delay poles.
-DAMPED_PATTERN = dict(rigid_damping=1.2, integral_ratio=6.0, observer_ratio=6.0, observer_rigid_damping=1.05)
+#: A second derived start: more damped rigid pairs, a faster rigid observer, slower delay poles.
+DAMPED_PATTERN = dict(rigid_damping=0.95, integral_ratio=6.0, observer_ratio=6.0, observer_rigid_damping=0.95)
 
 #: The defaults of the pattern fields in the searched design (``workbench design --list-targets``).
 DERIVED_DEFAULTS = {
@@ -132,12 +132,17 @@ class _Layout:
         lo, hi, logs = [], [], []
         if self.nr:
             lo += [max(1.0, fs / 1000)] * self.nr + [0.4, 2.0, 1.5, 0.4]
-            hi += [0.999 * fs / 8] * self.nr + [1.6, 40.0, 8.0, 1.6]
+            hi += [0.999 * fs / 8] * self.nr + [1.6, 300.0, 8.0, 1.6]
             logs += [True] * self.nr + [False, True, True, False]
         zlo = list(np.clip(np.maximum(z0 * 1.01, min(ztar, 0.6)), 0.005, 0.6))   # observer poles count too
         lo += zlo + zlo + [0.1 * fs]
         hi += [0.7] * self.nf + [0.9] * self.nf + [0.48 * fs]
         logs += [False] * (2 * self.nf) + [True]
+        # frequency factors of the flexible feedback and observer pairs (on the modes' own frequencies)
+        self.f_flex = np.asarray(model.frequency_hz, float)[model.indices("flexible")]
+        lo += [0.9] * self.nf + [0.9] * self.nf
+        hi += [1.25] * self.nf + [1.1] * self.nf
+        logs += [False] * (2 * self.nf)
         self.lower, self.upper, self.log = np.array(lo), np.array(hi), np.array(logs)
         self.fixed = dict(fixed)
         for name, value in self.fixed.items():
@@ -164,7 +169,7 @@ class _Layout:
                   pattern["observer_rigid_damping"]]
         fb = np.broadcast_to(np.asarray(pattern.get("flexible_damping", 0.2), float).reshape(-1), (nf,)) if nf else []
         ob = np.broadcast_to(np.asarray(pattern.get("observer_damping", fb), float).reshape(-1), (nf,)) if nf else []
-        p += list(fb) + list(ob) + [pattern["delay_pole_hz"]]
+        p += list(fb) + list(ob) + [pattern["delay_pole_hz"]] + [1.0] * (2 * nf)
         return np.clip(np.array(p, float), self.lower, self.upper)
 
     def pattern(self, p: np.ndarray) -> dict:
@@ -180,8 +185,12 @@ class _Layout:
             out["bandwidth_hz"] = self.fs / 100
             r0 = 0
         if nf:
-            out["flexible_damping"] = tuple(float(v) for v in p[r0:r0 + nf])
-            out["observer_damping"] = tuple(float(v) for v in p[r0 + nf:r0 + 2 * nf])
+            zf, zo = p[r0:r0 + nf], p[r0 + nf:r0 + 2 * nf]
+            kf, ko = p[r0 + 2 * nf + 1:r0 + 3 * nf + 1], p[r0 + 3 * nf + 1:r0 + 4 * nf + 1]
+            out["flexible_damping"] = tuple(float(v) for v in zf)
+            out["observer_damping"] = tuple(float(v) for v in zo)
+            out["flexible_poles"] = tuple((float(k * f), float(z)) for k, f, z in zip(kf, self.f_flex, zf))
+            out["observer_poles"] = tuple((float(k * f), float(z)) for k, f, z in zip(ko, self.f_flex, zo))
         out["delay_pole_hz"] = float(p[r0 + 2 * nf])
         return out
 

@@ -14,8 +14,9 @@ scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
 all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
 crossover_hz`` when a crossover is asked for (then the remaining freedom lowers
 ``||S||inf``). Without rigid modes (no crossover to raise) the objective is ``||S||inf``.
-The search runs from every start (the derived pattern, a tuned one) and keeps the best
-point it has seen: the feasible one with the highest ``t``, else the one with the smallest
+The search runs COBYLA from every start (the derived pattern, a tuned one), then a seeded
+(1+1) evolution strategy from the best point (COBYLA stops in the first local optimum of
+these non-smooth constraints), and keeps the best point it has seen: the feasible one with the highest ``t``, else the one with the smallest
 total violation. It never raises where a stable design was seen; the caller checks the result
 with :func:`~workbench.specification.check_targets` and warns with what is missed.
 """
@@ -106,7 +107,8 @@ class _Stop(Exception):
 def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequence[np.ndarray],
                     lower: np.ndarray, upper: np.ndarray, plant, fs: float, spec: Specification, *,
                     log_scale: np.ndarray | None = None, maximise_crossover: bool = True,
-                    max_evaluations: int = 700, time_budget_s: float = 40.0) -> SearchResult:
+                    max_evaluations: int = 700, time_budget_s: float = 40.0, cobyla_share: float = 0.35,
+                    rng: np.random.Generator | int | None = 0) -> SearchResult:
     """Search the design's parameters for the highest crossover meeting ``spec`` on ``plant``.
 
     Parameters
@@ -132,6 +134,11 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
         Evaluations of ``make`` over all starts.
     time_budget_s : float
         Wall-time budget; the search stops there with the best point seen.
+    cobyla_share : float
+        At most this share of ``max_evaluations`` per COBYLA run; the rest goes to a (1+1)
+        evolution strategy from the best point seen.
+    rng : numpy Generator or int, optional
+        The evolution strategy's random steps (default seed 0: the same search each time).
 
     Returns
     -------
@@ -247,13 +254,33 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     # the nearly feasible starts first, the highest crossover first; each runs until COBYLA
     # converges or the budget is spent, the next ones get what is left
     us.sort(key=lambda r: (r[0] > 1.0, r[1] if r[0] <= 1.0 else r[0]))
+    share = max(n + 3, int(cobyla_share * max_evaluations))
     for _, _, u0 in us:
         try:
             minimize(objective, u0, method="COBYLA", constraints=[{"type": "ineq", "fun": cons}],
                      bounds=[(0.0, 1.0)] * (n + 1),
-                     options=dict(maxiter=max(1, max_evaluations - count[0]), rhobeg=0.08, tol=2e-4))
+                     options=dict(maxiter=max(n + 3, min(share, max_evaluations - count[0])), rhobeg=0.08, tol=2e-4))
         except _Stop:
             break
+    # then a (1+1) evolution strategy from the best point seen (feasible first, then the higher
+    # crossover; the step grows by 1.5 on a success and shrinks by 0.9 on a failure)
+    gen = np.random.default_rng(rng)
+    sigma = 0.05
+    try:
+        while best and best["stable"]:
+            u = to_u(best["p"])
+            cand = np.clip(u + sigma * gen.standard_normal(n), 0.0, 1.0)
+            before = (best["viol"], best["score"])
+            p = to_p(cand)
+            K, ev = evaluate(p)
+            if ev is not None:
+                xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
+                _keep(p, K, ev, constraints(ev, spec, primary if maximise_crossover else [],
+                                            xo if maximise_crossover else 0.0, has_bands))
+            improved = (best["viol"], best["score"]) != before
+            sigma = float(np.clip(sigma * (1.5 if improved else 0.9), 0.004, 0.25))
+    except _Stop:
+        pass
     if not best or best["K"] is None or not best["stable"]:
         raise ControllerError("model: expected a plant a controller of this structure can stabilise; no searched "
                               f"design gave a stable loop on the design model ({count[0]} tried)")
