@@ -54,7 +54,7 @@ from ..specification import (
 from .search import optimise_design
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
-           "derived_pattern", "pattern_parameters", "main"]
+           "derived_pattern", "pattern_parameters", "PatternSpace", "DAMPED_PATTERN", "main"]
 
 #: The pole pattern tuned once by hand on the paper's stage (an explicit pattern, for reference
 #: and as one start of the search).
@@ -120,10 +120,12 @@ def derived_pattern(model: ModalModel, fs: float, bandwidth_hz: float) -> dict:
     return out
 
 
-class _Layout:
-    """The search vector of a pole pattern: ``[f_rigid (per axis), rigid_damping, integral_ratio,
-    observer_ratio, observer_rigid_damping, flexible_damping (per mode), observer_damping (per
-    mode), delay_pole_hz]`` (the rigid part absent on a model without rigid modes)."""
+class PatternSpace:
+    """The box the search moves in (``lower``, ``upper``, ``log``); ``vector(pattern)`` and
+    ``pattern(vector)`` convert. The vector: ``[f_rigid (per axis), rigid_damping,
+    integral_ratio, observer_ratio, observer_rigid_damping, flexible_damping (per mode),
+    observer_damping (per mode), delay_pole_hz, feedback and observer pair frequency factors
+    (per mode)]``, the rigid part absent on a model without rigid modes."""
 
     def __init__(self, model: ModalModel, fs: float, spec: Specification, fixed: dict):
         self.nr, self.nf, self.fs = model.indices("rigid").size, model.indices("flexible").size, fs
@@ -196,11 +198,11 @@ class _Layout:
 
 
 def pattern_parameters(model: ModalModel, fs: float, pattern: dict, spec: Specification | None = None) -> np.ndarray:
-    """The search vector of ``pattern`` (see :class:`_Layout`), for starting a search elsewhere."""
-    return _Layout(model, fs, spec or Specification(), {}).vector(pattern)
+    """The search vector of ``pattern`` (see :class:`PatternSpace`), for starting a search elsewhere."""
+    return PatternSpace(model, fs, spec or Specification(), {}).vector(pattern)
 
 
-def _scan_start(model, fs, layout: _Layout, make, spec: Specification) -> float:
+def _scan_start(model, fs, layout: PatternSpace, make, spec: Specification) -> float:
     """Rigid pairs' frequency of the derived start: the highest on a geometric scan (x1.25) whose
     loop meets ``s_max_db`` on the design model (the lowest ``||S||inf`` when none does)."""
     from ..specification import LoopEvaluator
@@ -263,7 +265,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         K = pole_placement(model, fs, **pattern)
     else:
         fixed = {k: v for k, v in given_pattern.items() if k in _FIXABLE}
-        layout = _Layout(model, fs, spec, fixed)
+        layout = PatternSpace(model, fs, spec, fixed)
         extra = {k: v for k, v in given_pattern.items() if k not in _FIXABLE}
 
         def make(p):

@@ -12,13 +12,14 @@ scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
     ``sigma_max(S)`` at ``low_frequency_hz`` ``<= low_frequency_s_db - design_margin_db``,
 
 all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
-crossover_hz`` when a crossover is asked for (then the remaining freedom lowers
-``||S||inf``). Without rigid modes (no crossover to raise) the objective is ``||S||inf``.
-The search runs COBYLA from every start (the derived pattern, a tuned one), then a seeded
-(1+1) evolution strategy from the best point (COBYLA stops in the first local optimum of
-these non-smooth constraints), and keeps the best point it has seen: the feasible one with the highest ``t``, else the one with the smallest
-total violation. It never raises where a stable design was seen; the caller checks the result
-with :func:`~workbench.specification.check_targets` and warns with what is missed.
+crossover_hz`` when a crossover is asked for (any feasible point reaching it is as good).
+Without rigid modes (no crossover to raise) the objective is ``||S||inf``. The search runs
+COBYLA from every start (the derived pattern, a tuned one), then a seeded (1+1) evolution
+strategy from the best point (COBYLA stops in the first local optimum of these non-smooth
+constraints), and keeps the best point it has seen: the feasible one with the highest
+crossover, else the one with the smallest total violation. It never raises where a stable
+design was seen; the caller checks the result with
+:func:`~workbench.specification.check_targets` and warns with what is missed.
 """
 
 from __future__ import annotations

@@ -1,0 +1,87 @@
+"""The specification record, its one check and the search's fast evaluator.
+
+The evaluator is checked against the loop analysis (``loop_metrics``, ``closed_loop_response``:
+an independent evaluation through the full state-space response on a denser grid), the check
+against numbers computed here from the loop response directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.analysis import closed_loop_response, loop_metrics, shifted_plant
+from workbench.controllers.pole_placement import pole_placement
+from workbench.designs import pole_placement as pp
+from workbench.errors import ControllerError
+from workbench.models import paper_model
+from workbench.specification import (
+    LoopEvaluator,
+    Specification,
+    Variant,
+    Verdict,
+    check_targets,
+    default_specification,
+)
+
+FS = 1e4
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    return pole_placement(paper_model(), FS, **pp.TARGETS)
+
+
+def test_record_round_trip_and_errors_name_the_field():
+    s = Specification(crossover_hz=150.0, crossover_axes=["x", "y"], delay_samples=[1, 2.5],
+                      variants=[{"name": "heavy", "payload": 0.8}])
+    assert s.crossover_axes == ("x", "y") and s.delay_samples == (1.0, 2.5)
+    assert s.variants == (Variant(name="heavy", payload=0.8),)
+    assert Specification.from_dict(s.to_dict()) == s
+    assert [v.name for v in s.all_variants()] == ["modes x0.97", "modes x1.03", "delay 2.5 samples", "heavy"]
+    with pytest.raises(ControllerError, match="specification: unknown target 'smax'"):
+        Specification.from_dict({"smax": 6})
+    with pytest.raises(ControllerError, match="delay_samples: expected low <= high, got"):
+        Specification(delay_samples=[2, 1])
+    with pytest.raises(ControllerError, match="variants: unknown field 'mass'"):
+        Specification(variants=[{"name": "a", "mass": 2}])
+    with pytest.raises(ControllerError, match="flexible_damping: expected a value <= 1"):
+        Specification(flexible_damping=2.0)
+    with pytest.raises(ControllerError, match="s_max: not a specification field"):
+        default_specification(paper_model(), s_max=6)
+
+
+def test_check_targets_against_the_loop_computed_here(tuned):
+    model = paper_model()
+    spec = default_specification(model, crossover_hz=200.0)
+    verdicts = check_targets(model, tuned, FS, spec)
+    assert all(isinstance(v, Verdict) for v in verdicts)
+    by = {v.target: v for v in verdicts}
+    m = loop_metrics(model, tuned, FS)
+    assert by["crossover_hz"].value == pytest.approx(min(m.crossover_hz[:3]))
+    assert by["other_crossover"].value == pytest.approx(min(m.crossover_hz[3:]))
+    assert by["s_max_db"].met == (m.S_peak_db <= 6.0) and by["s_max_db"].value == pytest.approx(m.S_peak_db)
+    s10 = closed_loop_response(model, tuned, [10.0], fs=FS).S[0]
+    assert by["low_frequency"].value == pytest.approx(20 * np.log10(np.linalg.svd(s10, compute_uv=False)[0]))
+    worst = max(loop_metrics(shifted_plant(model, k), tuned, FS).S_peak_db for k in (0.97, 1.03))
+    assert by["robustness"].value == pytest.approx(worst) and by["robustness"].met == (worst <= 7.5)
+    # a missed target says by how much, in its own unit
+    strict = check_targets(model, tuned, FS, spec.replace(s_max_db=5.0), metrics=m)
+    miss = [v for v in strict if v.target == "s_max_db"][0]
+    assert miss.met is False and miss.missed_by == pytest.approx(m.S_peak_db - 5.0)
+    assert "NOT MET" in str(miss) and miss.to_dict()["limit"] == 5.0
+
+
+def test_fast_evaluator_agrees_with_the_loop_analysis(tuned):
+    model = paper_model()
+    spec = default_specification(model, delay_samples=[1.0, 2.0])
+    ev = LoopEvaluator(model, FS, spec).evaluate(tuned)
+    m = loop_metrics(model, tuned, FS)
+    np.testing.assert_allclose(ev.crossover_hz, m.crossover_hz, rtol=5e-3)
+    assert abs(ev.s_peak_db - m.S_peak_db) < 0.1            # the lighter grid, within the design margin
+    assert ev.spectral_radius == pytest.approx(m.spectral_radius, rel=1e-9)
+    assert ev.flexible_damping == pytest.approx(m.min_flexible_damping, abs=1e-9)
+    plants = [shifted_plant(model, 0.97), shifted_plant(model, 1.03),
+              Variant(name="d", extra_delay_samples=1.0).apply(model, FS)]
+    want = [loop_metrics(p, tuned, FS).S_peak_db for p in plants]
+    np.testing.assert_allclose(ev.variant_s_peak_db, want, atol=0.1)
