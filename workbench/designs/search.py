@@ -12,7 +12,8 @@ scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
     ``sigma_max(S)`` at ``low_frequency_hz`` ``<= low_frequency_s_db - design_margin_db``,
 
 all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
-crossover_hz`` when a crossover is asked for (any feasible point reaching it is as good).
+crossover_hz`` when a crossover is asked for (then the lowest crossover is held within
+``[1, 1.02] crossover_hz`` and the objective is the lowest ``||S||inf``).
 Without rigid modes (no crossover to raise) the objective is ``||S||inf``. The search runs
 COBYLA from every start (the derived pattern, a tuned one), then a seeded (1+1) evolution
 strategy from the best point (COBYLA stops in the first local optimum of these non-smooth
@@ -170,6 +171,9 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     primary = list(range(len(axes))) if spec.crossover_axes is None else [axes.index(a) for a in spec.crossover_axes]
     t_cap = spec.crossover_hz if spec.crossover_hz is not None else 0.49 * fs
     t_lo = max(1.0, fs / 2000)
+    # a crossover asked for: the lowest crossover within [1, 1.02] x it, the objective ||S||inf
+    target = spec.crossover_hz if maximise_crossover else None
+    raise_t = maximise_crossover and target is None
     has_bands = bool(ev_tool.bands)
     n_g: list[int] = []
     cache: dict = {}
@@ -194,23 +198,29 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     def t_of(u):
         return float(np.exp(np.log(t_lo) + np.clip(u[n], 0.0, 1.0) * (np.log(t_cap) - np.log(t_lo))))
 
+    def g_at(ev, t):
+        g = constraints(ev, spec, primary if maximise_crossover else [], t, has_bands)
+        if target is not None:
+            xo = float(np.min(np.asarray(ev.crossover_hz)[primary]))
+            g = np.append(g, 10.0 * np.log(1.02 * target / max(xo, 1e-3)))
+        return g
+
     def g_of(u):
         p = to_p(u)
         K, ev = evaluate(p)
         if ev is None:
             return np.full(n_g[0] if n_g else 1, -100.0), None, None
-        t = t_of(u) if maximise_crossover else 0.0
-        g = constraints(ev, spec, primary if maximise_crossover else [], t, has_bands)
+        t = t_of(u) if raise_t else (target or 0.0)
+        g = g_at(ev, t)
         n_g[:] = [g.size]
         _keep(p, K, ev, g)
         return g, K, ev
 
     def _keep(p, K, ev, g):
         xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
-        score = min(xo, t_cap) if maximise_crossover else -ev.s_peak_db
+        score = min(xo, t_cap) if raise_t else -ev.s_peak_db
         # the point's own objective value: its lowest primary crossover (the epigraph t may lag)
-        g_true = constraints(ev, spec, primary if maximise_crossover else [], xo if maximise_crossover else 0.0,
-                             has_bands)
+        g_true = g_at(ev, xo if raise_t else (target or 0.0))
         viol = float(-np.sum(np.minimum(g_true, 0.0)))
         stable = ev.spectral_radius < 1.0
         cand = dict(p=p.copy(), K=K, ev=ev, xo=xo, viol=viol, score=score, stable=stable)
@@ -223,7 +233,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
             best.update(cand)
 
     def objective(u):
-        if maximise_crossover:
+        if raise_t:
             return -float(u[n])
         _, ev = evaluate(to_p(u))
         return 30.0 if ev is None else float(min(ev.s_peak_db, 30.0))
@@ -244,9 +254,8 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
             start_info.append((float("nan"), False))
             continue
         xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
-        tt = min(max(0.97 * xo, t_lo * 1.01), t_cap) if maximise_crossover else t_lo
-        g = constraints(ev, spec, primary if maximise_crossover else [], tt if maximise_crossover else 0.0,
-                        has_bands)
+        tt = min(max(0.97 * xo, t_lo * 1.01), t_cap) if raise_t else t_lo
+        g = g_at(ev, tt if raise_t else (target or 0.0))
         n_g[:] = [g.size]
         _keep(to_p(u0), K, ev, g)
         start_info.append((xo, bool(np.all(g >= 0))))
@@ -275,9 +284,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
             p = to_p(cand)
             K, ev = evaluate(p)
             if ev is not None:
-                xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
-                _keep(p, K, ev, constraints(ev, spec, primary if maximise_crossover else [],
-                                            xo if maximise_crossover else 0.0, has_bands))
+                _keep(p, K, ev, None)
             improved = (best["viol"], best["score"]) != before
             sigma = float(np.clip(sigma * (1.5 if improved else 0.9), 0.004, 0.25))
     except _Stop:
