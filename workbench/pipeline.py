@@ -267,15 +267,16 @@ def step_control(state: DemoState) -> None:
     model = state.results["fit"]["result"].model
     designs_used = _designs(state)
     (base_script, base_ref), (pp_script, pp_ref) = designs_used["baseline"], designs_used["pole_placement"]
-    # the baseline at its edge: highest bandwidth with ||S||inf <= 6 dB on the stage
+    # the baseline at its edge: highest bandwidth with ||S||inf <= s_max_db (the record's default) on the stage
+    base_spec = Specification(flexible_damping=None, robust_shift=0.0)
     edge = search_bandwidth(lambda bw: base_script.design(model, fs=fs, bandwidth_hz=bw), state.stage, fs,
-                            s_max_db=6.0, lo=40.0, step=10.0, tol=0.25)
+                            s_max_db=base_spec.s_max_db, lo=40.0, step=10.0, tol=0.25)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DesignWarning)
         pp_out = run_design(pp_script, model, {"fs": fs})   # the default specification, searched
     controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
                    "pole placement": pp_out["controller"]}
-    specs = {"baseline": Specification(s_max_db=6.0, flexible_damping=None, robust_shift=0.0),
+    specs = {"baseline": base_spec,
              "pole placement": Specification.from_dict(pp_out["specification"])}
     paths = {}
     for (name, K), ref in zip(controllers.items(), (base_ref, pp_ref)):
