@@ -152,6 +152,21 @@ def test_bad_file_on_the_command_line_is_one_line_before_anything_runs(tmp_path,
     assert not (tmp_path / "s.sqlite").exists()
 
 
+def test_robust_design_targets_pass_through_to_the_design():
+    """The robust option: the scenario file's own variants and delay range as design targets."""
+    from workbench.specification import Specification, Variant
+
+    doc = copy.deepcopy(BASE)
+    doc["base"]["design"] = "pole_placement"
+    doc["base"]["targets"] = {"delay_samples": [1.0, 2.5], "robust_shift": 0.06,
+                              "variants": [{"name": "heavy", "payload": 0.8}]}
+    spec = parse_spec(doc, name="robust")
+    targets = spec.scenarios[0].params["targets"]
+    rec = Specification(**{k: v for k, v in targets.items()})
+    assert rec.variants == (Variant(name="heavy", payload=0.8),) and rec.delay_samples == (1.0, 2.5)
+    assert [v.name for v in rec.all_variants()] == ["modes x0.94", "modes x1.06", "delay 2.5 samples", "heavy"]
+
+
 def test_random_sampling_is_seeded_and_checked():
     doc = {"sweep": {"sampling": "random", "samples": 5, "seed": 3},
            "axes": {"payload": {"min": 0.5, "max": 1.0}, "design": ["baseline", "pole_placement"]}}

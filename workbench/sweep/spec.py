@@ -255,13 +255,18 @@ def _coerce(path: str, kind: str, value, key: str):
 
 
 def _target_value(value, key: str):
-    """A design target: a number, string, bool or a list of numbers, as given (an integer stays
-    one: a design may need it; ``150`` and ``150.0`` are two values here)."""
+    """A design target: a number, string, bool, a list of numbers or a list of tables of numbers
+    and strings (``variants = [{name = "heavy", payload = 0.8}]``, the robust design's model
+    variants, checked by the design), as given (an integer stays one: a design may need it;
+    ``150`` and ``150.0`` are two values here)."""
     if isinstance(value, bool) or isinstance(value, str) or _number(value):
         return value
     if isinstance(value, list) and all(_number(v) and not isinstance(v, bool) for v in value):
         return list(value)
-    raise _fail(key, "a number, a string, true/false or a list of numbers", value)
+    if isinstance(value, list) and all(isinstance(v, dict) and all(
+            isinstance(x, str) or (_number(x) and not isinstance(x, bool)) for x in v.values()) for v in value):
+        return [dict(v) for v in value]
+    raise _fail(key, "a number, a string, true/false, a list of numbers or a list of tables", value)
 
 
 def _normalize(params: dict) -> dict:
