@@ -3,6 +3,9 @@
 The stage it runs on is the paper's model (``workbench/data/paper_model.json``), so what the demo
 identifies, fits and designs is compared with that model and with the same designs made on it,
 each within a tolerance argued below (not against the demo's own earlier output).
+The pole placement is searched on the fitted model (what it reaches depends on the search), so
+it is not compared with a design on the truth: it must meet, on the true stage, every target it
+stored (:func:`workbench.specification.check_targets`).
 """
 
 from __future__ import annotations
@@ -72,29 +75,26 @@ def test_the_fitted_model_is_the_stage_within_its_standard_deviations(demo_dir, 
 
 @pytest.fixture(scope="module")
 def designed_on_the_truth(demo_dir, truth):
-    """The demo's two designs made on the true model instead of the fitted one (the baseline at
-    the demo's own edge bandwidth, the pole placement with the demo's targets)."""
-    from workbench.analysis import loop_metrics, shifted_plant
+    """The demo's baseline made on the true model instead of the fitted one, at the demo's own
+    edge bandwidth (the searched pole placement is checked against its specification instead)."""
+    from workbench.analysis import loop_metrics
     from workbench.designs import load_design
     from workbench.stage import Stage
 
     control = demo_dir[1].results["control"]
-    base, pp = load_design("baseline"), load_design("pole_placement")
-    K = {"baseline": base.design(truth, fs=FS, bandwidth_hz=control["baseline_edge"].parameter),
-         "pole placement": pp.design(truth, fs=FS, **getattr(pp, "TARGETS", {}))}
-    metrics = {name: loop_metrics(Stage(), k, FS) for name, k in K.items()}
-    shifted = {s: loop_metrics(shifted_plant(Stage(), s), K["pole placement"], FS) for s in control["shifted"]}
-    return metrics, shifted
+    base = load_design("baseline")
+    K = {"baseline": base.design(truth, fs=FS, bandwidth_hz=control["baseline_edge"].parameter)}
+    return {name: loop_metrics(Stage(), k, FS) for name, k in K.items()}
 
 
-def test_the_controllers_behave_as_if_designed_on_the_truth(demo_dir, designed_on_the_truth):
+def test_the_baseline_behaves_as_if_designed_on_the_truth(demo_dir, designed_on_the_truth):
     """The fitted model differs from the truth by about 1e-5 in frequency and 1e-4 in ``b``, so a
     design made on it must close the same loop on the stage as the design made on the truth: the
     designs are smooth maps of the model (the edge search is avoided by using the demo's edge),
     and these loop metrics move by about the same relative amount. The bounds (1e-3 relative on
     the crossovers, 0.05 dB on ||S||inf and the S*G peaks, 1 % on the closed-loop damping) are
     ten times and more that, and far below what separates the two controllers."""
-    metrics, shifted = designed_on_the_truth
+    metrics = designed_on_the_truth
     control = demo_dir[1].results["control"]
     for name, true in metrics.items():
         got = control["designs"][name][2]
@@ -103,9 +103,17 @@ def test_the_controllers_behave_as_if_designed_on_the_truth(demo_dir, designed_o
         assert abs(got.S_peak_db - true.S_peak_db) <= 0.05, (name, got.S_peak_db, true.S_peak_db)
         np.testing.assert_allclose(got.SG_peak_db, true.SG_peak_db, atol=0.05, err_msg=name)
         assert got.min_flexible_damping == pytest.approx(true.min_flexible_damping, rel=1e-2), name
-    for scale, true in shifted.items():
-        got = control["shifted"][scale]
-        assert got.stable and abs(got.S_peak_db - true.S_peak_db) <= 0.05, (scale, got.S_peak_db, true.S_peak_db)
+
+
+def test_the_demo_pole_placement_meets_its_specification_on_the_stage(demo_dir):
+    """The default (searched) design, closed on the true stage: every target it stored is met
+    (the crossover within its stored 5 % of what the design model predicted), and the
+    +/-3 % mode shifts stay stable."""
+    control = demo_dir[1].results["control"]
+    verdicts = control["stage_verdicts"]["pole placement"]
+    assert {v.target for v in verdicts} >= {"crossover_hz", "s_max_db", "flexible_damping", "robustness"}
+    assert [str(v) for v in verdicts if v.met is False] == []
+    assert all(m.stable for m in control["shifted"].values())
 
 
 def test_the_baseline_edge_is_the_edge_of_the_truth(demo_dir, truth):
@@ -163,7 +171,7 @@ def test_the_demo_writes_its_files_and_report(demo_dir):
     assert len(met) == 7 and "NO" not in met, met
     # the MPC's unconstrained equivalent meets the same targets; the bounded scan holds its bounds
     met = re.findall(r"\| (yes|NO) \|", section("MPC designed on the fitted model: linear equivalent"))
-    assert len(met) == 5 and "NO" not in met, met
+    assert len(met) == 6 and "NO" not in met, met   # the pole placement's specification, one row per target
     assert "NO" not in section("MPC designed on the fitted model: bounded scan")
     for name in ("controller_baseline.npz", "controller_pole_placement.npz", "controller_mpc.npz"):
         assert (out / name).is_file()
@@ -178,7 +186,8 @@ def test_the_demo_writes_its_files_and_report(demo_dir):
 #: Table columns of the report that hold names, verdicts or free text (every other column is
 #: a quantity and names its unit in brackets, ``[1]`` when it has none).
 NOT_QUANTITIES = {"mode", "kind", "controller", "output", "setting", "quantity", "value", "target",
-                  "target (linear equivalent on the stage)", "measured", "met", "not met", "targets met", "stable",
+                  "target (linear equivalent on the stage)", "measured", "required", "met", "not met", "targets met",
+                  "stable",
                   "within bounds", "controllable (paper / PBH)", "observable (paper / PBH)", "candidate",
                   "significant"}
 

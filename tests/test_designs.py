@@ -167,5 +167,6 @@ def test_design_by_name_path_and_errors(tmp_path):
 def test_shipped_design_runs_as_a_module(tmp_path):
     out = tmp_path / "pp.npz"
     r = subprocess.run([sys.executable, "-m", "workbench.designs.pole_placement", "--model", "paper",
-                        "--out", str(out)], check=True, capture_output=True, text=True)
+                        "--out", str(out), "--target", "max_evaluations=30"], check=True, capture_output=True,
+                       text=True)
     assert out.is_file() and "wrote" in r.stdout

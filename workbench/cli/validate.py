@@ -91,7 +91,6 @@ def run(args: argparse.Namespace) -> int:
 
     from ..analysis import (
         FLEXIBLE_BAND_MARGIN,
-        check_targets,
         closed_loop_poles,
         flexible_modes_hz,
         frequency_grid,
@@ -102,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from ..controllers.scripts import load_design_model, model_rate
     from ..effects import parse_effect
     from ..errors import ConfigError, ControllerError
+    from ..specification import Specification, check_targets
     from ..stage import Stage
 
     K, meta = load_controller_file(args.controller)
@@ -147,10 +147,11 @@ def run(args: argparse.Namespace) -> int:
     resp = loop_response(plant, K, fs, f_hz)
     m = loop_metrics(plant, K, fs, response=resp, band_margin=margin, modes_hz=modes)
     out = m.to_dict()
-    spec = meta.get("specification") or {}
-    targets = check_targets(plant, K, fs, spec, metrics=m)   # (robustness re-evaluates shifted plants)
-    out["targets"] = targets
-    out["targets_met"] = all(t["met"] is not False for t in targets)
+    stored = meta.get("specification")
+    verdicts = check_targets(plant, K, fs, Specification.from_dict(stored), metrics=m) if stored else ()
+    out["specification"] = Specification.from_dict(stored).to_dict() if stored else None
+    out["targets"] = [v.to_dict() for v in verdicts]
+    out["targets_met"] = all(v.met is not False for v in verdicts)
     scan = None
     if not args.no_scan and m.stable and hasattr(plant, "simulator"):
         from ..servo import simulate_scan
@@ -198,11 +199,10 @@ def run(args: argparse.Namespace) -> int:
         if scan is not None:
             print(f"  scan ({scan.axis_name}): MA {scan.ma_max:.3g}, MSD {scan.msd_max:.3g} "
                   f"(window {scan.window} samples)")
-        if targets:
+        if verdicts:
             print("  targets:")
-            for t in targets:
-                verdict = {True: "met", False: "NOT MET", None: "not evaluated"}[t["met"]]
-                print(f"    {t['target']}: {verdict} (required {t['required']}; measured {t['measured']})")
+            for v in verdicts:
+                print(f"    {v}")
         else:
             print("  targets: none stored in the controller file")
     if args.check and not out["targets_met"]:
@@ -214,10 +214,11 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
     """``--plant-frf``: S, T, margins on the measured response (poles from ``--plant`` if given)."""
     import numpy as np
 
-    from ..analysis import FLEXIBLE_BAND_MARGIN, check_targets, closed_loop_poles, flexible_modes_hz, loop_metrics
+    from ..analysis import FLEXIBLE_BAND_MARGIN, closed_loop_poles, flexible_modes_hz, loop_metrics
     from ..errors import ConfigError, ControllerError
     from ..frf_files import load_frf
     from ..simulate import measured_loop_response
+    from ..specification import Specification, check_targets
 
     if args.effect:
         raise ConfigError(f"--effect: expected no stage effects with --plant-frf, got {args.effect}")
@@ -234,8 +235,10 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
     modes = flexible_modes_hz(model) if model is not None else ()
     m = loop_metrics(model, K, fs, response=resp, band_margin=margin, modes_hz=modes)
     out = m.to_dict()
-    targets = check_targets(model, K, fs, meta.get("specification") or {}, metrics=m)
-    out.update(targets=targets, targets_met=all(t["met"] is not False for t in targets), ma=None, msd=None,
+    stored = meta.get("specification")
+    verdicts = check_targets(model, K, fs, Specification.from_dict(stored), metrics=m, response=resp) if stored else ()
+    targets = [v.to_dict() for v in verdicts]
+    out.update(targets=targets, targets_met=all(v.met is not False for v in verdicts), ma=None, msd=None,
                controller=K.name, plant=f"measured FRF {args.plant_frf}", plant_model=args.plant, fs=fs,
                effects=[], frf_method=frf.method, n_lines=int(frf.f_hz.size))
     if args.plots:
@@ -256,9 +259,8 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
                   f"{_fmt(out['disk_margin'][a], '.3f'):>11}")
         print(f"  ||S||inf {m.S_peak_db:.2f} dB at {m.S_peak_hz:.0f} Hz; multiloop disk margin "
               f"{m.disk_margin_mimo:.3f}")
-        for t in targets:
-            verdict = {True: "met", False: "NOT MET", None: "not evaluated"}[t["met"]]
-            print(f"    {t['target']}: {verdict} (required {t['required']}; measured {t['measured']})")
+        for v in verdicts:
+            print(f"    {v}")
     if args.check and not out["targets_met"]:
         return 1
     return 0 if m.stable is not False else 1

@@ -97,11 +97,13 @@ def parse_targets(items) -> dict:
 
 
 def write_design(path, controller: LinearController, model: ModalModel, *, script: str = "", model_spec: str = "",
-                 targets: dict | None = None, specification: dict | None = None, predicted: dict | None = None):
+                 targets: dict | None = None, specification=None, predicted: dict | None = None,
+                 verdicts=None):
     """Save a designed controller with what validation needs: the design model's rigid gain
-    (the scan's feedforward), the rate ``fs`` and the verifiable targets ``specification``
-    (``crossover_hz``, ``s_max_db``, ``flexible_damping``, ``robust_shift``, ...; checked by
-    ``workbench validate``), and optionally the design model's own metrics ``predicted``."""
+    (the scan's feedforward), the rate ``fs`` and the :class:`~workbench.specification.Specification`
+    (or its dict; checked by ``workbench validate``), and optionally the design model's own
+    metrics ``predicted`` and the design's check of its own model ``verdicts`` (stored as
+    ``design_verdicts``)."""
     if not isinstance(controller, LinearController):
         raise ControllerError(f"design: expected a LinearController from the script, got {type(controller).__name__}")
     meta = dict(script=_relative(script), model=_relative(model_spec), targets=jsonable(targets or {}),
@@ -109,7 +111,10 @@ def write_design(path, controller: LinearController, model: ModalModel, *, scrip
     if model.integrating().size:   # the scan's feedforward needs the rigid gain
         meta["rigid_gain"] = np.asarray(rigid_gain(model)).tolist()
     if specification:
-        meta["specification"] = jsonable(specification)
+        spec = specification.to_dict() if hasattr(specification, "to_dict") else specification
+        meta["specification"] = jsonable(spec)
+    if verdicts:
+        meta["design_verdicts"] = jsonable([v.to_dict() for v in verdicts])
     if predicted:
         meta["predicted"] = jsonable(predicted)
     return save_controller(path, controller, meta)
@@ -172,7 +177,7 @@ def script_main(design: Callable[..., LinearController], description: str, argv=
         K = out["controller"]
         write_design(args.out, K, model, script=script or description, model_spec=args.model,
                      targets=out.get("targets", targets), specification=out.get("specification"),
-                     predicted=out.get("predicted"))
+                     predicted=out.get("predicted"), verdicts=out.get("verdicts"))
     except WorkbenchError as exc:
         print(f"{p.prog}: error: {exc}", file=sys.stderr)
         return 2
