@@ -280,19 +280,22 @@ def test_design_on_the_fitted_model_meets_its_targets_on_the_true_plant(name, re
     true = save_model(d / "true.npz", truth, fs=fs)
     out = run_json("validate", d / "pp.npz", "--plant", true, "--check")
     assert out["stable"] and out["targets_met"] and out["S_peak_db"] <= 6.0
-    assert {t["target"] for t in out["targets"]} >= {"crossover_hz", "s_max_db", "robustness"}
+    # a crossover target where the plant has rigid modes (the loop's bandwidth), none where it
+    # only damps flexible modes (open2x3)
+    expected = {"s_max_db", "robustness"} | ({"crossover_hz"} if truth.indices("rigid").size else set())
+    assert {t["target"] for t in out["targets"]} >= expected, out["targets"]
     assert all(t["met"] for t in out["targets"]), out["targets"]
 
 
 def test_validate_check_fails_on_a_true_plant_where_the_target_cannot_be_met(siso_fit):
-    """The same controller on a mass four times heavier: stable, but its crossover target is
-    missed; ``--check`` exits 1."""
+    """The same controller on a mass twice as heavy: stable, but its crossover target is missed
+    (the loop gain halves); ``--check`` exits 1."""
     from workbench.fit import save_model
 
     d, _, _, _ = siso_fit
     if not (d / "pp.npz").exists():
         assert run("design", "pole_placement", "--model", d / "fitted.npz", "--out", d / "pp.npz")[0] == 0
-    heavy = save_model(d / "heavy.npz", dataclasses.replace(SISO, b=SISO.b * 0.25), fs=5000.0)
+    heavy = save_model(d / "heavy.npz", dataclasses.replace(SISO, b=SISO.b * 0.5), fs=5000.0)
     out = run_json("validate", d / "pp.npz", "--plant", heavy, "--check", codes=(1,))
     assert not out["targets_met"]
     assert "crossover_hz" in {t["target"] for t in out["targets"] if t["met"] is False}
