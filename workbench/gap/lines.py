@@ -23,7 +23,7 @@ from ..errors import DatasetError
 from ..fit.sml import cost_moments, normalised_elements, parameter_covariance_factor, scaled_chi2_sf, whitened
 from ..frf import U_SNR_MIN
 
-__all__ = ["GapLines", "relative_rms"]
+__all__ = ["GapLines", "relative_rms", "record_noise"]
 
 
 class GapLines:
@@ -66,6 +66,19 @@ class GapLines:
         self.n_real = 2 * self.l * self.n_exp * self.n_lines
         self.input_names = tuple(frf.input_names)
         self.output_names = tuple(frf.output_names)
+        self.noise = "spread"
+
+    def with_record_noise(self, Ce: np.ndarray, nu: int) -> GapLines:
+        """A copy whose residual covariance at every line is ``Ce`` ``(n_lines, l, l)`` (that of
+        the period means, estimated with ``nu`` degrees of freedom), whatever the model."""
+        out = object.__new__(GapLines)
+        out.__dict__.update(self.__dict__)
+        Cz = np.zeros_like(self.Cz)
+        Cz[:, :self.l, :self.l] = self.P * np.asarray(Ce)
+        out.Cz = Cz
+        out.nu = int(nu)
+        out.noise = "record"
+        return out
 
     # -- the cost ---------------------------------------------------------------------------------
     def residual(self, G: np.ndarray) -> np.ndarray:
@@ -139,3 +152,60 @@ def relative_rms(G: np.ndarray, G_ref: np.ndarray) -> float:
         return float("nan")
     e = np.linalg.norm(G - G_ref, axis=(1, 2)) / np.maximum(np.linalg.norm(G_ref, axis=(1, 2)), 1e-300)
     return float(np.sqrt(np.mean(e**2)))
+
+
+def record_noise(dataset, lines: GapLines, G_at, *, n_bins: int = 12,
+                 n_transient: int | None = None) -> tuple[np.ndarray, int]:
+    """The covariance of the period means' residual at every line, from the record itself.
+
+    The steady periods are taken as one record of ``P N`` samples; its DFT divided by ``P`` is
+    the period mean at the excited bins ``k P`` and, at the bins between them, noise and leakage
+    of the same covariance as the mean's error (the leakage of the record is smooth in
+    frequency, and present at the excited bins alike). There ``E = Y - G U`` (``G_at(f)`` the
+    model's response; no excitation there, so a model error enters only through ``u``'s noise)
+    holds the noise alone; its outer products over the experiments and the ``n_bins`` such bins
+    nearest a line are that line's covariance (``n_exp n_bins`` degrees of freedom).
+
+    Parameters
+    ----------
+    dataset : Dataset
+        The periodic record the FRF of ``lines`` was estimated from.
+    lines : GapLines
+    G_at : callable
+        ``G_at(f_hz) -> (n_f, l, m)`` model response.
+    n_bins : int
+        Bins pooled per line.
+    n_transient : int, optional
+        Transient periods dropped (default: those of the FRF).
+
+    Returns
+    -------
+    Ce : ndarray, shape (n_lines, l, l)
+    nu : int
+        The complex samples pooled into a line's covariance.
+    """
+    n_tr = lines.frf.n_transient if n_transient is None else int(n_transient)
+    per = dataset.periods()
+    y = np.asarray(per.y[:, n_tr:], float)
+    u = np.asarray(per.u[:, n_tr:], float)
+    n_exp, P, N = y.shape[:3]
+    if P < 2:
+        raise DatasetError(f"data: expected at least two steady periods for the record's noise, got {P}")
+    Yf = np.fft.rfft(y.reshape(n_exp, P * N, -1), axis=1) / P
+    Uf = np.fft.rfft(u.reshape(n_exp, P * N, -1), axis=1) / P
+    kl = np.rint(lines.f_hz * N / lines.fs).astype(int)             # line bins (of one period)
+    lo, hi = int(kl.min()) * P, int(kl.max()) * P
+    bins = np.arange(max(lo - P // 2, 1), min(hi + P // 2 + 1, P * N // 2))
+    bins = bins[bins % P != 0]
+    E = Yf[:, bins].transpose(1, 2, 0) - G_at(bins * lines.fs / (P * N)) @ Uf[:, bins].transpose(1, 2, 0)
+    outer = np.einsum("bae,bce->bac", E, E.conj())                    # (n_bins, l, l)
+    cum = np.concatenate([np.zeros((1, lines.l, lines.l), complex), np.cumsum(outer, axis=0)])
+    centre = kl * P
+    n_near = min(int(n_bins), bins.size)
+    i0 = np.clip(np.searchsorted(bins, centre) - n_near // 2, 0, bins.size - n_near)
+    i1 = i0 + n_near
+    cs = (i1 - i0) * n_exp
+    if n_near * n_exp < 2 * lines.l + 2:
+        raise DatasetError("data: too few bins between the excited lines for the record's noise")
+    Ce = (cum[i1] - cum[i0]) / cs[:, None, None]
+    return 0.5 * (Ce + np.conj(np.swapaxes(Ce, 1, 2))), int(cs.min())

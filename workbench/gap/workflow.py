@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from ..frf import FRF, estimate_frf
 from ..models import ModalModel, StateSpaceModel, paper_model
 from ..stage import Stage
 from .candidates import LINEAR_EFFECTS, Context, linear_candidates, stage_response
-from .lines import GapLines
+from .lines import GapLines, record_noise
 from .nonlinear import NONLINEAR_EFFECTS, NonlinearFinding, nonlinear_analysis
 from .residuals import ResidualAnalysis, residual_analysis
 from .search import CandidateFit, fit_candidate, joint_refit, select
@@ -53,6 +53,10 @@ class GapSettings:
         Largest relative frequency shift of a flexible mode tried.
     max_parasitic_hz : float
         Largest parasitic suspension frequency tried.
+    noise : {"record", "spread"}
+        The noise model of the period means: from the record's bins between the excited lines
+        (``"record"``, right under a leaking disturbance; needs the dataset) or from the
+        period-to-period spread (``"spread"``, also used when only an FRF is given).
     """
 
     alpha: float = 0.001
@@ -62,6 +66,7 @@ class GapSettings:
     max_delay_samples: float = 8.0
     max_mode_shift: float = 0.15
     max_parasitic_hz: float = 100.0
+    noise: Literal["record", "spread"] = "record"
 
     def __post_init__(self) -> None:
         if not 0 < self.alpha < 1:
@@ -77,6 +82,8 @@ class GapSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
                 raise ConfigError(f"{name}: expected a number > 0, got {v!r}")
+        if self.noise not in ("record", "spread"):
+            raise ConfigError(f"noise: expected 'record' or 'spread', got {self.noise!r}")
         if not self.max_mode_shift < 1:
             raise ConfigError(f"max_mode_shift: expected < 1, got {self.max_mode_shift}")
 
@@ -213,6 +220,12 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
     lines = GapLines(frf, settings.band_hz)
     model = _check_model(model, lines)
     notes: list[str] = []
+    if settings.noise == "record" and dataset is not None:
+        Ce, nu = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
+        lines = lines.with_record_noise(Ce, nu)
+    else:
+        notes.append("noise: the period-to-period spread (it overstates the noise of the period means under a "
+                     "leaking disturbance)")
     G0 = stage_response(model, (), lines.f_hz, 1.0 / lines.fs)
     before = residual_analysis(lines, G0, model)
     findings: list[Finding] = []
