@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     res = find_gap(ds, model, settings=settings, progress=sys.stderr.isatty() and not args.json)
     if args.out:
         meta = {"kind": "gap-augmented model", "effects": [f.as_dict() for f in res.findings],
+                "explained": res.explained, "check": None if res.check is None else res.check.as_dict(),
                 "nominal": args.model or "paper stage", "data": [str(p) for p in args.data]}
         nl = [f for f in res.findings if f.name in ("friction", "force_ripple", "quantization")]
         if nl:
@@ -83,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"effect: {res.effect}  (found: {', '.join(res.effects) or 'none'}); normalised residual "
               f"{b['normalised_residual']:.4g} -> {a['normalised_residual']:.4g}, FRF error {b['frf_error']:.3g} -> "
               f"{a['frf_error']:.3g}  [{res.seconds:.1f} s]")
+        print(f"explained: {res.explained}")
         for f in res.findings:
             print(f"  {f.name}: {f.effect.to_text()}")
         for n in res.notes:

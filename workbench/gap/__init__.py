@@ -7,11 +7,13 @@ the model with it added (``docs/gap.md``).
 """
 
 from .candidates import LINEAR_EFFECTS, Candidate, linear_candidates, stage_response
+from .check import FinalCheck, final_check, plausibility
 from .lines import GapLines, relative_rms
 from .nonlinear import NONLINEAR_EFFECTS, lattice_step, nonlinear_analysis
 from .residuals import ResidualAnalysis, residual_analysis
-from .workflow import EFFECT_NAMES, Finding, GapResult, GapSettings, find_gap
+from .workflow import CANDIDATE_NAMES, EFFECT_NAMES, Finding, GapResult, GapSettings, find_gap
 
-__all__ = ["find_gap", "GapSettings", "GapResult", "Finding", "EFFECT_NAMES", "LINEAR_EFFECTS",
-           "NONLINEAR_EFFECTS", "GapLines", "relative_rms", "ResidualAnalysis", "residual_analysis",
-           "Candidate", "linear_candidates", "stage_response", "lattice_step", "nonlinear_analysis"]
+__all__ = ["find_gap", "GapSettings", "GapResult", "Finding", "EFFECT_NAMES", "CANDIDATE_NAMES", "FinalCheck",
+           "final_check", "plausibility", "LINEAR_EFFECTS", "NONLINEAR_EFFECTS", "GapLines", "relative_rms",
+           "ResidualAnalysis", "residual_analysis", "Candidate", "linear_candidates", "stage_response", "lattice_step",
+           "nonlinear_analysis"]

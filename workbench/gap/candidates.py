@@ -16,7 +16,13 @@ library name           effect                        free parameters (scaled)
 ``mode_shift``         :class:`ModeShift`            log frequency and damping scale (per flexible mode)
 ``parasitic_stiffness``:class:`ParasiticStiffness`  log frequency and damping (per rigid mode)
 ``extra_mode``         :class:`ExtraMode`            log frequency, log damping, ``b``, ``c_q``
+``input_delay``        :class:`InputDelay`           one input's delay in samples (per input)
+``input_lag``          :class:`ActuatorLowpass`      log10 of one input's cut-off (per input)
+``sensor_gain``        :class:`SensorCrosstalk`      one output's gain - 1 (diagonal ``X``, per output)
 =====================  ===========================  ==========================================
+
+The crosstalk is sparse: its entries are chosen one after the other by the likelihood-ratio gain
+of the linearised fit, while the next entry's gain passes the level (at least one entry).
 
 Starting values come from the residual: a scan over the one nonlinear parameter (delay,
 cut-off, frequency) of each candidate, and for an extra mode the peaks of the per-line
@@ -42,7 +48,7 @@ __all__ = ["Candidate", "Context", "linear_candidates", "stage_response", "LINEA
 _STRUCTURE = (fx.ExtraMode, fx.ParasiticStiffness, fx.ModeShift)
 
 LINEAR_EFFECTS = ("time_delay", "actuator_lag", "gain_error", "sensor_crosstalk", "mode_shift",
-                  "parasitic_stiffness", "extra_mode")
+                  "parasitic_stiffness", "extra_mode", "input_delay", "input_lag", "sensor_gain")
 
 
 def stage_response(model: ModalModel, effects, f_hz: np.ndarray, dt: float) -> np.ndarray:
@@ -186,23 +192,103 @@ def _gain(ctx: Context, j: int) -> Candidate:
                      lambda x: {"input": name, "gain": 1.0 + float(x[0])}, fast)
 
 
-def _crosstalk(ctx: Context) -> Candidate:
-    l = ctx.lines.l
-    off = ~np.eye(l, dtype=bool)
-    names = ctx.lines.output_names
-    labels = tuple(f"X[{names[a]},{names[b]}]" for a in range(l) for b in range(l) if off[a, b])
+def _crosstalk(ctx: Context, level: float) -> Candidate:
+    import scipy.stats
+
+    l, lines = ctx.lines.l, ctx.lines
+    names = lines.output_names
+    pairs = [(a, b) for a in range(l) for b in range(l) if a != b]
+    r0 = lines.residual(ctx.G)
+    h = 1e-4
+    J = np.empty((r0.size, len(pairs)))
+    for i, (a, b) in enumerate(pairs):
+        Gp = ctx.G.copy()
+        Gp[:, a, :] += h * ctx.G[:, b, :]
+        J[:, i] = (lines.residual(Gp) - r0) / h
+
+    def rss(cols):
+        if not cols:
+            return float(r0 @ r0)
+        A = J[:, cols]
+        x, *_ = np.linalg.lstsq(A, -r0, rcond=None)
+        e = r0 + A @ x
+        return float(e @ e)
+
+    threshold = max(float(scipy.stats.chi2.isf(level, 1)), float(np.log(lines.n_real)))
+    chosen: list[int] = []
+    current = rss(chosen)
+    while len(chosen) < len(pairs):
+        trial = [(rss(chosen + [i]), i) for i in range(len(pairs)) if i not in chosen]
+        best, i = min(trial)
+        if chosen and (current - best) * lines.lr_scale < threshold:
+            break
+        chosen.append(i)
+        current = best
+    sel = [pairs[i] for i in chosen]
+    labels = tuple(f"X[{names[a]},{names[b]}]" for a, b in sel)
 
     def matrix(x):
         X = np.zeros((l, l))
-        X[off] = x
+        for (a, b), v in zip(sel, x):
+            X[a, b] = v
         return X
 
     def fast(x, G):
         return (np.eye(l) + matrix(x)) @ G
 
+    A = J[:, chosen]
+    x0, *_ = np.linalg.lstsq(A, -r0, rcond=None)
     k = len(labels)
-    return Candidate("sensor_crosstalk", "", labels, np.full(k, -0.5), np.full(k, 0.5), (np.zeros(k),),
-                     lambda x: fx.SensorCrosstalk(matrix(x)), lambda x: {"matrix": matrix(x).tolist()}, fast)
+    return Candidate("sensor_crosstalk", "", labels, np.full(k, -0.5), np.full(k, 0.5),
+                     (np.clip(x0, -0.4, 0.4), np.zeros(k)), lambda x: fx.SensorCrosstalk(matrix(x)),
+                     lambda x: {"matrix": matrix(x).tolist(),
+                                "entries": [[names[a], names[b], float(v)] for (a, b), v in zip(sel, x)]}, fast)
+
+
+def _sensor_gain(ctx: Context, a: int) -> Candidate:
+    l, name = ctx.lines.l, ctx.lines.output_names[a]
+
+    def X(x):
+        out = np.zeros((l, l))
+        out[a, a] = float(x[0])
+        return out
+
+    def fast(x, G):
+        out = G.copy()
+        out[:, a, :] *= 1.0 + float(x[0])
+        return out
+
+    return Candidate("sensor_gain", name, (f"gain_{name}-1",), np.array([-0.8]), np.array([3.0]), (np.zeros(1),),
+                     lambda x: fx.SensorCrosstalk(X(x)), lambda x: {"output": name, "gain": 1.0 + float(x[0])}, fast)
+
+
+def _input_delay(ctx: Context, j: int, max_samples: float) -> Candidate:
+    fs, m, name = ctx.lines.fs, ctx.lines.m, ctx.lines.input_names[j]
+
+    def build(x):
+        tau = np.zeros(m)
+        tau[j] = float(x[0]) / fs
+        return fx.InputDelay(tau)
+
+    grid = np.arange(0.0, max_samples + 1e-9, 0.5)
+    starts = _best(grid, _scan(ctx, build, grid))
+    return Candidate("input_delay", name, (f"delay_samples_{name}",), np.array([0.0]), np.array([max_samples]),
+                     tuple(starts), build, lambda x: {"input": name, "seconds": float(x[0]) / fs,
+                                                       "samples": float(x[0])})
+
+
+def _input_lag(ctx: Context, j: int) -> Candidate:
+    f_top = float(ctx.lines.f_hz.max())
+    name = ctx.lines.input_names[j]
+    lo, hi = np.log10(0.1 * f_top), np.log10(30.0 * f_top)
+
+    def build(x):
+        return fx.ActuatorLowpass(float(10.0 ** x[0]), inputs=(name,))
+
+    grid = np.linspace(lo, hi, 12)
+    starts = _best(grid, _scan(ctx, build, grid))
+    return Candidate("input_lag", name, (f"log10_cutoff_hz_{name}",), np.array([lo]), np.array([hi]), tuple(starts),
+                     build, lambda x: {"input": name, "cutoff_hz": float(10.0 ** x[0])})
 
 
 def _mode_shift(ctx: Context, name: str, max_shift: float) -> Candidate:
@@ -359,7 +445,8 @@ def _extra_mode(ctx: Context, f_lo: float, f_hi: float) -> Candidate | None:
 
 
 def linear_candidates(ctx: Context, *, effects=LINEAR_EFFECTS, max_delay_samples: float = 8.0,
-                      max_mode_shift: float = 0.15, max_parasitic_hz: float = 100.0) -> list[Candidate]:
+                      max_mode_shift: float = 0.15, max_parasitic_hz: float = 100.0,
+                      alpha: float = 0.001) -> list[Candidate]:
     """Every linear candidate of ``effects`` on ``ctx`` (per input / mode / axis variants)."""
     out: list[Candidate] = []
     modal = ctx.current_modal()
@@ -372,7 +459,13 @@ def linear_candidates(ctx: Context, *, effects=LINEAR_EFFECTS, max_delay_samples
         elif name == "gain_error":
             out.extend(_gain(ctx, j) for j in range(ctx.lines.m))
         elif name == "sensor_crosstalk" and ctx.lines.l > 1:
-            out.append(_crosstalk(ctx))
+            out.append(_crosstalk(ctx, alpha / (ctx.lines.l * (ctx.lines.l - 1))))
+        elif name == "sensor_gain":
+            out.extend(_sensor_gain(ctx, a) for a in range(ctx.lines.l))
+        elif name == "input_delay" and ctx.lines.m > 1:
+            out.extend(_input_delay(ctx, j, max_delay_samples) for j in range(ctx.lines.m))
+        elif name == "input_lag" and ctx.lines.m > 1:
+            out.extend(_input_lag(ctx, j) for j in range(ctx.lines.m))
         elif name == "mode_shift":
             out.extend(_mode_shift(ctx, modal.mode_names[i], max_mode_shift) for i in modal.indices("flexible"))
         elif name == "parasitic_stiffness":

@@ -36,7 +36,7 @@ from .. import effects as fx
 from ..models import ModalModel, StateSpaceModel
 
 __all__ = ["NONLINEAR_EFFECTS", "NonlinearFinding", "NonlinearAnalysis", "nonlinear_analysis", "lattice_step",
-           "distortion_test"]
+           "distortion_test", "band_distortion"]
 
 NONLINEAR_EFFECTS = ("friction", "force_ripple", "quantization")
 
@@ -61,12 +61,15 @@ class NonlinearAnalysis:
     findings: tuple[NonlinearFinding, ...]
     candidates: tuple[dict, ...]
     notes: tuple[str, ...] = field(default=())
+    bands: tuple[dict, ...] = field(default=())
+    band_distorted: bool = False
 
     def as_dict(self) -> dict:
         return {"distortion": list(self.distortion), "distorted": self.distorted,
                 "lattice_step": [None if not np.isfinite(v) else float(v) for v in self.lattice],
                 "findings": [f.name for f in self.findings], "candidates": list(self.candidates),
-                "notes": list(self.notes)}
+                "notes": list(self.notes), "band_distorted": self.band_distorted,
+                "distorted_bands": [b for b in self.bands if b["significant"]]}
 
 
 # -- quantization ---------------------------------------------------------------------------------
@@ -143,6 +146,71 @@ def distortion_test(frf, alpha: float) -> tuple[list[dict], bool]:
                          "worst_line_hz": float(f[k]), "worst_ratio": float(ratio[k, a]), "p_value": p})
     level = alpha / max(len(tests), 1)
     return rows, bool(tests) and min(tests) < level
+
+
+def band_distortion(dataset, frf, alpha: float, *, bands_hz=None) -> tuple[list[dict], bool]:
+    """Distortion per band and output on every non-excited bin of the period means (any multisine).
+
+    The bins of one period that hold no excitation (the detection lines of a random-odd grid,
+    the harmonics above the excited band up to the Nyquist frequency, the lines below it) carry
+    only noise for a linear system; a nonlinearity puts its periodic distortion there. Per band
+    (``bands_hz``; default: below the excited band, the check bands of :mod:`workbench.fit.sml`
+    inside it, and octaves above it) and output, the mean of the ratios of the mean's power to
+    the spread's floor (F law per bin, as :func:`distortion_test`) is tested one-sided, and so
+    is its largest ratio (Bonferroni over the bins); the level ``alpha`` is split over all.
+    The 0 Hz bin and the bins next to the excited lines' lowest are left out (the transient).
+    """
+    from ..fit.sml import CHECK_BANDS_HZ
+
+    n_tr = frf.n_transient
+    per = dataset.periods()
+    Yp = np.fft.rfft(np.asarray(per.y[:, n_tr:], float), axis=2)         # (n_exp, P, n_bins, l)
+    n_exp, P = Yp.shape[:2]
+    d1, d2 = 2 * n_exp, 2 * n_exp * (P - 1)
+    if d2 <= 4:
+        return [], False
+    N = dataset.period
+    nb = Yp.shape[2]
+    f = np.arange(nb) * dataset.fs / N
+    excited = np.zeros(nb, bool)
+    excited[np.asarray(frf.lines)] = True
+    use = ~excited & (np.arange(nb) > 0) & (np.arange(nb) < N / 2)
+    Ym = Yp.mean(axis=1)
+    level = np.mean(np.abs(Ym) ** 2, axis=0)                              # (n_bins, l)
+    floor = np.mean(np.sum(np.abs(Yp - Ym[:, None]) ** 2, axis=1) / ((P - 1) * P), axis=0)
+    ratio = level / np.maximum(floor, 1e-300)
+    f_lo, f_hi = float(np.min(frf.f_hz)), float(np.max(frf.f_hz))
+    if bands_hz is None:
+        edges = [e for e in CHECK_BANDS_HZ if f_lo < e < f_hi]
+        inside = list(zip([f_lo] + edges, edges + [f_hi]))
+        above, e = [], f_hi
+        while e < dataset.fs / 2 - 1e-9:
+            above.append((e, min(2 * e, dataset.fs / 2)))
+            e = 2 * e
+        bands_hz = [(0.0, f_lo)] + inside + above
+    mu = d2 / (d2 - 2)
+    var = 2 * d2**2 * (d1 + d2 - 2) / (d1 * (d2 - 2) ** 2 * (d2 - 4))
+    rows, tests = [], []
+    for lo, hi in bands_hz:
+        sel = use & (f > lo) & (f <= hi)
+        n = int(np.count_nonzero(sel))
+        if n < 4:
+            continue
+        r_b = ratio[sel]
+        for a, name in enumerate(frf.output_names):
+            r = float(np.mean(r_b[:, a]))
+            z = (r - mu) / np.sqrt(var / n)
+            k = int(np.argmax(r_b[:, a]))
+            p_line = min(1.0, n * float(scipy.stats.f.sf(r_b[k, a], d1, d2)))
+            p = min(1.0, 2 * min(float(scipy.stats.norm.sf(z)), p_line))
+            tests.append(p)
+            rows.append({"band_hz": [float(lo), float(hi)], "output": name, "n_bins": n, "ratio": r,
+                         "worst_hz": float(f[sel][k]), "worst_ratio": float(r_b[k, a]), "p_value": p,
+                         "where": "inside" if lo >= f_lo and hi <= f_hi else ("below" if hi <= f_lo else "above")})
+    lev = alpha / max(len(tests), 1)
+    for r in rows:
+        r["significant"] = bool(r["p_value"] < lev)
+    return rows, bool(rows) and min(tests) < lev
 
 
 # -- the force regression ---------------------------------------------------------------------------
@@ -382,4 +450,11 @@ def nonlinear_analysis(frf, dataset, model: ModalModel, *, alpha: float = 0.001,
     elif distorted and findings:
         notes.append("distortion on the detection lines, explained by the quantization found")
     candidates = [{k: v for k, v in c.items() if not k.startswith("_")} for c in candidates]
-    return NonlinearAnalysis(tuple(rows), bool(distorted), lattice, tuple(findings), tuple(candidates), tuple(notes))
+    bands, band_distorted = band_distortion(dataset, frf, alpha) if dataset is not None else ([], False)
+    if band_distorted:
+        sig = [b for b in bands if b["significant"]]
+        notes.append("distortion on the non-excited bins: " + "; ".join(
+            f"{b['output']} {b['band_hz'][0]:.0f}-{b['band_hz'][1]:.0f} Hz ({b['where']}, x{b['ratio']:.3g})"
+            for b in sig[:8]))
+    return NonlinearAnalysis(tuple(rows), bool(distorted), lattice, tuple(findings), tuple(candidates), tuple(notes),
+                             tuple(bands), bool(band_distorted))

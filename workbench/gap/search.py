@@ -69,8 +69,9 @@ def flatten_numeric(d: dict) -> tuple[list[str], np.ndarray]:
     for k, v in d.items():
         if isinstance(v, (bool, str, int)) or v is None:
             continue
-        a = np.asarray(v, float).reshape(-1) if np.ndim(v) else np.asarray([v], float)
-        if a.dtype.kind != "f":
+        try:
+            a = np.asarray(v, float).reshape(-1) if np.ndim(v) else np.asarray([v], float)
+        except (TypeError, ValueError):  # names, mixed lists: not a numeric leaf
             continue
         keys.append(k)
         vals.append(a)

@@ -21,16 +21,20 @@ from ..frf import FRF, estimate_frf
 from ..models import ModalModel, StateSpaceModel, paper_model
 from ..stage import Stage
 from .candidates import LINEAR_EFFECTS, Context, linear_candidates, stage_response
+from .check import FinalCheck, final_check, plausibility
 from .lines import GapLines, record_noise
 from .nonlinear import NONLINEAR_EFFECTS, NonlinearFinding, nonlinear_analysis
 from .residuals import ResidualAnalysis, residual_analysis
 from .search import CandidateFit, fit_candidate, joint_refit, select
 
-__all__ = ["GapSettings", "GapResult", "Finding", "find_gap", "EFFECT_NAMES"]
+__all__ = ["GapSettings", "GapResult", "Finding", "find_gap", "EFFECT_NAMES", "CANDIDATE_NAMES"]
 
-#: Every name the workflow can give, ``none`` last.
-EFFECT_NAMES = ("extra_mode", "time_delay", "actuator_lag", "parasitic_stiffness", "sensor_crosstalk", "gain_error",
-                "mode_shift", "friction", "force_ripple", "quantization", "none")
+#: The candidate effects of the library.
+CANDIDATE_NAMES = ("extra_mode", "time_delay", "actuator_lag", "parasitic_stiffness", "sensor_crosstalk", "gain_error",
+                   "mode_shift", "input_delay", "input_lag", "sensor_gain", "friction", "force_ripple", "quantization")
+#: Every name the workflow can give: the candidates, ``unexplained`` (the nominal model does not fit
+#: and no candidate explains why) and ``none`` (last).
+EFFECT_NAMES = CANDIDATE_NAMES + ("unexplained", "none")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,7 +65,7 @@ class GapSettings:
 
     alpha: float = 0.001
     max_effects: int = 3
-    effects: tuple[str, ...] = EFFECT_NAMES[:-1]
+    effects: tuple[str, ...] = CANDIDATE_NAMES
     band_hz: tuple[float, float] | None = None
     max_delay_samples: float = 8.0
     max_mode_shift: float = 0.15
@@ -74,9 +78,9 @@ class GapSettings:
         if not isinstance(self.max_effects, int) or self.max_effects < 1:
             raise ConfigError(f"max_effects: expected an integer >= 1, got {self.max_effects!r}")
         effects = (self.effects,) if isinstance(self.effects, str) else tuple(self.effects)
-        bad = [e for e in effects if e not in EFFECT_NAMES[:-1]]
+        bad = [e for e in effects if e not in CANDIDATE_NAMES]
         if bad or not effects:
-            raise ConfigError(f"effects: expected names from {', '.join(EFFECT_NAMES[:-1])}, got {list(effects)}")
+            raise ConfigError(f"effects: expected names from {', '.join(CANDIDATE_NAMES)}, got {list(effects)}")
         object.__setattr__(self, "effects", effects)
         for name in ("max_delay_samples", "max_mode_shift", "max_parasitic_hz"):
             v = getattr(self, name)
@@ -123,11 +127,21 @@ class GapResult:
     settings: GapSettings = field(repr=False)
     seconds: float = 0.0
     notes: tuple[str, ...] = ()
+    check: FinalCheck | None = field(default=None, repr=False)
+
+    @property
+    def explained(self) -> bool | None:
+        """The final check's verdict: the residual is noise and every effect found is plausible
+        (None: not tested, after a nonlinear force)."""
+        return None if self.check is None else self.check.explained
 
     @property
     def effect(self) -> str:
-        """The first effect named, ``"none"`` when nothing is significant."""
-        return self.findings[0].name if self.findings else "none"
+        """The first effect named; ``"unexplained"`` when nothing is significant but the nominal
+        model fails the final check; ``"none"`` when it passes."""
+        if self.findings:
+            return self.findings[0].name
+        return "unexplained" if self.check is not None and not self.check.explained else "none"
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -167,6 +181,8 @@ class GapResult:
             "candidates": list(self.rounds[0]) if self.rounds else [],
             "rounds": [list(r) for r in self.rounds],
             "nonlinear": self.nonlinear.as_dict() if self.nonlinear is not None else None,
+            "explained": self.explained,
+            "check": None if self.check is None else self.check.as_dict(),
             "alpha": self.settings.alpha,
             "seconds": float(self.seconds),
             "notes": list(self.notes),
@@ -252,7 +268,8 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         ctx = Context(lines, model, found, G)
         cost0 = lines.cost(G)
         cands = linear_candidates(ctx, effects=wanted, max_delay_samples=settings.max_delay_samples,
-                                  max_mode_shift=settings.max_mode_shift, max_parasitic_hz=settings.max_parasitic_hz)
+                                  max_mode_shift=settings.max_mode_shift, max_parasitic_hz=settings.max_parasitic_hz,
+                                  alpha=settings.alpha)
         level = settings.alpha / max(len(cands), 1)
         it = cands
         if progress:
@@ -286,8 +303,23 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
     effects_found = tuple(f.effect for f in findings)
     G1 = stage_response(model, effects_found, lines.f_hz, 1.0 / lines.fs)
     after = residual_analysis(lines, G1, model)
+    check = None
+    if stop_linear:
+        notes.append("final check: not run after a nonlinear force (the linear check does not apply)")
+    else:
+        windows, n_win, level = final_check(lines, G1, alpha=settings.alpha)
+        flags = plausibility(fits, lines)
+        distorted = bool(nonlinear is not None and (nonlinear.distorted or nonlinear.band_distorted)
+                         and not nonlinear.findings)
+        check = FinalCheck(not windows and not flags and not distorted, windows, flags, n_win, level, distorted)
+        if not check.explained:
+            what = "the effects found are the best partial explanation" if findings else "no candidate explains it"
+            why = [f"the residual stays in {check.where}"] if windows else []
+            why += [f"{f['effect']}: {f['reason']}" for f in flags]
+            why += ["the detection lines show distortion"] if distorted else []
+            notes.append(f"unexplained ({what}): " + "; ".join(why))
     return GapResult(tuple(findings), tuple(rounds), _gap(lines, G0, 0), _gap(lines, G1, n_params), model, lines,
-                     before, after, nonlinear, settings, time.perf_counter() - t0, tuple(notes))
+                     before, after, nonlinear, settings, time.perf_counter() - t0, tuple(notes), check)
 
 
 def _nl_finding(nl: NonlinearFinding, k: int) -> Finding:
