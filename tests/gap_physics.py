@@ -12,7 +12,8 @@ as on a real servo). Nothing on this path is shared with the gap candidates
 discretisation, another state order, delays at sub-step resolution on any single input.
 
 Conditions: ``"a"`` 8 kHz random-odd multisine, 40 Hz loop, measurement noise 1e-3 of each
-output's rms; ``"b"`` 12 kHz full multisine, 60 Hz loop, noise 5e-4; both with the first-order
+output's rms; ``"b"`` 12 kHz full multisine, 60 Hz loop, noise 5e-4; ``"c"`` as ``"a"`` with a
+band-limited full multisine (2 Hz-1 kHz: the harmonics above it free); both with the first-order
 20 Hz force disturbance of :mod:`tests.realistic` (std 1e-4 input units) and the short periods
 of :data:`tests.realistic.SHORT_PERIODS` (5 periods, the first a transient).
 
@@ -38,10 +39,13 @@ from workbench.stage import Stage
 CONDITIONS = {
     "a": dict(fs=8000.0, period=2000, band=(2.0, 3500.0), grid="random-odd", bandwidth_hz=40.0, noise=1e-3),
     "b": dict(fs=12000.0, period=1500, band=(2.0, 4000.0), grid="full", bandwidth_hz=60.0, noise=5e-4),
+    "c": dict(fs=8000.0, period=2000, band=(2.0, 1000.0), grid="full", bandwidth_hz=40.0, noise=1e-3),
 }
 DISTURBANCE_STD = 1e-4
 DISTURBANCE_HZ = 20.0
 N_SUB = 8
+#: Rms of the x and y rigid coordinates in the nominal runs (stage units), per condition.
+Q_RMS = {"a": (0.034, 0.0087), "b": (0.011, 0.0037), "c": (0.034, 0.0087)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -344,9 +348,13 @@ def effect(name: str, rng: np.random.Generator, kind: str) -> Physics:
         return ph.replace(output_filters=((a,) + tuple(_second_order(f0, 0.05)),), label=name,
                           notes={"output": a, "frequency_hz": f0})
     if name == "cubic_spring":
-        i = int(rng.integers(2))               # x or y rigid axis: hardening about the origin
-        return ph.replace(forces=((i, "cubic", float(rng.uniform(3e12, 1e13)), 0.0),), label=name, linear=False,
-                          notes={"axis": i})
+        # x or y rigid axis, hardening about the origin: at the axis' rms motion (Q_RMS) the spring's
+        # secant stiffness is that of a 5-15 Hz suspension
+        i = int(rng.integers(2))
+        f_nl = rng.uniform(5.0, 15.0)
+        k3 = (2 * np.pi * f_nl) ** 2 / Q_RMS[kind][i] ** 2
+        return ph.replace(forces=((i, "cubic", float(k3), 0.0),), label=name, linear=False,
+                          notes={"axis": i, "secant_hz": f_nl, "k3": k3})
     if name == "friction":
         i = int(rng.integers(6))
         level = rng.uniform(0.005, 0.02) * ph.b[i, i]

@@ -21,9 +21,9 @@ from workbench.models import paper_model
 
 
 def _lines(ds):
-    lines = GapLines(estimate_frf(ds))
-    Ce, nu = record_noise(ds, lines, lambda f: stage_response(paper_model(), (), f, 1 / lines.fs))
-    return lines, lines.with_record_noise(Ce, nu)
+    lines = GapLines(estimate_frf(ds)).with_reference(ds)
+    Ce, nu, E_next = record_noise(ds, lines, lambda f: stage_response(paper_model(), (), f, 1 / lines.fs))
+    return lines, lines.with_record_noise(Ce, nu, E_next)
 
 
 @pytest.fixture(scope="module")
@@ -89,12 +89,14 @@ def test_implausible_effects_are_flagged():
     assert "upper bound" in reasons[0] and "outside the excited band" in reasons[1] and "Nyquist" in reasons[2]
 
 
-def test_distortion_on_the_bins_above_a_full_multisine(nominal_b):
-    """A cubic spring on a rigid axis (12 kHz full multisine: no detection lines) puts power on
-    the harmonics above the excited band; the linear plant does not."""
-    rows, distorted = band_distortion(nominal_b, estimate_frf(nominal_b), 0.001)
+def test_distortion_on_the_bins_above_a_full_multisine():
+    """A cubic spring on a rigid axis (a band-limited full multisine: no detection lines) puts
+    power on the harmonics above the excited band; the linear plant does not."""
+    ds = P.simulate(P.Physics.nominal(), "c", 14)
+    rows, distorted = band_distortion(ds, estimate_frf(ds), 0.001)
     assert rows and not distorted
-    ds, _ = P.case(("cubic_spring",), 13, "b")
+    k3 = (2 * np.pi * 12.0) ** 2 / P.Q_RMS["c"][0] ** 2          # secant stiffness of a 12 Hz suspension
+    ds = P.simulate(P.Physics.nominal().replace(forces=((0, "cubic", k3, 0.0),), linear=False), "c", 13)
     rows, distorted = band_distortion(ds, estimate_frf(ds), 0.001)
     assert distorted
     assert any(r["significant"] and r["where"] == "above" for r in rows)

@@ -9,10 +9,12 @@ plus a constant complex correction,
 * one output's row or one input's column of ``Delta`` free (where: channels),
 
 each fitted by least squares on the whitened residual (linear in the correction) and tested by
-the likelihood ratio ``LR = (q / nu) 2 (V_0 - V_1)`` against chi-square. The full correction
-decides, at ``alpha`` over the windows (Bonferroni); the others say where the residual stays.
-This is as sensitive as the search (the same statistic on the same lines), and it is
-local: an effect confined to a band is not averaged away by the lines it leaves alone.
+an F test: the cost reduction per parameter over the corrected model's own residual per degree
+of freedom, so the verdict does not rest on the noise model's absolute level (which a leaking
+disturbance or few periods make uncertain), only on its shape across outputs and lines. The
+full correction decides, at ``alpha`` over the windows (Bonferroni); the others say where the
+residual stays. The statistic is computed on the same whitened lines as the search's, and it
+is local: an effect confined to a band is not averaged away by the lines it leaves alone.
 
 Plausibility: an effect found with a parameter at the bound of its search, an extra mode
 outside the excited band, an actuator lag far beyond the Nyquist frequency (in band only a
@@ -62,24 +64,59 @@ class FinalCheck:
         return "; ".join(parts)
 
 
-def _lr_of(A: np.ndarray, r: np.ndarray, scale: float) -> float:
-    """``scale * 2 * (||r||^2 - min ||r - A d||^2)`` for complex ``A`` (n, k), ``r`` (n,)."""
+def _rss(A: np.ndarray, r: np.ndarray) -> float:
+    """``min ||r - A d||^2`` for complex ``A`` (n, k), ``r`` (n,)."""
     d, *_ = np.linalg.lstsq(A, r, rcond=None)
     res = r - A @ d
-    return float(scale * 2.0 * (np.vdot(r, r).real - np.vdot(res, res).real))
+    return float(np.vdot(res, res).real)
 
 
-def _designs(Linv: np.ndarray, G: np.ndarray, U: np.ndarray):
-    """Whitened designs of one window's corrections, rows (line, output, experiment)."""
+def _f_p(rss_small: float, rss_big: float, k: int, n: int) -> float:
+    """p-value of the F test of ``k`` more real parameters (``n`` real residuals, the bigger
+    model's residual ``rss_big`` its own noise estimate)."""
+    if k <= 0 or n - k <= 0:
+        return 1.0
+    F = max(rss_small - rss_big, 0.0) / k / max(rss_big / (n - k), 1e-300)
+    return float(scipy.stats.f.sf(F, k, n - k))
+
+
+def _null(lines: GapLines, Linv, R, starts, ends):
+    """``(mean, dof)`` of a scaled chi-square fitted to the full correction's F statistic on the
+    bins next to the lines (noise alone, the same designs and whitening), or None without them."""
+    En = getattr(lines, "E_next", None)
+    if En is None:
+        return None
+    draws = []
+    l = lines.l
+    for a, b in zip(starts, ends):
+        full = np.einsum("kia,kbe->kieab", Linv[a:b], R[a:b]).reshape(-1, l * R.shape[1])
+        for i in range(En.shape[1]):
+            rn = (Linv[a:b] @ En[a:b, i]).reshape(-1)
+            rss0 = float(np.vdot(rn, rn).real)
+            rss1 = _rss(full, rn)
+            k, n = 2 * full.shape[1], 2 * rn.size
+            draws.append((rss0 - rss1) / k / (rss1 / (n - k)))
+    d = np.asarray(draws)
+    if d.size < 10:
+        return None
+    mean, var = float(np.mean(d)), float(np.var(d, ddof=1))
+    dof = float(np.clip(2 * mean**2 / max(var, 1e-300), 1.0, 2 * l * R.shape[1]))
+    return mean, dof
+
+
+def _designs(Linv: np.ndarray, G: np.ndarray, U: np.ndarray, R: np.ndarray):
+    """Whitened designs of one window's corrections, rows (line, output, experiment): the full
+    one on the excitation ``R`` (noise-free: in closed loop ``u``'s noise is correlated with the
+    residual, and a regression on it is biased), the one-sided ones on ``u``."""
     n, l, m = G.shape
-    n_exp = U.shape[2]
-    # full: d vec(Delta) -> L^-1 Delta U; entry (a, b) contributes L^-1[:, a] U[b, :]
-    full = np.einsum("kia,kbe->kieab", Linv, U).reshape(n * l * n_exp, l * m)
+    n_exp, n_r = U.shape[2], R.shape[1]
+    # full: d vec(Delta) -> L^-1 Delta R; entry (a, b) contributes L^-1[:, a] R[b, :]
+    full = np.einsum("kia,kbe->kieab", Linv, R).reshape(n * l * n_exp, l * n_r)
     LG = Linv @ G                                                    # (n, l, m)
     inp = np.einsum("kib,kbe->kieb", LG, U).reshape(n * l * n_exp, m)
     GU = G @ U                                                       # (n, l, n_exp)
     out = np.einsum("kia,kae->kiea", Linv, GU).reshape(n * l * n_exp, l)
-    return full.reshape(n * l * n_exp, l, m), inp, out
+    return full.reshape(n * l * n_exp, l, n_r), inp, out
 
 
 def final_check(lines: GapLines, G: np.ndarray, *, alpha: float, n_window: int = 12) -> tuple[tuple[dict, ...], int,
@@ -99,8 +136,8 @@ def final_check(lines: GapLines, G: np.ndarray, *, alpha: float, n_window: int =
     Returns
     -------
     windows : tuple of dict
-        The significant windows (``band_hz``, ``lr``, ``dof``, ``p_value``, ``side``, ``outputs``,
-        ``inputs``).
+        The significant windows (``band_hz``, ``f_statistic``, ``dof``, ``p_value``, ``side``,
+        ``outputs``, ``inputs``).
     n_windows : int
     level : float
         The per-window level.
@@ -109,36 +146,46 @@ def final_check(lines: GapLines, G: np.ndarray, *, alpha: float, n_window: int =
     L = _residual_cholesky(G, lines.Cz, lines.P)
     Linv = np.linalg.inv(L)
     l, m = lines.l, lines.m
+    R = lines.R if getattr(lines, "R", None) is not None else lines.U
+    names_r = lines.input_names if R.shape[1] == m else tuple(f"r{j + 1}" for j in range(R.shape[1]))
     starts = list(range(0, lines.n_lines, n_window))
     if len(starts) > 1 and lines.n_lines - starts[-1] < n_window // 2:
         starts.pop()                                                 # the last short window joins the one before
     ends = starts[1:] + [lines.n_lines]
     level = alpha / max(len(starts), 1)
-    scale = lines.lr_scale
     out = []
+    null = _null(lines, Linv, R, starts, ends)
     for a, b in zip(starts, ends):
         rw = r[a:b].reshape(-1)
-        full, inp, outp = _designs(Linv[a:b], G[a:b], lines.U[a:b])
-        k_full = 2 * l * m
-        lr = _lr_of(full.reshape(full.shape[0], -1), rw, scale)
-        p = float(scipy.stats.chi2.sf(lr, k_full))
+        n_real = 2 * rw.size
+        full, inp, outp = _designs(Linv[a:b], G[a:b], lines.U[a:b], R[a:b])
+        n_r = full.shape[2]
+        k_full = 2 * l * n_r
+        rss0 = float(np.vdot(rw, rw).real)
+        rss_full = _rss(full.reshape(full.shape[0], -1), rw)
+        F = (rss0 - rss_full) / k_full / (rss_full / (n_real - k_full))
+        p = _f_p(rss0, rss_full, k_full, n_real) if null is None else float(scipy.stats.chi2.sf(F * null[1] / null[0],
+                                                                                                 null[1]))
         if not p < level:
             continue
-        lr_in, lr_out = _lr_of(inp, rw, scale), _lr_of(outp, rw, scale)
-        p_in, p_out = float(scipy.stats.chi2.sf(lr_in, 2 * m)), float(scipy.stats.chi2.sf(lr_out, 2 * l))
-        # which side: the one-sided correction that leaves what the full one leaves (its rest not significant)
-        rest_in = float(scipy.stats.chi2.sf(max(lr - lr_in, 0.0), k_full - 2 * m))
-        rest_out = float(scipy.stats.chi2.sf(max(lr - lr_out, 0.0), k_full - 2 * l))
+        rss_in, rss_out = _rss(inp, rw), _rss(outp, rw)
+        # which side: the one-sided correction that leaves nothing significant for the full one
+        rest_in = _f_p(rss_in, rss_full, k_full - 2 * m, n_real)
+        rest_out = _f_p(rss_out, rss_full, k_full - 2 * l, n_real)
         sides = [s for s, rest in (("input", rest_in), ("output", rest_out)) if rest > level]
         side = sides[0] if len(sides) == 1 else ("input or output" if sides else "neither (a full correction)")
         lev_ch = level / (l + m)
+        # where: the rows (outputs) and columns (excitation channels) the full correction cannot do without
+        flat = full.reshape(full.shape[0], -1)
+        rows_idx = np.arange(l * n_r).reshape(l, n_r)
         outs = [lines.output_names[i] for i in range(l)
-                if scipy.stats.chi2.sf(_lr_of(full[:, i, :], rw, scale), 2 * m) < lev_ch]
-        ins = [lines.input_names[j] for j in range(m)
-               if scipy.stats.chi2.sf(_lr_of(full[:, :, j], rw, scale), 2 * l) < lev_ch]
-        out.append({"band_hz": [float(lines.f_hz[a]), float(lines.f_hz[b - 1])], "lines": int(b - a), "lr": lr,
-                    "dof": k_full, "p_value": p, "side": side, "lr_input_side": lr_in, "p_input_side": p_in,
-                    "lr_output_side": lr_out, "p_output_side": p_out, "outputs": outs, "inputs": ins})
+                if _f_p(_rss(np.delete(flat, rows_idx[i], axis=1), rw), rss_full, 2 * n_r, n_real) < lev_ch]
+        ins = [names_r[j] for j in range(n_r)
+               if _f_p(_rss(np.delete(flat, rows_idx[:, j], axis=1), rw), rss_full, 2 * l, n_real) < lev_ch]
+        out.append({"band_hz": [float(lines.f_hz[a]), float(lines.f_hz[b - 1])], "lines": int(b - a),
+                    "f_statistic": float(F), "dof": [k_full, n_real - k_full], "p_value": p, "side": side,
+                    "p_rest_input_side": rest_in, "p_rest_output_side": rest_out, "outputs": outs, "inputs": ins,
+                    "residual_share_explained": float(1 - rss_full / rss0)})
     return tuple(out), len(starts), level
 
 

@@ -67,8 +67,21 @@ class GapLines:
         self.input_names = tuple(frf.input_names)
         self.output_names = tuple(frf.output_names)
         self.noise = "spread"
+        self.R = None
+        self.E_next = None
+        self._keep = keep
 
-    def with_record_noise(self, Ce: np.ndarray, nu: int) -> GapLines:
+    def with_reference(self, dataset) -> GapLines:
+        """A copy holding the period means of the excitation ``r`` at the lines, ``R``
+        ``(n_lines, n_r, n_exp)`` (noise-free regressors for the final check)."""
+        per = dataset.periods()
+        Rf = np.fft.rfft(np.asarray(per.r[:, self.frf.n_transient:], float), axis=2).mean(axis=1)  # (n_exp, bins, r)
+        out = object.__new__(GapLines)
+        out.__dict__.update(self.__dict__)
+        out.R = Rf[:, np.asarray(self.frf.lines)[self._keep], :].transpose(1, 2, 0)
+        return out
+
+    def with_record_noise(self, Ce: np.ndarray, nu: int, E_next: np.ndarray | None = None) -> GapLines:
         """A copy whose residual covariance at every line is ``Ce`` ``(n_lines, l, l)`` (that of
         the period means, estimated with ``nu`` degrees of freedom), whatever the model."""
         out = object.__new__(GapLines)
@@ -78,6 +91,7 @@ class GapLines:
         out.Cz = Cz
         out.nu = int(nu)
         out.noise = "record"
+        out.E_next = E_next
         return out
 
     # -- the cost ---------------------------------------------------------------------------------
@@ -183,6 +197,8 @@ def record_noise(dataset, lines: GapLines, G_at, *, n_bins: int = 12,
     Ce : ndarray, shape (n_lines, l, l)
     nu : int
         The complex samples pooled into a line's covariance.
+    E_next : ndarray, shape (n_lines, P - 1, l, n_exp)
+        The residual on the bins ``k P + i`` next to each line: noise alone (null draws).
     """
     n_tr = lines.frf.n_transient if n_transient is None else int(n_transient)
     per = dataset.periods()
@@ -208,4 +224,12 @@ def record_noise(dataset, lines: GapLines, G_at, *, n_bins: int = 12,
     if n_near * n_exp < 2 * lines.l + 2:
         raise DatasetError("data: too few bins between the excited lines for the record's noise")
     Ce = (cum[i1] - cum[i0]) / cs[:, None, None]
-    return 0.5 * (Ce + np.conj(np.swapaxes(Ce, 1, 2))), int(cs.min())
+    # the noise alone next to each line (bins k P + i, i = 1 .. P - 1): null draws for the final check
+    nb = np.clip(centre[:, None] + np.arange(1, P)[None, :], 1, P * N // 2 - 1)      # (n_lines, P - 1)
+    fb = nb * lines.fs / (P * N)
+    Gb = G_at(fb.reshape(-1)).reshape(nb.shape + (lines.l, lines.m))
+    Yb = Yf[:, nb].transpose(1, 2, 3, 0)                              # (n_lines, P - 1, l, n_exp)
+    Ub = Uf[:, nb].transpose(1, 2, 3, 0)
+    E_next = Yb - Gb @ Ub
+    Ce = 0.5 * (Ce + np.conj(np.swapaxes(Ce, 1, 2)))
+    return Ce, int(cs.min()), E_next

@@ -156,8 +156,10 @@ def band_distortion(dataset, frf, alpha: float, *, bands_hz=None) -> tuple[list[
     only noise for a linear system; a nonlinearity puts its periodic distortion there. Per band
     (``bands_hz``; default: below the excited band, the check bands of :mod:`workbench.fit.sml`
     inside it, and octaves above it) and output, the mean of the ratios of the mean's power to
-    the spread's floor (F law per bin, as :func:`distortion_test`) is tested one-sided, and so
-    is its largest ratio (Bonferroni over the bins); the level ``alpha`` is split over all.
+    the floor (F law per bin, as :func:`distortion_test`; the floor from the whole record's DFT
+    on the ``2 (P - 1)`` bins either side of the bin, which hold noise and leakage as the mean
+    does) is tested one-sided, and so is its largest ratio (Bonferroni over the bins); the level
+    ``alpha`` is split over all.
     The 0 Hz bin and the bins next to the excited lines' lowest are left out (the transient).
     """
     from ..fit.sml import CHECK_BANDS_HZ
@@ -166,18 +168,24 @@ def band_distortion(dataset, frf, alpha: float, *, bands_hz=None) -> tuple[list[
     per = dataset.periods()
     Yp = np.fft.rfft(np.asarray(per.y[:, n_tr:], float), axis=2)         # (n_exp, P, n_bins, l)
     n_exp, P = Yp.shape[:2]
-    d1, d2 = 2 * n_exp, 2 * n_exp * (P - 1)
-    if d2 <= 4:
+    # the floor from the whole record's bins on either side of each bin (noise and leakage as in the
+    # period mean; the period spread overstates it under a leaking disturbance)
+    d1, d2 = 2 * n_exp, 4 * n_exp * (P - 1)
+    if P < 2:
         return [], False
     N = dataset.period
     nb = Yp.shape[2]
+    y_rec = np.asarray(per.y[:, n_tr:], float)
+    Yf = np.fft.rfft(y_rec.reshape(n_exp, P * N, -1), axis=1) / P
     f = np.arange(nb) * dataset.fs / N
     excited = np.zeros(nb, bool)
     excited[np.asarray(frf.lines)] = True
     use = ~excited & (np.arange(nb) > 0) & (np.arange(nb) < N / 2)
     Ym = Yp.mean(axis=1)
     level = np.mean(np.abs(Ym) ** 2, axis=0)                              # (n_bins, l)
-    floor = np.mean(np.sum(np.abs(Yp - Ym[:, None]) ** 2, axis=1) / ((P - 1) * P), axis=0)
+    side = np.concatenate([np.arange(1, P), -np.arange(1, P)])
+    idx = np.clip(np.arange(nb)[:, None] * P + side[None, :], 1, Yf.shape[1] - 1)   # (n_bins, 2 (P - 1))
+    floor = np.mean(np.abs(Yf[:, idx]) ** 2, axis=(0, 2))                            # (n_bins, l)
     ratio = level / np.maximum(floor, 1e-300)
     f_lo, f_hi = float(np.min(frf.f_hz)), float(np.max(frf.f_hz))
     if bands_hz is None:

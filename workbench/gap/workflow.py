@@ -237,8 +237,10 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
     model = _check_model(model, lines)
     notes: list[str] = []
     if settings.noise == "record" and dataset is not None:
-        Ce, nu = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
-        lines = lines.with_record_noise(Ce, nu)
+        Ce, nu, E_next = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
+        lines = lines.with_record_noise(Ce, nu, E_next)
+    if dataset is not None and dataset.r is not None:
+        lines = lines.with_reference(dataset)
     else:
         notes.append("noise: the period-to-period spread (it overstates the noise of the period means under a "
                      "leaking disturbance)")
