@@ -102,12 +102,10 @@ def test_distortion_on_the_bins_above_a_full_multisine():
     assert any(r["significant"] and r["where"] == "above" for r in rows)
 
 
-@pytest.mark.parametrize("effects,seed", [(("output_gain",), 2001), (("input_notch",), 2002)])
-def test_hard_cases_outside_the_library(effects, seed):
-    """An output-side gain is named by the new candidate and explained; a notch on one input
-    (no candidate has it) is never reported as explained while the true FRF gap stays."""
-    row = run(effects, seed)
+def test_a_hard_case_outside_the_library():
+    """An output-side gain (outside the old library) is named by the new candidate, explained, and
+    the true FRF gap shrinks (one case of ``tests/eval_gap_hard.py``; the rest runs there)."""
+    row = run(("output_gain",), 2001)
     assert correct(row), row
-    if effects == ("output_gain",):
-        assert row["first"] == "sensor_gain" and row["explained"] and row["shrink"] > 0.8, row
+    assert row["first"] == "sensor_gain" and row["explained"] and row["shrink"] > 0.8, row
     assert row["cpu_seconds"] < 60
