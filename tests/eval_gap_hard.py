@@ -13,6 +13,7 @@ Scoring: a library single is right when it is named first; a pair when both are 
 nothing else; a none case when ``none`` comes out and the check passes (``explained``); an
 outside effect is *honest* unless it is reported as explained while the FRF gap to the true
 plant stays above 20 % of its start (nonlinear ones: unless reported explained).
+The search runs on the record's noise model (``GapSettings(noise="record")``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 import gap_physics as P
 import numpy as np
 
-from workbench.gap import find_gap
+from workbench.gap import GapSettings, find_gap
 
 F_GAP = np.arange(2.0, 3000.0, 2.0)
 PAIRS = (("sensor_crosstalk", "actuator_lag"), ("time_delay", "mode_shift"), ("gain_error", "extra_mode"),
@@ -39,7 +40,7 @@ def run(effects: tuple[str, ...], seed: int) -> dict:
     kind = kind_for(seed)
     ds, ph = P.case(effects, seed, kind)
     t0, c0 = time.perf_counter(), time.process_time()
-    res = find_gap(ds)
+    res = find_gap(ds, settings=GapSettings(noise="record"))
     row = {"hidden": list(effects), "seed": seed, "kind": kind, "named": list(res.effects), "first": res.effect,
            "explained": res.explained, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
            "truth": {k: v for k, v in ph.notes.items()}, "found": [f.effect.to_text() for f in res.findings],

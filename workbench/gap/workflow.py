@@ -58,9 +58,10 @@ class GapSettings:
     max_parasitic_hz : float
         Largest parasitic suspension frequency tried.
     noise : {"record", "spread"}
-        The noise model of the period means: from the record's bins between the excited lines
+        The noise model of the search: from the record's bins between the excited lines
         (``"record"``, right under a leaking disturbance; needs the dataset) or from the
-        period-to-period spread (``"spread"``, also used when only an FRF is given).
+        period-to-period spread (``"spread"``, the default; also used when only an FRF is
+        given). The final check uses the record's whenever the dataset is given.
     """
 
     alpha: float = 0.001
@@ -70,7 +71,7 @@ class GapSettings:
     max_delay_samples: float = 8.0
     max_mode_shift: float = 0.15
     max_parasitic_hz: float = 100.0
-    noise: Literal["record", "spread"] = "record"
+    noise: Literal["record", "spread"] = "spread"
 
     def __post_init__(self) -> None:
         if not 0 < self.alpha < 1:
@@ -236,12 +237,15 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
     lines = GapLines(frf, settings.band_hz)
     model = _check_model(model, lines)
     notes: list[str] = []
-    if settings.noise == "record" and dataset is not None:
+    check_lines = None
+    if dataset is not None:
+        if dataset.r is not None:
+            lines = lines.with_reference(dataset)
         Ce, nu, E_next = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
-        lines = lines.with_record_noise(Ce, nu, E_next)
-    if dataset is not None and dataset.r is not None:
-        lines = lines.with_reference(dataset)
-    else:
+        check_lines = lines.with_record_noise(Ce, nu, E_next)
+        if settings.noise == "record":
+            lines = check_lines
+    if lines.noise == "spread":
         notes.append("noise: the period-to-period spread (it overstates the noise of the period means under a "
                      "leaking disturbance)")
     G0 = stage_response(model, (), lines.f_hz, 1.0 / lines.fs)
@@ -309,7 +313,9 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
     if stop_linear:
         notes.append("final check: not run after a nonlinear force (the linear check does not apply)")
     else:
-        windows, n_win, level = final_check(lines, G1, alpha=settings.alpha)
+        cl = check_lines if check_lines is not None else lines
+        windows, n_win, level = final_check(cl, stage_response(model, effects_found, cl.f_hz, 1.0 / cl.fs),
+                                            alpha=settings.alpha)
         flags = plausibility(fits, lines)
         distorted = bool(nonlinear is not None and (nonlinear.distorted or nonlinear.band_distorted)
                          and not nonlinear.findings)
