@@ -169,7 +169,7 @@ def relative_rms(G: np.ndarray, G_ref: np.ndarray) -> float:
 
 
 def record_noise(dataset, lines: GapLines, G_at, *, n_bins: int = 12,
-                 n_transient: int | None = None) -> tuple[np.ndarray, int]:
+                 n_transient: int | None = None) -> tuple[np.ndarray, int, np.ndarray]:
     """The covariance of the period means' residual at every line, from the record itself.
 
     The steady periods are taken as one record of ``P N`` samples; its DFT divided by ``P`` is

@@ -30,6 +30,8 @@ from .search import CandidateFit, fit_candidate, joint_refit, select
 __all__ = ["GapSettings", "GapResult", "Finding", "find_gap", "EFFECT_NAMES", "CANDIDATE_NAMES"]
 
 #: The candidate effects of the library.
+#: Candidates that describe the whole loop (not one input, output or mode): named at most once.
+ONCE = ("time_delay", "actuator_lag", "sensor_crosstalk")
 CANDIDATE_NAMES = ("extra_mode", "time_delay", "actuator_lag", "parasitic_stiffness", "sensor_crosstalk", "gain_error",
                    "mode_shift", "input_delay", "input_lag", "sensor_gain", "friction", "force_ripple", "quantization")
 #: Every name the workflow can give: the candidates, ``unexplained`` (the nominal model does not fit
@@ -290,6 +292,10 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         fits.append(winner)
         findings.append(Finding(winner.name, winner.effect, winner.parameters, winner.parameter_std, winner.lr,
                                 winner.p_value, winner.score, len(rounds)))
+        if winner.name in ONCE:
+            # one effect of the whole loop: found once (its parameters are refined jointly below;
+            # the sparse crosstalk chose its entries itself), never a second copy of it
+            wanted = tuple(e for e in wanted if e != winner.name)
         if len(fits) > 1:
             # the effects found so far refined together before the next round: the first one was
             # fitted while the second was missing, and what it got wrong must not pass for a third
