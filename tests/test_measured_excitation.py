@@ -14,17 +14,14 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
-import warnings
 
 import numpy as np
 import positioning_axis as axis
 import pytest
 import scipy.signal
+from cli_run import run
 
-from workbench.cli import main
 from workbench.data import Dataset
 from workbench.fit.files import load_model, save_model
 from workbench.fit.structure import ModalStructure, StructureOptions
@@ -32,14 +29,6 @@ from workbench.identify import identify_ort
 from workbench.modal import to_modal
 from workbench.models import ModalModel, StateSpaceModel
 from workbench.periodicity import detect_period, detect_transient, period_spread, prepare_periodic
-
-
-def run(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
 
 
 # -- the period, its spread, a transient ------------------------------------------------------

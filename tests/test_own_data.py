@@ -18,17 +18,16 @@ override, the rate stored in model files, the CSV options, the messages).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import json
 import warnings
 
 import numpy as np
 import pytest
+from cli_run import run
 
 from workbench.baseline import baseline_controller
-from workbench.cli import main, single_threaded_blas
+from workbench.cli import single_threaded_blas
 from workbench.data import load_dataset
 from workbench.errors import DatasetError
 from workbench.excitation import line_grid, orthogonal_multisine
@@ -88,12 +87,6 @@ def write_csv(path, columns: dict, header: dict | None = None):
     return str(path)
 
 
-def run(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
 
 
 def run_json(*argv, codes=(0,)) -> dict:

@@ -13,12 +13,12 @@ import contextlib
 import io
 import json
 import math
-import warnings
 
 import gvt_record
 import numpy as np
 import pytest
 import scipy.signal
+from cli_run import run
 
 from workbench.cli import main
 from workbench.data import Dataset, load_dataset, output_kind
@@ -26,15 +26,6 @@ from workbench.errors import DatasetError, IdentificationError, ModalError
 from workbench.frf import estimate_frf, excited_lines
 from workbench.io import dumps_json, jsonable
 from workbench.models import StateSpaceModel
-
-
-def run(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
-
 
 # -- a small structure simulated with scipy (two modes, one force, two displacements) ---------
 FS, PERIOD = 1000.0, 500

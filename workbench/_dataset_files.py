@@ -149,9 +149,11 @@ def _unsqueeze_mat(raw: dict[str, Any]) -> None:
 
 # -- CSV -----------------------------------------------------------------------------------
 def _is_open_loop(ds) -> bool:
-    """Whether ``ds`` is in the open-loop form of :meth:`Dataset.open_loop` (``r = u`` at the input)."""
+    """Whether ``ds`` is in the open-loop form of :meth:`Dataset.open_loop` (``r = u`` at the input,
+    ``metadata["loop"] == "open"``, which that form sets again on reading: a dataset that only looks
+    like it keeps its reference columns, so that it reads back as it was)."""
     return (ds.r_entry == "input" and ds.r.shape == ds.u.shape and tuple(ds.reference_names) == tuple(ds.input_names)
-            and bool(np.array_equal(ds.r, ds.u)))
+            and bool(np.array_equal(ds.r, ds.u)) and (ds.metadata or {}).get("loop") == "open")
 
 
 def csv_text(ds) -> str:
