@@ -107,6 +107,21 @@ def lattice_step(x: np.ndarray, *, min_share: float = 0.999) -> float:
 
 
 # -- the detection-line gate ------------------------------------------------------------------------
+def _ratio_test(ratio: np.ndarray, d1: int, d2: int) -> tuple[float, float, int, float]:
+    """The distortion test of one output on ``n`` bins' power ratios ``ratio`` ``(n,)`` (each F(d1,
+    d2) without distortion): their mean as a z-score against the F law's mean and variance over
+    ``n``, and the largest ratio as an F variable with a Bonferroni factor ``n``. Returns the
+    mean, its z, the index of the largest ratio and the p-value (twice the smaller of the two)."""
+    n = ratio.size
+    mu = d2 / (d2 - 2)
+    var = 2 * d2**2 * (d1 + d2 - 2) / (d1 * (d2 - 2) ** 2 * (d2 - 4))
+    r = float(np.mean(ratio))
+    z = (r - mu) / np.sqrt(var / n)
+    k = int(np.argmax(ratio))
+    p_line = min(1.0, n * float(scipy.stats.f.sf(ratio[k], d1, d2)))
+    return r, float(z), k, min(1.0, 2 * min(float(scipy.stats.norm.sf(z)), p_line))
+
+
 def distortion_test(frf, alpha: float) -> tuple[list[dict], bool]:
     """Per output and line set (odd detection / even), the mean over the lines of the output
     power over its noise floor, and a one-sided test of it.
@@ -126,8 +141,6 @@ def distortion_test(frf, alpha: float) -> tuple[list[dict], bool]:
     d1, d2 = 2 * n_exp, 2 * n_exp * (P - 1)
     if d2 <= 4:
         return rows, False
-    mu = d2 / (d2 - 2)
-    var = 2 * d2**2 * (d1 + d2 - 2) / (d1 * (d2 - 2) ** 2 * (d2 - 4))
     tests = []
     for kind, level, floor, lines in (("odd", frf.detection_level, frf.detection_floor, frf.detection_lines),
                                       ("even", frf.even_level, frf.even_floor, frf.even_lines)):
@@ -137,13 +150,9 @@ def distortion_test(frf, alpha: float) -> tuple[list[dict], bool]:
         ratio = np.asarray(level) / np.maximum(np.asarray(floor), 1e-300)
         f = np.asarray(lines) * frf.fs / frf.period
         for a, name in enumerate(frf.output_names):
-            r = float(np.mean(ratio[:, a]))
-            z = (r - mu) / np.sqrt(var / n)
-            k = int(np.argmax(ratio[:, a]))
-            p_line = min(1.0, n * float(scipy.stats.f.sf(ratio[k, a], d1, d2)))
-            p = min(1.0, 2 * min(float(scipy.stats.norm.sf(z)), p_line))
+            r, z, k, p = _ratio_test(ratio[:, a], d1, d2)
             tests.append(p)
-            rows.append({"lines": kind, "output": name, "n_lines": n, "ratio": r, "z": float(z),
+            rows.append({"lines": kind, "output": name, "n_lines": n, "ratio": r, "z": z,
                          "worst_line_hz": float(f[k]), "worst_ratio": float(ratio[k, a]), "p_value": p})
     level = alpha / max(len(tests), 1)
     return rows, bool(tests) and min(tests) < level
@@ -197,8 +206,6 @@ def band_distortion(dataset, frf, alpha: float, *, bands_hz=None) -> tuple[list[
             above.append((e, min(2 * e, dataset.fs / 2)))
             e = 2 * e
         bands_hz = [(0.0, f_lo)] + inside + above
-    mu = d2 / (d2 - 2)
-    var = 2 * d2**2 * (d1 + d2 - 2) / (d1 * (d2 - 2) ** 2 * (d2 - 4))
     rows, tests = [], []
     for lo, hi in bands_hz:
         sel = use & (f > lo) & (f <= hi)
@@ -207,11 +214,7 @@ def band_distortion(dataset, frf, alpha: float, *, bands_hz=None) -> tuple[list[
             continue
         r_b = ratio[sel]
         for a, name in enumerate(frf.output_names):
-            r = float(np.mean(r_b[:, a]))
-            z = (r - mu) / np.sqrt(var / n)
-            k = int(np.argmax(r_b[:, a]))
-            p_line = min(1.0, n * float(scipy.stats.f.sf(r_b[k, a], d1, d2)))
-            p = min(1.0, 2 * min(float(scipy.stats.norm.sf(z)), p_line))
+            r, _, k, p = _ratio_test(r_b[:, a], d1, d2)
             tests.append(p)
             rows.append({"band_hz": [float(lo), float(hi)], "output": name, "n_bins": n, "ratio": r,
                          "worst_hz": float(f[sel][k]), "worst_ratio": float(r_b[k, a]), "p_value": p,
