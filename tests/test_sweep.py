@@ -377,3 +377,37 @@ def test_summary_needs_results(tmp_path):
         write_summary(spec, tmp_path / "empty.sqlite", tmp_path / "out")
     with pytest.raises(ScenarioError, match="no such file"):
         write_summary(spec, tmp_path / "missing.sqlite", tmp_path / "out")
+
+
+# -- the schema ------------------------------------------------------------------------------------
+def test_schema_page_is_generated_from_the_models(capsys):
+    from workbench.sweep.schema import schema_markdown
+
+    page = (ROOT / "docs" / "scenario-schema.md").read_text(encoding="utf-8")
+    assert page == schema_markdown(), "docs/scenario-schema.md is stale: workbench sweep --schema > it"
+    assert main(["sweep", "--schema"]) == 0
+    assert capsys.readouterr().out == page
+
+
+def test_experiment_table_is_experiment_config():
+    """The ``[base.experiment]`` keys and defaults are ExperimentConfig's fields, and its own checks
+    reach the file: a band above fs/2 that only two axes together make names both axes."""
+    import dataclasses
+
+    from workbench.experiment import ExperimentConfig
+
+    spec = parse_spec(BASE)
+    fields = {f.name: f.default for f in dataclasses.fields(ExperimentConfig)}
+    got = spec.base["experiment"]
+    assert list(got) == list(fields)
+    assert {k: tuple(v) if isinstance(v, list) else v for k, v in got.items()} == fields
+    doc = _with(lambda d: (d["base"].update(experiment={"band": [2.0, 1000.0]}),
+                           d["axes"].update({"experiment.fs": [10000.0, 4000.0],
+                                             "experiment.band": [[2.0, 1000.0], [2.0, 3000.0]]})))
+    with pytest.raises(ScenarioError) as exc:
+        parse_spec(doc)
+    text = str(exc.value)
+    assert text.startswith("axes.experiment.fs, axes.experiment.band (scenario "), text
+    assert "band: expected 0 < f_lo <= f_hi < fs/2 = 2000 Hz" in text, text
+    with pytest.raises(ScenarioError, match=r"^base.experiment: noise: expected a number >= 0, got -0.5"):
+        parse_spec(_with(lambda d: d["base"].update(experiment={"noise": -0.5})))

@@ -1,8 +1,9 @@
 """``workbench sweep FILE``: run a scenario file's scenarios into a results store.
 
 Each scenario is the whole pipeline (experiment -> fit -> design -> validation on the true
-stage); see ``docs/scenarios.md`` for the file's schema. The file is checked whole before
-anything runs.
+stage); see ``docs/scenarios.md``. The file is checked whole before anything runs;
+``--schema`` prints its schema (``docs/scenario-schema.md``, generated from
+:mod:`workbench.sweep.schema`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ def register(subparsers) -> None:
             "index.md / index.html) is written to --out."
         ),
     )
-    p.add_argument("file", metavar="FILE", help="scenario file (.toml)")
+    p.add_argument("file", metavar="FILE", nargs="?", default=None, help="scenario file (.toml)")
+    p.add_argument("--schema", action="store_true",
+                   help="print every key of a scenario file (type, default, meaning; Markdown) and stop")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: the CPUs, at most the scenarios; 0: in this process) or, with "
                         "--dask local, Dask workers")
@@ -56,6 +59,13 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..sweep import default_paths, load_spec
 
+    if args.schema:
+        from ..sweep.schema import schema_markdown
+
+        print(schema_markdown(), end="")
+        return 0
+    if args.file is None:
+        raise ConfigError("FILE: expected a scenario file (.toml) (required unless --schema), got nothing")
     spec = load_spec(args.file)
     if args.list:
         for sid in spec.ids:

@@ -137,7 +137,7 @@ def _run(params: Mapping, root: str | None) -> dict:
     from ..experiment import run_experiment
     from ..fit import fit_dataset
     from ..fit.structure import StructureOptions
-    from .spec import build_stages, design_path, experiment_config
+    from .stages import build_stages, design_path, experiment_config
 
     caught: list[str] = []
     with warnings.catch_warnings(record=True) as log:
