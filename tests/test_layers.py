@@ -195,7 +195,7 @@ def test_import_contracts_are_kept():
     r = subprocess.run([sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command; "
                         "sys.exit(lint_imports_command())", "--no-cache"],
                        cwd=PACKAGE.parent, capture_output=True, text=True)
-    assert r.returncode == 0 and "2 kept, 0 broken" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and f"{len(CONTRACTS)} kept, 0 broken" in r.stdout, r.stdout + r.stderr
 
 
 def test_ignored_imports_are_plot_methods():
