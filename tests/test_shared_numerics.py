@@ -2,8 +2,8 @@
 reference: the JSON sanitiser against the standard library's strict encoder, the relative FRF
 error against python-control responses and a per-line loop, the fractional-delay ZOH against a
 fine-step simulation by scipy, the computation-delay augmentation and the closed-loop matrix
-against python-control's feedback interconnection, the scalar check against the types it must
-refuse, and the flexible-mode scaling against the modal model's own fields."""
+against python-control's feedback interconnection, the scalar and the integer checks against
+the types they must refuse, and the flexible-mode scaling against the modal model's own fields."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from workbench._checks import real_number
+from workbench._checks import integer, real_number
 from workbench.effects import ModeShift
 from workbench.errors import ConfigError, ModelError, WorkbenchError
 from workbench.frf import relative_error
@@ -148,6 +148,40 @@ def test_real_number_bounds_and_the_effects_use_it():
         ModeShift("m1", True)
     with pytest.raises(ConfigError, match="mode_shift.frequency_scale: expected a number, got '0.97'"):
         ModeShift("m1", "0.97")
+
+
+@pytest.mark.parametrize("bad", [True, np.bool_(True), "4", None, 2.5, np.float64(np.nan), [4]])
+def test_integer_refuses_bools_strings_fractions_and_non_finite(bad):
+    with pytest.raises(ConfigError, match=r"^n: expected an integer >= 1, got"):
+        integer(bad, "n", ConfigError, low=1)
+
+
+def test_integer_accepts_integral_values_and_its_users_share_it():
+    assert [integer(v, "n", ConfigError) for v in (4, np.int32(4), 4.0, np.float32(4.0))] == [4] * 4
+    assert all(type(integer(v, "n", ConfigError)) is int for v in (np.int64(3), 3.0))
+    with pytest.raises(ConfigError, match=r"^n: expected an integer >= 2, got 1"):
+        integer(1, "n", ConfigError, low=2)
+    from workbench.data import Dataset
+    from workbench.errors import DatasetError, IdentificationError
+    from workbench.frf_lpm import lpm_frf
+    from workbench.identify import IdentifySettings
+
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((1, 64, 1))
+    ds = Dataset(r=u, u=u, y=u, fs=100.0)
+    for call, error, text in (
+            (lambda: Dataset(r=u, u=u, y=u, fs=100.0, period=True), DatasetError, "period: expected an integer"),
+            (lambda: ds.experiment(True), DatasetError,
+             "i: expected an integer"),
+            (lambda: IdentifySettings(order=True), IdentificationError, "order: expected an integer >= 1, got True"),
+            (lambda: IdentifySettings(horizon=2.5), IdentificationError, "horizon: expected an integer >= 2"),
+            (lambda: lpm_frf(ds, dof=True), DatasetError, "dof: expected an integer >= 1, got True"),
+            (lambda: lpm_frf(ds, degree=-1), DatasetError, "degree: expected an integer >= 0, got -1"),
+            (lambda: StateSpaceModel([[-1.0]], [[1.0]], [[1.0]], [[0.0]], input_delay=1e-3).to_control(pade_order=0),
+             ModelError, "pade_order: expected an integer >= 1, got 0")):
+        with pytest.raises(error, match=text):
+            call()
+    assert IdentifySettings(order=4.0).order == 4
 
 
 def test_mode_shift_every_scales_each_flexible_mode_and_nothing_else():

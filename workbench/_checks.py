@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .errors import WorkbenchError
@@ -24,6 +26,42 @@ def as_real_array(
     return arr
 
 
+def _is_real(value: Any) -> bool:
+    """A real number's type: Python or numpy, not a bool (nor a string)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is a finite real number (Python or numpy; not a bool, not a string).
+
+    Examples
+    --------
+    >>> is_number(2), is_number(1.5), is_number(True), is_number("1.5"), is_number(float("inf"))
+    (True, True, False, False, False)
+    """
+    return _is_real(value) and bool(np.isfinite(value))
+
+
+def integer(value: Any, name: str, error: type[WorkbenchError], *, low: int | None = None) -> int:
+    """``value`` as an int, or raise ``error`` naming ``name``: the one integer check of the package.
+
+    An integer (Python or numpy) or a float with an integral value (a count read from a file),
+    not a bool or a string, at least ``low``.
+
+    Examples
+    --------
+    >>> integer(4.0, "period", WorkbenchError, low=4)
+    4
+    >>> integer(2.5, "period", WorkbenchError)
+    Traceback (most recent call last):
+    ...
+    workbench.errors.WorkbenchError: period: expected an integer, got 2.5
+    """
+    if not is_number(value) or float(value) != int(value) or (low is not None and value < low):
+        raise error(f"{name}: expected an integer{'' if low is None else f' >= {low}'}, got {value!r}")
+    return int(value)
+
+
 def real_number(value, name: str, error: type[WorkbenchError], *, low: float | None = None, strict: bool = False,
                 high: float | None = None, allow_inf: bool = False) -> float:
     """``value`` as a float, or raise ``error`` naming ``name``: the one scalar check of the package.
@@ -40,7 +78,7 @@ def real_number(value, name: str, error: type[WorkbenchError], *, low: float | N
     ...
     workbench.errors.WorkbenchError: gain: expected a number, got True
     """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if not _is_real(value):
         raise error(f"{name}: expected a number, got {value!r}")
     v = float(value)
     if np.isnan(v) or (np.isinf(v) and not allow_inf):

@@ -28,6 +28,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from . import _dataset_files as _files
+from ._checks import integer
 from ._dataset_files import SCHEMA
 from .errors import DatasetError
 from .io import atomic_write, to_json
@@ -98,18 +99,6 @@ def _signal_names(value: Any, n: int, prefix: str, name: str) -> tuple[str, ...]
     if dup:
         raise DatasetError(f"{name}: expected distinct names, got duplicates {dup}")
     return out
-
-
-def _integer(value: Any, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)):
-        raise DatasetError(f"{name}: expected an integer, got {value!r}")
-    try:
-        f = float(value)
-    except (TypeError, ValueError) as exc:
-        raise DatasetError(f"{name}: expected an integer, got {value!r}") from exc
-    if not np.isfinite(f) or f != int(f):
-        raise DatasetError(f"{name}: expected an integer, got {value!r}")
-    return int(f)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -185,7 +174,7 @@ class Dataset:
                 raise DatasetError(
                     f"{k}: expected {n_samples} samples (as r), got {sig[k].shape[1]} (shape {sig[k].shape})"
                 )
-        period = _integer(self.period, "period")
+        period = integer(self.period, "period", DatasetError)
         if period < 0:
             raise DatasetError(f"period: expected 0 (not periodic) or samples per period > 0, got {period}")
         if period > 0:
@@ -311,7 +300,7 @@ class Dataset:
     # -- views and changes ---------------------------------------------------------------
     def experiment(self, i: int) -> Dataset:
         """Experiment ``i`` (negative counts from the end) as a one-experiment dataset."""
-        ii = _integer(i, "i")
+        ii = integer(i, "i", DatasetError)
         if not -self.n_experiments <= ii < self.n_experiments:
             raise DatasetError(
                 f"i: expected an experiment index in [{-self.n_experiments}, {self.n_experiments}), got {i}"
@@ -360,8 +349,8 @@ class Dataset:
             parts.append([])
             for item in group:
                 lo, hi = (item.start, item.stop) if isinstance(item, slice) else item
-                lo_i = 0 if lo is None else _integer(lo, "samples")
-                hi_i = n if hi is None else _integer(hi, "samples")
+                lo_i = 0 if lo is None else integer(lo, "samples", DatasetError)
+                hi_i = n if hi is None else integer(hi, "samples", DatasetError)
                 lo_i, hi_i = (lo_i + n if lo_i < 0 else lo_i), (hi_i + n if hi_i < 0 else hi_i)
                 if not 0 <= lo_i < hi_i <= n:
                     raise DatasetError(f"samples: expected a range START:STOP with 0 <= START < STOP <= {n} (the "
@@ -372,7 +361,7 @@ class Dataset:
             raise DatasetError(f"samples: expected ranges of one length (each becomes an experiment), got lengths "
                                f"{[b - a for group in parts for a, b in group]}")
         length = lengths.pop()
-        period = self.period if period is None else _integer(period, "period")
+        period = self.period if period is None else integer(period, "period", DatasetError)
         if period and length % period:
             raise DatasetError(f"samples: expected a whole number of periods of {period} samples, got "
                                f"{length} samples ({length / period:.6g} periods)")

@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
+from ._checks import integer
 from .errors import ConfigError
 
 __all__ = [
@@ -112,9 +113,7 @@ def line_grid(
     """
     if not fs > 0:
         raise ConfigError(f"fs: expected a sample rate > 0 Hz, got {fs}")
-    if int(period) != period or period < 4:
-        raise ConfigError(f"period: expected an integer number of samples >= 4, got {period!r}")
-    period = int(period)
+    period = integer(period, "period", ConfigError, low=4)
     try:
         lo, hi = (float(b) for b in band)
     except (TypeError, ValueError) as exc:
@@ -135,8 +134,7 @@ def line_grid(
     elif kind == "odd":
         excited, detection, even_free = odd, np.zeros(0, int), even
     else:
-        if int(group) != group or group < 2:
-            raise ConfigError(f"group: expected an integer >= 2, got {group!r}")
+        group = integer(group, "group", ConfigError, low=2)
         g = _rng(rng)
         keep = np.ones(odd.size, bool)
         for start in range(0, odd.size, int(group)):
@@ -155,9 +153,7 @@ def rotation_matrix(m: int, pattern: Pattern = "dft") -> np.ndarray:
     ``dft``: ``T[i, j] = exp(-2 pi j i j / m) / sqrt(m)``; ``hadamard``: a normalised
     Sylvester-Hadamard matrix (``m`` a power of two, real +-1 entries).
     """
-    if int(m) != m or m < 1:
-        raise ConfigError(f"m: expected a positive integer, got {m!r}")
-    m = int(m)
+    m = integer(m, "m", ConfigError, low=1)
     if pattern == "dft":
         i = np.arange(m)
         return np.exp(-2j * np.pi * np.outer(i, i) / m) / np.sqrt(m)

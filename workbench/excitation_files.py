@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._checks import integer
 from .baseline import baseline_controller
 from .errors import ConfigError
 from .experiment import ExperimentConfig, design_excitation
@@ -123,8 +124,7 @@ def rig_excitation(config: ExperimentConfig | None = None, *, model=None, realiz
     config = ExperimentConfig() if config is None else config
     plant = Stage() if model is None else model
     for name, v in (("realizations", realizations), ("crest_tries", crest_tries)):
-        if isinstance(v, bool) or int(v) != v or v < 1:
-            raise ConfigError(f"{name}: expected an integer >= 1, got {v!r}")
+        integer(v, name, ConfigError, low=1)
     for name, v in (("force_limit", force_limit), ("error_limit", error_limit)):
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ConfigError(f"{name}: expected a limit > 0 (stage units), got {v!r}")

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import integer
 from .errors import DatasetError
 
 __all__ = ["FRF", "estimate_frf", "excited_lines", "relative_error", "U_SNR_MIN", "EXCITED_SNR", "LINES_KEY"]
@@ -439,9 +440,7 @@ def estimate_frf(dataset, *, n_transient: int | None = None, threshold: float | 
                            + _repeat_hint(dataset))
     if n_transient is None:
         n_transient = int(dataset.metadata.get("transient_periods", 1)) if isinstance(dataset.metadata, dict) else 1
-    if int(n_transient) != n_transient or n_transient < 0:
-        raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
-    n_transient = int(n_transient)
+    n_transient = integer(n_transient, "n_transient", DatasetError, low=0)
     if dataset.n_periods == 1:
         return _realizations_frf(dataset, threshold, snr, band_hz)
     P = dataset.n_periods - n_transient

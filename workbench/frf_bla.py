@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import integer
 from .errors import DatasetError
 from .frf import FRF, excited_lines
 
@@ -73,9 +74,7 @@ def robust_bla(dataset, *, n_transient: int | None = None, threshold: float = 1e
     if n_transient is None:
         # one period per realization: nothing to drop (a lead-in is cut before, e.g. --samples)
         n_transient = min(int(dataset.metadata.get("transient_periods", 1)), dataset.n_periods - 1)
-    if int(n_transient) != n_transient or n_transient < 0:
-        raise DatasetError(f"n_transient: expected an integer >= 0, got {n_transient!r}")
-    n_transient = int(n_transient)
+    n_transient = integer(n_transient, "n_transient", DatasetError, low=0)
     P = dataset.n_periods - n_transient
     if P < 1:
         raise DatasetError(f"n_periods: expected at least {n_transient + 1} periods ({n_transient} transient + 1), "

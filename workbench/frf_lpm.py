@@ -35,8 +35,11 @@ the gap workflow take them as they take the period-to-period spread (``n_periods
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
+from ._checks import integer
 from .errors import DatasetError
 from .frf import FRF, _input_snr, excited_lines
 
@@ -53,12 +56,6 @@ LPM_DEGREE = 2
 def lpm_default_dof(l: int, m: int) -> int:
     """Default noise degrees of freedom per window: ``l + m + 4`` (the SML fit needs ``>= l + 2``)."""
     return int(l + m + 4)
-
-
-def _check_int(value, name: str, low: int) -> int:
-    if value is None or int(value) != value or value < low:
-        raise DatasetError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 def _whiten_columns(Gz: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -94,24 +91,48 @@ def _window_starts(targets: np.ndarray, n_bins: int, w: int) -> np.ndarray:
     return np.clip(targets - w // 2, 0, n_bins - w)
 
 
-def _nonperiodic(ds, degree: int, dof: int | None, step: int | None, band_hz) -> FRF:
-    r, u, y = ds.r, ds.u, ds.y
-    n_exp, N, n_r = r.shape
-    m, l = u.shape[2], y.shape[2]
-    if n_r < m:
+class _Record(NamedTuple):
+    """What both LPM variants start from: the sizes, the spectra and the noise dof asked for."""
+
+    n_exp: int
+    N: int          #: samples per experiment
+    n_r: int
+    m: int
+    l: int
+    R: np.ndarray   #: rfft of r over the samples, (n_exp, N // 2 + 1, n_r)
+    Z: np.ndarray   #: rfft of z = [y, u], (n_exp, N // 2 + 1, l + m)
+    q: int          #: noise degrees of freedom per window asked for (default :func:`lpm_default_dof`)
+
+
+def _record(ds, dof: int | None, *, at_least: str) -> _Record:
+    """The record of ``ds``, with at least as many ``at_least`` (``"n_r"``: excitation channels, or
+    ``"n_exp"``: experiments) as inputs."""
+    n_exp, N, n_r = ds.r.shape
+    m, l = ds.u.shape[2], ds.y.shape[2]
+    if at_least == "n_r" and n_r < m:
         raise DatasetError(f"r: expected at least as many excitation channels as inputs ({m}) for the three-point "
                            f"estimate G = G_yr G_ur^-1, got {n_r}")
-    R_all = np.fft.rfft(r, axis=1)[:, 1:(N - 1) // 2 + 1]      # bins 1 .. ceil(N/2) - 1 (no DC, no Nyquist)
-    Z_all = np.fft.rfft(np.concatenate([y, u], axis=2), axis=1)[:, 1:(N - 1) // 2 + 1]
+    if at_least == "n_exp" and n_exp < m:
+        raise DatasetError(f"n_experiments: expected at least as many experiments as inputs ({m}) to determine the "
+                           f"MIMO FRF, got {n_exp}")
+    q = lpm_default_dof(l, m) if dof is None else integer(dof, "dof", DatasetError, low=1)
+    R = np.fft.rfft(ds.r, axis=1)
+    Z = np.fft.rfft(np.concatenate([ds.y, ds.u], axis=2), axis=1)
+    return _Record(n_exp, N, n_r, m, l, R, Z, q)
+
+
+def _nonperiodic(ds, degree: int, dof: int | None, step: int | None, band_hz) -> FRF:
+    n_exp, N, n_r, m, l, R, Z, q = _record(ds, dof, at_least="n_r")
+    R_all = R[:, 1:(N - 1) // 2 + 1]      # bins 1 .. ceil(N/2) - 1 (no DC, no Nyquist)
+    Z_all = Z[:, 1:(N - 1) // 2 + 1]
     n_bins = R_all.shape[1]
     p = (degree + 1) * (n_r + n_exp)
-    q = lpm_default_dof(l, m) if dof is None else _check_int(dof, "dof", 1)
     w = int(np.ceil((q + p) / n_exp))
     q = n_exp * w - p
     if w > n_bins:
         raise DatasetError(f"n_samples: expected a record of more than {2 * w + 2} samples for local windows of "
                            f"{w} lines (degree {degree}, {n_r} excitation channels), got {N}")
-    step = _aligned_step(N, w) if step is None else _check_int(step, "step", 1)
+    step = _aligned_step(N, w) if step is None else integer(step, "step", DatasetError, low=1)
     bins = np.arange(1, n_bins + 1)
     f_all = bins * ds.fs / N
     power = np.convolve(np.sum(np.abs(R_all) ** 2, axis=(0, 2)), np.ones(w) / w, mode="same")
@@ -156,7 +177,7 @@ def _nonperiodic(ds, degree: int, dof: int | None, step: int | None, band_hz) ->
     Yl, Ul = Zl[:, :l], Zl[:, l:]
     G, var, u_snr = _lines_frf(Yl, Ul, Cz, l)
     lines = targets + 1
-    open_loop = bool(np.array_equal(r, u))
+    open_loop = bool(np.array_equal(ds.r, ds.u))
     name = "lpm" if open_loop else "three-point"
     what = ("local polynomial method" if open_loop
             else "three-point estimate G = G_yr G_ur^-1 by the local polynomial method")
@@ -177,20 +198,12 @@ def _result(ds, G, var, lines, N, Yl, Ul, Cz, q, u_snr, method, notes, l) -> FRF
 
 
 def _periodic(ds, degree: int, dof: int | None, threshold: float) -> FRF:
-    r, u, y = ds.r, ds.u, ds.y
-    n_exp, N, n_r = r.shape
-    m, l = u.shape[2], y.shape[2]
-    if n_exp < m:
-        raise DatasetError(f"n_experiments: expected at least as many experiments as inputs ({m}) to determine the "
-                           f"MIMO FRF, got {n_exp}")
-    R = np.fft.rfft(r, axis=1)
-    Z = np.fft.rfft(np.concatenate([y, u], axis=2), axis=1)
+    n_exp, N, _, m, l, R, Z, q_need = _record(ds, dof, at_least="n_exp")
     k = excited_lines(R, threshold)
     k = k[(k > 0) & (k < (N - 1) / 2)]
     if k.size == 0:
         raise DatasetError("r: no excited line found below the Nyquist frequency")
     free = np.setdiff1d(np.arange(1, (N - 1) // 2 + 1), k)
-    q_need = lpm_default_dof(l, m) if dof is None else _check_int(dof, "dof", 1)
     per = int(np.ceil(q_need / n_exp))       # dof per experiment and window
     w = per + degree + 1
     if free.size < w:
@@ -257,7 +270,7 @@ def lpm_frf(dataset, *, degree: int = LPM_DEGREE, dof: int | None = None, step: 
         ``method`` ``"lpm"`` (open loop or periodic record) or ``"three-point"`` (closed loop,
         non-periodic); ``noise_dof`` the residual degrees of freedom, ``n_periods = 1``.
     """
-    degree = _check_int(degree, "degree", 0)
+    degree = integer(degree, "degree", DatasetError, low=0)
     if band_hz is not None:
         lo, hi = (float(v) for v in band_hz)
         if not 0 <= lo < hi:

@@ -45,8 +45,14 @@ def _realizations_differ(r: np.ndarray, m: int) -> bool:
     return all(np.max(np.abs(r[i * m:(i + 1) * m] - first)) > 1e-6 * scale for i in range(1, n_exp // m))
 
 
-def choose_frf_method(dataset) -> tuple[str, str]:
-    """The method :func:`estimate_frf_auto` uses on ``dataset`` and why (a sentence)."""
+def choose_frf_method(dataset, *, for_fit: bool = False) -> tuple[str, str]:
+    """The method :func:`estimate_frf_auto` uses on ``dataset`` and why (a sentence).
+
+    ``for_fit=True``: the choice for :func:`workbench.fit.fit_dataset`, whose sample
+    maximum-likelihood refinement uses the period means and their spread itself: ``"periodic"``
+    whenever periodic averaging gives an FRF (``r`` repeats exactly, two steady-state periods),
+    otherwise the same choice.
+    """
     m, l, n_exp = dataset.n_inputs, dataset.n_outputs, dataset.n_experiments
     if not dataset.period:
         return "lpm", "method lpm: the record is not periodic (period = 0)"
@@ -58,6 +64,8 @@ def choose_frf_method(dataset) -> tuple[str, str]:
                        "excitation); the record is treated as non-periodic")
     n_tr = min(int(dataset.metadata.get("transient_periods", 1)), dataset.n_periods - 1)
     P = dataset.n_periods - n_tr
+    if for_fit and P >= 2:
+        return "periodic", f"method periodic: {P} steady-state periods of {n_exp} experiment(s), for the fit"
     if _realizations_differ(dataset.r, m) and P >= 1:
         return "robust-bla", (f"method robust-bla: {n_exp // m} realizations of {m} experiment(s) with different "
                               f"excitations, {P} period(s) each after {n_tr} transient")

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import integer
 from .errors import ConfigError, ControllerError, ModelError
 from .models import Controller, LinearController, ModalModel, StateSpaceModel
 
@@ -144,12 +145,7 @@ def simulate_closed_loop(
     True
     """
     m, l = len(stage.input_names), len(stage.output_names)
-    try:
-        n = int(n_samples)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"n_samples: expected a positive integer, got {n_samples!r}") from exc
-    if n < 1 or n != n_samples:
-        raise ConfigError(f"n_samples: expected a positive integer, got {n_samples!r}")
+    n = integer(n_samples, "n_samples", ConfigError, low=1)
     if not isinstance(controller, Controller):
         raise ConfigError(f"controller: expected a Controller (dt, input_names, output_names, reset, step), "
                           f"got {type(controller).__name__}")

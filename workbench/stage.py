@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import effects as fx
+from ._checks import integer
 from ._effect_params import per_channel as _per_channel
 from .errors import ConfigError
 from .models import ModalModel, StateSpaceModel, paper_model, zoh_delayed
@@ -173,9 +174,8 @@ class Stage:
             fs_ok = False
         if not fs_ok:
             raise ConfigError(f"fs: expected a sample rate > 0 Hz, got {fs!r}")
-        if isinstance(n_batch, bool) or not isinstance(n_batch, (int, np.integer)) or n_batch < 1:
-            raise ConfigError(f"n_batch: expected an integer >= 1, got {n_batch!r}")
-        return StageSimulator(self, float(fs), int(n_batch), np.random.default_rng(rng))
+        n_batch = integer(n_batch, "n_batch", ConfigError, low=1)
+        return StageSimulator(self, float(fs), n_batch, np.random.default_rng(rng))
 
 
 class StageSimulator:

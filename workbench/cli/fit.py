@@ -231,13 +231,13 @@ def _dataset_frf(ds):
     """The FRF the fit refines on when periodic averaging cannot give one (a non-periodic record, r
     not exactly periodic, fewer than two periods after the transient):
     :func:`workbench.frf_methods.estimate_frf_auto`, with its note on stderr; None (the periodic
-    FRF, as before) otherwise."""
-    from ..frf_methods import choose_frf_method, estimate_frf_auto, is_periodic
+    FRF of :func:`workbench.fit.fit_dataset`) otherwise
+    (:func:`~workbench.frf_methods.choose_frf_method` with ``for_fit=True``)."""
+    from ..frf_methods import choose_frf_method, estimate_frf_auto
 
-    n_tr = int(ds.metadata.get("transient_periods", 1))
-    if ds.period and is_periodic(ds.r, ds.period) and ds.n_periods - n_tr >= 2:
+    method, why = choose_frf_method(ds, for_fit=True)
+    if method == "periodic":
         return None
-    method, why = choose_frf_method(ds)
     print(f"workbench fit: note: {why}", file=sys.stderr)
     return estimate_frf_auto(ds)
 

@@ -55,7 +55,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg
 
-from .._checks import real_number
+from .._checks import integer, real_number
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 from .mpc_qp import Bounds, CondensedOSQP, CondensedQP, make_solver
@@ -187,10 +187,7 @@ class MPCWeights:
         if self.axis_bandwidth_scale is not None:
             v = _values(self.axis_bandwidth_scale, "axis_bandwidth_scale", positive=True)
             put("axis_bandwidth_scale", v if isinstance(v, tuple) else (v,))
-        h = self.horizon
-        if isinstance(h, (bool, np.bool_)) or not isinstance(h, (int, np.integer)) or h < 1:
-            raise ControllerError(f"horizon: expected an integer >= 1, got {h!r}")
-        put("horizon", int(h))
+        put("horizon", integer(self.horizon, "horizon", ControllerError, low=1))
         if self.solver not in SOLVERS:
             raise ControllerError(f"solver: expected one of {', '.join(map(repr, SOLVERS))}, got {self.solver!r}")
 

@@ -30,7 +30,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from .._checks import as_real_array
+from .._checks import as_real_array, integer
 from ..errors import ConfigError, FitError
 from ..frf import relative_error
 from ..models import ModalModel, StateSpaceModel
@@ -77,12 +77,10 @@ class FitSettings:
     def __post_init__(self) -> None:
         if self.method not in ("gauss-newton", "ipopt"):
             raise ConfigError(f"method: expected 'gauss-newton' or 'ipopt', got {self.method!r}")
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise ConfigError(f"max_iter: expected an integer >= 1, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", integer(self.max_iter, "max_iter", ConfigError, low=1))
         if not self.tol > 0:
             raise ConfigError(f"tol: expected > 0, got {self.tol}")
-        if not (isinstance(self.n_grid, int) and self.n_grid >= 10):
-            raise ConfigError(f"n_grid: expected an integer >= 10, got {self.n_grid!r}")
+        object.__setattr__(self, "n_grid", integer(self.n_grid, "n_grid", ConfigError, low=10))
 
 
 @dataclass(frozen=True)

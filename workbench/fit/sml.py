@@ -51,7 +51,7 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
-from .._checks import as_real_array
+from .._checks import as_real_array, integer
 from ..errors import ConfigError, FitError
 from ..models import ModalModel
 from .fitting import FitReport, FitResult, FitWarning, continued_start, gauss_newton_covariance
@@ -92,14 +92,12 @@ class SMLSettings:
     chunk: int = 256
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise ConfigError(f"max_iter: expected an integer >= 1, got {self.max_iter!r}")
+        object.__setattr__(self, "max_iter", integer(self.max_iter, "max_iter", ConfigError, low=1))
         if not self.tol > 0:
             raise ConfigError(f"tol: expected > 0, got {self.tol!r}")
         if not 0 < self.alpha < 1:
             raise ConfigError(f"alpha: expected a level in (0, 1), got {self.alpha!r}")
-        if not (isinstance(self.chunk, int) and self.chunk >= 1):
-            raise ConfigError(f"chunk: expected an integer >= 1, got {self.chunk!r}")
+        object.__setattr__(self, "chunk", integer(self.chunk, "chunk", ConfigError, low=1))
         if self.band_hz is not None and not (len(self.band_hz) == 2 and self.band_hz[0] < self.band_hz[1]):
             raise ConfigError(f"band_hz: expected (f_lo, f_hi) with f_lo < f_hi, got {self.band_hz!r}")
 

@@ -10,6 +10,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._checks import integer
 from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
 from ..models import StateSpaceModel
@@ -309,14 +310,6 @@ def _choice(value, allowed, name):
     return value
 
 
-def _check_int(value, name, low):
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise IdentificationError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 # ---------------------------------------------------------------------------------------------
 # settings
 # ---------------------------------------------------------------------------------------------
@@ -415,7 +408,9 @@ class IdentifySettings:
         _choice(self.weighting, _WEIGHTINGS, "weighting")
         _choice(self.method, _METHODS, "method")
         for name, low in (("order", 1), ("max_order", 1), ("horizon", 2), ("transient_periods", 0), ("past", 1)):
-            object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, integer(value, name, IdentificationError, low=low))
         for name in ("feedthrough", "progress", "noise_compensation"):
             value = getattr(self, name)
             if value is None and name == "noise_compensation":

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import integer
 from ..errors import ModelError, WorkbenchError
 
 __all__ = ["control_name", "control_names", "recorded_names", "to_control", "system_parts"]
@@ -55,8 +56,7 @@ def _pade_inputs(model: Any, order: Any) -> Any:
     import control as ct
     import scipy.signal
 
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
-        raise ModelError(f"pade_order: expected an integer >= 1, got {order!r}")
+    order = integer(order, "pade_order", ModelError, low=1)
     n, m = model.n_states, model.n_inputs
     blocks = []
     Dp = np.eye(m)

@@ -1,8 +1,10 @@
 """Scenario sweeps: many scenarios, each the whole pipeline, into a resumable results store.
 
 Layer 13 (with the demo pipeline it generalizes; below the command line). A scenario file
-(``scenarios/*.toml``, ``docs/scenarios.md``) is checked and expanded by
-:mod:`~workbench.sweep.spec`; each scenario runs experiment -> fit -> design -> validation on
+(``scenarios/*.toml``, ``docs/scenarios.md``) is checked against the pydantic models of
+:mod:`~workbench.sweep.schema` (``docs/scenario-schema.md`` is generated from them) and
+expanded by :mod:`~workbench.sweep.spec`; :mod:`~workbench.sweep.stages` builds a scenario's
+stages, experiment settings and design; each scenario runs experiment -> fit -> design -> validation on
 the true stage in :mod:`~workbench.sweep.run`; :mod:`~workbench.sweep.executor` runs them on a
 local process pool or a Dask cluster into the SQLite store of :mod:`~workbench.sweep.store`;
 :mod:`~workbench.sweep.summary` turns the store into a CSV, figures and a report section, and

@@ -48,6 +48,7 @@ from pydantic.fields import FieldInfo
 from pydantic.json_schema import JsonDict
 from pydantic_core import PydanticCustomError
 
+from .._checks import is_number
 from ..effects import parse_effect
 from ..errors import ConfigError, WorkbenchError
 from ..experiment import ExperimentConfig
@@ -229,18 +230,14 @@ def _effect_text(text: str) -> str:
     return text
 
 
-def _number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) != float("inf")
-
-
 def _target_value(value: Any) -> Any:
     """A design target as given (an integer stays one: a design may need it)."""
-    if isinstance(value, (bool, str)) or _number(value):
+    if isinstance(value, (bool, str)) or is_number(value):
         return value
-    if isinstance(value, list) and all(_number(v) for v in value):
+    if isinstance(value, list) and all(is_number(v) for v in value):
         return list(value)
     if isinstance(value, list) and all(isinstance(v, Mapping) and all(
-            isinstance(x, str) or _number(x) for x in v.values()) for v in value):
+            isinstance(x, str) or is_number(x) for x in v.values()) for v in value):
         return [dict(v) for v in value]
     raise PydanticCustomError("target", "not a design target")
 
