@@ -105,6 +105,10 @@ def test_three_periods_with_a_transient():
     ds = Dataset.open_loop(FS, r[:, None], y[:, None], period=N, metadata={"transient_periods": 1})
     method, why = choose_frf_method(ds)
     assert method == "lpm" and "noise degrees of freedom" in why
+    # the fit's choice: the period means whenever two steady-state periods exist, the same choice otherwise
+    assert choose_frf_method(ds, for_fit=True)[0] == "periodic"
+    assert choose_frf_method(ds.replace(metadata={"transient_periods": 2}), for_fit=True)[0] == "lpm"
+    assert choose_frf_method(ds.replace(period=0), for_fit=True) == choose_frf_method(ds.replace(period=0))
     frf = estimate_frf_auto(ds)
     assert frf.notes[0] == why and frf.noise_dof >= 3
     np.testing.assert_array_equal(frf.lines, lines * P)
