@@ -151,7 +151,8 @@ def test_dataclasses_replace_on_every_model_and_controller():
     ss = pm.to_statespace()
     doubled = dataclasses.replace(ss, C=2 * ss.C, D=2 * ss.D)
     np.testing.assert_allclose(doubled.frequency_response([50.0]), 2 * ss.frequency_response([50.0]), rtol=1e-12)
-    for K in (design("baseline", pm, bandwidth_hz=60.0), design("pole_placement", pm, fs=1e4)):
+    # an explicit pattern (no search): replace is about the record, not the design
+    for K in (design("baseline", pm, bandwidth_hz=60.0), design("pole_placement", pm, fs=1e4, bandwidth_hz=200.0)):
         renamed = dataclasses.replace(K, name="renamed")
         assert type(renamed) is LinearController and renamed.name == "renamed" and renamed.A is K.A
         scaled = dataclasses.replace(K, C=0.5 * K.C, D=0.5 * K.D)

@@ -107,6 +107,30 @@ def test_zoh_response_with_a_fractional_delay_matches_the_simulated_pulse_respon
     np.testing.assert_allclose(model.zoh_response(f, dt)[:, 0, 0], G_ref, rtol=1e-6)
 
 
+def test_zoh_response_of_several_modes_with_per_input_delays_matches_the_simulated_pulse_responses():
+    """All modes at once and a different delay on each input (none, integer, two fractional):
+    each input's column against the DFT of its pulse response, simulated by scipy on a 10x finer
+    grid as above (two well-damped modes and a velocity output)."""
+    dt, sub, n = 1e-4, 10, 800
+    tau = np.array([0.0, 2.0, 0.3, 1.7]) * dt
+    model = ModalModel(2 * np.pi * np.array([700.0, 1500.0]), [0.25, 0.3], [[3.0, -1.0, 2.0, 0.5], [1.0, 2.0, -1.5, 1.0]],
+                       [[1.0, 0.4], [-0.3, 1.0]], [[1e-4, 0.0], [0.0, 2e-4]], input_delay=tau,
+                       kinds=["flexible", "flexible"])
+    ss = model.to_statespace()
+    t = np.arange(n * sub) * dt / sub
+    f = np.array([50.0, 690.0, 1490.0, 3000.0, 4900.0])
+    z = np.exp(2j * np.pi * f * dt)
+    G = model.zoh_response(f, dt)
+    for j in range(4):
+        pulse = np.zeros(t.size)
+        shift = int(round(tau[j] / dt * sub))
+        pulse[shift:shift + sub] = 1.0
+        _, y, _ = scipy.signal.lsim((ss.A, ss.B[:, [j]], ss.C, ss.D[:, [j]]), pulse, t, interp=False)
+        h = y[::sub]                                                   # (n, 2)
+        G_ref = np.array([(h * (zk ** -np.arange(n))[:, None]).sum(axis=0) for zk in z])
+        np.testing.assert_allclose(G[:, :, j], G_ref, rtol=1e-6, atol=1e-9 * np.abs(G_ref).max())
+
+
 def test_closed_loop_matrix_matches_python_control_feedback():
     """The loop with one sample of computation delay and a plant feedthrough: the poles of
     python-control's positive feedback of ``z^-1 G`` and the controller (which holds the sign)."""

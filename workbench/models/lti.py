@@ -36,7 +36,8 @@ def _delay_vector(value, m: int, error=ModelError) -> np.ndarray:
 def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order hold over ``h`` seconds: ``(exp(A h), int_0^h exp(A s) ds B)``.
 
-    One augmented matrix exponential, ``expm([[A, B], [0, 0]] h)``.
+    One augmented matrix exponential, ``expm([[A, B], [0, 0]] h)``. ``A`` and ``B`` may be
+    stacks, ``(..., n, n)`` and ``(..., n, m)``: one exponential per system, computed together.
 
     Examples
     --------
@@ -46,11 +47,11 @@ def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
+    n, m = B.shape[-2:]
+    M = np.zeros(B.shape[:-2] + (n + m, n + m))
+    M[..., :n, :n], M[..., :n, n:] = A, B
     E = scipy.linalg.expm(M * h)
-    return E[:n, :n], E[:n, n:]
+    return E[..., :n, :n], E[..., :n, n:]
 
 
 def _response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -95,7 +96,7 @@ def zoh_delayed(A, B, dt: float, tau) -> DelayedZOH:
     Parameters
     ----------
     A, B : array_like
-        ``(n, n)`` and ``(n, m)``.
+        ``(n, n)`` and ``(n, m)``, or stacks of them, ``(..., n, n)`` and ``(..., n, m)``.
     dt : float
         Sample time in seconds.
     tau : float or array_like
@@ -109,14 +110,14 @@ def zoh_delayed(A, B, dt: float, tau) -> DelayedZOH:
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
-    N, theta = _split_delay(np.broadcast_to(np.asarray(tau, float), (B.shape[1],)).copy(), dt)
+    N, theta = _split_delay(np.broadcast_to(np.asarray(tau, float), (B.shape[-1],)).copy(), dt)
     Ad, Bd = zoh(A, B, dt)
     late, early = Bd.copy(), np.zeros_like(Bd)
     for th in np.unique(theta[theta > 0]):
         cols = theta == th
-        Phi_late, G_late = zoh(A, B[:, cols], dt - th)  # second part of the sample: u[k-N]
-        _, G_early = zoh(A, B[:, cols], th)             # first part: u[k-N-1]
-        late[:, cols], early[:, cols] = G_late, Phi_late @ G_early
+        Phi_late, G_late = zoh(A, B[..., cols], dt - th)  # second part of the sample: u[k-N]
+        _, G_early = zoh(A, B[..., cols], th)             # first part: u[k-N-1]
+        late[..., cols], early[..., cols] = G_late, Phi_late @ G_early
     return DelayedZOH(Ad, N, theta, late, early)
 
 

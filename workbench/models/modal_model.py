@@ -190,24 +190,25 @@ class ModalModel:
         if not dt > 0:
             raise ModelError(f"dt: expected a sample time > 0 s, got {dt!r}")
         z = np.exp(2j * np.pi * f * dt)
-        l, m = self.n_outputs, self.n_inputs
+        l, m, k = self.n_outputs, self.n_inputs, self.n_modes
         G = np.zeros((f.size, l, m), complex) + self.D[None]
-        e = np.tile([[0.0], [1.0]], (1, m))      # the modal force enters the velocity, one column per input
-        shift = None
+        if k == 0:
+            return G
         kk, cc = self.block_coefficients()
-        for i in range(self.n_modes):
-            A = np.array([[0.0, 1.0], [-kk[i], -cc[i]]])
-            Phi, N, _, late, early = zoh_delayed(A, e, dt, self.input_delay)
-            if shift is None:
-                shift = z[:, None] ** (-N[None, :])                      # (n_f, m)
-            a, b, c, dd = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
-            det = ((z - a) * (z - dd) - b * c)[:, None]                   # (zI - Phi)^-1 = adj / det
-            g0 = late[0][None] + early[0][None] / z[:, None]              # (n_f, m)
-            g1 = late[1][None] + early[1][None] / z[:, None]
-            h0 = ((z[:, None] - dd) * g0 + b * g1) / det * shift
-            h1 = (c * g0 + (z[:, None] - a) * g1) / det * shift
-            G += (h0[:, None, :] * self.c_q[None, :, i, None] + h1[:, None, :] * self.c_v[None, :, i, None]) \
-                * self.b[i][None, None, :]
+        A = np.zeros((k, 2, 2))                   # every mode's block, stacked: one exponential each
+        A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = 1.0, -kk, -cc
+        e = np.zeros((k, 2, m))
+        e[:, 1] = 1.0                             # the modal force enters the velocity, one column per input
+        Phi, N, _, late, early = zoh_delayed(A, e, dt, self.input_delay)
+        a, b, c, d = (Phi[:, i, j][:, None, None] for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
+        zz = z[None, :, None]
+        g0 = late[:, None, 0] + early[:, None, 0] / zz                   # (k, n_f, m)
+        g1 = late[:, None, 1] + early[:, None, 1] / zz
+        w = zz ** (-N[None, None, :]) * self.b[:, None, :] / ((zz - a) * (zz - d) - b * c)
+        h0 = ((zz - d) * g0 + b * g1) * w                                  # (zI - Phi)^-1 = adj / det
+        h1 = (c * g0 + (zz - a) * g1) * w
+        H = np.concatenate([h0, h1]).reshape(2 * k, -1)                    # sum over the modes: one product
+        G += (np.hstack([self.c_q, self.c_v]) @ H).reshape(l, f.size, m).transpose(1, 0, 2)
         return G
 
     def to_statespace(self) -> StateSpaceModel:
