@@ -392,6 +392,11 @@ def test_schema_page_is_generated_from_the_models(capsys):
     assert page == schema_markdown(), "docs/scenario-schema.md is stale: workbench sweep --schema > it"
     assert main(["sweep", "--schema"]) == 0
     assert capsys.readouterr().out == page
+    rows = [line.split(" | ") for line in page.splitlines() if line.startswith("| `")]
+    assert len(rows) >= 40 and all(len(r) == 4 and r[3].strip(" |") for r in rows), "a key without its meaning"
+    from workbench.sweep.schema import ExperimentTable
+
+    assert ExperimentTable.model_fields["entry"].description.startswith("Where the excitation enters")
 
 
 def test_experiment_table_is_experiment_config():
