@@ -10,7 +10,6 @@ The rates over many draws are in ``python tests/gap_confusion.py N`` (see docs/g
 
 from __future__ import annotations
 
-import gap_cases as C
 import pytest
 from gap_confusion import correct, run_case, table
 

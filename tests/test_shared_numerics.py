@@ -113,8 +113,9 @@ def test_zoh_response_of_several_modes_with_per_input_delays_matches_the_simulat
     grid as above (two well-damped modes and a velocity output)."""
     dt, sub, n = 1e-4, 10, 800
     tau = np.array([0.0, 2.0, 0.3, 1.7]) * dt
-    model = ModalModel(2 * np.pi * np.array([700.0, 1500.0]), [0.25, 0.3], [[3.0, -1.0, 2.0, 0.5], [1.0, 2.0, -1.5, 1.0]],
-                       [[1.0, 0.4], [-0.3, 1.0]], [[1e-4, 0.0], [0.0, 2e-4]], input_delay=tau,
+    b = [[3.0, -1.0, 2.0, 0.5], [1.0, 2.0, -1.5, 1.0]]
+    c_q, c_v = [[1.0, 0.4], [-0.3, 1.0]], [[1e-4, 0.0], [0.0, 2e-4]]
+    model = ModalModel(2 * np.pi * np.array([700.0, 1500.0]), [0.25, 0.3], b, c_q, c_v, input_delay=tau,
                        kinds=["flexible", "flexible"])
     ss = model.to_statespace()
     t = np.arange(n * sub) * dt / sub
