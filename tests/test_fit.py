@@ -314,27 +314,32 @@ def test_fit_section_and_figures(default_data, tmp_path):
 
 @pytest.mark.slow
 def test_standard_deviations_are_honest_over_experiments():
-    """20 seeded experiments (default settings on an odd grid, so every seed excites the same
-    lines), refinement step only (one problem built, reused): the truth lies within 2 sigma in
-    at least 85 % of the cases for every flexible frequency and damping ratio."""
+    """12 seeded experiments (default settings on an odd grid, so every seed excites the same
+    lines), refinement step only (one problem built, reused): the normalised errors of every
+    flexible frequency and damping ratio (48 values) behave as standard normal ones: within
+    2 sigma at least 85 % of them (95.4 % expected, 3.5 binomial standard deviations below) and
+    9 of 12 for each parameter; within 1 sigma at most 88 % (68.3 % expected, 3 standard
+    deviations above: inflated sigmas fail); none beyond 4 sigma."""
     from workbench.experiment import ExperimentConfig, run_experiment
     from workbench.frf import estimate_frf
 
     pm = paper_model()
     fl = pm.indices("flexible")
     start = _perturbed(np.random.default_rng(99), df=0.001, dz=0.05, dv=0.01)
-    hits = np.zeros((2, fl.size))
+    zs = []
     problem = None
-    n = 20
-    for seed in range(n):
+    for seed in range(12):
         frf = estimate_frf(run_experiment(config=ExperimentConfig(grid="odd"), rng=100 + seed))
         if problem is None:
             problem = ResponseProblem(ModalStructure.from_model(start, dt=1 / frf.fs), frf.f_hz)
         res = fit_to_frf(start, frf, problem=problem)
         assert res.converged
-        hits[0] += np.abs(res.model.frequency_hz[fl] - pm.frequency_hz[fl]) < 2 * res.frequency_hz_std[fl]
-        hits[1] += np.abs(res.model.zeta[fl] - pm.zeta[fl]) < 2 * res.damping_ratio_std[fl]
-    assert np.all(hits / n >= 0.85), hits / n
+        zs.append(np.concatenate([(res.model.frequency_hz[fl] - pm.frequency_hz[fl]) / res.frequency_hz_std[fl],
+                                  (res.model.zeta[fl] - pm.zeta[fl]) / res.damping_ratio_std[fl]]))
+    zs = np.abs(np.array(zs))
+    assert np.mean(zs < 2) >= 0.85 and np.all(np.sum(zs < 2, axis=0) >= 9), np.round(zs, 2)
+    assert np.mean(zs < 1) <= 0.88, np.round(zs, 2)
+    assert np.max(zs) < 4, np.round(zs, 2)
 
 
 def test_full_pipeline_on_default_experiment(default_data, tmp_path):

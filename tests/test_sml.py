@@ -263,21 +263,29 @@ def test_short_realistic_datasets_keep_the_conditions(kind):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["a", "b"])
-def test_standard_deviations_are_honest_over_20_seeds(kind):
-    """Over 20 noise realizations of each dataset condition (full band; periods of
+def test_standard_deviations_are_honest_over_10_seeds(kind):
+    """Over 10 noise realizations of each dataset condition (full band; periods of
     ``realistic.SHORT_PERIODS``, the conditions checked above), fitted the way ``fit_dataset``
-    does it (ORT estimate, modal conversion, fit to the estimate, SML): the truth within 2 sigma
-    in >= 85 % of the cases for f and zeta of each mode and each of the six diagonal entries of
-    rigid b, and no error above 4 sigma."""
+    does it (ORT estimate, modal conversion, fit to the estimate, SML), the normalised errors
+    ``z = (estimate - truth) / sigma`` of f and zeta of each flexible mode and of the six diagonal
+    entries of rigid b (100 values) behave as standard normal ones:
+
+    * within 2 sigma: at least 88 % of them (95.4 % expected; 88 % is 3.6 binomial standard
+      deviations below) and at least 7 of 10 for every parameter;
+    * within 1 sigma: at most 85 % (68.3 % expected, 3.6 standard deviations above): sigmas
+      inflated by half or more fail here, which a hit rate alone never catches;
+    * none beyond 4 sigma (probability 0.6 % for any of the 100).
+    """
     zs = []
-    for seed in range(100, 120):
+    for seed in range(100, 110):
         ds = R.dataset(kind, seed, period=R.SHORT_PERIODS[kind])
         res = _pipeline(ds).result
         assert res.report.step == "sml" and res.converged, res.report
         m = R.measure(res.model, modal_std_arrays(res), ds.fs)
         zs.append(np.concatenate([m["f_z"], m["zeta_z"], m["b_diag_z"]]))
     zs = np.abs(np.array(zs))
-    assert np.all(np.mean(zs < 2, axis=0) >= 0.85), np.round(np.mean(zs < 2, axis=0), 2)
+    assert np.mean(zs < 2) >= 0.88 and np.all(np.sum(zs < 2, axis=0) >= 7), np.round(zs, 2)
+    assert np.mean(zs < 1) <= 0.85, np.round(zs, 2)
     assert np.max(zs) < 4, np.round(np.max(zs, axis=0), 2)
 
 

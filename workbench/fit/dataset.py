@@ -262,12 +262,12 @@ def _restart_first_fit(result: FitResult, identified, frf, fs: float, options, s
     """Run both fits again when the first one stopped with its delay at the end of its interval.
 
     The fit to the subspace estimate searches the delay within the sample interval of the
-    start; a delay of more than that ends at the interval's end, where the first fit cannot
-    converge. Both fits are then run from the start with the delay in the middle of the next
-    interval; the new result is kept when it converged and its refinement's cost is not higher.
+    start; a delay of more than that ends at the interval's end (converged there or not).
+    Both fits are then run from the start with the delay in the middle of the next interval;
+    the new result is kept when it converged and its refinement's cost is not higher.
     """
-    first, start = result.reports[0], result.start
-    if first.converged or len(result.history) < 2:
+    start = result.start
+    if len(result.history) < 2:
         return result
     tau = float(np.mean(result.history[0].input_delay)) * fs
     began = float(np.mean(start.input_delay)) * fs

@@ -48,6 +48,11 @@ class FitWarning(UserWarning):
     """A fit stopped without converging; its best model is returned flagged."""
 
 
+#: Relative cost decrease per iteration at which the first fit (the refinement's start) stops
+#: by default (:func:`fit_modal`).
+START_TOL = 1e-6
+
+
 @dataclass(frozen=True, kw_only=True)
 class FitSettings:
     """Solver settings shared by both fits.
@@ -557,7 +562,12 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
         cleaned by :func:`workbench.fit.start.starting_model` against ``frf`` -- the start
         :func:`workbench.fit.dataset.fit_dataset` uses.
     settings, refine_settings : FitSettings, optional
-        Settings of the first fit and the output-error refinement (default: the same).
+        Settings of the first fit and the output-error refinement (given ``settings`` serve
+        both). By default the first fit, which only makes the refinement's start, stops at a
+        relative cost decrease of :data:`START_TOL` per iteration: on a noisy estimate its
+        Gauss-Newton steps otherwise crawl along poorly determined output coefficients for
+        their whole iteration limit, for a cost change of a few 1e-5; the refinement keeps
+        :class:`FitSettings`' tolerance.
     refine : "frf" or callable
         The refinement: ``"frf"``, the output error on ``G_hat`` weighted by its inverse
         variance (:func:`fit_to_frf`), or a function called as
@@ -576,7 +586,8 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
     if not (refine == "frf" or callable(refine)):
         raise ConfigError(f"refine: expected 'frf' or a refinement function (e.g. workbench.fit.sml.fit_sml), "
                           f"got {refine!r}")
-    settings = settings or FitSettings()
+    refine_settings = refine_settings or settings or FitSettings()
+    settings = settings or FitSettings(tol=START_TOL)
     model = _as_discrete(identified)
     fs = _fs(fs, model if model.is_discrete else None, frf)
     if start is None:
@@ -584,7 +595,7 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
     first = fit_to_model(identified, start, fs=fs, options=options, settings=settings)
     if callable(refine):
         return refine(first, frf, fs=fs, options=options)
-    return fit_to_frf(first, frf, fs=fs, options=options, settings=refine_settings or settings)
+    return fit_to_frf(first, frf, fs=fs, options=options, settings=refine_settings)
 
 
 def relative_frf_error(model: ModalModel, G_ref: np.ndarray, f_hz, fs: float | None = None) -> np.ndarray:
