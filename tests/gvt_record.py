@@ -70,23 +70,51 @@ def simulate(force: np.ndarray, *, cubic: float = 0.0, substeps: int = 8) -> np.
         _, y, _ = scipy.signal.dlsim(scipy.signal.cont2discrete((A, B, Cy, Dy), 1 / FS, method="zoh"), force)
         return y
     # the linear part exactly over each of ``substeps`` steps per sample, the mount's cubic force
-    # held over a step at the mean of its values before and after it (predictor-corrector)
+    # held over a step at the mean of its values before and after it (predictor-corrector). Only
+    # the mount's coordinate enters the cubic force, so the substeps of one sample run on it
+    # alone: from the state at the sample, x_j = Phi^j x_0 + S_j g_u f + sum_i Phi^(j-1-i) g_n F_i,
+    # and the state at the next sample follows from the forces F_i of the substeps.
     h = 1.0 / (FS * substeps)
     E = np.zeros((2 * n, 2))
     E[:, 0], E[n:, 1] = B[:, 0], -Mi[:, MOUNT_DOF]
     Phi, Gam = scipy.signal.cont2discrete((A, E, np.eye(2 * n), np.zeros((2 * n, 2))), h, method="zoh")[:2]
     g_u, g_n, m = Gam[:, 0], Gam[:, 1], MOUNT_DOF
+    q = substeps
+    powers = [np.eye(2 * n)]
+    for _ in range(q):
+        powers.append(Phi @ powers[-1])
+    R = np.array([powers[j][m] for j in range(q + 1)])  # e_m^T Phi^j, j = 0..q
+    S = np.array([sum((powers[i] @ g_u)[m] for i in range(j)) for j in range(q + 1)])  # e_m^T S_j g_u
+    H = np.array([(powers[d] @ g_n)[m] for d in range(q + 1)])  # e_m^T Phi^d g_n
+    Phi_q, S_q = powers[q], sum(powers[i] @ g_u for i in range(q))
+    G_n = np.column_stack([powers[q - 1 - i] @ g_n for i in range(q)])  # Phi^(q-1-i) g_n
     x = np.zeros(2 * n)
-    out = np.empty((force.size, 3))
     acc_rows, acc_b, acc_e = A[n:][list(ACC_DOFS)], B[n:, 0][list(ACC_DOFS)], Mi[list(ACC_DOFS), MOUNT_DOF]
-    for i, fi in enumerate(force):
-        out[i] = acc_rows @ x + acc_b * fi - acc_e * cubic * x[m] ** 3
-        for _ in range(substeps):
-            f0 = cubic * x[m] ** 3
-            base = Phi @ x + g_u * fi
-            x_m = base[m] + g_n[m] * f0
-            x = base + g_n * (0.5 * (f0 + cubic * x_m**3))
-    return out
+    RS = np.column_stack([R, S])  # [e_m^T Phi^j, e_m^T S_j g_u]
+    step = np.column_stack([Phi_q, S_q, G_n])  # x_q = [Phi^q, S_q, G_n] [x_0; f; F]
+    Hl, gm = H.tolist(), float(g_n[m])
+    xs = np.empty((force.size, 2 * n))
+    mount = np.empty(force.size)
+    z = np.empty(2 * n + 1 + q)
+    for i, fi in enumerate(force.tolist()):
+        xs[i] = x
+        z[: 2 * n] = x
+        z[2 * n] = fi
+        free = (RS @ z[: 2 * n + 1]).tolist()  # the mount coordinate at substeps 0..q without the cubic force
+        xm = free[0]
+        mount[i] = xm
+        F: list[float] = []
+        for j in range(q):
+            f0 = cubic * xm**3
+            base = free[j + 1]  # e_m^T (Phi x_j + g_u f)
+            for k in range(j):
+                base += Hl[j - k] * F[k]
+            x_pred = base + gm * f0
+            F.append(0.5 * (f0 + cubic * x_pred**3))
+            xm = base + gm * F[j]
+        z[2 * n + 1 :] = F
+        x = step @ z
+    return xs @ acc_rows.T + np.outer(force, acc_b) - np.outer(cubic * mount**3, acc_e)
 
 
 def record(n_periods: int = 4, *, cubic: float = 0.0, noise: float = 0.01, seed: int = 0) -> dict:

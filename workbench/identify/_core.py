@@ -14,7 +14,7 @@ from .._checks import names as _names
 from ..errors import IdentificationError, ModelError
 from ..models import StateSpaceModel
 from ..periodicity import MAX_SPREAD, period_spread
-from ._order import OrderSelection, order_by_validation, reestimate_stable
+from ._order import OrderSelection, balanced_truncations, order_by_validation, reestimate_stable
 from ._projection import is_periodic, project_onto_excitation, project_periodic
 from ._subspace import (
     DeterministicData,
@@ -22,6 +22,7 @@ from ._subspace import (
     SubspaceFit,
     default_horizon,
     model_of_order,
+    simulation_vaf,
     subspace_step,
     subspace_svd,
 )
@@ -619,13 +620,30 @@ def _estimate(prepared: _Prepared, fs: float, i: int, settings: IdentifySettings
     if selection is None:
         return subspace_step(data, fs=fs, horizon=i, **opts, **extra), None
     svd = subspace_svd(data, fs=fs, horizon=i, weighting=settings.weighting, progress=settings.progress)
-    n = min(selection.order, svd.n_max)
+    n = min(selection.estimated_order or selection.order, svd.n_max)
     est, n_used, note = reestimate_stable(svd, n, feedthrough=settings.feedthrough, bd_weighting=bd_weighting,
                                           stable_beyond_hz=stable, tolerance=selection.details["tolerance"])
-    cap = "" if n == selection.order else (f"order: the validated order {selection.order} is capped at {n}, the "
-                                           f"most the whole record's horizon {i} supports")
-    fit = SubspaceFit(model=est.model, singular_values=svd.s, order=n_used, order_auto=selection.order,
-                      fit_percent=est.fit_percent, order_note="; ".join(x for x in (selection.note, cap, note) if x))
+    cap = "" if n == (selection.estimated_order or selection.order) else (
+        f"order: the validated order {selection.estimated_order} is capped at {n}, the most the whole record's "
+        f"horizon {i} supports")
+    model, fit_percent, order = est.model, est.fit_percent, n_used
+    if selection.order < n_used:
+        k = selection.order
+        truncated = balanced_truncations(est.model, [k])
+        if truncated is not None and k in truncated[0]:
+            model, order = truncated[0][k], k
+            fit_percent = simulation_vaf(model, data.u, data.y)
+        direct, n_direct, note_direct = reestimate_stable(svd, k, feedthrough=settings.feedthrough,
+                                                          bd_weighting=bd_weighting, stable_beyond_hz=stable,
+                                                          tolerance=selection.details["tolerance"])
+        if order != k or np.mean(direct.fit_percent) > np.mean(fit_percent):
+            # the direct estimate of as many states simulates the whole record better than the truncation
+            model, fit_percent, order = direct.model, direct.fit_percent, n_direct
+            note = "; ".join(x for x in (f"order: the order-{k} estimate on the whole record simulates it better "
+                                         f"(VAF {np.mean(direct.fit_percent):.2f} %) than the truncation of the "
+                                         f"order-{n_used} estimate; it is kept", note_direct) if x)
+    fit = SubspaceFit(model=model, singular_values=svd.s, order=order, order_auto=selection.order,
+                      fit_percent=fit_percent, order_note="; ".join(x for x in (selection.note, cap, note) if x))
     return fit, selection
 
 

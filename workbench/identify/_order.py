@@ -2,10 +2,17 @@
 
 :func:`order_by_validation`: the subspace step on all but a held-out part of every experiment
 (its last part, then its first), the simulation of the held-out part (initial state by least
-squares, :func:`~workbench.identify.simulation_vaf`) for every candidate order; the smallest
-order whose held-out error is not significantly above the smallest one is chosen, then
-re-estimated on the whole record (:func:`reestimate_stable`). The criterion per candidate order
-is the evidence (:class:`OrderSelection`).
+squares, :func:`~workbench.identify.simulation_vaf`) for every candidate order. The estimate that
+simulates the held-out parts best is also balanced-truncated to every smaller number of states
+(:func:`balanced_truncations`): on a short noisy record the subspace estimate of a low order is
+biased, while the truncation of a higher-order estimate keeps what it predicts. For every number
+of states the better of the two (direct estimate or truncation) is its score; the smallest number
+of states whose held-out error is above the smallest by at most one standard error of the paired
+difference (:func:`paired_error_se`, the one-standard-error rule of cross-validation) and
+:data:`VALIDATION_MIN_GAIN_PERCENT` is chosen, then made the same way from the whole record
+(:func:`reestimate_stable`, the truncation if it simulates the record better than the direct
+estimate of as many states). The criterion per candidate order is the evidence
+(:class:`OrderSelection`).
 
 A candidate with poles outside the unit circle (the structure is stable) is reflected into it
 only when the reflected model simulates the held-out part no worse; otherwise it is no
@@ -17,7 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 
+from ..models import StateSpaceModel
 from ._subspace import (
     DeterministicData,
     OrderEstimate,
@@ -28,18 +37,24 @@ from ._subspace import (
     subspace_svd,
 )
 
-__all__ = ["OrderSelection", "order_by_validation", "reestimate_stable", "VALIDATION_FRACTION",
-           "VALIDATION_MIN_SAMPLES", "VALIDATION_MIN_GAIN_PERCENT", "error_tolerance"]
+__all__ = ["OrderSelection", "order_by_validation", "reestimate_stable", "balanced_truncations", "paired_error_se",
+           "VALIDATION_FRACTION", "VALIDATION_MIN_SAMPLES", "VALIDATION_MIN_GAIN_PERCENT", "VALIDATION_STANDARD_ERRORS",
+           "error_tolerance"]
 
 #: Fraction of every experiment's samples held out by :func:`order_by_validation`: its last part
 #: (estimated on the rest), and then its first part (estimated on the rest).
 VALIDATION_FRACTION = 0.2
-#: An order is worth its states only when it lowers the held-out error by more than two standard
-#: errors and by more than this (percent of the output power, VAF points): finer differences
-#: are far below what the use of a model tells apart (short-record comparisons are made at 1 point).
+#: More states are worth it only when they lower the held-out error by more than
+#: :data:`VALIDATION_STANDARD_ERRORS` standard errors of the paired difference and by more than this
+#: (percent of the output power, VAF points): finer differences are far below what the use of a
+#: model tells apart (short-record comparisons are made at 1 point).
 VALIDATION_MIN_GAIN_PERCENT = 0.1
 #: Fewer held-out samples than this per experiment: no validation (the singular-value rule).
 VALIDATION_MIN_SAMPLES = 40
+#: The one-standard-error rule (Hastie, Tibshirani and Friedman, *The Elements of Statistical
+#: Learning*, 7.10): the most parsimonious model whose cross-validated error is within one standard
+#: error of the smallest; here the standard error of the paired difference of the two errors.
+VALIDATION_STANDARD_ERRORS = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,8 +77,16 @@ class OrderSelection:
     reflected : tuple of int
         Candidate orders whose poles outside the unit circle were reflected into it, the
         reflected model simulating no worse (poles within their uncertainty of the circle).
+    estimated_order : int
+        The order of the estimate the chosen model is made from: ``order`` for a direct estimate,
+        the best-scoring order when the chosen model is its balanced truncation.
+    reduced_values : tuple of float or None
+        Held-out simulation VAF (percent) of the best-scoring estimate balanced-truncated to
+        1, 2, ... states (None: no truncation of that size).
     details : dict
-        Held-out samples, estimation samples, horizon, tolerance, best order.
+        Held-out samples, estimation samples, horizon, tolerance (the relative one used to accept
+        a reflection), paired_tolerance (the chosen size's margin, relative error power), best
+        order, route (``"estimate"`` or ``"truncation"``).
     note : str
         One sentence for the notes.
     """
@@ -74,6 +97,8 @@ class OrderSelection:
     values: tuple[float | None, ...]
     unstable: tuple[int, ...] = ()
     reflected: tuple[int, ...] = ()
+    estimated_order: int = 0
+    reduced_values: tuple[float | None, ...] = ()
     details: dict = field(default_factory=dict)
     note: str = ""
 
@@ -84,23 +109,26 @@ class OrderSelection:
 
         return {"criterion": self.criterion, "order": int(self.order), "orders": [int(n) for n in self.orders],
                 "values": [num(v) for v in self.values], "unstable": [int(n) for n in self.unstable],
-                "reflected": [int(n) for n in self.reflected],
+                "reflected": [int(n) for n in self.reflected], "estimated_order": int(self.estimated_order),
+                "reduced_values": [num(v) for v in self.reduced_values],
                 **{k: (num(v) if isinstance(v, float) else v) for k, v in self.details.items()}}
 
 
 def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max_order: int | None,
                         weighting: str, feedthrough: bool, bd_weighting: str, stable_beyond_hz: float | None,
                         horizon_for: callable) -> OrderSelection | None:
-    """The order whose estimate on the first part of the record simulates the held-out last part
-    best.
+    """The smallest number of states that simulates the held-out parts of the record as well as
+    the best estimate (see the module's description).
 
-    The last :data:`VALIDATION_FRACTION` of every experiment is held out. For each candidate
-    order (1 up to what the estimation part's horizon supports, at most ``max_order``) the
-    subspace model is estimated on the first part and simulated on the held-out part
-    (initial state by least squares); the score is the held-out error power relative to the
-    output power, summed over the outputs. The smallest order whose error power is within
-    :func:`validation_tolerance` of the smallest is chosen. With ``stable_beyond_hz`` (a stable
-    structure) an estimate with poles outside the unit circle is no candidate.
+    The last :data:`VALIDATION_FRACTION` of every experiment is held out, then the first. For each
+    candidate order (1 up to what the estimation part's horizon supports, at most ``max_order``)
+    the subspace model is estimated on the rest and simulated on the held-out part (initial state
+    by least squares); the score is the held-out error power relative to the output power,
+    averaged over the outputs and the two folds. The best-scoring estimate (order
+    ``estimated_order`` of the result when the truncation is chosen) is balanced-truncated to
+    every smaller number of states and scored the same way (``reduced_values``). With
+    ``stable_beyond_hz`` (a stable structure) an estimate with poles outside the unit circle is
+    no candidate unless its reflection simulates the held-out part no worse.
 
     ``horizon_for(n_samples)`` gives the horizon for an estimation part of that length. Returns
     None when the record is too short to hold out :data:`VALIDATION_MIN_SAMPLES` samples.
@@ -130,18 +158,21 @@ def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max
     reflected: list[int] = []
     kw = dict(feedthrough=feedthrough, bd_weighting=bd_weighting, stable_beyond_hz=stable_beyond_hz)
     tol_reflect = 2.0 * np.sqrt(2.0 / (E * 2 * n_val * l))  # two standard errors of a white residual's power
+    used: dict[tuple[int, int], StateSpaceModel] = {}  # the model scored, per (order, fold)
     for n in orders:
-        errs = []
-        for svd, (_, val_part) in zip(svds, folds):
+        errs: list[float] | None = []
+        for f, (svd, (_, val_part)) in enumerate(zip(svds, folds)):
             u_val, y_val = data.u[:, val_part], data.y[:, val_part]
             cand = model_of_order(svd, n, reflect=False, **kw)
             err = _error(cand, u_val, y_val)
+            used[(n, f)] = cand.model
             if cand.unstable:
-                err_refl = _error(model_of_order(svd, n, reflect=True, **kw), u_val, y_val)
+                refl = model_of_order(svd, n, reflect=True, **kw)
+                err_refl = _error(refl, u_val, y_val)
                 if not err_refl <= err * (1.0 + tol_reflect):  # the reflection changes what the model predicts
                     errs = None
                     break
-                err = err_refl
+                err, used[(n, f)] = err_refl, refl.model
                 if n not in reflected:
                     reflected.append(n)
             dof = u_val.shape[0] * u_val.shape[1] * y_val.shape[2]
@@ -160,17 +191,71 @@ def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max
     finite = [(e, n) for e, n in zip(errors, orders) if e is not None and np.isfinite(e)]
     if not finite:
         return None
-    best = min(e for e, _ in finite)
-    n_best = min(finite)[1]
-    res = [_validation_residual(model_of_order(svd, n_best, reflect=True, **kw).model, data.u[:, val_part],
-                                data.y[:, val_part]) for svd, (_, val_part) in zip(svds, folds)]
-    tol = error_tolerance(np.concatenate(res, axis=1))
-    chosen = min(n for e, n in finite if e <= best * (1.0 + tol) + VALIDATION_MIN_GAIN_PERCENT / 100.0)
+    n_est = min(finite)[1]
+    # the estimate that predicts best, balanced-truncated to every lower order, on the same folds
+    reduced: list[float | None] = []
+    fold_models = [used[(n_est, f)] for f in range(len(svds))]
+    truncations = [balanced_truncations(M, range(1, n_est + 1)) for M in fold_models]
+    for k in range(1, n_est + 1):
+        errs = []
+        for tr, (_, val_part) in zip(truncations, folds):
+            if tr is None or k not in tr[0]:
+                errs = None
+                break
+            u_val, y_val = data.u[:, val_part], data.y[:, val_part]
+            dof = u_val.shape[0] * u_val.shape[1] * y_val.shape[2]
+            errs.append(_error_of(tr[0][k], u_val, y_val) * dof / max(dof - k, 1))
+        err = float(np.mean(errs)) if errs is not None else np.inf
+        reduced.append(100.0 * (1.0 - err) if np.isfinite(err) else None)
+    # per number of states k: the direct order-k estimate or the truncated order-n_est one, whichever
+    # simulates the held-out parts better
+    direct = {n: e for e, n in finite}
+    score: dict[int, tuple[float, str]] = {}
+    for k in range(1, n_est + 1):
+        opts = [(direct[k], "estimate")] if k in direct else []
+        if reduced[k - 1] is not None:
+            opts.append(((100.0 - reduced[k - 1]) / 100.0, "truncation"))
+        if opts:
+            score[k] = min(opts)
+    best = min(e for e, _ in score.values())
+    k_best = min(k for k, (e, _) in score.items() if e == best)
+
+    def fold_model(k: int, route: str, f: int):
+        if route == "truncation":
+            return truncations[f][0][k]
+        return used[(k, f)]
+
+    def residuals(k: int) -> list[np.ndarray | None]:
+        return [simulation_residual(fold_model(k, score[k][1], f), data.u[:, v], data.y[:, v])
+                for f, (_, v) in enumerate(folds)]
+
+    ref = residuals(k_best)
+    scaled_ref = [np.zeros_like(data.y[:, v]) if r is None else
+                  r / np.maximum(np.sqrt(np.mean(r**2, axis=(0, 1))), 1e-300) for r, (_, v) in zip(ref, folds)]
+    reflect_tol = error_tolerance(np.concatenate(scaled_ref, axis=1))
+    gain = VALIDATION_MIN_GAIN_PERCENT / 100.0
+    chosen, tol = k_best, 0.0
+    for k in sorted(score):
+        if k >= k_best:
+            break
+        diff = score[k][0] - best
+        if diff > 0.5:  # far worse than the best: no test needed
+            continue
+        se = paired_error_se(residuals(k), ref, [data.y[:, v] for _, v in folds])
+        if diff <= VALIDATION_STANDARD_ERRORS * se + gain:
+            chosen, tol = k, VALIDATION_STANDARD_ERRORS * se
+            break
+    route = score[chosen][1]
+    v_chosen = 100.0 * (1.0 - score[chosen][0])
+    how = (f"balanced-truncated to {chosen} states it gives {v_chosen:.2f} %" if route == "truncation" else
+           f"the order-{chosen} estimate gives {v_chosen:.2f} %")
     note = (f"order: {chosen} chosen by validation (estimated on {N - n_val} samples of each experiment, simulated "
-            f"on the {n_val} held out, the last and then the first: VAF {vafs[orders.index(chosen)]:.2f} %, the best "
-            f"{vafs[orders.index(n_best)]:.2f} % at order {n_best}; the smallest order within two standard errors, "
-            f"{100 * tol:.1f} %, and {VALIDATION_MIN_GAIN_PERCENT:g} point of the smallest held-out error), then "
-            f"estimated on the whole record")
+            f"on the {n_val} held out, the last and then the first: the order-{n_est} estimate simulates them best, "
+            f"VAF {vafs[orders.index(n_est)]:.2f} %; {how}, the smallest number of states whose held-out error is "
+            f"above the smallest by at most {VALIDATION_STANDARD_ERRORS:g} standard error(s) of the paired "
+            f"difference, {100 * tol:.2f} points, and {VALIDATION_MIN_GAIN_PERCENT:g} point), "
+            + (f"then estimated at order {n_est} on the whole record and truncated to {chosen} states"
+               if route == "truncation" else "then estimated on the whole record"))
     if unstable:
         note += (f"; orders {_ranges(unstable)} had poles outside the unit circle whose reflection simulates "
                  f"worse and were no candidates")
@@ -179,26 +264,107 @@ def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max
                  f"simulation no worse)")
     return OrderSelection(criterion="validation", order=chosen, orders=orders, values=tuple(vafs),
                           unstable=tuple(unstable), reflected=tuple(reflected),
+                          estimated_order=n_est if route == "truncation" else chosen,
+                          reduced_values=tuple(reduced),
                           details={"estimation_samples": int(N - n_val), "validation_samples": int(n_val),
-                                   "horizon": int(i_est), "tolerance": float(tol), "best_order": int(n_best)},
+                                   "horizon": int(i_est), "tolerance": float(reflect_tol),
+                                   "paired_tolerance": float(tol),
+                                   "best_order": int(n_est), "route": route},
                           note=note)
+
+
+def balanced_truncations(model: StateSpaceModel, orders) -> tuple[dict[int, StateSpaceModel], np.ndarray] | None:
+    """Balanced truncations of a stable discrete ``model`` to each of ``orders``, and its Hankel
+    singular values.
+
+    The square-root method: the Gramians ``P``, ``Q`` from the discrete Lyapunov equations
+    ``P = A P A^T + B B^T``, ``Q = A^T Q A + C^T C``, factored ``P = Lp Lp^T``, ``Q = Lq Lq^T``;
+    ``Lq^T Lp = U S V^T``; the order-``k`` model is ``(Ti A T, Ti B, C T, D)`` with
+    ``T = Lp V_k S_k^-1/2`` and ``Ti = S_k^-1/2 U_k^T Lq^T``. Orders whose Hankel singular value is
+    zero (to round-off) are left out. Returns None for a model with a pole on or outside the
+    unit circle (no Gramians) or a non-finite result.
+
+    Examples
+    --------
+    >>> A = np.diag([0.9, 0.5]); B = np.array([[1.0], [0.01]]); C = np.array([[1.0, 1.0]])
+    >>> tr, hsv = balanced_truncations(StateSpaceModel(A, B, C, np.zeros((1, 1)), 1.0), [1])
+    >>> round(float(tr[1].A[0, 0]), 3), bool(hsv[1] < 1e-2 * hsv[0])
+    (0.9, True)
+    """
+    A, B, C, D = model.A, model.B, model.C, model.D
+    n = A.shape[0]
+    if n == 0 or not np.all(np.isfinite(A)) or np.max(np.abs(np.linalg.eigvals(A))) >= 1.0:
+        return None
+    try:
+        P = scipy.linalg.solve_discrete_lyapunov(A, B @ B.T)
+        Q = scipy.linalg.solve_discrete_lyapunov(A.T, C.T @ C)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
+        return None
+    Lp, Lq = _psd_factor(P), _psd_factor(Q)
+    U, hsv, Vt = np.linalg.svd(Lq.T @ Lp)
+    out: dict[int, StateSpaceModel] = {}
+    for k in orders:
+        if not 1 <= k <= n or hsv[k - 1] <= 1e-12 * hsv[0]:
+            continue
+        scale = 1.0 / np.sqrt(hsv[:k])
+        T = (Lp @ Vt[:k].T) * scale[None, :]
+        Ti = (U[:, :k] * scale[None, :]).T @ Lq.T
+        out[int(k)] = StateSpaceModel(Ti @ A @ T, Ti @ B, C @ T, D, model.dt, input_names=model.input_names,
+                                      output_names=model.output_names)
+    return out, hsv
+
+
+def _psd_factor(P: np.ndarray) -> np.ndarray:
+    """``L`` with ``L L^T = P`` for a symmetric positive semi-definite ``P`` (negative round-off
+    eigenvalues set to zero)."""
+    ev, V = np.linalg.eigh(0.5 * (P + P.T))
+    return V * np.sqrt(np.maximum(ev, 0.0))[None, :]
 
 
 def _error(est: OrderEstimate, u: np.ndarray, y: np.ndarray) -> float:
     """Simulation error power of ``est`` on the held-out ``u``, ``y`` relative to the output power
     (initial state by least squares, :func:`~workbench.identify.simulation_vaf`), averaged over the
     outputs; ``inf`` when the simulation overflows."""
-    vaf = simulation_vaf(est.model, u, y)
+    return _error_of(est.model, u, y)
+
+
+def _error_of(model: StateSpaceModel, u: np.ndarray, y: np.ndarray) -> float:
+    """:func:`_error` of a model."""
+    vaf = simulation_vaf(model, u, y)
     return float(np.mean(1.0 - vaf / 100.0)) if np.all(np.isfinite(vaf)) else np.inf
 
 
-def _validation_residual(model, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The simulation residual on ``u``, ``y`` (:func:`~workbench.identify._subspace.simulation_residual`),
-    each output scaled by its rms, ``(n_exp, n_samples, l)``."""
-    r = simulation_residual(model, u, y)
-    if r is None:
-        return np.zeros_like(np.asarray(y, float))
-    return r / np.maximum(np.sqrt(np.mean(r**2, axis=(0, 1))), 1e-300)
+def paired_error_se(res: list[np.ndarray | None], ref: list[np.ndarray | None], ys: list[np.ndarray]) -> float:
+    """The standard error of the difference of two models' held-out errors (relative error power,
+    averaged over the outputs and the folds), from their residuals on the same held-out parts.
+
+    Per fold the difference ``d_t = mean_c (r_t,c^2 - ref_t,c^2) / P_c`` (``P_c`` the output's power)
+    has the variance of its mean ``(1 / N) sum_|j|<L (1 - |j| / L) gamma_j`` (its autocovariance
+    with Bartlett weights, ``L = N / 4``: the residuals of lightly damped modes are narrow-band and
+    their squares correlated over many samples; divided by ``1 - L / N``, the bias of the
+    mean-removed estimate for a white ``d``); the folds' means are averaged. A common residual
+    component (the noise, what neither model explains) cancels in ``d``: the paired difference
+    is far better determined than either error. ``inf`` when a residual is missing (an overflow).
+    """
+    var = 0.0
+    for r, q, y in zip(res, ref, ys):
+        if r is None or q is None:
+            return float("inf")
+        yc = y - y.mean(axis=(0, 1))
+        power = np.maximum(np.mean(yc**2, axis=(0, 1)), 1e-300)
+        d = np.mean((r**2 - q**2) / power, axis=2)  # (E, N)
+        E, N = d.shape
+        d = d - d.mean()
+        L = max(N // 4, 1)
+        F = np.fft.rfft(d, n=2 * N, axis=1)
+        gamma = np.fft.irfft(np.abs(F) ** 2, n=2 * N, axis=1)[:, :L].sum(axis=0) / (E * N)
+        w = 1.0 - np.arange(L) / L
+        # removing the mean lowers the estimate by the factor 1 - L / N (white d): undone
+        est = float(gamma[0] + 2.0 * np.sum(w[1:] * gamma[1:])) / (1.0 - L / N)
+        var += max(est, float(gamma[0]) / N) / (E * N)
+    return float(np.sqrt(var) / len(res))
 
 
 def error_tolerance(residual: np.ndarray) -> float:
