@@ -202,6 +202,32 @@ def test_start_at_its_damping_bound_is_moved_inside():
         assert block.lower[0] < 0 < block.upper[0] and lo < block.start[0] < hi, (zeta, kind)
 
 
+def test_a_resonance_estimated_just_unstable_starts_mirrored_not_dropped():
+    """The 7.32 Hz mode of the record with a cubic mount came out of the subspace step with damping
+    -0.0004 and was dropped from the fit's start (one mode fewer, 11 % off): a resonance no more
+    unstable than the lightest mode is stable starts with its damping mirrored, with a note; one
+    far more unstable (-0.05 here) and one below the lowest resonance are still dropped."""
+    from workbench.fit.start import starting_model
+    from workbench.models import ModalModel
+
+    f = np.array([2.0, 3.9, 7.32, 8.0, 9.18])
+    zeta = np.array([-0.001, 0.01, -0.0004, -0.05, 0.0035])
+    m = ModalModel(2 * np.pi * f, zeta, np.ones((5, 1)), np.ones((1, 5)), np.zeros((1, 5)),
+                   kinds=("flexible",) * 5)
+
+    class Lines:
+        f_hz = np.linspace(2.0, 15.0, 50)
+        G = np.zeros((50, 1, 1), complex)
+
+    start, notes = starting_model(m, Lines, 400.0, rigid="none")
+    kept = sorted(start.frequency_hz)
+    np.testing.assert_allclose(kept, [3.9, 7.32, 9.18])
+    i = int(np.argmin(np.abs(start.frequency_hz - 7.32)))
+    assert start.zeta[i] == pytest.approx(0.0004)
+    assert any("7.32 Hz) estimated with damping -0.0004 (just unstable)" in n for n in notes), notes
+    assert sum(n.startswith("dropped mode") for n in notes) == 2, notes
+
+
 def test_every_json_number_finite_or_null():
     """'Out of range float values are not JSON compliant': NaN of a band without lines."""
     from workbench.fit.dataset import error_bands
@@ -325,3 +351,35 @@ def test_gvt_record_goes_through_every_command(gvt_chain):
     assert any("outputs: acceleration" in n for n in fit["start_notes"])
     assert gvt_chain["gap"][1]["effects"] == []
     assert "rigid modes: 0" in gvt_chain["modal"][1]
+
+
+# -- the same record with a cubic spring at one mount -------------------------------------------------
+#: The cubic mount's stiffness of the fast check (N/m^3): the steady-state accelerations differ
+#: from the linear structure's by 2.0 % rms (noise-free), the distortion on the excited lines is
+#: 380 times the noise left after averaging six periods: a percent-level distortion, as a
+#: hardening mount shows at a test's upper excitation levels, far above the record's noise.
+#: ``tests/eval_gvt_cubic.py`` scans 1e2-1e5 (docs/fit.md: where the check holds and where not).
+CUBIC_MOUNT = 1e3
+
+
+@pytest.fixture(scope="module")
+def gvt_cubic_chain(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gvt_cubic")
+    csv = gvt_record.write_csv(d / "record.csv", gvt_record.record(7, cubic=CUBIC_MOUNT, seed=0))
+    cols = ["--open-loop", "--inputs", "force", "--outputs", "acc1,acc2,acc3", "--period", str(gvt_record.PERIOD)]
+    code, text, err = run("fit", csv, *cols, "--out", d / "fit.npz", "--quiet", "--json")
+    return code, json.loads(text) if code in (0, 1) else None, err
+
+
+def test_gvt_record_with_a_cubic_mount_same_modes_and_not_consistent(gvt_cubic_chain):
+    """Done when: the record with a cubic spring at one mount gives the same modes within 1 % and
+    a fit that says it is NOT consistent, without crashing (``fit`` with default options, which
+    identifies first; identify, modal and gap on such records: ``tests/eval_gvt_cubic.py`` and
+    ``tests/eval_gvt_record.py``)."""
+    code, fit, err = gvt_cubic_chain
+    assert code == 0, err
+    assert fit["status"] == "converged" and fit["consistent"] is False and fit["cost_per_dof"] > 3.0
+    flex = sorted((m for m in fit["modes"] if m["kind"] == "flexible"), key=lambda m: m["frequency_hz"])
+    assert len(flex) == 6 and not [m for m in fit["modes"] if m["kind"] == "rigid"]
+    for (f0, _), m in zip(gvt_record.true_modes(), flex):
+        assert abs(m["frequency_hz"] / f0 - 1) < 0.01, (f0, m)

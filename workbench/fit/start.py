@@ -163,6 +163,7 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
     """
     wanted = _rigid_count(rigid)
     integrating = ("rigid", "viscous")
+    modal, mirrored = _mirror_unstable_resonances(modal, fs, max_damping)
     keep = [i for i in range(modal.n_modes) if modal.kinds[i] in integrating or (
         modal.kinds[i] == "flexible" and 0 < modal.zeta[i] <= max_damping and 0 < modal.frequency_hz[i] < 0.5 * fs)]
     near: list[int] = []
@@ -172,7 +173,7 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
         if evidence["poles_within"] // 2 < min(modal.n_outputs, modal.n_inputs):
             near = [i for i in keep if modal.kinds[i] == "flexible" and modal.frequency_hz[i] < 2 * evidence["tol_hz"]]
         keep = [i for i in keep if i not in near]
-    notes, fragments = [], []
+    notes, fragments = list(mirrored), []
     kept_flex = [modal.frequency_hz[i] for i in keep if modal.kinds[i] not in integrating]
     f_low = min(kept_flex) if kept_flex else 0.5 * fs
     for i in range(modal.n_modes):
@@ -228,6 +229,37 @@ def starting_model(modal: ModalModel, frf, fs: float, *, max_damping: float = LI
         else:
             notes.append(f"rigid modes: the conversion's {n_conv} removed")
     return start, notes
+
+
+def _mirror_unstable_resonances(modal: ModalModel, fs: float, max_damping: float) -> tuple[ModalModel, list[str]]:
+    """Resonances of the conversion estimated just unstable get the mirrored damping ``|zeta|``
+    (at least ten times the fit's lower damping bound), with a note.
+
+    Just unstable: a damping ratio in ``[-zeta_min, 0]``, ``zeta_min`` the smallest damping of
+    the lightly damped resonances (``0 < zeta <= max_damping``, below Nyquist), at or above the
+    lowest of them in frequency. Such a mode is no more unstable than the lightest mode of the
+    structure is stable: its damping is within its uncertainty of zero (biased, e.g., by a
+    nonlinear distortion), it is a mode of the structure, not something to drop; the fit then
+    finds its damping. Below the lowest resonance such poles are fragments of a rigid cluster,
+    and more negative damping is no light damping (:func:`starting_model` drops both)."""
+    from .structure import ZETA_BOUNDS
+
+    z, f = np.asarray(modal.zeta, float), np.asarray(modal.frequency_hz, float)
+    flex = [i for i in range(modal.n_modes) if modal.kinds[i] == "flexible" and 0 < f[i] < 0.5 * fs]
+    damped = [i for i in flex if 0 < z[i] <= max_damping]
+    if not damped:
+        return modal, []
+    zeta_min, f_min = min(z[i] for i in damped), min(f[i] for i in damped)
+    idx = [i for i in flex if -zeta_min <= z[i] <= 0 and f[i] >= f_min]
+    if not idx:
+        return modal, []
+    zeta = z.copy()
+    notes = []
+    for i in idx:
+        zeta[i] = max(abs(z[i]), ZETA_BOUNDS["flexible"][0] * 10)
+        notes.append(f"mode {modal.mode_names[i]} ({f[i]:.4g} Hz) estimated with damping {z[i]:.3g} (just unstable): "
+                     f"started at {zeta[i]:.3g}, mirrored; the fit finds its damping")
+    return dataclasses.replace(modal, zeta=zeta), notes
 
 
 def _renumber(model: ModalModel) -> tuple[ModalModel, list[tuple[str, str]]]:
