@@ -48,12 +48,10 @@ def records(names):
 
         from workbench.data import Dataset
 
-        rec = gvt_record.record(7, seed=0)
-        P = gvt_record.PERIOD
-        sl = slice(P, None)  # the first period is a transient
-        f = rec["force"][sl, None]
-        out.append(("ground-vibration record (linear, 6 periods)",
-                    Dataset(fs=gvt_record.FS, r=f, u=f, y=rec["acc"][sl], period=P, r_entry="input"), 12))
+        rec = gvt_record.record(8, seed=0)  # the first period a transient, detected and dropped
+        f = rec["force"][:, None]
+        out.append(("ground-vibration record (linear, 8 periods, the first a transient)",
+                    Dataset(fs=gvt_record.FS, r=f, u=f, y=rec["acc"], period=gvt_record.PERIOD, r_entry="input"), 12))
     if "two_modes" in names:
         import test_real_records as trr
 

@@ -60,9 +60,15 @@ def test_the_choice_and_its_evidence_are_in_the_notes(draws):
         sel = r["auto"].diagnostics["order_selection"]
         assert sel["criterion"] == "validation" and sel["order"] == r["auto"].order_auto
         assert len(sel["orders"]) == len(sel["values"]) and r["auto"].order_auto in sel["orders"]
-        chosen = sel["values"][sel["orders"].index(sel["order"])]
-        best = max(v for v in sel["values"] if v is not None)
+        # the chosen size's held-out VAF: of the direct estimate or of the best estimate's truncation
+        if sel["route"] == "truncation":
+            assert sel["estimated_order"] > sel["order"]
+            chosen = sel["reduced_values"][sel["order"] - 1]
+        else:
+            chosen = sel["values"][sel["orders"].index(sel["order"])]
+        best = max(v for v in sel["values"] + sel["reduced_values"] if v is not None)
         assert chosen is not None and chosen <= best + 1e-12
+        assert len(sel["reduced_values"]) == sel["best_order"]
         assert any(note.startswith("order: ") and "validation" in note for note in r["auto"].notes)
 
 

@@ -163,11 +163,11 @@ def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max
         errs: list[float] | None = []
         for f, (svd, (_, val_part)) in enumerate(zip(svds, folds)):
             u_val, y_val = data.u[:, val_part], data.y[:, val_part]
-            cand = model_of_order(svd, n, reflect=False, **kw)
+            cand = model_of_order(svd, n, reflect=False, simulate=False, **kw)
             err = _error(cand, u_val, y_val)
             used[(n, f)] = cand.model
             if cand.unstable:
-                refl = model_of_order(svd, n, reflect=True, **kw)
+                refl = model_of_order(svd, n, reflect=True, simulate=False, **kw)
                 err_refl = _error(refl, u_val, y_val)
                 if not err_refl <= err * (1.0 + tol_reflect):  # the reflection changes what the model predicts
                     errs = None
@@ -213,7 +213,7 @@ def order_by_validation(data: DeterministicData, *, fs: float, horizon: int, max
     score: dict[int, tuple[float, str]] = {}
     for k in range(1, n_est + 1):
         opts = [(direct[k], "estimate")] if k in direct else []
-        if reduced[k - 1] is not None:
+        if reduced[k - 1] is not None and k < n_est:  # at n_est the truncation is the estimate itself
             opts.append(((100.0 - reduced[k - 1]) / 100.0, "truncation"))
         if opts:
             score[k] = min(opts)

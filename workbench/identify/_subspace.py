@@ -892,9 +892,11 @@ def unstable_poles(A: np.ndarray, fs: float, beyond_hz: float) -> tuple[int, flo
 
 
 def model_of_order(svd: SubspaceSVD, n: int, *, feedthrough: bool = True, bd_weighting: str = "relative",
-                   stable_beyond_hz: float | None = None, reflect: bool = True) -> OrderEstimate:
+                   stable_beyond_hz: float | None = None, reflect: bool = True,
+                   simulate: bool = True) -> OrderEstimate:
     """The order-``n`` model of a :class:`SubspaceSVD`: ``A``, ``C`` from the shift invariance,
-    ``B``, ``D`` by least squares in the frequency domain, and its simulation VAF on the data.
+    ``B``, ``D`` by least squares in the frequency domain, and its simulation VAF on the data
+    (NaN with ``simulate=False``, for a caller that scores the model on other data).
 
     With ``stable_beyond_hz`` the poles outside the unit circle farther than that from ``z = 1``
     are counted (``unstable``) and, with ``reflect``, reflected into it
@@ -927,6 +929,8 @@ def model_of_order(svd: SubspaceSVD, n: int, *, feedthrough: bool = True, bd_wei
                             input_names=data.input_names, output_names=data.output_names)
     if svd.circulant:  # periodic steady state: the line residual is the simulation error (Parseval)
         vaf = 100.0 * (1.0 - (1.0 - bd.fit_percent / 100.0) ** 2)
+    elif not simulate:
+        vaf = np.full(l, np.nan)
     else:
         vaf = simulation_vaf(StateSpaceModel(A, bd.B, Cs, bd.D, 1.0 / svd.fs), scaled.w[..., :m], scaled.w[..., m:])
     return OrderEstimate(model=model, fit_percent=vaf, note=note, reflected=moved, unstable=n_unstable,
