@@ -333,10 +333,11 @@ class IdentifySettings:
     ----------
     order : int or None
         Model order (number of states, >= 1). Default None: automatic, at most ``max_order``:
-        for open-loop non-periodic records the order whose estimates simulate held-out parts of
-        the record best (:func:`~workbench.identify._order.order_by_validation`, the criterion
-        per order in ``diagnostics["order_selection"]``), otherwise :func:`select_order` on the
-        singular values.
+        for open-loop non-periodic records the smallest number of states that simulates held-out
+        parts of the record as well as the best estimate, by a direct estimate or the balanced
+        truncation of the best one (:func:`~workbench.identify._order.order_by_validation`, the
+        criterion per order in ``diagnostics["order_selection"]``), otherwise
+        :func:`select_order` on the singular values.
     max_order : int or None
         Upper bound (>= 1) of the automatic order. Default None: ``l (horizon - 1)``, the
         largest order the horizon supports.
