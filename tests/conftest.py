@@ -43,7 +43,62 @@ COST_ORDER: tuple[str, ...] = (
 )
 
 
+#: What ``make quick`` leaves to ``make test``: the tests of more than a few CPU seconds (from
+#: ``pytest --durations=60 -m "not slow"``; update it when a test's cost changes), marked ``slow``
+#: here beside those that carry the mark themselves. Per file: test functions (every parameter
+#: set), and fixtures whose every user is slow (a module fixture is paid by its first user).
+SLOW_TESTS: dict[str, tuple[str, ...]] = {
+    "test_sweep.py": ("test_bandwidth_regression_keeps_crossover_and_sensitivity",
+                      "test_killed_sweep_resumes_to_the_uninterrupted_results",
+                      "test_dask_local_gives_the_same_results_as_the_pool",
+                      "test_a_lower_bandwidth_fails_the_regression_naming_the_scenario",
+                      "test_an_edited_file_reruns_only_what_changed"),
+    "test_gap.py": ("test_two_effects_one_after_the_other_with_json_augmented_model_and_plots",
+                    "test_report_section_renders"),
+    "test_identify_real.py": ("test_simulated_structures_stable_accurate_and_predictive",
+                              "test_cli_identify_json_reports_the_simulation_vaf",
+                              "test_robot_arm_full_record_stable_low_order_high_vaf",
+                              "test_robot_arm_first_half_predicts_the_second"),
+    "test_gap_physics.py": ("test_a_hard_case_outside_the_library",
+                            "test_distortion_on_the_bins_above_a_full_multisine"),
+    "test_fit.py": ("test_full_pipeline_on_default_experiment", "test_fit_section_and_figures",
+                    "test_refinement_on_noisy_frf_and_solvers_agree", "test_noise_and_force_disturbance",
+                    "test_other_experiment_settings", "test_default_start_works_on_the_default_experiment_with_noise",
+                    "test_whole_pipeline_on_other_experiment_settings", "test_non_convergence_is_reported"),
+    "test_frontdoor.py": ("test_readme_example_runs",),
+    "test_sml.py": ("test_cli_reports_the_self_check", "test_default_experiment_keeps_its_accuracy",
+                    "test_fit_modal_and_fit_dataset_refine_by_sml_on_request",
+                    "test_self_check_rejects_a_hidden_actuator_lowpass"),
+    "test_own_data.py": ("test_design_on_the_fitted_model_meets_its_targets_on_the_true_plant",
+                         "test_readme_own_data_path_in_five_commands",
+                         "test_paper_stage_with_a_fractional_input_delay_fitted_with_fit_delay",
+                         "test_structure_switches_on_the_command_line"),
+    "test_designs.py": ("test_scripts_and_cli_run", "test_shipped_design_runs_as_a_module",
+                        "test_pole_placement_scans_better_than_the_baseline"),
+    "test_real_records.py": ("test_realizations_of_one_period_each_are_experiments_of_one_input",),
+    "test_frf_cli.py": ("test_import_fit_design_validate_on_a_measured_frf",),
+    "test_mpc.py": ("test_design_script_is_the_shipped_design_and_runs",),
+    "test_validate.py": ("test_design_warns_when_its_model_predicts_the_target_missed",),
+    "test_analysis.py": ("test_control_report_section", "test_loop_margins_match_python_control"),
+    "test_modal.py": ("test_superposition_figure_and_report_section",),
+}
+SLOW_FIXTURES: dict[str, tuple[str, ...]] = {
+    "test_sweep.py": ("regression", "tiny"), "test_fit.py": ("default_data",), "test_sml.py": ("data_a", "data_b"),
+    "test_designs.py": ("fitted", "baseline_edge"), "test_mpc.py": ("mpc",), "test_validate.py": ("designed",),
+    "test_identify_order.py": ("draws",),
+}
+
+
+def _is_slow(item) -> bool:
+    name = item.path.name
+    function = getattr(item, "originalname", None) or item.name.split("[")[0]
+    return function in SLOW_TESTS.get(name, ()) or bool(set(SLOW_FIXTURES.get(name, ())) & set(item.fixturenames))
+
+
 def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if _is_slow(item):
+            item.add_marker(pytest.mark.slow)
     rank = {name: i for i, name in enumerate(COST_ORDER)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # a stable sort: the order within a file stays
 
