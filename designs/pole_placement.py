@@ -43,7 +43,7 @@ VARIANTS = (Variant(name="payload +10 %", payload=1 / 1.1),)
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations: int = 900,
-                  time_budget_s: float = 50.0, **targets) -> dict:
+                  **targets) -> dict:
     """The design, its specification and its own check (the keys of the shipped design's report)."""
     fs = 10_000.0 if fs is None else float(fs)
     if targets.get("bandwidth_hz") is not None or targets.get("rigid_poles") is not None:
@@ -62,8 +62,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         starts.append(space.vector({**TARGETS, "delay_pole_hz": TARGETS["delay_pole_hz"] / 1e4 * fs}))
     # 3. the search on the design model (and its variants)
     found = optimise_design(make, starts, space.lower, space.upper, model, fs, spec, log_scale=space.log,
-                            maximise_crossover=bool(space.nr), max_evaluations=max_evaluations,
-                            time_budget_s=time_budget_s)
+                            maximise_crossover=bool(space.nr), max_evaluations=max_evaluations)
     K = found.controller
     # 4. the reached crossover stored, every stored target checked on the design model
     m = loop_metrics(model, K, fs)

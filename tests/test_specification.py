@@ -85,3 +85,23 @@ def test_fast_evaluator_agrees_with_the_loop_analysis(tuned):
               Variant(name="d", extra_delay_samples=1.0).apply(model, FS)]
     want = [loop_metrics(p, tuned, FS).S_peak_db for p in plants]
     np.testing.assert_allclose(ev.variant_s_peak_db, want, atol=0.1)
+
+
+def test_searched_design_is_set_by_its_evaluation_budget_not_the_clock(monkeypatch):
+    """The same model and specification give the same controller however slow the machine is:
+    the search's budget is a count of evaluations (a clock that jumps 100 s per call changes nothing)."""
+    import time
+
+    from workbench.models import ModalModel
+
+    axis = ModalModel([0.0, 2 * np.pi * 310.0], [0.0, 0.01], [[1.0], [0.6]], [[1.0, 0.5]], [[0.0, 0.0]])
+    kw = dict(fs=2000.0, max_evaluations=40)
+    first = pp.design_report(axis, **kw)
+    clock = iter(np.arange(0.0, 1e7, 100.0))
+    monkeypatch.setattr(time, "perf_counter", lambda: float(next(clock)))
+    second = pp.design_report(axis, **kw)
+    assert first["search"].n_evaluations == second["search"].n_evaluations == 40
+    np.testing.assert_array_equal(first["search"].parameters, second["search"].parameters)
+    np.testing.assert_array_equal(first["controller"].Ck, second["controller"].Ck)
+    with pytest.raises(ControllerError, match="max_evaluations: expected an integer >= 1, got 0"):
+        pp.design_report(axis, fs=2000.0, max_evaluations=0)

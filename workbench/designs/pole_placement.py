@@ -74,8 +74,8 @@ TARGETS = dict(
 
 #: What the design is asked for: (unit, default, meaning) -- the specification's fields and the rate.
 SPECIFICATION = {"fs": ("Hz", "the model's rate, else 10000", "controller sample rate"), **SPECIFICATION_HELP,
-                 "max_evaluations": ("1", "900", "design evaluations of the search (over all starts)"),
-                 "time_budget_s": ("s", "50", "wall-time budget of the search (the best design found by then)")}
+                 "max_evaluations": ("1", "900", "design evaluations of the search (over all starts; its only "
+                                     "budget: the same model and specification give the same design)")}
 
 #: The generic rigid-axis pattern of the derived start (fractions of the rigid pairs' frequency).
 PATTERN = dict(rigid_damping=0.8, integral_ratio=8.0, observer_ratio=5.0, observer_rigid_damping=0.9)
@@ -229,7 +229,7 @@ def _is_explicit(targets: dict) -> bool:
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations: int = 900,
-                  time_budget_s: float = 50.0, **targets) -> dict:
+                  **targets) -> dict:
     """The design and what it was made for: ``{"controller", "pattern", "targets", "specification",
     "verdicts", "predicted", "search"}``.
 
@@ -241,6 +241,9 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     (None for an explicit pattern). See :func:`design` for the arguments.
     """
     fs = 10_000.0 if fs is None else _spec_number(fs, "fs")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, (int, float, np.integer, np.floating)) \
+            or not float(max_evaluations).is_integer() or max_evaluations < 1:
+        raise ControllerError(f"max_evaluations: expected an integer >= 1, got {max_evaluations!r}")
     if not isinstance(model, ModalModel):
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
     spec_keys = set(Specification.fields())
@@ -280,8 +283,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         else:
             starts.append(layout.vector({**derived_pattern(model, fs, fs / 100), **given_pattern}))
         search = optimise_design(make, starts, layout.lower, layout.upper, model, fs, spec, log_scale=layout.log,
-                                 maximise_crossover=bool(layout.nr), max_evaluations=max_evaluations,
-                                 time_budget_s=time_budget_s)
+                                 maximise_crossover=bool(layout.nr), max_evaluations=int(max_evaluations))
         pattern = {**layout.pattern(search.parameters), **extra}
         K = search.controller
     from ..analysis import loop_metrics

@@ -109,7 +109,7 @@ class _Stop(Exception):
 def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequence[np.ndarray],
                     lower: np.ndarray, upper: np.ndarray, plant, fs: float, spec: Specification, *,
                     log_scale: np.ndarray | None = None, maximise_crossover: bool = True,
-                    max_evaluations: int = 700, time_budget_s: float = 40.0, cobyla_share: float = 0.35,
+                    max_evaluations: int = 700, cobyla_share: float = 0.35,
                     rng: np.random.Generator | int | None = 0) -> SearchResult:
     """Search the design's parameters for the highest crossover meeting ``spec`` on ``plant``.
 
@@ -133,9 +133,8 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     maximise_crossover : bool
         False: minimise ``||S||inf`` under the constraints (a plant without rigid modes).
     max_evaluations : int
-        Evaluations of ``make`` over all starts.
-    time_budget_s : float
-        Wall-time budget; the search stops there with the best point seen.
+        Evaluations of ``make`` over all starts: the search's only budget, so the result depends
+        on the model, the specification and ``rng`` alone, not on the machine's load.
     cobyla_share : float
         At most this share of ``max_evaluations`` per COBYLA run; the rest goes to a (1+1)
         evolution strategy from the best point seen.
@@ -184,7 +183,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
         key = p.tobytes()
         if key in cache:
             return cache[key]
-        if count[0] >= max_evaluations or time.perf_counter() - t0 > time_budget_s:
+        if count[0] >= max_evaluations:
             raise _Stop
         count[0] += 1
         try:
