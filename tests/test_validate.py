@@ -173,6 +173,11 @@ def test_explicit_poles_are_placed():
         target = complex(-z * w, w * np.sqrt(1 - z * z))
         assert np.min(np.abs(s - target)) < 1e-6 * w
     assert d.targets.bandwidth_hz == 150.0
+    # one pair asked for on every axis: spread by 1 % per earlier repetition, six distinct pairs
+    same = pole_placement_design(model, 1e4, rigid_poles=[(100.0, 0.8)] * 6)
+    f = np.sort(np.abs(np.log(same.feedback_poles) * 1e4) / (2 * np.pi))
+    for k in range(6):
+        assert np.min(np.abs(f - 100.0 * (1 + 0.01 * k))) < 1e-6 * 100.0
     with pytest.raises(Exception, match="rigid_poles: expected 6 \\[frequency_hz, damping\\] pairs"):
         pole_placement_design(model, 1e4, rigid_poles=rigid[:2])
     with pytest.raises(Exception, match="flexible_poles: expected a list of \\[frequency_hz, damping\\] pairs"):

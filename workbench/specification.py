@@ -142,8 +142,9 @@ SPECIFICATION_HELP = {
                       "checked as a variant"),
     "variants": ("-", "[]", "model variants [{name, mode_scale, payload, extra_delay_samples}], each stable with "
                  "||S||inf <= robust_s_max_db"),
-    "design_margin_db": ("dB", "0.25", "the design aims this below every ||S||inf limit on its model (the check "
-                         "uses the limits themselves)"),
+    "design_margin_db": ("dB", "0.1", "the design aims this below every ||S||inf limit on its model (the check "
+                         "uses the limits themselves); covers the search grid, which agrees with the check's "
+                         "within 0.1 dB"),
     "design_margin_damping": ("1", "0.02", "the design aims this above flexible_damping on its model"),
 }
 
@@ -208,7 +209,7 @@ class Specification:
     low_frequency_s_db: float | None = None
     delay_samples: tuple[float, float] = (1.0, 1.0)
     variants: tuple[Variant, ...] = ()
-    design_margin_db: float = 0.25
+    design_margin_db: float = 0.1
     design_margin_damping: float = 0.02
 
     def __post_init__(self):
@@ -480,6 +481,8 @@ class Evaluation:
     variant_radius: np.ndarray
     flexible_damping: float           # nominal, lowest in the flexible bands (nan: none there)
     low_frequency_db: float           # sigma_max(S) at low_frequency_hz, nominal
+    s_bins_db: np.ndarray | None = None           # nominal: the largest sigma_max(S) (dB) per frequency bin
+    variant_s_bins_db: np.ndarray | None = None   # (n_variants, n_bins), the same per variant
 
 
 class _Plant:
@@ -504,7 +507,12 @@ class LoopEvaluator:
     state matrix. The grid is lighter than :func:`check_targets`' (300 log points, 40 within
     +/-15 % of each flexible mode of the plant and the shifted ones), so a design aims
     ``design_margin_db`` below the limits and is then checked with :func:`check_targets`.
+    Besides the peaks it returns the largest ``sigma_max(S)`` per bin of ``bin_size``
+    consecutive grid points (``s_bins_db``): a search constraining every bin sees each local
+    peak move separately, where the one peak switches between frequencies (not smooth).
     """
+
+    bin_size = 8
 
     def __init__(self, plant, fs: float, spec: Specification):
         self.fs, self.spec = float(fs), spec
@@ -517,6 +525,7 @@ class LoopEvaluator:
         self.bands = flexible_bands(modes)
         self.low = _Plant(plant, fs, np.array([spec.low_frequency_hz]))
         self.axes = tuple(self.nominal.G.output_names)
+        self.bin_starts = np.arange(0, self.f_hz.size, self.bin_size)
 
     def _controller_response(self, K: LinearController, z: np.ndarray) -> np.ndarray:
         lam, V = np.linalg.eig(K.Ak)
@@ -572,10 +581,12 @@ class LoopEvaluator:
         for lo, hi in self.bands:
             sel |= (fn >= lo) & (fn <= hi)
         zmin = float(zeta[sel].min()) if np.any(sel) else float("nan")
-        vs, vr = [], []
+        vs, vr, vb = [], [], []
         for p in self.variants:
             Sv, _ = self._sigma(p.Gf, Kf)
-            vs.append(20 * np.log10(self._sigma_max(Sv).max()))
+            sv_db = 20 * np.log10(self._sigma_max(Sv))
+            vs.append(sv_db.max())
+            vb.append(np.maximum.reduceat(sv_db, self.bin_starts))
             vr.append(self._radius(p.G, K)[0])
         zl = np.exp(2j * np.pi * self.spec.low_frequency_hz / self.fs)
         Kl = self._controller_response(K, np.array([zl])) / zl
@@ -583,4 +594,5 @@ class LoopEvaluator:
         low = float(20 * np.log10(np.linalg.svd(Sl[0], compute_uv=False)[0]))
         return Evaluation(crossover_hz=xo, s_peak_db=float(20 * np.log10(sv.max())), spectral_radius=rho,
                           variant_s_peak_db=np.array(vs), variant_radius=np.array(vr), flexible_damping=zmin,
-                          low_frequency_db=low)
+                          low_frequency_db=low, s_bins_db=np.maximum.reduceat(20 * np.log10(sv), self.bin_starts),
+                          variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size))

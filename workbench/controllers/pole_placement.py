@@ -623,9 +623,9 @@ def _axis_bandwidths(targets: PolePattern, n_rigid: int) -> np.ndarray:
     """Per rigid axis bandwidth (Hz), repeated targets spread by 1 % per axis (simple poles)."""
     if targets.rigid_poles is not None:
         f = np.array([p[0] for p in targets.rigid_poles], float)
-        for k in range(f.size):   # a repeated pair is spread by 1 % per repetition (simple poles)
-            f[k] *= 1.0 + 1e-2 * sum(np.isclose(f[k], f[j]) for j in range(k))
-        return f
+        # a repeated pair is spread by 1 % per earlier repetition of the same requested value (simple poles)
+        same = np.isclose(f[:, None], f[None, :])
+        return f * (1.0 + 1e-2 * np.tril(same, -1).sum(axis=1))
     scale = np.ones(n_rigid) if targets.axis_bandwidth_scale is None else np.asarray(targets.axis_bandwidth_scale)
     return targets.bandwidth_hz * scale * (1.0 + 1e-2 * np.arange(n_rigid))
 

@@ -78,14 +78,22 @@ def _unstable(rho: float) -> float:
 
 
 def constraints(ev: Evaluation, spec: Specification, primary: Sequence[int], t: float,
-                damping: bool = True) -> np.ndarray:
+                damping: bool = True, bins: bool = False) -> np.ndarray:
     """The search constraints ``g >= 0`` of an evaluation (dB, 10 x log of crossover ratios,
     50 x damping), for the objective crossover ``t`` (Hz); ``damping``: the plant has flexible
-    bands (no closed-loop pole in them counts as a violation)."""
+    bands (no closed-loop pole in them counts as a violation); ``bins``: the ``||S||inf``
+    limits per frequency bin of the evaluator (``Evaluation.s_bins_db``), else on the peaks."""
     m = spec.design_margin_db
-    g = [spec.s_max_db - m - ev.s_peak_db if ev.spectral_radius < 1.0 else _unstable(ev.spectral_radius)]
-    for s, r in zip(ev.variant_s_peak_db, ev.variant_radius):
-        g.append(spec.robust_s_max_db - m - s if r < 1.0 else _unstable(r))
+    if bins and ev.s_bins_db is not None and ev.variant_s_bins_db is not None:
+        # one constraint per frequency bin: each local peak of sigma_max(S) is its own smooth constraint
+        parts = [(spec.s_max_db, ev.s_bins_db, ev.spectral_radius)]
+        parts += [(spec.robust_s_max_db, b, r) for b, r in zip(ev.variant_s_bins_db, ev.variant_radius)]
+        g = [v for lim, b, r in parts
+             for v in (lim - m - b if r < 1.0 else np.full(b.size, _unstable(r)))]
+    else:
+        g = [spec.s_max_db - m - ev.s_peak_db if ev.spectral_radius < 1.0 else _unstable(ev.spectral_radius)]
+        for s, r in zip(ev.variant_s_peak_db, ev.variant_radius):
+            g.append(spec.robust_s_max_db - m - s if r < 1.0 else _unstable(r))
     if spec.flexible_damping is not None and damping:
         g.append(50.0 * (ev.flexible_damping - spec.flexible_damping - spec.design_margin_damping)
                  if np.isfinite(ev.flexible_damping) else -1.0)
@@ -197,8 +205,8 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     def t_of(u):
         return float(np.exp(np.log(t_lo) + np.clip(u[n], 0.0, 1.0) * (np.log(t_cap) - np.log(t_lo))))
 
-    def g_at(ev, t):
-        g = constraints(ev, spec, primary if maximise_crossover else [], t, has_bands)
+    def g_at(ev, t, bins=False):
+        g = constraints(ev, spec, primary if maximise_crossover else [], t, has_bands, bins)
         if target is not None:
             xo = float(np.min(np.asarray(ev.crossover_hz)[primary]))
             g = np.append(g, 10.0 * np.log(1.02 * target / max(xo, 1e-3)))
@@ -210,7 +218,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
         if ev is None:
             return np.full(n_g[0] if n_g else 1, -100.0), None, None
         t = t_of(u) if raise_t else (target or 0.0)
-        g = g_at(ev, t)
+        g = g_at(ev, t, bins=True)
         n_g[:] = [g.size]
         _keep(p, K, ev, g)
         return g, K, ev
@@ -255,7 +263,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
         xo = float(np.min(np.asarray(ev.crossover_hz)[primary])) if primary else 0.0
         tt = min(max(0.97 * xo, t_lo * 1.01), t_cap) if raise_t else t_lo
         g = g_at(ev, tt if raise_t else (target or 0.0))
-        n_g[:] = [g.size]
+        n_g[:] = [g_at(ev, 1.0, bins=True).size]
         _keep(to_p(u0), K, ev, g)
         start_info.append((xo, bool(np.all(g >= 0))))
         ut = (np.log(tt) - np.log(t_lo)) / (np.log(t_cap) - np.log(t_lo))
