@@ -28,7 +28,6 @@ explicit and used as given (no search), its targets checked the same way. See
 from __future__ import annotations
 
 import sys
-import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -37,7 +36,6 @@ from .._checks import real_number
 from ..controllers.base import LinearController
 from ..controllers.pole_placement import (
     TARGET_HELP,
-    DesignWarning,
     PolePattern,
     controllability_damping,
     pole_placement,
@@ -49,11 +47,9 @@ from ..models import ModalModel
 from ..specification import (
     SPECIFICATION_HELP,
     Specification,
-    check_targets,
     default_specification,
-    missed,
 )
-from .search import optimise_design
+from .search import checked_design, optimise_design
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
            "derived_pattern", "pattern_parameters", "PatternSpace", "DAMPED_PATTERN", "main"]
@@ -286,19 +282,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
                                  maximise_crossover=bool(layout.nr), max_evaluations=int(max_evaluations))
         pattern = {**layout.pattern(search.parameters), **extra}
         K = search.controller
-    from ..analysis import loop_metrics
-
-    m = loop_metrics(model, K, fs)
-    axes = list(m.axes)
-    primary = [axes.index(a) for a in (spec.crossover_axes or axes)]
-    xo = m.crossover_hz[primary]
-    reached = float(np.nanmin(xo)) if np.any(np.isfinite(xo)) else None
-    if spec.crossover_hz is None and reached is not None and model.integrating().size:
-        spec = spec.replace(crossover_hz=round(reached, 1))
-    verdicts = check_targets(model, K, fs, spec, metrics=m)
-    for v in missed(verdicts):
-        warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required {v.required}; "
-                      f"predicted {v.measured})", DesignWarning, stacklevel=3)
+    spec, verdicts, m = checked_design(model, K, fs, spec, stacklevel=4)
     return {"controller": K, "pattern": PolePattern(**pattern), "targets": jsonable(pattern),
             "specification": spec, "verdicts": verdicts, "predicted": m.to_dict(), "search": search}
 

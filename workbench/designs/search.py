@@ -26,17 +26,20 @@ design was seen; the caller checks the result with
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
 
+from ..analysis import LoopMetrics, loop_metrics
+from ..controllers.pole_placement import DesignWarning
 from ..errors import ControllerError
 from ..models import LinearController
-from ..specification import Evaluation, LoopEvaluator, Specification
+from ..specification import Evaluation, LoopEvaluator, Specification, Verdict, check_targets, missed
 
-__all__ = ["SearchResult", "optimise_design", "constraints"]
+__all__ = ["SearchResult", "optimise_design", "constraints", "checked_design"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,15 +165,16 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     n = lower.size
     logs = np.zeros(n, bool) if log_scale is None else np.asarray(log_scale, bool)
-    lo = np.where(logs, np.log(lower), lower)
-    hi = np.where(logs, np.log(upper), upper)
+    lo = np.where(logs, np.log(np.where(logs, lower, 1.0)), lower)   # (a linear parameter may start at 0)
+    hi = np.where(logs, np.log(np.where(logs, upper, 1.0)), upper)
 
     def to_p(u):
         v = lo + np.clip(u[:n], 0.0, 1.0) * (hi - lo)
         return np.where(logs, np.exp(v), v)
 
     def to_u(p):
-        v = np.where(logs, np.log(np.clip(p, lower, upper)), np.clip(p, lower, upper))
+        q = np.clip(p, lower, upper)
+        v = np.where(logs, np.log(np.where(logs, q, 1.0)), q)
         return (v - lo) / np.where(hi > lo, hi - lo, 1.0)
 
     ev_tool = LoopEvaluator(plant, fs, spec)
@@ -302,3 +306,26 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     return SearchResult(parameters=best["p"], controller=best["K"], evaluation=best["ev"], crossover_hz=best["xo"],
                         feasible=best["viol"] <= 1e-9, violation=best["viol"], n_evaluations=count[0],
                         elapsed_s=time.perf_counter() - t0, starts=tuple(start_info))
+
+
+def checked_design(model, controller: LinearController, fs: float, spec: Specification, *,
+                   stacklevel: int = 3) -> tuple[Specification, tuple[Verdict, ...], LoopMetrics]:
+    """The stored specification of a searched design, its verdicts on the design model and the loop metrics.
+
+    A crossover "as high as possible" (``spec.crossover_hz`` None) is filled in with the lowest
+    crossover of ``crossover_axes`` the design reached on its model (on a model with rigid
+    modes); every target is then checked with :func:`~workbench.specification.check_targets`
+    on the grid ``workbench validate`` uses, and each one missed is a
+    :class:`~workbench.controllers.pole_placement.DesignWarning` naming it and by how much.
+    """
+    m = loop_metrics(model, controller, fs)
+    axes = list(m.axes)
+    primary = [axes.index(a) for a in (spec.crossover_axes or axes)]
+    xo = m.crossover_hz[primary]
+    if spec.crossover_hz is None and np.any(np.isfinite(xo)) and model.integrating().size:
+        spec = spec.replace(crossover_hz=round(float(np.nanmin(xo)), 1))
+    verdicts = check_targets(model, controller, fs, spec, metrics=m)
+    for v in missed(verdicts):
+        warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required {v.required}; "
+                      f"predicted {v.measured})", DesignWarning, stacklevel=stacklevel)
+    return spec, verdicts, m
