@@ -347,3 +347,25 @@ def test_benchmark_results_follow_the_schema():
         assert {"msd", "ma", "saturated_fraction", "stable"} <= set(s)
     text = render_mpc_markdown(doc)
     assert "| workbench | 20 |" in text and "| pole_placement_antiwindup |" in text
+
+
+def test_searched_weights_meet_the_specification_on_the_design_model():
+    """``search=True``: the weights found for a 60 Hz crossover on a mass with a 310 Hz mode
+    (2 kHz) meet every target when the MPC is rebuilt from the stored weights and its loop
+    closed here; the default weights at that bandwidth do not (their crossover is elsewhere)."""
+    import warnings
+
+    from workbench.controllers.pole_placement import DesignWarning
+    from workbench.models import ModalModel
+
+    axis = ModalModel([0.0, 2 * np.pi * 310.0], [0.0, 0.01], [[1.0], [0.6]], [[1.0, 0.5]], [[0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DesignWarning)
+        rep = mpc_modal.design_report(axis, fs=2000.0, search=True, max_evaluations=40, crossover_hz=60.0)
+    assert all(v.met for v in rep["verdicts"]), [str(v) for v in rep["verdicts"]]
+    m = loop_metrics(axis, modal_mpc(axis, 2000.0, **rep["targets"]), 2000.0)
+    assert m.stable and m.S_peak_db <= 6.0 and 0.95 * 60.0 <= m.crossover_hz[0] <= 1.05 * 60.0
+    plain = loop_metrics(axis, modal_mpc(axis, 2000.0, bandwidth_hz=60.0), 2000.0)
+    assert not (plain.stable and plain.S_peak_db <= 6.0 and abs(plain.crossover_hz[0] / 60.0 - 1) <= 0.05)
+    with pytest.raises(TypeError, match="s_max_db: a specification field is a target of the weight search only"):
+        mpc_modal.design_report(axis, fs=2000.0, s_max_db=6.0)

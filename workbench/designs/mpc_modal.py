@@ -37,10 +37,10 @@ from ..controllers.scripts import script_main
 from ..errors import ControllerError
 from ..io import jsonable
 from ..models import ModalModel
-from ..specification import Specification, default_specification
+from ..specification import SPECIFICATION_HELP, Specification, default_specification
 from .search import checked_design, optimise_design
 
-__all__ = ["TARGETS", "TARGET_HELP", "WeightSpace", "design", "design_report", "main"]
+__all__ = ["TARGETS", "TARGET_HELP", "SPECIFICATION", "WeightSpace", "design", "design_report", "main"]
 
 #: Weights, bounds and solver settings (fields of MPCWeights).
 TARGETS = dict(
@@ -74,9 +74,13 @@ TARGET_HELP = {
                "'osqp' (then the exact active-set step) or the exact reference 'daqp'"),
     "eps": ("1", "1e-3", "OSQP tolerance before the exact active-set step"),
     "fs": ("Hz", "10000", "controller rate"),
-    "search": ("-", "false", "true: search the weights on the design model for the specification's targets "
-               "(its fields are targets too, e.g. s_max_db=6)"),
-    "max_evaluations": ("1", "500", "evaluations of the weight search (its only budget)"),
+}
+
+#: The weight search's own targets and, with ``search=true``, the specification's fields.
+SPECIFICATION = {
+    "search": ("-", "false", "true: search the weights on the design model for the specification below"),
+    "max_evaluations": ("1", "900", "evaluations of the weight search (its only budget)"),
+    **SPECIFICATION_HELP,
 }
 
 DESCRIPTION = ("modal MPC (exact dual active-set QP in C, or OSQP; unconstrained equivalent = observer + LQR). "
@@ -119,7 +123,7 @@ class WeightSpace:
                     observer_flexible_noise=tuple(float(v) for v in p[nr + 2 + nf:nr + 2 + 2 * nf]))
 
 
-def design_report(model: ModalModel, *, fs: float = 10_000.0, search: bool = False, max_evaluations: int = 500,
+def design_report(model: ModalModel, *, fs: float = 10_000.0, search: bool = False, max_evaluations: int = 900,
                   **targets) -> dict:
     """The design and what it was made for: ``{"controller", "targets"}``, and with ``search``
     also ``"specification"``, ``"verdicts"``, ``"predicted"`` and ``"search"`` (the
@@ -146,7 +150,10 @@ def design_report(model: ModalModel, *, fs: float = 10_000.0, search: bool = Fal
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
     spec = default_specification(model, **spec_args)
     space = WeightSpace(model, fs)
-    base = {**TARGETS, **weights}
+    # TARGETS' per-axis and per-mode weights where the model has as many axes and modes, else the defaults
+    sizes = {"axis_bandwidth_scale": space.nr, "flexible_weight": space.nf, "observer_flexible_noise": space.nf}
+    base = {k: v for k, v in TARGETS.items() if np.size(v) in (1, sizes.get(k, 1))}
+    base.update(weights)
 
     def make(p: np.ndarray) -> ModalMPC:
         return modal_mpc(model, fs, **{**base, **space.weights(p), **weights})
