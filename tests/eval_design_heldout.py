@@ -4,7 +4,8 @@ A closed-loop experiment on the true stage unlike the default one (8 kHz, a 40 H
 loop instead of 30 Hz, 2 % measurement noise, another seed), the default ``workbench fit``
 on it, then each design on the fitted model and its loop closed on the true stage (ZOH, one
 sample of computation delay); the same at 10 kHz on the demo's experiment (seed 0). Prints
-one table row per design and writes ``out/eval_design_heldout.json``::
+one table row per design (wall and CPU seconds of each design: the CPU time is what an idle
+machine would take) and writes ``out/eval_design_heldout.json``::
 
     PYTHONPATH=. python tests/eval_design_heldout.py
 """
@@ -27,7 +28,7 @@ from workbench.fit import fit_dataset
 from workbench.stage import Stage
 
 
-def row(name: str, stage, K, fs: float, seconds: float | None) -> dict:
+def row(name: str, stage, K, fs: float, seconds: float | None, cpu_s: float | None = None) -> dict:
     m = loop_metrics(stage, K, fs)
     xo = np.asarray(m.crossover_hz)
     s10 = closed_loop_response(stage, K, [10.0], fs=fs).S[0]
@@ -35,7 +36,8 @@ def row(name: str, stage, K, fs: float, seconds: float | None) -> dict:
            "S_peak_db": round(m.S_peak_db, 2), "stable": m.stable,
            "sigma_S_10hz_db": round(float(20 * np.log10(np.linalg.svd(s10, compute_uv=False)[0])), 1),
            "flexible_damping": round(m.min_flexible_damping, 3),
-           "design_s": None if seconds is None else round(seconds, 1)}
+           "design_s": None if seconds is None else round(seconds, 1),
+           "design_cpu_s": None if cpu_s is None else round(cpu_s, 1)}
     for s in (0.97, 1.03):
         ms = loop_metrics(shifted_plant(stage, s), K, fs)
         out[f"S_peak_db_x{s}"] = round(ms.S_peak_db, 2) if ms.stable else "UNSTABLE"
@@ -55,21 +57,33 @@ def evaluate(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
     print(f"[{label}] fit {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     fs = cfg.fs
     rows = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rep = pp.design_report(model, fs=fs)
-    r = row(f"{label}: pole placement (searched, defaults)", stage, rep["controller"], fs, time.perf_counter() - t0)
+    r = row(f"{label}: pole placement (searched, defaults)", stage, rep["controller"], fs, time.perf_counter() - t0,
+            time.process_time() - c0)
     r["design_model_missed"] = [v.target for v in rep["verdicts"] if v.met is False]
     r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]
     r["evaluations"] = rep["search"].n_evaluations
     rows.append(r)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     K = pp.design(model, fs=fs, **{**pp.TARGETS, "delay_pole_hz": pp.TARGETS["delay_pole_hz"] / 1e4 * fs})
-    rows.append(row(f"{label}: pole placement, TARGETS (hand-tuned)", stage, K, fs, time.perf_counter() - t0))
-    t0 = time.perf_counter()
+    rows.append(row(f"{label}: pole placement, TARGETS (hand-tuned)", stage, K, fs, time.perf_counter() - t0,
+                    time.process_time() - c0))
+    t0, c0 = time.perf_counter(), time.process_time()
     K = mpc_modal.design(model, fs=fs)
-    rows.append(row(f"{label}: mpc_modal, unconstrained equivalent", stage, K, fs, time.perf_counter() - t0))
+    rows.append(row(f"{label}: mpc_modal, unconstrained equivalent (TARGETS)", stage, K, fs,
+                    time.perf_counter() - t0, time.process_time() - c0))
+    t0, c0 = time.perf_counter(), time.process_time()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rep = mpc_modal.design_report(model, fs=fs, search=True)
+    r = row(f"{label}: mpc_modal, weights searched (search=true)", stage, rep["controller"], fs,
+            time.perf_counter() - t0, time.process_time() - c0)
+    r["design_model_missed"] = [v.target for v in rep["verdicts"] if v.met is False]
+    r["evaluations"] = rep["search"].n_evaluations
+    rows.append(r)
     for r in rows:
         print(json.dumps(r), flush=True)
     return rows

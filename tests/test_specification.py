@@ -105,3 +105,47 @@ def test_searched_design_is_set_by_its_evaluation_budget_not_the_clock(monkeypat
     np.testing.assert_array_equal(first["controller"].Ck, second["controller"].Ck)
     with pytest.raises(ControllerError, match="max_evaluations: expected an integer >= 1, got 0"):
         pp.design_report(axis, fs=2000.0, max_evaluations=0)
+
+
+def test_noise_bounds_against_python_control(tuned):
+    """``t_max_db`` and ``ks_max_db`` are ``||T||inf`` and ``||K S||inf`` of the loop built in
+    python-control from the plant's and the controller's state-space matrices (an independent
+    closed loop), on the grid of the check; the search's evaluator agrees within its grid."""
+    import control as ct
+
+    from workbench.analysis import loop_response
+    from workbench.simulate import plant_model
+
+    model = paper_model()
+    G, K, dt = plant_model(model, FS), tuned, 1.0 / FS
+    n = G.n_outputs
+    delay = ct.ss(np.zeros((n, n)), np.eye(n), np.eye(n), np.zeros((n, n)), dt)
+    L = -(ct.ss(G.A, G.B, G.C, G.D, dt) * delay * ct.ss(K.Ak, K.Bk, K.Ck, K.Dk, dt))
+    S = ct.feedback(ct.ss([], [], [], np.eye(n), dt), L)
+    T = ct.feedback(L, np.eye(n))
+    KS = delay * ct.ss(K.Ak, K.Bk, K.Ck, K.Dk, dt) * S
+    resp = loop_response(model, K, FS)
+    f = resp.f_hz
+    # every 10th line of the check's grid and the lines around its peaks (a subset: the maximum
+    # over it is the check's own peak if the two loops agree)
+    keep = set(range(0, f.size, 10))
+    for H in (resp.T, resp.r2_u):
+        i = int(np.argmax(np.linalg.svd(H, compute_uv=False)[:, 0]))
+        keep |= set(range(max(i - 3, 0), min(i + 4, f.size)))
+    f = f[sorted(keep)]
+
+    def peak(sys):
+        H = np.moveaxis(ct.frequency_response(sys, 2 * np.pi * f, squeeze=False).frdata, -1, 0)
+        return 20 * np.log10(np.linalg.svd(H, compute_uv=False)[:, 0].max())
+
+    want_t, want_ks = peak(T), peak(KS)
+    spec = Specification(s_max_db=9.0, flexible_damping=None, robust_shift=0.0, t_max_db=round(want_t, 1),
+                         ks_max_db=want_ks + 1.0)
+    by = {v.target: v for v in check_targets(model, K, FS, spec)}
+    assert by["t_max_db"].value == pytest.approx(want_t, abs=1e-6)
+    assert by["ks_max_db"].value == pytest.approx(want_ks, abs=1e-6) and by["ks_max_db"].met
+    assert by["t_max_db"].met == (want_t <= round(want_t, 1))
+    ev = LoopEvaluator(model, FS, spec).evaluate(K)
+    assert abs(ev.t_peak_db - want_t) < 0.1 and abs(ev.ks_peak_db - want_ks) < 0.1
+    with pytest.raises(ControllerError, match="t_max_db: expected a number, got 'low'"):
+        Specification(t_max_db="low")

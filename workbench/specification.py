@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, pole_damping, shifted_plant
+from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, loop_response, pole_damping, shifted_plant
 from .errors import ControllerError
 from .models import LinearController, ModalModel
 from .simulate import closed_loop_response, plant_model
@@ -136,6 +136,10 @@ SPECIFICATION_HELP = {
                      "robust_s_max_db (0: not checked)"),
     "robust_s_max_db": ("dB", "7.5", "||S||inf limit of every variant (shifted modes, largest delay, variants)"),
     "low_frequency_hz": ("Hz", "10.0", "frequency of the low-frequency rejection target"),
+    "t_max_db": ("dB", "none", "||T||inf <= this on the nominal plant (T = I - S: sensor noise to position; "
+                 "none: not checked)"),
+    "ks_max_db": ("dB", "none", "||K S||inf <= this on the nominal plant (sensor noise to the plant input, input "
+                  "units per output unit; none: not checked)"),
     "low_frequency_s_db": ("dB", "-35 with rigid modes, none without",
                            "sigma_max(S) at low_frequency_hz <= this (none: not checked)"),
     "delay_samples": ("samples", "[1, 1]", "loop delay range (1: the computation delay only); the largest is "
@@ -207,6 +211,8 @@ class Specification:
     robust_s_max_db: float = 7.5
     low_frequency_hz: float = 10.0
     low_frequency_s_db: float | None = None
+    t_max_db: float | None = None
+    ks_max_db: float | None = None
     delay_samples: tuple[float, float] = (1.0, 1.0)
     variants: tuple[Variant, ...] = ()
     design_margin_db: float = 0.1
@@ -233,6 +239,8 @@ class Specification:
         put("robust_s_max_db", _num(self.robust_s_max_db, "robust_s_max_db"))
         put("low_frequency_hz", _num(self.low_frequency_hz, "low_frequency_hz", low=0.0, strict=True))
         put("low_frequency_s_db", _num(self.low_frequency_s_db, "low_frequency_s_db", none=True))
+        put("t_max_db", _num(self.t_max_db, "t_max_db", none=True))
+        put("ks_max_db", _num(self.ks_max_db, "ks_max_db", none=True))
         d = self.delay_samples
         if isinstance(d, (int, float)) and not isinstance(d, bool):
             d = (d, d)
@@ -375,7 +383,8 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     at least ``(1 - crossover_tolerance) crossover_hz``), ``other_crossover`` (every other loop
     at least ``other_crossover_ratio (1 - crossover_tolerance) crossover_hz``),
     ``min_crossover_hz``, ``s_max_db`` (stable, ``||S||inf <= s_max_db``), ``flexible_damping``,
-    ``low_frequency`` (``sigma_max(S)`` at ``low_frequency_hz``), and ``robustness``: every
+    ``low_frequency`` (``sigma_max(S)`` at ``low_frequency_hz``), ``t_max_db`` and ``ks_max_db``
+    (``||T||inf`` and ``||K S||inf`` of the nominal loop, on the same grid), and ``robustness``: every
     variant (:meth:`Specification.all_variants`) stable with ``||S||inf <= robust_s_max_db``.
 
     Examples
@@ -388,6 +397,9 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     [('crossover_hz', True), ('s_max_db', False)]
     """
     spec = Specification.from_dict(specification)
+    if plant is not None and metrics is None and (spec.t_max_db is not None or spec.ks_max_db is not None):
+        response = loop_response(plant, controller, fs)   # one response for the metrics and the noise bounds
+        metrics = loop_metrics(plant, controller, fs, response=response)
     m = metrics if metrics is not None else loop_metrics(plant, controller, fs)
     axes = list(m.axes)
     out: list[Verdict] = []
@@ -444,6 +456,7 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
             ok = bool(got <= spec.low_frequency_s_db + 1e-9)
             out.append(Verdict("low_frequency", required, f"{got:.1f} dB{where}", ok, got, spec.low_frequency_s_db,
                                max(got - spec.low_frequency_s_db, 0.0)))
+    out += _noise_verdicts(plant, controller, fs, spec, response)
     variants = variant_plants(plant, spec, fs)
     if variants:
         parts, ok, worst = [], True, -np.inf
@@ -467,6 +480,32 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     return tuple(out)
 
 
+def _peak_db(H: np.ndarray) -> float:
+    """``max_f sigma_max(H(f))`` in dB."""
+    return float(20 * np.log10(np.max(np.linalg.svd(H, compute_uv=False)[:, 0])))
+
+
+def _noise_verdicts(plant, controller, fs: float, spec: Specification, response=None) -> list[Verdict]:
+    """The ``t_max_db`` and ``ks_max_db`` verdicts (the nominal loop on the default grid, or the measured one)."""
+    if spec.t_max_db is None and spec.ks_max_db is None:
+        return []
+    resp = response if plant is None or response is not None else loop_response(plant, controller, fs)
+    out = []
+    if resp is None:
+        for name in ("t_max_db", "ks_max_db"):
+            if getattr(spec, name) is not None:
+                out.append(Verdict(name, f"<= {getattr(spec, name):.2f} dB", "not evaluated (no response)", None))
+        return out
+    for name, what, H in (("t_max_db", "||T||inf", resp.T), ("ks_max_db", "||K S||inf", resp.r2_u)):
+        limit = getattr(spec, name)
+        if limit is None:
+            continue
+        got = _peak_db(H)
+        ok = bool(got <= limit + 1e-9)
+        out.append(Verdict(name, f"{what} <= {limit:.2f} dB", f"{got:.2f} dB", ok, got, limit, max(got - limit, 0.0)))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # the design search's evaluation
 # ---------------------------------------------------------------------------------------------
@@ -482,6 +521,8 @@ class Evaluation:
     flexible_damping: float           # nominal, lowest in the flexible bands (nan: none there)
     low_frequency_db: float           # sigma_max(S) at low_frequency_hz, nominal
     s_bins_db: np.ndarray | None = None           # nominal: the largest sigma_max(S) (dB) per frequency bin
+    t_peak_db: float = float("nan")               # nominal ||T||inf (computed when the specification bounds it)
+    ks_peak_db: float = float("nan")              # nominal ||K S||inf (the same)
     variant_s_bins_db: np.ndarray | None = None   # (n_variants, n_bins), the same per variant
 
 
@@ -588,6 +629,12 @@ class LoopEvaluator:
             vs.append(sv_db.max())
             vb.append(np.maximum.reduceat(sv_db, self.bin_starts))
             vr.append(self._radius(p.G, K)[0])
+        t_pk = ks_pk = float("nan")
+        if self.spec.t_max_db is not None:
+            t_pk = float(20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S).max()))
+        if self.spec.ks_max_db is not None:
+            t_ks = Kf @ S
+            ks_pk = float(20 * np.log10(self._sigma_max(t_ks).max()))
         zl = np.exp(2j * np.pi * self.spec.low_frequency_hz / self.fs)
         Kl = self._controller_response(K, np.array([zl])) / zl
         Sl, _ = self._sigma(self.low.Gf, Kl)
@@ -595,4 +642,5 @@ class LoopEvaluator:
         return Evaluation(crossover_hz=xo, s_peak_db=float(20 * np.log10(sv.max())), spectral_radius=rho,
                           variant_s_peak_db=np.array(vs), variant_radius=np.array(vr), flexible_damping=zmin,
                           low_frequency_db=low, s_bins_db=np.maximum.reduceat(20 * np.log10(sv), self.bin_starts),
-                          variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size))
+                          variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size),
+                          t_peak_db=t_pk, ks_peak_db=ks_pk)

@@ -10,6 +10,7 @@ scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
     specification stable with ``||S||inf <= robust_s_max_db - design_margin_db``, the
     flexible poles damped ``>= flexible_damping + design_margin_damping``,
     ``sigma_max(S)`` at ``low_frequency_hz`` ``<= low_frequency_s_db - design_margin_db``,
+    ``||T||inf`` and ``||K S||inf`` below ``t_max_db`` and ``ks_max_db`` (less the margin) when given,
 
 all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
 crossover_hz`` when a crossover is asked for (then the lowest crossover is held within
@@ -106,6 +107,9 @@ def constraints(ev: Evaluation, spec: Specification, primary: Sequence[int], t: 
                  if np.isfinite(ev.flexible_damping) else -1.0)
     if spec.low_frequency_s_db is not None:
         g.append(spec.low_frequency_s_db - m - ev.low_frequency_db)
+    for limit, peak in ((spec.t_max_db, ev.t_peak_db), (spec.ks_max_db, ev.ks_peak_db)):
+        if limit is not None:
+            g.append(limit - m - peak if np.isfinite(peak) else -10.0)
     xo = np.maximum(np.asarray(ev.crossover_hz, float), 1e-3)
     if t > 0 and len(primary):
         g += list(10.0 * np.log(xo[list(primary)] / t))
