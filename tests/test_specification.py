@@ -129,23 +129,27 @@ def test_noise_bounds_against_python_control(tuned):
     # every 10th line of the check's grid and the lines around its peaks (a subset: the maximum
     # over it is the check's own peak if the two loops agree)
     keep = set(range(0, f.size, 10))
-    for H in (resp.T, resp.r2_u):
-        i = int(np.argmax(np.linalg.svd(H, compute_uv=False)[:, 0]))
+    above = f >= 1200.0
+    for H, w in ((resp.T, None), (resp.r2_u, None), (resp.T, above)):
+        sv = np.linalg.svd(H, compute_uv=False)[:, 0]
+        i = int(np.argmax(sv if w is None else np.where(w, sv, 0.0)))
         keep |= set(range(max(i - 3, 0), min(i + 4, f.size)))
     f = f[sorted(keep)]
 
-    def peak(sys):
+    def peak(sys, f_min=0.0):
         H = np.moveaxis(ct.frequency_response(sys, 2 * np.pi * f, squeeze=False).frdata, -1, 0)
-        return 20 * np.log10(np.linalg.svd(H, compute_uv=False)[:, 0].max())
+        return 20 * np.log10(np.linalg.svd(H, compute_uv=False)[:, 0][f >= f_min].max())
 
-    want_t, want_ks = peak(T), peak(KS)
+    want_t, want_ks, want_hi = peak(T), peak(KS), peak(T, 1200.0)
+    # the unmodelled dynamics above 1.2 kHz as large as the model (0 dB): robustly stable iff sigma_max(T) < 1 there
     spec = Specification(s_max_db=9.0, flexible_damping=None, robust_shift=0.0, t_max_db=round(want_t, 1),
-                         ks_max_db=want_ks + 1.0)
+                         ks_max_db=want_ks + 1.0, uncertainty_hz=1200.0, uncertainty_db=0.0)
     by = {v.target: v for v in check_targets(model, K, FS, spec)}
+    assert by["uncertainty"].value == pytest.approx(want_hi, abs=1e-6) and by["uncertainty"].met == (want_hi <= 0.0)
     assert by["t_max_db"].value == pytest.approx(want_t, abs=1e-6)
     assert by["ks_max_db"].value == pytest.approx(want_ks, abs=1e-6) and by["ks_max_db"].met
     assert by["t_max_db"].met == (want_t <= round(want_t, 1))
     ev = LoopEvaluator(model, FS, spec).evaluate(K)
-    assert abs(ev.t_peak_db - want_t) < 0.1 and abs(ev.ks_peak_db - want_ks) < 0.1
+    assert abs(ev.t_peak_db - want_t) < 0.1 and abs(ev.ks_peak_db - want_ks) < 0.1 and abs(ev.t_high_db - want_hi) < 0.1
     with pytest.raises(ControllerError, match="t_max_db: expected a number, got 'low'"):
         Specification(t_max_db="low")

@@ -140,6 +140,10 @@ SPECIFICATION_HELP = {
                  "none: not checked)"),
     "ks_max_db": ("dB", "none", "||K S||inf <= this on the nominal plant (sensor noise to the plant input, input "
                   "units per output unit; none: not checked)"),
+    "uncertainty_hz": ("Hz", "none", "above this frequency the model is uncertain by uncertainty_db (a multiplicative "
+                       "output uncertainty weight); robust stability: sigma_max(T) < -uncertainty_db there"),
+    "uncertainty_db": ("dB", "0", "relative size of the unmodelled dynamics above uncertainty_hz (0 dB: as large "
+                       "as the model itself)"),
     "low_frequency_s_db": ("dB", "-35 with rigid modes, none without",
                            "sigma_max(S) at low_frequency_hz <= this (none: not checked)"),
     "delay_samples": ("samples", "[1, 1]", "loop delay range (1: the computation delay only); the largest is "
@@ -213,6 +217,8 @@ class Specification:
     low_frequency_s_db: float | None = None
     t_max_db: float | None = None
     ks_max_db: float | None = None
+    uncertainty_hz: float | None = None
+    uncertainty_db: float = 0.0
     delay_samples: tuple[float, float] = (1.0, 1.0)
     variants: tuple[Variant, ...] = ()
     design_margin_db: float = 0.1
@@ -241,6 +247,8 @@ class Specification:
         put("low_frequency_s_db", _num(self.low_frequency_s_db, "low_frequency_s_db", none=True))
         put("t_max_db", _num(self.t_max_db, "t_max_db", none=True))
         put("ks_max_db", _num(self.ks_max_db, "ks_max_db", none=True))
+        put("uncertainty_hz", _num(self.uncertainty_hz, "uncertainty_hz", low=0.0, strict=True, none=True))
+        put("uncertainty_db", _num(self.uncertainty_db, "uncertainty_db"))
         d = self.delay_samples
         if isinstance(d, (int, float)) and not isinstance(d, bool):
             d = (d, d)
@@ -397,7 +405,7 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     [('crossover_hz', True), ('s_max_db', False)]
     """
     spec = Specification.from_dict(specification)
-    if plant is not None and metrics is None and (spec.t_max_db is not None or spec.ks_max_db is not None):
+    if plant is not None and metrics is None and _needs_response(spec):
         response = loop_response(plant, controller, fs)   # one response for the metrics and the noise bounds
         metrics = loop_metrics(plant, controller, fs, response=response)
     m = metrics if metrics is not None else loop_metrics(plant, controller, fs)
@@ -485,20 +493,28 @@ def _peak_db(H: np.ndarray) -> float:
     return float(20 * np.log10(np.max(np.linalg.svd(H, compute_uv=False)[:, 0])))
 
 
+def _needs_response(spec: Specification) -> bool:
+    return spec.t_max_db is not None or spec.ks_max_db is not None or spec.uncertainty_hz is not None
+
+
 def _noise_verdicts(plant, controller, fs: float, spec: Specification, response=None) -> list[Verdict]:
-    """The ``t_max_db`` and ``ks_max_db`` verdicts (the nominal loop on the default grid, or the measured one)."""
-    if spec.t_max_db is None and spec.ks_max_db is None:
+    """The ``t_max_db``, ``ks_max_db`` and ``uncertainty`` verdicts (the nominal loop on the default
+    grid, or the measured one)."""
+    if not _needs_response(spec):
         return []
     resp = response if plant is None or response is not None else loop_response(plant, controller, fs)
+    items = []
+    if spec.t_max_db is not None:
+        items.append(("t_max_db", "||T||inf", spec.t_max_db, None if resp is None else resp.T))
+    if spec.ks_max_db is not None:
+        items.append(("ks_max_db", "||K S||inf", spec.ks_max_db, None if resp is None else resp.r2_u))
+    if spec.uncertainty_hz is not None:
+        above = None if resp is None else resp.T[np.asarray(resp.f_hz) >= spec.uncertainty_hz]
+        items.append(("uncertainty", f"sigma_max(T) above {spec.uncertainty_hz:g} Hz", -spec.uncertainty_db, above))
     out = []
-    if resp is None:
-        for name in ("t_max_db", "ks_max_db"):
-            if getattr(spec, name) is not None:
-                out.append(Verdict(name, f"<= {getattr(spec, name):.2f} dB", "not evaluated (no response)", None))
-        return out
-    for name, what, H in (("t_max_db", "||T||inf", resp.T), ("ks_max_db", "||K S||inf", resp.r2_u)):
-        limit = getattr(spec, name)
-        if limit is None:
+    for name, what, limit, H in items:
+        if H is None or not len(H):
+            out.append(Verdict(name, f"{what} <= {limit:.2f} dB", "not evaluated (no response there)", None))
             continue
         got = _peak_db(H)
         ok = bool(got <= limit + 1e-9)
@@ -523,6 +539,7 @@ class Evaluation:
     s_bins_db: np.ndarray | None = None           # nominal: the largest sigma_max(S) (dB) per frequency bin
     t_peak_db: float = float("nan")               # nominal ||T||inf (computed when the specification bounds it)
     ks_peak_db: float = float("nan")              # nominal ||K S||inf (the same)
+    t_high_db: float = float("nan")               # nominal sigma_max(T) peak above uncertainty_hz (the same)
     variant_s_bins_db: np.ndarray | None = None   # (n_variants, n_bins), the same per variant
 
 
@@ -629,9 +646,12 @@ class LoopEvaluator:
             vs.append(sv_db.max())
             vb.append(np.maximum.reduceat(sv_db, self.bin_starts))
             vr.append(self._radius(p.G, K)[0])
-        t_pk = ks_pk = float("nan")
-        if self.spec.t_max_db is not None:
-            t_pk = float(20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S).max()))
+        t_pk = ks_pk = t_hi = float("nan")
+        if self.spec.t_max_db is not None or self.spec.uncertainty_hz is not None:
+            sT = 20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S))
+            t_pk = float(sT.max())
+            hi = f >= (self.spec.uncertainty_hz or np.inf)
+            t_hi = float(sT[hi].max()) if np.any(hi) else float("nan")
         if self.spec.ks_max_db is not None:
             t_ks = Kf @ S
             ks_pk = float(20 * np.log10(self._sigma_max(t_ks).max()))
@@ -643,4 +663,4 @@ class LoopEvaluator:
                           variant_s_peak_db=np.array(vs), variant_radius=np.array(vr), flexible_damping=zmin,
                           low_frequency_db=low, s_bins_db=np.maximum.reduceat(20 * np.log10(sv), self.bin_starts),
                           variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size),
-                          t_peak_db=t_pk, ks_peak_db=ks_pk)
+                          t_peak_db=t_pk, ks_peak_db=ks_pk, t_high_db=t_hi)

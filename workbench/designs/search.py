@@ -11,6 +11,7 @@ scipy's COBYLA (derivative-free, inequality constraints) in the epigraph form
     flexible poles damped ``>= flexible_damping + design_margin_damping``,
     ``sigma_max(S)`` at ``low_frequency_hz`` ``<= low_frequency_s_db - design_margin_db``,
     ``||T||inf`` and ``||K S||inf`` below ``t_max_db`` and ``ks_max_db`` (less the margin) when given,
+    ``sigma_max(T)`` above ``uncertainty_hz`` below ``-uncertainty_db`` (the same),
 
 all on the design model (:class:`~workbench.specification.LoopEvaluator`), with ``t <=
 crossover_hz`` when a crossover is asked for (then the lowest crossover is held within
@@ -110,6 +111,8 @@ def constraints(ev: Evaluation, spec: Specification, primary: Sequence[int], t: 
     for limit, peak in ((spec.t_max_db, ev.t_peak_db), (spec.ks_max_db, ev.ks_peak_db)):
         if limit is not None:
             g.append(limit - m - peak if np.isfinite(peak) else -10.0)
+    if spec.uncertainty_hz is not None:   # nan: no grid line above uncertainty_hz, nothing to hold
+        g.append(-spec.uncertainty_db - m - ev.t_high_db if np.isfinite(ev.t_high_db) else 0.0)
     xo = np.maximum(np.asarray(ev.crossover_hz, float), 1e-3)
     if t > 0 and len(primary):
         g += list(10.0 * np.log(xo[list(primary)] / t))
