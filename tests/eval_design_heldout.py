@@ -7,7 +7,12 @@ sample of computation delay); the same at 10 kHz on the demo's experiment (seed 
 one table row per design (wall and CPU seconds of each design: the CPU time is what an idle
 machine would take) and writes ``out/eval_design_heldout.json``::
 
-    PYTHONPATH=. python tests/eval_design_heldout.py
+    PYTHONPATH=. python tests/eval_design_heldout.py            # the held-out table
+    PYTHONPATH=. python tests/eval_design_heldout.py --robust   # the robust specification
+
+``--robust`` designs for the loop delay 1-2.5 samples and the model uncertain by 100 % above
+1.2 kHz (:data:`ROBUST`), then closes each loop on the true stage with 2.5 samples of delay and
+an unmodelled 1400 Hz mode (``out/eval_design_robust.json``).
 """
 
 from __future__ import annotations
@@ -89,7 +94,56 @@ def evaluate(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
     return rows
 
 
+#: The robust specification: the loop delay 1-2.5 samples, the model uncertain by 100 % (0 dB) above 1.2 kHz.
+ROBUST = dict(delay_samples=[1.0, 2.5], uncertainty_hz=1200.0, uncertainty_db=0.0)
+
+#: The stage's unmodelled, weakly controllable 1400 Hz mode (as in tests/test_validate.py).
+EXTRA_1400 = dict(frequency_hz=1400.0, damping=0.01, b=[2e4, -1e4, 3e4, 2e4, -4e4, 1e4],
+                  c_q=[0.05, -0.1, 0.3, 0.2, -0.4, 0.1])
+
+
+def robust(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
+    """Designed for :data:`ROBUST` on the fitted model, closed on the true stage with 2.5 samples of
+    loop delay and the 1400 Hz mode (and on the nominal stage)."""
+    from workbench.effects import ExtraMode, InputDelay
+
+    stage = Stage()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = fit_dataset(run_experiment(stage, cfg, rng=seed, progress=False)).result.model
+    fs = cfg.fs
+    hard = Stage(effects=(InputDelay(1.5 / fs), ExtraMode(**EXTRA_1400)))
+    rows = []
+    designs = [("pole placement, robust spec", lambda: pp.design_report(model, fs=fs, **ROBUST)),
+               ("mpc_modal searched, robust spec",
+                lambda: mpc_modal.design_report(model, fs=fs, search=True, **ROBUST)),
+               ("pole placement, TARGETS (hand-tuned)", lambda: {"controller": pp.design(
+                   model, fs=fs, **{**pp.TARGETS, "delay_pole_hz": pp.TARGETS["delay_pole_hz"] / 1e4 * fs})}),
+               ("pole placement, nominal spec", lambda: pp.design_report(model, fs=fs))]
+    for name, make in designs:
+        t0, c0 = time.perf_counter(), time.process_time()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rep = make()
+        r = row(f"{label}: {name}", stage, rep["controller"], fs, time.perf_counter() - t0, time.process_time() - c0)
+        mh = loop_metrics(hard, rep["controller"], fs)
+        r["hard_stage_2.5_samples_1400_hz"] = {"stable": mh.stable, "S_peak_db": round(mh.S_peak_db, 2),
+                                               "met_7.5_db": bool(mh.stable and mh.S_peak_db <= 7.5)}
+        r["design_model_missed"] = [v.target for v in rep.get("verdicts", ()) if v.met is False]
+        r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]
+        print(json.dumps(r), flush=True)
+        rows.append(r)
+    return rows
+
+
 if __name__ == "__main__":
+    if sys.argv[1:] == ["--robust"]:
+        rows = robust("10 kHz demo data", ExperimentConfig(), seed=0)
+        path = Path("out") / "eval_design_robust.json"
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(json.dumps(rows, indent=1) + "\n")
+        print(f"wrote {path}", file=sys.stderr)
+        sys.exit(0)
     out = []
     out += evaluate("8 kHz held-out", ExperimentConfig(fs=8000.0, period=8000, band=(1.0, 3500.0), bandwidth_hz=40.0,
                                                        noise=0.02), seed=7)

@@ -22,7 +22,8 @@ With ``search=True`` the weights are searched on the design model instead
 flexible mode its energy weight and observer noise, and the observer ratio, for the highest
 lowest crossover meeting every target of the :class:`~workbench.specification.Specification`
 (the same search and check as the pole placement's, :mod:`workbench.designs.search`), started
-from ``TARGETS``; weights given as targets are held fixed.
+from ``TARGETS`` and from ``TARGETS`` at the highest scanned bandwidth meeting ``s_max_db``;
+weights given as targets are held fixed.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from ..errors import ControllerError
 from ..io import jsonable
 from ..models import ModalModel
 from ..specification import SPECIFICATION_HELP, Specification, default_specification
-from .search import checked_design, optimise_design
+from .search import checked_design, optimise_design, scan_bandwidth
 
 __all__ = ["TARGETS", "TARGET_HELP", "SPECIFICATION", "WeightSpace", "design", "design_report", "main"]
 
@@ -158,7 +159,10 @@ def design_report(model: ModalModel, *, fs: float = 10_000.0, search: bool = Fal
     def make(p: np.ndarray) -> ModalMPC:
         return modal_mpc(model, fs, **{**base, **space.weights(p), **weights})
 
-    found = optimise_design(make, [space.vector(base)], space.lower, space.upper, model, fs, spec,
+    # TARGETS' weights, and the same at the highest scanned bandwidth meeting s_max_db (a feasible start)
+    bw = scan_bandwidth(lambda b: modal_mpc(model, fs, **{**base, "bandwidth_hz": b}), model, fs, spec)
+    starts = [space.vector(base), space.vector({**base, "bandwidth_hz": bw})]
+    found = optimise_design(make, starts, space.lower, space.upper, model, fs, spec,
                             log_scale=space.log, max_evaluations=int(max_evaluations))
     K = found.controller
     spec, verdicts, m = checked_design(model, K, fs, spec, stacklevel=4)

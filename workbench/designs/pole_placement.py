@@ -49,7 +49,7 @@ from ..specification import (
     Specification,
     default_specification,
 )
-from .search import checked_design, optimise_design
+from .search import checked_design, optimise_design, scan_bandwidth
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
            "derived_pattern", "pattern_parameters", "PatternSpace", "DAMPED_PATTERN", "main"]
@@ -195,31 +195,6 @@ def pattern_parameters(model: ModalModel, fs: float, pattern: dict, spec: Specif
     return PatternSpace(model, fs, spec or Specification(), {}).vector(pattern)
 
 
-def _scan_start(model, fs, layout: PatternSpace, make, spec: Specification) -> float:
-    """Rigid pairs' frequency of the derived start: the highest on a geometric scan (x1.25) whose
-    loop meets ``s_max_db`` on the design model (the lowest ``||S||inf`` when none does)."""
-    from ..specification import LoopEvaluator
-
-    ev = LoopEvaluator(model, fs, spec.replace(robust_shift=0.0, variants=(), delay_samples=(1.0, 1.0)))
-    bw, best, best_peak = max(10.0, fs / 500), None, np.inf
-    lowest = (None, np.inf)
-    while bw < fs / 8:
-        try:
-            e = ev.evaluate(make(layout.vector(derived_pattern(model, fs, bw))))
-            peak = e.s_peak_db if e.spectral_radius < 1 else np.inf
-        except ControllerError:
-            peak = np.inf
-        if peak < lowest[1]:
-            lowest = (bw, peak)
-        if peak <= spec.s_max_db - spec.design_margin_db:
-            best, best_peak = bw, peak
-        elif best is not None:
-            break
-        bw *= 1.25
-    del best_peak
-    return best if best is not None else (lowest[0] or fs / 100)
-
-
 def _is_explicit(targets: dict) -> bool:
     return targets.get("bandwidth_hz") is not None or targets.get("rigid_poles") is not None
 
@@ -269,7 +244,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
 
         starts = []
         if layout.nr:
-            bw = _scan_start(model, fs, layout, make, spec)
+            bw = scan_bandwidth(lambda b: make(layout.vector(derived_pattern(model, fs, b))), model, fs, spec)
             starts.append(layout.vector({**derived_pattern(model, fs, bw), **given_pattern}))
             starts.append(layout.vector({**derived_pattern(model, fs, bw / 1.1), **DAMPED_PATTERN,
                                          "delay_pole_hz": 0.3 * fs, **given_pattern}))

@@ -45,7 +45,7 @@ from ..errors import ControllerError
 from ..models import LinearController
 from ..specification import Evaluation, LoopEvaluator, Specification, Verdict, check_targets, missed
 
-__all__ = ["SearchResult", "optimise_design", "constraints", "checked_design"]
+__all__ = ["SearchResult", "optimise_design", "constraints", "checked_design", "scan_bandwidth"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -360,3 +360,27 @@ def checked_design(model, controller: LinearController, fs: float, spec: Specifi
         warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required {v.required}; "
                       f"predicted {v.measured})", DesignWarning, stacklevel=stacklevel)
     return spec, verdicts, m
+
+
+def scan_bandwidth(make_at: Callable[[float], LinearController], plant, fs: float, spec: Specification) -> float:
+    """A start's bandwidth: the highest on a geometric scan (x1.25 from ``max(10, fs/500)`` Hz
+    up to ``fs/8``) whose loop ``make_at(bandwidth)`` meets ``s_max_db - design_margin_db`` on
+    the nominal ``plant`` (one sample of delay), the lowest ``||S||inf`` when none does; the
+    scan stops at the first failure above a success."""
+    ev = LoopEvaluator(plant, fs, spec.replace(robust_shift=0.0, variants=(), delay_samples=(1.0, 1.0)))
+    bw, best = max(10.0, fs / 500), None
+    lowest: tuple[float | None, float] = (None, np.inf)
+    while bw < fs / 8:
+        try:
+            e = ev.evaluate(make_at(bw))
+            peak = e.s_peak_db if e.spectral_radius < 1 else np.inf
+        except (ControllerError, np.linalg.LinAlgError, ValueError):
+            peak = np.inf
+        if peak < lowest[1]:
+            lowest = (bw, peak)
+        if peak <= spec.s_max_db - spec.design_margin_db:
+            best = bw
+        elif best is not None:
+            break
+        bw *= 1.25
+    return best if best is not None else (lowest[0] or fs / 100)
