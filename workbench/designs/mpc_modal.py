@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +45,7 @@ from .search import checked_design, optimise_design, scan_bandwidth
 __all__ = ["TARGETS", "TARGET_HELP", "SPECIFICATION", "WeightSpace", "design", "design_report", "main"]
 
 #: Weights, bounds and solver settings (fields of MPCWeights).
-TARGETS = dict(
+TARGETS: dict[str, Any] = dict(
     bandwidth_hz=220.0,                 # rigid weighting: an axis alone has its LQR poles at 220 Hz
     axis_bandwidth_scale=(1.0, 1.0, 1.0, 1.0, 0.5, 1.0),   # x, y, z, thx, thy, thz
     flexible_weight=(333.3, 30.0),      # energy weights of the 918 / 1031 Hz modes
