@@ -89,7 +89,8 @@ def test_fast_evaluator_agrees_with_the_loop_analysis(tuned):
     assert ev.s_bins_db.max() == pytest.approx(ev.s_peak_db)
     np.testing.assert_allclose(ev.variant_s_bins_db.max(axis=1), ev.variant_s_peak_db)
     resp = closed_loop_response(model, tuned, LoopEvaluator(model, FS, spec).f_hz[:8], fs=FS)
-    assert ev.s_bins_db[0] == pytest.approx(20 * np.log10(np.linalg.svd(resp.S, compute_uv=False)[:, 0].max()), abs=1e-6)
+    first = 20 * np.log10(np.linalg.svd(resp.S, compute_uv=False)[:, 0].max())
+    assert ev.s_bins_db[0] == pytest.approx(first, abs=1e-6)
 
 
 def test_searched_design_is_set_by_its_evaluation_budget_not_the_clock(monkeypatch):
