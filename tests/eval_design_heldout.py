@@ -25,16 +25,28 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.analysis import closed_loop_response, loop_metrics, shifted_plant
+from workbench.analysis import closed_loop_response, loop_metrics, loop_response, shifted_plant
 from workbench.designs import mpc_modal
 from workbench.designs import pole_placement as pp
 from workbench.experiment import ExperimentConfig, run_experiment
 from workbench.fit import fit_dataset
+from workbench.models import LinearController
+from workbench.servo import simulate_scan
 from workbench.stage import Stage
 
 
-def row(name: str, stage, K, fs: float, seconds: float | None, cpu_s: float | None = None) -> dict:
+def row(name: str, stage, K, fs: float, seconds: float | None, cpu_s: float | None = None, model=None) -> dict:
+    """The loop's numbers on ``stage``; with the design ``model`` also the default scan's MA / MSD."""
     m = loop_metrics(stage, K, fs)
+    resp = loop_response(stage, K, fs)
+    sT = np.linalg.svd(resp.T, compute_uv=False)[:, 0]
+    noise = {"T_peak_db": round(float(20 * np.log10(sT.max())), 2),
+             "T_above_1200_hz_db": round(float(20 * np.log10(sT[resp.f_hz >= 1200.0].max())), 2),
+             "KS_peak_db": round(float(20 * np.log10(np.linalg.svd(resp.r2_u, compute_uv=False)[:, 0].max())), 1)}
+    if model is not None:   # an MPC scans as its unconstrained linear equivalent (no QP)
+        lin = LinearController(K.Ak, K.Bk, K.Ck, K.Dk, K.dt, K.input_names, K.output_names, name=K.name)
+        scan = simulate_scan(stage, lin, model, rng=0)
+        noise.update(scan_ma_max=float(f"{scan.ma_max:.3g}"), scan_msd_max=float(f"{scan.msd_max:.3g}"))
     xo = np.asarray(m.crossover_hz)
     s10 = closed_loop_response(stage, K, [10.0], fs=fs).S[0]
     out = {"design": name, "crossover_xyz_hz": xo[:3].round(1).tolist(), "crossover_rot_hz": xo[3:].round(1).tolist(),
@@ -50,6 +62,7 @@ def row(name: str, stage, K, fs: float, seconds: float | None, cpu_s: float | No
             and m.min_flexible_damping >= 0.1 and all(isinstance(out[f"S_peak_db_x{s}"], float)
                                                        and out[f"S_peak_db_x{s}"] <= 7.5 for s in (0.97, 1.03)))
     out["done_when_met"] = bool(done)
+    out.update(noise)
     return out
 
 
@@ -67,7 +80,7 @@ def evaluate(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
         warnings.simplefilter("always")
         rep = pp.design_report(model, fs=fs)
     r = row(f"{label}: pole placement (searched, defaults)", stage, rep["controller"], fs, time.perf_counter() - t0,
-            time.process_time() - c0)
+            time.process_time() - c0, model)
     r["design_model_missed"] = [v.target for v in rep["verdicts"] if v.met is False]
     r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]
     r["evaluations"] = rep["search"].n_evaluations
@@ -75,17 +88,17 @@ def evaluate(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
     t0, c0 = time.perf_counter(), time.process_time()
     K = pp.design(model, fs=fs, **{**pp.TARGETS, "delay_pole_hz": pp.TARGETS["delay_pole_hz"] / 1e4 * fs})
     rows.append(row(f"{label}: pole placement, TARGETS (hand-tuned)", stage, K, fs, time.perf_counter() - t0,
-                    time.process_time() - c0))
+                    time.process_time() - c0, model))
     t0, c0 = time.perf_counter(), time.process_time()
     K = mpc_modal.design(model, fs=fs)
     rows.append(row(f"{label}: mpc_modal, unconstrained equivalent (TARGETS)", stage, K, fs,
-                    time.perf_counter() - t0, time.process_time() - c0))
+                    time.perf_counter() - t0, time.process_time() - c0, model))
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rep = mpc_modal.design_report(model, fs=fs, search=True)
     r = row(f"{label}: mpc_modal, weights searched (search=true)", stage, rep["controller"], fs,
-            time.perf_counter() - t0, time.process_time() - c0)
+            time.perf_counter() - t0, time.process_time() - c0, model)
     r["design_model_missed"] = [v.target for v in rep["verdicts"] if v.met is False]
     r["evaluations"] = rep["search"].n_evaluations
     rows.append(r)
@@ -125,7 +138,8 @@ def robust(label: str, cfg: ExperimentConfig, seed: int) -> list[dict]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             rep = make()
-        r = row(f"{label}: {name}", stage, rep["controller"], fs, time.perf_counter() - t0, time.process_time() - c0)
+        r = row(f"{label}: {name}", stage, rep["controller"], fs, time.perf_counter() - t0, time.process_time() - c0,
+                model)
         mh = loop_metrics(hard, rep["controller"], fs)
         r["hard_stage_2.5_samples_1400_hz"] = {"stable": mh.stable, "S_peak_db": round(mh.S_peak_db, 2),
                                                "met_7.5_db": bool(mh.stable and mh.S_peak_db <= 7.5)}
