@@ -327,13 +327,23 @@ def _yes(ok: bool) -> str:
     return "yes" if ok else "NO"
 
 
+#: Evaluations of the demo's MPC weight search (a crossover given: the search holds it and
+#: meets the other targets, measured within 150 evaluations on the demo's model).
+MPC_SEARCH_EVALUATIONS = 150
+
+
 def step_mpc(state: DemoState) -> None:
-    """The modal MPC (:mod:`workbench.designs.mpc_modal`, or ``state.designs_dir``'s
-    ``mpc_modal.py``) on the fitted model: its unconstrained linear equivalent on the stage
+    """The modal MPC (:mod:`workbench.designs.mpc_modal` with its weights searched for the pole
+    placement's stored specification, or ``state.designs_dir``'s ``mpc_modal.py`` as it designs)
+    on the fitted model: its unconstrained linear equivalent on the stage
     (the pole-placement targets, +/-3 % mode shifts), the bounded aggressive scan beside the
     demo's pole placement clipped and with anti-windup, and the MPC's step times."""
+    import inspect
+    import warnings
+
     from .analysis import loop_metrics, shifted_plant
     from .controllers.mpc_qp import have_daqp
+    from .controllers.pole_placement import DesignWarning
     from .controllers.saturation import BoundedController, aggressive_setpoint, saturated_scans
     from .controllers.scripts import load_design_script, write_design
     from .designs import load_design
@@ -344,7 +354,15 @@ def step_mpc(state: DemoState) -> None:
     model = state.results["fit"]["result"].model
     script = Path(state.designs_dir) / "mpc_modal.py" if state.designs_dir is not None else None
     module = load_design_script(script) if script is not None and script.is_file() else load_design("mpc_modal")
-    mpc = module.design(model, fs=fs)
+    pp_spec = state.results["control"]["specifications"]["pole placement"]
+    if "search" in inspect.signature(module.design).parameters:
+        # the weights searched for the pole placement's stored specification (its reached crossover held)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DesignWarning)   # the check below reports every target
+            mpc = module.design(model, fs=fs, search=True, max_evaluations=MPC_SEARCH_EVALUATIONS,
+                                **pp_spec.to_dict())
+    else:
+        mpc = module.design(model, fs=fs)
     path = write_design(state.out_dir / "controller_mpc.npz", mpc, model,
                         script=str(script) if script is not None and script.is_file() else module.__name__,
                         model_spec="fitted_model.npz")
@@ -363,8 +381,7 @@ def step_mpc(state: DemoState) -> None:
         exact = saturated_scans(state.stage, {"mpc": mpc.with_solver("daqp")}, model, u_max=um, du_max=dm,
                                 setpoint=sp, rng=0)["mpc"]
         reference_error = float(np.max(np.abs(exact.scan.u - scans["mpc"].scan.u) / (2 * um)))
-    mpc_verdicts = check_targets(state.stage, mpc, fs, state.results["control"]["specifications"]["pole placement"],
-                                 metrics=metrics)
+    mpc_verdicts = check_targets(state.stage, mpc, fs, pp_spec, metrics=metrics)
     verdicts = [("mpc", v.target, bool(v.met)) for v in mpc_verdicts if v.met is not None]
     if {"mpc", "pole_placement_clipped", "pole_placement_antiwindup"} <= set(scans):
         m = scans["mpc"]
