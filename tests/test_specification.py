@@ -85,3 +85,77 @@ def test_fast_evaluator_agrees_with_the_loop_analysis(tuned):
               Variant(name="d", extra_delay_samples=1.0).apply(model, FS)]
     want = [loop_metrics(p, tuned, FS).S_peak_db for p in plants]
     np.testing.assert_allclose(ev.variant_s_peak_db, want, atol=0.1)
+    # the search's per-bin peaks: every bin its own local maximum, their largest the peak
+    assert ev.s_bins_db.max() == pytest.approx(ev.s_peak_db)
+    np.testing.assert_allclose(ev.variant_s_bins_db.max(axis=1), ev.variant_s_peak_db)
+    resp = closed_loop_response(model, tuned, LoopEvaluator(model, FS, spec).f_hz[:8], fs=FS)
+    first = 20 * np.log10(np.linalg.svd(resp.S, compute_uv=False)[:, 0].max())
+    assert ev.s_bins_db[0] == pytest.approx(first, abs=1e-6)
+
+
+def test_searched_design_is_set_by_its_evaluation_budget_not_the_clock(monkeypatch):
+    """The same model and specification give the same controller however slow the machine is:
+    the search's budget is a count of evaluations (a clock that jumps 100 s per call changes nothing)."""
+    import time
+
+    from workbench.models import ModalModel
+
+    axis = ModalModel([0.0, 2 * np.pi * 310.0], [0.0, 0.01], [[1.0], [0.6]], [[1.0, 0.5]], [[0.0, 0.0]])
+    kw = dict(fs=2000.0, max_evaluations=40)
+    first = pp.design_report(axis, **kw)
+    clock = iter(np.arange(0.0, 1e7, 100.0))
+    monkeypatch.setattr(time, "perf_counter", lambda: float(next(clock)))
+    second = pp.design_report(axis, **kw)
+    assert first["search"].n_evaluations == second["search"].n_evaluations == 40
+    np.testing.assert_array_equal(first["search"].parameters, second["search"].parameters)
+    np.testing.assert_array_equal(first["controller"].Ck, second["controller"].Ck)
+    with pytest.raises(ControllerError, match="max_evaluations: expected an integer >= 1, got 0"):
+        pp.design_report(axis, fs=2000.0, max_evaluations=0)
+
+
+def test_noise_bounds_against_python_control(tuned):
+    """``t_max_db`` and ``ks_max_db`` are ``||T||inf`` and ``||K S||inf`` of the loop built in
+    python-control from the plant's and the controller's state-space matrices (an independent
+    closed loop), on the grid of the check; the search's evaluator agrees within its grid."""
+    import control as ct
+
+    from workbench.analysis import loop_response
+    from workbench.simulate import plant_model
+
+    model = paper_model()
+    G, K, dt = plant_model(model, FS), tuned, 1.0 / FS
+    n = G.n_outputs
+    delay = ct.ss(np.zeros((n, n)), np.eye(n), np.eye(n), np.zeros((n, n)), dt)
+    L = -(ct.ss(G.A, G.B, G.C, G.D, dt) * delay * ct.ss(K.Ak, K.Bk, K.Ck, K.Dk, dt))
+    S = ct.feedback(ct.ss([], [], [], np.eye(n), dt), L)
+    T = ct.feedback(L, np.eye(n))
+    KS = delay * ct.ss(K.Ak, K.Bk, K.Ck, K.Dk, dt) * S
+    resp = loop_response(model, K, FS)
+    f = resp.f_hz
+    # every 10th line of the check's grid and the lines around its peaks (a subset: the maximum
+    # over it is the check's own peak if the two loops agree)
+    keep = set(range(0, f.size, 10))
+    above = f >= 1200.0
+    for H, w in ((resp.T, None), (resp.r2_u, None), (resp.T, above)):
+        sv = np.linalg.svd(H, compute_uv=False)[:, 0]
+        i = int(np.argmax(sv if w is None else np.where(w, sv, 0.0)))
+        keep |= set(range(max(i - 3, 0), min(i + 4, f.size)))
+    f = f[sorted(keep)]
+
+    def peak(sys, f_min=0.0):
+        H = np.moveaxis(ct.frequency_response(sys, 2 * np.pi * f, squeeze=False).frdata, -1, 0)
+        return 20 * np.log10(np.linalg.svd(H, compute_uv=False)[:, 0][f >= f_min].max())
+
+    want_t, want_ks, want_hi = peak(T), peak(KS), peak(T, 1200.0)
+    # the unmodelled dynamics above 1.2 kHz as large as the model (0 dB): robustly stable iff sigma_max(T) < 1 there
+    spec = Specification(s_max_db=9.0, flexible_damping=None, robust_shift=0.0, t_max_db=round(want_t, 1),
+                         ks_max_db=want_ks + 1.0, uncertainty_hz=1200.0, uncertainty_db=0.0)
+    by = {v.target: v for v in check_targets(model, K, FS, spec)}
+    assert by["uncertainty"].value == pytest.approx(want_hi, abs=1e-6) and by["uncertainty"].met == (want_hi <= 0.0)
+    assert by["t_max_db"].value == pytest.approx(want_t, abs=1e-6)
+    assert by["ks_max_db"].value == pytest.approx(want_ks, abs=1e-6) and by["ks_max_db"].met
+    assert by["t_max_db"].met == (want_t <= round(want_t, 1))
+    ev = LoopEvaluator(model, FS, spec).evaluate(K)
+    assert abs(ev.t_peak_db - want_t) < 0.1 and abs(ev.ks_peak_db - want_ks) < 0.1 and abs(ev.t_high_db - want_hi) < 0.1
+    with pytest.raises(ControllerError, match="t_max_db: expected a number, got 'low'"):
+        Specification(t_max_db="low")

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, pole_damping, shifted_plant
+from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, loop_response, pole_damping, shifted_plant
 from .errors import ControllerError
 from .models import LinearController, ModalModel
 from .simulate import closed_loop_response, plant_model
@@ -136,14 +136,23 @@ SPECIFICATION_HELP = {
                      "robust_s_max_db (0: not checked)"),
     "robust_s_max_db": ("dB", "7.5", "||S||inf limit of every variant (shifted modes, largest delay, variants)"),
     "low_frequency_hz": ("Hz", "10.0", "frequency of the low-frequency rejection target"),
+    "t_max_db": ("dB", "none", "||T||inf <= this on the nominal plant (T = I - S: sensor noise to position; "
+                 "none: not checked)"),
+    "ks_max_db": ("dB", "none", "||K S||inf <= this on the nominal plant (sensor noise to the plant input, input "
+                  "units per output unit; none: not checked)"),
+    "uncertainty_hz": ("Hz", "none", "above this frequency the model is uncertain by uncertainty_db (a multiplicative "
+                       "output uncertainty weight); robust stability: sigma_max(T) < -uncertainty_db there"),
+    "uncertainty_db": ("dB", "0", "relative size of the unmodelled dynamics above uncertainty_hz (0 dB: as large "
+                       "as the model itself)"),
     "low_frequency_s_db": ("dB", "-35 with rigid modes, none without",
                            "sigma_max(S) at low_frequency_hz <= this (none: not checked)"),
     "delay_samples": ("samples", "[1, 1]", "loop delay range (1: the computation delay only); the largest is "
                       "checked as a variant"),
     "variants": ("-", "[]", "model variants [{name, mode_scale, payload, extra_delay_samples}], each stable with "
                  "||S||inf <= robust_s_max_db"),
-    "design_margin_db": ("dB", "0.25", "the design aims this below every ||S||inf limit on its model (the check "
-                         "uses the limits themselves)"),
+    "design_margin_db": ("dB", "0.1", "the design aims this below every ||S||inf limit on its model (the check "
+                         "uses the limits themselves); covers the search grid, which agrees with the check's "
+                         "within 0.1 dB"),
     "design_margin_damping": ("1", "0.02", "the design aims this above flexible_damping on its model"),
 }
 
@@ -206,9 +215,13 @@ class Specification:
     robust_s_max_db: float = 7.5
     low_frequency_hz: float = 10.0
     low_frequency_s_db: float | None = None
+    t_max_db: float | None = None
+    ks_max_db: float | None = None
+    uncertainty_hz: float | None = None
+    uncertainty_db: float = 0.0
     delay_samples: tuple[float, float] = (1.0, 1.0)
     variants: tuple[Variant, ...] = ()
-    design_margin_db: float = 0.25
+    design_margin_db: float = 0.1
     design_margin_damping: float = 0.02
 
     def __post_init__(self):
@@ -232,6 +245,10 @@ class Specification:
         put("robust_s_max_db", _num(self.robust_s_max_db, "robust_s_max_db"))
         put("low_frequency_hz", _num(self.low_frequency_hz, "low_frequency_hz", low=0.0, strict=True))
         put("low_frequency_s_db", _num(self.low_frequency_s_db, "low_frequency_s_db", none=True))
+        put("t_max_db", _num(self.t_max_db, "t_max_db", none=True))
+        put("ks_max_db", _num(self.ks_max_db, "ks_max_db", none=True))
+        put("uncertainty_hz", _num(self.uncertainty_hz, "uncertainty_hz", low=0.0, strict=True, none=True))
+        put("uncertainty_db", _num(self.uncertainty_db, "uncertainty_db"))
         d = self.delay_samples
         if isinstance(d, (int, float)) and not isinstance(d, bool):
             d = (d, d)
@@ -374,7 +391,8 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     at least ``(1 - crossover_tolerance) crossover_hz``), ``other_crossover`` (every other loop
     at least ``other_crossover_ratio (1 - crossover_tolerance) crossover_hz``),
     ``min_crossover_hz``, ``s_max_db`` (stable, ``||S||inf <= s_max_db``), ``flexible_damping``,
-    ``low_frequency`` (``sigma_max(S)`` at ``low_frequency_hz``), and ``robustness``: every
+    ``low_frequency`` (``sigma_max(S)`` at ``low_frequency_hz``), ``t_max_db`` and ``ks_max_db``
+    (``||T||inf`` and ``||K S||inf`` of the nominal loop, on the same grid), and ``robustness``: every
     variant (:meth:`Specification.all_variants`) stable with ``||S||inf <= robust_s_max_db``.
 
     Examples
@@ -387,6 +405,9 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     [('crossover_hz', True), ('s_max_db', False)]
     """
     spec = Specification.from_dict(specification)
+    if plant is not None and metrics is None and _needs_response(spec):
+        response = loop_response(plant, controller, fs)   # one response for the metrics and the noise bounds
+        metrics = loop_metrics(plant, controller, fs, response=response)
     m = metrics if metrics is not None else loop_metrics(plant, controller, fs)
     axes = list(m.axes)
     out: list[Verdict] = []
@@ -443,6 +464,7 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
             ok = bool(got <= spec.low_frequency_s_db + 1e-9)
             out.append(Verdict("low_frequency", required, f"{got:.1f} dB{where}", ok, got, spec.low_frequency_s_db,
                                max(got - spec.low_frequency_s_db, 0.0)))
+    out += _noise_verdicts(plant, controller, fs, spec, response)
     variants = variant_plants(plant, spec, fs)
     if variants:
         parts, ok, worst = [], True, -np.inf
@@ -466,6 +488,40 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     return tuple(out)
 
 
+def _peak_db(H: np.ndarray) -> float:
+    """``max_f sigma_max(H(f))`` in dB."""
+    return float(20 * np.log10(np.max(np.linalg.svd(H, compute_uv=False)[:, 0])))
+
+
+def _needs_response(spec: Specification) -> bool:
+    return spec.t_max_db is not None or spec.ks_max_db is not None or spec.uncertainty_hz is not None
+
+
+def _noise_verdicts(plant, controller, fs: float, spec: Specification, response=None) -> list[Verdict]:
+    """The ``t_max_db``, ``ks_max_db`` and ``uncertainty`` verdicts (the nominal loop on the default
+    grid, or the measured one)."""
+    if not _needs_response(spec):
+        return []
+    resp = response if plant is None or response is not None else loop_response(plant, controller, fs)
+    items = []
+    if spec.t_max_db is not None:
+        items.append(("t_max_db", "||T||inf", spec.t_max_db, None if resp is None else resp.T))
+    if spec.ks_max_db is not None:
+        items.append(("ks_max_db", "||K S||inf", spec.ks_max_db, None if resp is None else resp.r2_u))
+    if spec.uncertainty_hz is not None:
+        above = None if resp is None else resp.T[np.asarray(resp.f_hz) >= spec.uncertainty_hz]
+        items.append(("uncertainty", f"sigma_max(T) above {spec.uncertainty_hz:g} Hz", -spec.uncertainty_db, above))
+    out = []
+    for name, what, limit, H in items:
+        if H is None or not len(H):
+            out.append(Verdict(name, f"{what} <= {limit:.2f} dB", "not evaluated (no response there)", None))
+            continue
+        got = _peak_db(H)
+        ok = bool(got <= limit + 1e-9)
+        out.append(Verdict(name, f"{what} <= {limit:.2f} dB", f"{got:.2f} dB", ok, got, limit, max(got - limit, 0.0)))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # the design search's evaluation
 # ---------------------------------------------------------------------------------------------
@@ -480,6 +536,11 @@ class Evaluation:
     variant_radius: np.ndarray
     flexible_damping: float           # nominal, lowest in the flexible bands (nan: none there)
     low_frequency_db: float           # sigma_max(S) at low_frequency_hz, nominal
+    s_bins_db: np.ndarray | None = None           # nominal: the largest sigma_max(S) (dB) per frequency bin
+    t_peak_db: float = float("nan")               # nominal ||T||inf (computed when the specification bounds it)
+    ks_peak_db: float = float("nan")              # nominal ||K S||inf (the same)
+    t_high_db: float = float("nan")               # nominal sigma_max(T) peak above uncertainty_hz (the same)
+    variant_s_bins_db: np.ndarray | None = None   # (n_variants, n_bins), the same per variant
 
 
 class _Plant:
@@ -504,7 +565,12 @@ class LoopEvaluator:
     state matrix. The grid is lighter than :func:`check_targets`' (300 log points, 40 within
     +/-15 % of each flexible mode of the plant and the shifted ones), so a design aims
     ``design_margin_db`` below the limits and is then checked with :func:`check_targets`.
+    Besides the peaks it returns the largest ``sigma_max(S)`` per bin of ``bin_size``
+    consecutive grid points (``s_bins_db``): a search constraining every bin sees each local
+    peak move separately, where the one peak switches between frequencies (not smooth).
     """
+
+    bin_size = 8
 
     def __init__(self, plant, fs: float, spec: Specification):
         self.fs, self.spec = float(fs), spec
@@ -517,6 +583,7 @@ class LoopEvaluator:
         self.bands = flexible_bands(modes)
         self.low = _Plant(plant, fs, np.array([spec.low_frequency_hz]))
         self.axes = tuple(self.nominal.G.output_names)
+        self.bin_starts = np.arange(0, self.f_hz.size, self.bin_size)
 
     def _controller_response(self, K: LinearController, z: np.ndarray) -> np.ndarray:
         lam, V = np.linalg.eig(K.Ak)
@@ -572,15 +639,28 @@ class LoopEvaluator:
         for lo, hi in self.bands:
             sel |= (fn >= lo) & (fn <= hi)
         zmin = float(zeta[sel].min()) if np.any(sel) else float("nan")
-        vs, vr = [], []
+        vs, vr, vb = [], [], []
         for p in self.variants:
             Sv, _ = self._sigma(p.Gf, Kf)
-            vs.append(20 * np.log10(self._sigma_max(Sv).max()))
+            sv_db = 20 * np.log10(self._sigma_max(Sv))
+            vs.append(sv_db.max())
+            vb.append(np.maximum.reduceat(sv_db, self.bin_starts))
             vr.append(self._radius(p.G, K)[0])
+        t_pk = ks_pk = t_hi = float("nan")
+        if self.spec.t_max_db is not None or self.spec.uncertainty_hz is not None:
+            sT = 20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S))
+            t_pk = float(sT.max())
+            hi = f >= (self.spec.uncertainty_hz or np.inf)
+            t_hi = float(sT[hi].max()) if np.any(hi) else float("nan")
+        if self.spec.ks_max_db is not None:
+            t_ks = Kf @ S
+            ks_pk = float(20 * np.log10(self._sigma_max(t_ks).max()))
         zl = np.exp(2j * np.pi * self.spec.low_frequency_hz / self.fs)
         Kl = self._controller_response(K, np.array([zl])) / zl
         Sl, _ = self._sigma(self.low.Gf, Kl)
         low = float(20 * np.log10(np.linalg.svd(Sl[0], compute_uv=False)[0]))
         return Evaluation(crossover_hz=xo, s_peak_db=float(20 * np.log10(sv.max())), spectral_radius=rho,
                           variant_s_peak_db=np.array(vs), variant_radius=np.array(vr), flexible_damping=zmin,
-                          low_frequency_db=low)
+                          low_frequency_db=low, s_bins_db=np.maximum.reduceat(20 * np.log10(sv), self.bin_starts),
+                          variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size),
+                          t_peak_db=t_pk, ks_peak_db=ks_pk, t_high_db=t_hi)

@@ -28,7 +28,6 @@ explicit and used as given (no search), its targets checked the same way. See
 from __future__ import annotations
 
 import sys
-import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -37,7 +36,6 @@ from .._checks import real_number
 from ..controllers.base import LinearController
 from ..controllers.pole_placement import (
     TARGET_HELP,
-    DesignWarning,
     PolePattern,
     controllability_damping,
     pole_placement,
@@ -49,11 +47,9 @@ from ..models import ModalModel
 from ..specification import (
     SPECIFICATION_HELP,
     Specification,
-    check_targets,
     default_specification,
-    missed,
 )
-from .search import optimise_design
+from .search import checked_design, optimise_design, scan_bandwidth
 
 __all__ = ["TARGETS", "SPECIFICATION", "PATTERN", "DERIVED_DEFAULTS", "design", "specification", "design_report",
            "derived_pattern", "pattern_parameters", "PatternSpace", "DAMPED_PATTERN", "main"]
@@ -74,8 +70,8 @@ TARGETS = dict(
 
 #: What the design is asked for: (unit, default, meaning) -- the specification's fields and the rate.
 SPECIFICATION = {"fs": ("Hz", "the model's rate, else 10000", "controller sample rate"), **SPECIFICATION_HELP,
-                 "max_evaluations": ("1", "900", "design evaluations of the search (over all starts)"),
-                 "time_budget_s": ("s", "50", "wall-time budget of the search (the best design found by then)")}
+                 "max_evaluations": ("1", "900", "design evaluations of the search (over all starts; its only "
+                                     "budget: the same model and specification give the same design)")}
 
 #: The generic rigid-axis pattern of the derived start (fractions of the rigid pairs' frequency).
 PATTERN = dict(rigid_damping=0.8, integral_ratio=8.0, observer_ratio=5.0, observer_rigid_damping=0.9)
@@ -199,37 +195,12 @@ def pattern_parameters(model: ModalModel, fs: float, pattern: dict, spec: Specif
     return PatternSpace(model, fs, spec or Specification(), {}).vector(pattern)
 
 
-def _scan_start(model, fs, layout: PatternSpace, make, spec: Specification) -> float:
-    """Rigid pairs' frequency of the derived start: the highest on a geometric scan (x1.25) whose
-    loop meets ``s_max_db`` on the design model (the lowest ``||S||inf`` when none does)."""
-    from ..specification import LoopEvaluator
-
-    ev = LoopEvaluator(model, fs, spec.replace(robust_shift=0.0, variants=(), delay_samples=(1.0, 1.0)))
-    bw, best, best_peak = max(10.0, fs / 500), None, np.inf
-    lowest = (None, np.inf)
-    while bw < fs / 8:
-        try:
-            e = ev.evaluate(make(layout.vector(derived_pattern(model, fs, bw))))
-            peak = e.s_peak_db if e.spectral_radius < 1 else np.inf
-        except ControllerError:
-            peak = np.inf
-        if peak < lowest[1]:
-            lowest = (bw, peak)
-        if peak <= spec.s_max_db - spec.design_margin_db:
-            best, best_peak = bw, peak
-        elif best is not None:
-            break
-        bw *= 1.25
-    del best_peak
-    return best if best is not None else (lowest[0] or fs / 100)
-
-
 def _is_explicit(targets: dict) -> bool:
     return targets.get("bandwidth_hz") is not None or targets.get("rigid_poles") is not None
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations: int = 900,
-                  time_budget_s: float = 50.0, **targets) -> dict:
+                  **targets) -> dict:
     """The design and what it was made for: ``{"controller", "pattern", "targets", "specification",
     "verdicts", "predicted", "search"}``.
 
@@ -241,6 +212,9 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     (None for an explicit pattern). See :func:`design` for the arguments.
     """
     fs = 10_000.0 if fs is None else _spec_number(fs, "fs")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, (int, float, np.integer, np.floating)) \
+            or not float(max_evaluations).is_integer() or max_evaluations < 1:
+        raise ControllerError(f"max_evaluations: expected an integer >= 1, got {max_evaluations!r}")
     if not isinstance(model, ModalModel):
         raise ControllerError(f"model: expected a ModalModel, got {type(model).__name__}")
     spec_keys = set(Specification.fields())
@@ -270,7 +244,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
 
         starts = []
         if layout.nr:
-            bw = _scan_start(model, fs, layout, make, spec)
+            bw = scan_bandwidth(lambda b: make(layout.vector(derived_pattern(model, fs, b))), model, fs, spec)
             starts.append(layout.vector({**derived_pattern(model, fs, bw), **given_pattern}))
             starts.append(layout.vector({**derived_pattern(model, fs, bw / 1.1), **DAMPED_PATTERN,
                                          "delay_pole_hz": 0.3 * fs, **given_pattern}))
@@ -280,23 +254,10 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         else:
             starts.append(layout.vector({**derived_pattern(model, fs, fs / 100), **given_pattern}))
         search = optimise_design(make, starts, layout.lower, layout.upper, model, fs, spec, log_scale=layout.log,
-                                 maximise_crossover=bool(layout.nr), max_evaluations=max_evaluations,
-                                 time_budget_s=time_budget_s)
+                                 maximise_crossover=bool(layout.nr), max_evaluations=int(max_evaluations))
         pattern = {**layout.pattern(search.parameters), **extra}
         K = search.controller
-    from ..analysis import loop_metrics
-
-    m = loop_metrics(model, K, fs)
-    axes = list(m.axes)
-    primary = [axes.index(a) for a in (spec.crossover_axes or axes)]
-    xo = m.crossover_hz[primary]
-    reached = float(np.nanmin(xo)) if np.any(np.isfinite(xo)) else None
-    if spec.crossover_hz is None and reached is not None and model.integrating().size:
-        spec = spec.replace(crossover_hz=round(reached, 1))
-    verdicts = check_targets(model, K, fs, spec, metrics=m)
-    for v in missed(verdicts):
-        warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required {v.required}; "
-                      f"predicted {v.measured})", DesignWarning, stacklevel=3)
+    spec, verdicts, m = checked_design(model, K, fs, spec, stacklevel=4)
     return {"controller": K, "pattern": PolePattern(**pattern), "targets": jsonable(pattern),
             "specification": spec, "verdicts": verdicts, "predicted": m.to_dict(), "search": search}
 
