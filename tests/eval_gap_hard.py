@@ -7,6 +7,7 @@ Wilson interval; rows are appended to ``--out`` (JSON lines) as they finish, so 
 stopped and summarised (``--summary FILE``).
 
     python tests/eval_gap_hard.py --none 100 --seeds 4 --out hard.jsonl
+    python tests/eval_gap_hard.py --groups pair --pair-seeds 2 --seed0 2000 --out pairs.jsonl
     python tests/eval_gap_hard.py --summary hard.jsonl
 
 Scoring: a library single is right when it is named first; a pair when both are named and
@@ -138,16 +139,26 @@ def main() -> None:
     ap.add_argument("--out", default="gap_hard.jsonl")
     ap.add_argument("--summary")
     ap.add_argument("--only", choices=("none", "effects"))
+    ap.add_argument("--groups", default="library,outside,pair,none",
+                    help="comma-separated groups to run (library, outside, pair, none)")
+    ap.add_argument("--pair-seeds", type=int, default=None, help="seeds per pair (default: half of --seeds)")
     a = ap.parse_args()
     if a.summary:
         rows = [json.loads(s) for s in open(a.summary)]
         print(summary(rows))
         return
+    groups = {g.strip() for g in a.groups.split(",")}
+    if a.only == "none":
+        groups &= {"none"}
+    elif a.only == "effects":
+        groups -= {"none"}
     cases = []
-    if a.only != "none":
-        cases += [((e,), a.seed0 + s) for s in range(a.seeds) for e in P.LIBRARY + P.OUTSIDE]
-        cases += [(p, a.seed0 + s) for s in range(max(1, a.seeds // 2)) for p in PAIRS]
-    if a.only != "effects":
+    singles = (P.LIBRARY if "library" in groups else ()) + (P.OUTSIDE if "outside" in groups else ())
+    cases += [((e,), a.seed0 + s) for s in range(a.seeds) for e in singles]
+    if "pair" in groups:
+        n_pair = a.pair_seeds if a.pair_seeds is not None else max(1, a.seeds // 2)
+        cases += [(p, a.seed0 + s) for s in range(n_pair) for p in PAIRS]
+    if "none" in groups:
         cases += [((), a.seed0 + 500 + s) for s in range(a.none)]
     with open(a.out, "a") as fh:
         for effects, seed in cases:

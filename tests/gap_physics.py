@@ -55,8 +55,9 @@ class Physics:
     ``input_filters`` / ``output_filters``: ``(channel, num, den)`` continuous transfer functions
     (``num``, ``den`` in descending powers of ``s``); ``delay_sub``: delay of each input in
     sub-steps; ``input_map``: a static map of the command (saturation, dead zone), vectorised;
-    ``forces``: ``(mode index, kind, a, b)`` with kind ``"cubic"`` (force ``-a q^3``) or
-    ``"friction"`` (``-a tanh(v / b)``), modal accelerations.
+    ``forces``: ``(mode index, kind, a, b)`` with kind ``"cubic"`` (force ``-a q^3``),
+    ``"friction"`` (``-a tanh(v / b)``) or ``"clearance"`` (a spring ``a`` that engages beyond a
+    gap ``b``: ``-a sign(q) max(|q| - b, 0)``), modal accelerations.
     """
 
     omega: np.ndarray
@@ -172,6 +173,9 @@ def _forces(ph: Physics, x: np.ndarray) -> np.ndarray:
             f[:, i] -= a * x[:, i] ** 3
         elif kind == "friction":
             f[:, i] -= a * np.tanh(x[:, n + i] / b)
+        elif kind == "clearance":
+            q = x[:, i]
+            f[:, i] -= a * np.sign(q) * np.maximum(np.abs(q) - b, 0.0)
         else:
             raise KeyError(kind)
     return f
@@ -184,8 +188,9 @@ def config(kind: str) -> ExperimentConfig:
 
 
 def simulate(ph: Physics, kind: str, seed: int, *, disturbance: float = DISTURBANCE_STD,
-             quantization: np.ndarray | None = None) -> Dataset:
-    """The closed-loop multisine experiment of condition ``kind`` on the physics ``ph``."""
+             quantization: np.ndarray | None = None, level: float = 1.0) -> Dataset:
+    """The closed-loop multisine experiment of condition ``kind`` on the physics ``ph``; ``level``
+    scales the excitation (the noise and the disturbance stay as they are)."""
     cfg = config(kind)
     fs, N, P = cfg.fs, cfg.period, cfg.n_periods
     rng = np.random.default_rng(seed)
@@ -193,7 +198,7 @@ def simulate(ph: Physics, kind: str, seed: int, *, disturbance: float = DISTURBA
     nominal = paper_model()
     K = baseline_controller(nominal, fs, cfg.bandwidth_hz)       # the experimenter's controller
     exc = design_excitation(Stage(nominal), K, cfg, design_rng)   # and excitation, designed on the nominal model
-    r1 = np.tile(exc.r1, (1, P, 1))
+    r1 = level * np.tile(exc.r1, (1, P, 1))
     n_exp, n_s, m = r1.shape
     noise_std = cfg.noise * exc.y_rms
     A, Bu, Bd, Bf, C = continuous(ph)
@@ -231,7 +236,8 @@ def simulate(ph: Physics, kind: str, seed: int, *, disturbance: float = DISTURBA
             f = _forces(ph, x) if nl else np.zeros((n_exp, ph.n_modes))
             x = np.concatenate([x, us, d[:, k], f], axis=1) @ step
     meta = {"kind": "closed-loop multisine experiment (independent physics)", "config": cfg.to_dict(),
-            "transient_periods": 1, "seed": int(seed), "effect": ph.label, "noise_std": noise_std.tolist()}
+            "transient_periods": 1, "seed": int(seed), "effect": ph.label, "noise_std": noise_std.tolist(),
+            "level": float(level)}
     return Dataset(fs=fs, r=r1, u=u_hist, y=y, period=N, input_names=nominal.input_names,
                    output_names=nominal.output_names, reference_names=[f"r1.{s}" for s in nominal.input_names],
                    r_entry="input", metadata=meta)

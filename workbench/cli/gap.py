@@ -35,6 +35,10 @@ def register(subparsers) -> None:
     p.add_argument("--alpha", type=float, default=0.001, help="significance level per round (default 0.001)")
     p.add_argument("--max-effects", type=int, default=3, dest="max_effects", help="effects found at most (default 3)")
     p.add_argument("--effects", default=None, metavar="NAME,...", help="candidate effects tried (default: all)")
+    p.add_argument("--compare", metavar="HIGH", default=None,
+                   help="the same experiment at a higher excitation level: compare the best linear approximations "
+                        "of DATA (the low level) and HIGH; one that moves with the level names nonlinear_stiffness "
+                        "(hardening or softening, the shift per level), saturation or dead_zone")
     p.set_defaults(func=run)
 
 
@@ -62,7 +66,12 @@ def gap_data(args: argparse.Namespace):
     if frf is None:
         ds = load(args)
         method, why = choose_frf_method(ds)
-        if method == "periodic":
+        n_tr = min(int(ds.metadata.get("transient_periods", 1)), max(ds.n_periods - 1, 0))
+        steady = ds.n_periods - n_tr
+        if method == "periodic" or (method == "robust-bla" and steady >= 2
+                                    and ds.n_experiments * (steady - 1) >= ds.n_outputs + 2):
+            # several realizations of two or more steady periods each: the periodic lines hold them all
+            # (the realizations' spread is what the level comparison weights by)
             return ds, ds.fs
         print(f"workbench gap: note: {why}; the time-domain checks of the nonlinear effects need periodic data",
               file=sys.stderr)
@@ -85,6 +94,16 @@ def run(args: argparse.Namespace) -> int:
         kw["effects"] = tuple(e.strip() for e in args.effects.split(",") if e.strip())
     settings = GapSettings(alpha=args.alpha, max_effects=args.max_effects, **kw)
     res = find_gap(data, model, settings=settings, progress=sys.stderr.isatty() and not args.json)
+    levels = None
+    if args.compare:
+        from ..gap import compare_levels
+
+        high, fs_high = gap_data(argparse.Namespace(**{**vars(args), "data": [args.compare]}))
+        if abs(fs_high - fs) > 1e-9 * fs:
+            from ..errors import DatasetError
+
+            raise DatasetError(f"--compare: expected the sample rate of DATA ({fs} Hz), got {fs_high} Hz")
+        levels = compare_levels(data, high, model, found=tuple(f.effect for f in res.findings), alpha=args.alpha)
     if args.out:
         meta = {"kind": "gap-augmented model", "effects": [f.as_dict() for f in res.findings],
                 "explained": res.explained, "check": None if res.check is None else res.check.as_dict(),
@@ -93,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
         if nl:
             meta["nonlinear"] = [{"effect": f.name, "stage_effect": f.effect.to_text(), "parameters": f.parameters}
                                  for f in nl]
+        if levels is not None:
+            meta["levels"] = levels.as_dict()
         save_model(args.out, res.augmented_modal() or res.augmented_model(), metadata=jsonable(meta), fs=fs)
     if args.plots:
         from ..plots import save_figure
@@ -103,7 +124,11 @@ def run(args: argparse.Namespace) -> int:
         for name, fig in gap_figures(res).items():
             save_figure(fig, out / f"{name}.png")
     if args.json:
-        print(dumps_json(res.as_dict(), indent=2))
+        out_json = res.as_dict()
+        if levels is not None:
+            out_json["levels"] = levels.as_dict()
+            out_json["level_effect"] = levels.effect
+        print(dumps_json(out_json, indent=2))
     else:
         b, a = res.gap_before, res.gap_after
         print(f"effect: {res.effect}  (found: {', '.join(res.effects) or 'none'}); normalised residual "
@@ -114,4 +139,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {f.name}: {f.effect.to_text()}")
         for n in res.notes:
             print(f"  note: {n}")
+        if levels is not None:
+            p = levels.parameters
+            what = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in p.items())
+            print(f"level comparison (rms ratio {levels.levels['ratio']:.3g}): {levels.effect}" + (f"  ({what})" if p
+                                                                                                 else ""))
+            for n in levels.notes:
+                print(f"  note: {n}")
     return 0

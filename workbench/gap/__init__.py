@@ -8,6 +8,7 @@ the model with it added (``docs/gap.md``).
 
 from .candidates import LINEAR_EFFECTS, Candidate, linear_candidates, stage_response
 from .check import FinalCheck, final_check, plausibility
+from .levels import LEVEL_EFFECTS, LevelComparison, compare_levels
 from .lines import GapLines, relative_rms
 from .nonlinear import NONLINEAR_EFFECTS, lattice_step, nonlinear_analysis
 from .residuals import ResidualAnalysis, residual_analysis
@@ -16,4 +17,4 @@ from .workflow import CANDIDATE_NAMES, EFFECT_NAMES, Finding, GapResult, GapSett
 __all__ = ["find_gap", "GapSettings", "GapResult", "Finding", "EFFECT_NAMES", "CANDIDATE_NAMES", "FinalCheck",
            "final_check", "plausibility", "LINEAR_EFFECTS", "NONLINEAR_EFFECTS", "GapLines", "relative_rms",
            "ResidualAnalysis", "residual_analysis", "Candidate", "linear_candidates", "stage_response", "lattice_step",
-           "nonlinear_analysis"]
+           "nonlinear_analysis", "compare_levels", "LevelComparison", "LEVEL_EFFECTS"]

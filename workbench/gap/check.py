@@ -33,7 +33,7 @@ import scipy.stats
 from ..fit.sml import _residual_cholesky, whitened
 from .lines import GapLines
 
-__all__ = ["FinalCheck", "final_check", "plausibility"]
+__all__ = ["FinalCheck", "final_check", "plausibility", "bound_flags"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,26 +189,32 @@ def final_check(lines: GapLines, G: np.ndarray, *, alpha: float, n_window: int =
     return tuple(out), len(starts), level
 
 
+def bound_flags(cand, x, *, rel: float = 1e-3) -> list[str]:
+    """Reasons why the fitted parameters ``x`` of candidate ``cand`` sit at a bound of its search
+    (within ``rel`` of the bound's range; a delay at zero is no bound hit of the physics)."""
+    x = np.asarray(x, float)
+    lo, hi = np.asarray(cand.lower, float), np.asarray(cand.upper, float)
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
+    out = []
+    for i, lab in enumerate(cand.labels):
+        if not np.isfinite(span[i]):
+            continue
+        tol = rel * span[i]
+        if x[i] - lo[i] <= tol or hi[i] - x[i] <= tol:
+            side = "lower" if x[i] - lo[i] <= tol else "upper"
+            if cand.effect in ("time_delay", "input_delay") and side == "lower":
+                continue
+            out.append(f"{lab} at the {side} bound of its search ({(lo if side == 'lower' else hi)[i]:.4g})")
+    return out
+
+
 def plausibility(fits, lines: GapLines, *, rel: float = 1e-3) -> tuple[dict, ...]:
     """Flags of implausible effects among the fitted candidates ``fits`` (see the module)."""
     flags = []
     f_lo, f_hi = float(lines.f_hz.min()), float(lines.f_hz.max())
     for fit in fits:
         c = fit.candidate
-        x = np.asarray(fit.x, float)
-        lo, hi = np.asarray(c.lower, float), np.asarray(c.upper, float)
-        span = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
-        for i, lab in enumerate(c.labels):
-            if not np.isfinite(span[i]):
-                continue
-            tol = rel * span[i]
-            if x[i] - lo[i] <= tol or hi[i] - x[i] <= tol:
-                # a delay or gain at zero change is no bound hit of the physics: only the far ends count
-                side = "lower" if x[i] - lo[i] <= tol else "upper"
-                if c.effect in ("time_delay", "input_delay") and side == "lower":
-                    continue
-                flags.append({"effect": c.title, "reason": f"{lab} at the {side} bound of its search "
-                                                             f"({(lo if side == 'lower' else hi)[i]:.4g})"})
+        flags += [{"effect": c.title, "reason": r} for r in bound_flags(c, fit.x, rel=rel)]
         p = fit.parameters
         if c.effect == "extra_mode" and not f_lo <= p["frequency_hz"] <= f_hi:
             flags.append({"effect": c.title, "reason": f"frequency {p['frequency_hz']:.4g} Hz outside the excited band "

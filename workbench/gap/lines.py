@@ -23,7 +23,7 @@ from ..errors import DatasetError
 from ..fit.sml import cost_moments, normalised_elements, parameter_covariance_factor, scaled_chi2_sf, whitened
 from ..frf import U_SNR_MIN, relative_error
 
-__all__ = ["GapLines", "relative_rms", "record_noise"]
+__all__ = ["GapLines", "relative_rms", "record_noise", "realization_noise"]
 
 
 class GapLines:
@@ -233,3 +233,34 @@ def record_noise(dataset, lines: GapLines, G_at, *, n_bins: int = 12,
     E_next = Yb - Gb @ Ub
     Ce = 0.5 * (Ce + np.conj(np.swapaxes(Ce, 1, 2)))
     return Ce, int(cs.min()), E_next
+
+
+def realization_noise(lines: GapLines, *, n_lines: int = 7) -> tuple[np.ndarray, int]:
+    """The covariance of one experiment's residual at every line from the spread over realizations.
+
+    With more experiments than inputs (``M`` phase realizations of the multisine, ``m``
+    experiments each), the residual of each experiment's period means about the measured FRF,
+    ``E = Y - G_hat U``, holds the noise *and* the stochastic nonlinear distortion of its
+    realization (which the period-to-period spread does not see: it repeats every period); its
+    outer products pooled over the ``n_lines`` lines nearest a line, with ``n_exp - m`` degrees
+    of freedom per line, are that line's covariance: the total variance a fit of the best linear
+    approximation is to be weighted by (Pintelon & Schoukens, ch. 4).
+
+    Returns
+    -------
+    Ce : ndarray, shape (n_lines, l, l)
+    nu : int
+        The degrees of freedom of a line's covariance.
+    """
+    dof = lines.n_exp - lines.m
+    if dof < 1:
+        raise DatasetError(f"data: expected more experiments than inputs for the realization spread (several "
+                           f"phase realizations), got {lines.n_exp} experiments for {lines.m} inputs")
+    E = lines.Y - lines.G_hat @ lines.U                              # (n_lines, l, n_exp)
+    outer = np.einsum("kae,kce->kac", E, E.conj())
+    cum = np.concatenate([np.zeros((1, lines.l, lines.l), complex), np.cumsum(outer, axis=0)])
+    n = min(int(n_lines), lines.n_lines)
+    i0 = np.clip(np.arange(lines.n_lines) - n // 2, 0, lines.n_lines - n)
+    Ce = (cum[i0 + n] - cum[i0]) / (n * dof)
+    Ce = 0.5 * (Ce + np.conj(np.swapaxes(Ce, 1, 2)))
+    return Ce, int(n * dof)

@@ -9,6 +9,8 @@ One round, on the current model (nominal plus the effects found so far):
    with as many degrees of freedom as the candidate has parameters (``q / nu`` corrects for the
    estimated noise covariance), at level ``alpha / n_candidates`` (Bonferroni: the round's
    family of tests keeps its false-alarm rate at ``alpha``), and with a positive score (below);
+   a fit with a parameter at a bound of its search (:func:`workbench.gap.check.bound_flags`) is
+   not accepted, however large its likelihood ratio (an implausible explanation);
 3. among the significant candidates the winner has the best Bayesian information criterion
    gain, ``score = LR - k ln(N)`` (``N`` real residuals): the right effect explains the
    residual with the fewest parameters.
@@ -30,6 +32,7 @@ from .. import effects as fx
 from ..fit.fitting import gauss_newton_covariance
 from ..fit.sml import interior
 from .candidates import Candidate, Context
+from .check import bound_flags
 
 __all__ = ["CandidateFit", "fit_candidate", "select", "joint_refit", "flatten_numeric"]
 
@@ -51,6 +54,7 @@ class CandidateFit:
     parameter_std: dict
     converged: bool
     n_evaluations: int
+    implausible: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -60,7 +64,7 @@ class CandidateFit:
         return {"effect": self.candidate.effect, "target": self.candidate.target, "score": float(self.score),
                 "lr": float(self.lr), "p_value": float(self.p_value), "n_params": self.candidate.n_params,
                 "significant": bool(self.significant), "cost": float(self.cost), "parameters": self.parameters,
-                "parameter_std": self.parameter_std}
+                "parameter_std": self.parameter_std, "implausible": list(self.implausible)}
 
 
 def flatten_numeric(d: dict) -> tuple[list[str], np.ndarray]:
@@ -153,8 +157,10 @@ def fit_candidate(ctx: Context, cand: Candidate, cost0: float, *, level: float, 
     score = lr - k * np.log(lines.n_real)
     params = cand.physical(x)
     std = physical_std(cand.physical, x, _covariance(ctx, J, cost, k)) if J is not None else {}
-    return CandidateFit(cand, x, cost, cost0, lr, p, float(score), bool(p < level and score > 0), cand.build(x),
-                        params, std, ok, nfev)
+    # a fit with a parameter at the bound of its search is no physical explanation: not accepted
+    flags = tuple(bound_flags(cand, x))
+    return CandidateFit(cand, x, cost, cost0, lr, p, float(score), bool(p < level and score > 0 and not flags),
+                        cand.build(x), params, std, ok, nfev, flags)
 
 
 def select(fits: list[CandidateFit]) -> CandidateFit | None:

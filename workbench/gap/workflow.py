@@ -27,7 +27,7 @@ from .nonlinear import NONLINEAR_EFFECTS, NonlinearFinding, nonlinear_analysis
 from .residuals import ResidualAnalysis, residual_analysis
 from .search import CandidateFit, fit_candidate, joint_refit, select
 
-__all__ = ["GapSettings", "GapResult", "Finding", "find_gap", "EFFECT_NAMES", "CANDIDATE_NAMES"]
+__all__ = ["GapSettings", "GapResult", "Finding", "find_gap", "measured_lines", "EFFECT_NAMES", "CANDIDATE_NAMES"]
 
 #: The candidate effects of the library.
 #: Candidates that describe the whole loop (not one input, output or mode): named at most once.
@@ -209,6 +209,31 @@ def _check_model(model, lines: GapLines) -> ModalModel:
     return model
 
 
+def measured_lines(data, model: ModalModel | None = None, *, band_hz=None, noise: str = "record",
+                   frf: FRF | None = None) -> tuple[ModalModel, GapLines, GapLines | None]:
+    """The measured lines of ``data`` (a dataset or an FRF) for the gap analysis.
+
+    Returns ``(model, lines, record_lines)``: the nominal model checked against the data
+    (default: the paper's stage), the lines with the noise model ``noise`` (``"record"``: from
+    the record's bins between the excited lines, only with a dataset; else the period spread),
+    and the lines with the record's noise (None for an FRF).
+    """
+    dataset = None if isinstance(data, FRF) else data
+    if frf is None:
+        frf = data if dataset is None else estimate_frf(dataset)
+    lines = GapLines(frf, band_hz)
+    model = _check_model(model, lines)
+    record = None
+    if dataset is not None:
+        if dataset.r is not None:
+            lines = lines.with_reference(dataset)
+        Ce, nu, E_next = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
+        record = lines.with_record_noise(Ce, nu, E_next)
+        if noise == "record":
+            lines = record
+    return model, lines, record
+
+
 def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | None = None,
              progress: bool = False) -> GapResult:
     """Find where ``model`` and the measured ``data`` disagree and name the missing effects.
@@ -236,17 +261,9 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         raise ConfigError(f"settings: expected GapSettings, got {type(settings).__name__}")
     frf = data if isinstance(data, FRF) else estimate_frf(data)
     dataset = None if isinstance(data, FRF) else data
-    lines = GapLines(frf, settings.band_hz)
-    model = _check_model(model, lines)
+    model, lines, check_lines = measured_lines(frf if dataset is None else dataset, model, band_hz=settings.band_hz,
+                                               noise=settings.noise, frf=frf)
     notes: list[str] = []
-    check_lines = None
-    if dataset is not None:
-        if dataset.r is not None:
-            lines = lines.with_reference(dataset)
-        Ce, nu, E_next = record_noise(dataset, lines, lambda f: stage_response(model, (), f, 1.0 / lines.fs))
-        check_lines = lines.with_record_noise(Ce, nu, E_next)
-        if settings.noise == "record":
-            lines = check_lines
     if lines.noise == "spread":
         notes.append("noise: the period-to-period spread (it overstates the noise of the period means under a "
                      "leaking disturbance)")
