@@ -45,7 +45,12 @@ def run(effects: tuple[str, ...], seed: int) -> dict:
     row = {"hidden": list(effects), "seed": seed, "kind": kind, "named": list(res.effects), "first": res.effect,
            "explained": res.explained, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
            "truth": {k: v for k, v in ph.notes.items()}, "found": [f.effect.to_text() for f in res.findings],
-           "notes": list(res.notes)}
+           "lr": [float(f.lr) for f in res.findings], "p_values": [float(f.p_value) for f in res.findings],
+           "notes": list(res.notes),
+           "detection_distorted": None if res.nonlinear is None else bool(res.nonlinear.distorted),
+           "band_distorted": None if res.nonlinear is None else bool(res.nonlinear.band_distorted),
+           "windows": None if res.check is None else len(res.check.windows),
+           "flags": None if res.check is None else [f["reason"] for f in res.check.flags]}
     if ph.linear and effects:
         Gt = P.true_response(ph, F_GAP, ds.fs)
 

@@ -402,6 +402,12 @@ OUTSIDE = ("input_notch", "input_lowpass", "input_delay_one", "output_gain", "se
 
 def case(effects: tuple[str, ...], seed: int, kind: str) -> tuple[Dataset, Physics]:
     """``(dataset, physics)`` with ``effects`` in the physics (``()``: none), fresh draws per seed."""
+    ph = physics(effects, seed, kind)
+    return simulate(ph, kind, seed), ph
+
+
+def physics(effects: tuple[str, ...], seed: int, kind: str) -> Physics:
+    """The physics of :func:`case` (``effects`` drawn for ``seed``), not yet simulated."""
     rng = np.random.default_rng(50_000 + seed)
     ph = Physics.nominal()
     for e in effects:
@@ -413,7 +419,7 @@ def case(effects: tuple[str, ...], seed: int, kind: str) -> tuple[Dataset, Physi
             paper_model(), CONDITIONS[kind]["fs"], CONDITIONS[kind]["bandwidth_hz"]), config(kind),
             np.random.default_rng(seed).spawn(2)[0]).r1[..., ph.input_map.j])))
         ph = ph.replace(input_map=dataclasses.replace(ph.input_map, scale=exc_peak))
-    return simulate(ph, kind, seed), ph
+    return ph
 
 
 def _merge(a: Physics, b: Physics) -> Physics:

@@ -22,7 +22,8 @@ library name           effect                        free parameters (scaled)
 =====================  ===========================  ==========================================
 
 The crosstalk is sparse: its entries are chosen one after the other by the likelihood-ratio gain
-of the linearised fit, while the next entry's gain passes the level (at least one entry).
+of the linearised fit, while the next entry's gain passes the level (at least one entry); its
+p-value is Bonferroni-corrected for that choice (times the number of entry sets of its size).
 
 Starting values come from the residual: a scan over the one nonlinear parameter (delay,
 cut-off, frequency) of each candidate, and for an extra mode the peaks of the per-line
@@ -32,6 +33,7 @@ residual with a rank-one fit of ``G_hat - G`` there.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -114,6 +116,9 @@ class Candidate:
     build: Callable[[np.ndarray], fx.Effect]
     physical: Callable[[np.ndarray], dict]
     fast: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    #: How many structures of this size the candidate was chosen among (its p-value is multiplied
+    #: by it: a sparse crosstalk's entries picked as the best of ``l (l - 1)``).
+    selection: int = 1
 
     @property
     def n_params(self) -> int:
@@ -242,7 +247,8 @@ def _crosstalk(ctx: Context, level: float) -> Candidate:
     return Candidate("sensor_crosstalk", "", labels, np.full(k, -0.5), np.full(k, 0.5),
                      (np.clip(x0, -0.4, 0.4), np.zeros(k)), lambda x: fx.SensorCrosstalk(matrix(x)),
                      lambda x: {"matrix": matrix(x).tolist(),
-                                "entries": [[names[a], names[b], float(v)] for (a, b), v in zip(sel, x)]}, fast)
+                                "entries": [[names[a], names[b], float(v)] for (a, b), v in zip(sel, x)]}, fast,
+                     selection=math.comb(len(pairs), k))
 
 
 def _sensor_gain(ctx: Context, a: int) -> Candidate:

@@ -31,6 +31,8 @@ so the level comparison starts from the low level's best linear explanation.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -208,16 +210,18 @@ def compare_levels(low, high, model: ModalModel | None = None, *, found: tuple =
     modal = ctxs[0].current_modal()
     f_min = float(min(lines_l.f_hz.min(), lines_h.f_hz.min()))
     f_max = float(max(lines_l.f_hz.max(), lines_h.f_hz.max()))
-    builders: list[tuple[str, str, object]] = []
+    f_par = max(0.25 * f_min, 0.05)
+    builders: list[tuple[str, str, Callable[[Context], Candidate]]] = []
+    mode_names = list(modal.mode_names or ())
     for i in modal.indices("rigid"):
         if modal.omega[i] == 0:
-            name = modal.mode_names[i]
-            builders.append(("stiffness", name, lambda c, a=name: _parasitic(c, a, max(0.25 * f_min, 0.05), f_max)))
+            builders.append(("stiffness", mode_names[i], functools.partial(_parasitic, axis=mode_names[i],
+                                                                           f_lo=f_par, f_hi=f_max)))
     for i in modal.indices("flexible"):
-        name = modal.mode_names[i]
-        builders.append(("stiffness", name, lambda c, a=name: _mode_shift(c, a, max_shift)))
+        builders.append(("stiffness", mode_names[i], functools.partial(_mode_shift, name=mode_names[i],
+                                                                       max_shift=max_shift)))
     for j in range(lines_l.m):
-        builders.append(("gain", lines_l.input_names[j], lambda c, j=j: _gain(c, j)))
+        builders.append(("gain", lines_l.input_names[j], functools.partial(_gain, j=j)))
     level = alpha / max(len(builders), 1)
     rows = []
     for kind, target, build in builders:

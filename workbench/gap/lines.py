@@ -70,6 +70,7 @@ class GapLines:
         self.R = None
         self.E_next = None
         self._keep = keep
+        self._Linv: np.ndarray | None = None         # the whitening when it does not depend on G
 
     def with_reference(self, dataset) -> GapLines:
         """A copy holding the period means of the excitation ``r`` at the lines, ``R``
@@ -92,12 +93,23 @@ class GapLines:
         out.nu = int(nu)
         out.noise = "record"
         out.E_next = E_next
+        # C_e is the same for every model: its inverse Cholesky factor once, not at every evaluation
+        Ce = 0.5 * (np.asarray(Ce) + np.conj(np.swapaxes(np.asarray(Ce), 1, 2)))
+        try:
+            out._Linv = np.linalg.inv(np.linalg.cholesky(Ce))
+        except np.linalg.LinAlgError:
+            out._Linv = None
         return out
+
+    def _whitened(self, G: np.ndarray) -> np.ndarray:
+        if self._Linv is not None:
+            return self._Linv @ (self.Y - G @ self.U)
+        return whitened(G, self.Y, self.U, self.Cz, self.P)
 
     # -- the cost ---------------------------------------------------------------------------------
     def residual(self, G: np.ndarray) -> np.ndarray:
         """Whitened real residual (unit variance entries for the right model), ``(n_real,)``."""
-        r = whitened(G, self.Y, self.U, self.Cz, self.P)
+        r = self._whitened(G)
         return np.sqrt(2.0) * np.concatenate([r.real.reshape(-1), r.imag.reshape(-1)])
 
     def cost(self, G: np.ndarray) -> float:
@@ -107,7 +119,7 @@ class GapLines:
 
     def line_cost(self, G: np.ndarray) -> np.ndarray:
         """Per line ``tr(E^H C_e^-1 E)``, shape ``(n_lines,)`` (mean ``(nu / q) l n_exp`` each)."""
-        r = whitened(G, self.Y, self.U, self.Cz, self.P)
+        r = self._whitened(G)
         return np.sum(np.abs(r) ** 2, axis=(1, 2))
 
     def output_cost(self, G: np.ndarray) -> np.ndarray:

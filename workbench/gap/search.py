@@ -153,7 +153,7 @@ def fit_candidate(ctx: Context, cand: Candidate, cost0: float, *, level: float, 
         x, cost, J, ok = sol.x, float(sol.cost), sol.jac, bool(sol.status > 0)
     lr = max(0.0, 2.0 * (cost0 - cost) * lines.lr_scale)
     k = cand.n_params
-    p = float(scipy.stats.chi2.sf(lr, k))
+    p = min(1.0, cand.selection * float(scipy.stats.chi2.sf(lr, k)))
     score = lr - k * np.log(lines.n_real)
     params = cand.physical(x)
     std = physical_std(cand.physical, x, _covariance(ctx, J, cost, k)) if J is not None else {}

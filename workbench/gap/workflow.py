@@ -340,14 +340,18 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
         windows, n_win, level = final_check(cl, stage_response(model, effects_found, cl.f_hz, 1.0 / cl.fs),
                                             alpha=settings.alpha)
         flags = plausibility(fits, lines)
-        distorted = bool(nonlinear is not None and (nonlinear.distorted or nonlinear.band_distorted)
+        # with the record, the distortion of every non-excited bin against the record's floor (the
+        # detection-line gate's period-spread floor is too low under the leaking disturbance: it
+        # flagged a linear plant); with only an FRF, the detection-line gate
+        distorted = bool(nonlinear is not None and (nonlinear.band_distorted if dataset is not None
+                                                    else nonlinear.distorted)
                          and not nonlinear.findings)
         check = FinalCheck(not windows and not flags and not distorted, windows, flags, n_win, level, distorted)
         if not check.explained:
             what = "the effects found are the best partial explanation" if findings else "no candidate explains it"
             why = [f"the residual stays in {check.where}"] if windows else []
             why += [f"{f['effect']}: {f['reason']}" for f in flags]
-            why += ["the detection lines show distortion"] if distorted else []
+            why += ["the non-excited bins show distortion"] if distorted else []
             notes.append(f"unexplained ({what}): " + "; ".join(why))
     return GapResult(tuple(findings), tuple(rounds), _gap(lines, G0, 0), _gap(lines, G1, n_params), model, lines,
                      before, after, nonlinear, settings, time.perf_counter() - t0, tuple(notes), check)
