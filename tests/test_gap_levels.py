@@ -94,3 +94,52 @@ def test_a_clearance_distorts_the_bins_above_a_band_limited_full_multisine():
     rows, distorted = band_distortion(clr, estimate_frf(clr), 0.001)
     assert distorted
     assert any(r["significant"] and r["where"] == "above" for r in rows)
+
+
+def test_a_fit_at_a_bound_of_its_search_is_not_accepted():
+    """The same strong likelihood ratio, once with the optimum inside the search range and once
+    beyond its upper bound (the fit stops at the bound): only the first is significant."""
+    from types import SimpleNamespace
+
+    from workbench.gap import Candidate
+    from workbench.gap.search import fit_candidate
+
+    rng = np.random.default_rng(0)
+    noise = rng.normal(size=200)
+
+    class Lines:
+        n_real = 200
+        lr_scale = 1.0
+        covariance_factor = 1.0
+
+        def residual(self, G):
+            return G - 2.0 - noise                    # the data want x = 2 (+ noise)
+
+        def normalised_from_cost(self, cost, n_params=0):
+            return 2 * cost / self.n_real
+
+    ctx = SimpleNamespace(lines=Lines(), G=np.zeros(200))
+
+    def cand(upper):
+        return Candidate("gain_error", "u1", ("g",), np.array([0.0]), np.array([upper]), (np.array([0.5]),),
+                         lambda x: None, lambda x: {"gain": float(x[0])}, lambda x, G: G + x[0])
+
+    cost0 = 0.5 * float(np.sum(Lines().residual(np.zeros(200)) ** 2))
+    inside = fit_candidate(ctx, cand(3.0), cost0, level=1e-3)
+    at_bound = fit_candidate(ctx, cand(1.0), cost0, level=1e-3)
+    assert inside.significant and not inside.implausible and abs(inside.x[0] - 2.0) < 0.3
+    assert at_bound.lr > 100 and not at_bound.significant
+    assert "upper bound" in at_bound.implausible[0]
+    # a structure chosen among 30 (the sparse crosstalk's entries): its p-value carries the choice
+    import dataclasses
+
+    import scipy.stats
+
+    weak = dataclasses.replace(cand(3.0), selection=30)
+    lines_weak = Lines()
+    ctx_weak = SimpleNamespace(lines=lines_weak, G=np.full(200, 2.0 - 0.25))
+    cost_w = 0.5 * float(np.sum(lines_weak.residual(ctx_weak.G) ** 2))
+    one = fit_candidate(ctx_weak, dataclasses.replace(weak, selection=1), cost_w, level=1e-3)
+    many = fit_candidate(ctx_weak, weak, cost_w, level=1e-3)
+    assert np.isclose(one.p_value, scipy.stats.chi2.sf(one.lr, 1))
+    assert np.isclose(many.p_value, min(1.0, 30 * one.p_value))

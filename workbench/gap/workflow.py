@@ -347,6 +347,11 @@ def find_gap(data, model: ModalModel | None = None, *, settings: GapSettings | N
                                                     else nonlinear.distorted)
                          and not nonlinear.findings)
         check = FinalCheck(not windows and not flags and not distorted, windows, flags, n_win, level, distorted)
+        stiff = [f.name for f in findings if f.name in ("parasitic_stiffness", "mode_shift", "gain_error")]
+        if distorted and stiff:
+            notes.append(f"{stiff[0]} with distortion on the non-excited bins: possibly amplitude-dependent "
+                         "(nonlinear_stiffness, saturation, dead_zone); measure a second level and compare them "
+                         "(workbench gap LOW --compare HIGH)")
         if not check.explained:
             what = "the effects found are the best partial explanation" if findings else "no candidate explains it"
             why = [f"the residual stays in {check.where}"] if windows else []
