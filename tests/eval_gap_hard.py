@@ -101,6 +101,8 @@ def summary(rows: list[dict]) -> str:
     out = []
     for g in ("library", "pair", "none", "outside"):
         rs = [r for r in rows if group(r) == g]
+        if not rs:
+            continue
         k = sum(correct(r) for r in rs)
         lo, hi = wilson(k, len(rs))
         out.append(f"{g}: {k} of {len(rs)} right ({k / max(len(rs), 1):.1%}, 95 % CI {lo:.1%}-{hi:.1%})")
@@ -108,9 +110,10 @@ def summary(rows: list[dict]) -> str:
     fa = sum(not correct(r) for r in none)
     lo, hi = wilson(fa, len(none))
     out.append(f"false alarms on none: {fa} of {len(none)} (95 % CI {lo:.1%}-{hi:.1%})")
-    sh = [r["shrink"] for r in rows if group(r) == "library" and "shrink" in r]
-    if sh:
-        out.append(f"median shrink over library singles: {np.median(sh):.3f} (n = {len(sh)})")
+    for g in ("library", "pair"):
+        sh = [r["shrink"] for r in rows if group(r) == g and "shrink" in r]
+        if sh:
+            out.append(f"median shrink over {g} cases: {np.median(sh):.3f}, min {min(sh):.3f} (n = {len(sh)})")
     out.append(f"seconds a case: median {np.median([r['seconds'] for r in rows]):.1f}, max "
                f"{max(r['seconds'] for r in rows):.1f}; cpu seconds median "
                f"{np.median([r['cpu_seconds'] for r in rows]):.1f}, max {max(r['cpu_seconds'] for r in rows):.1f}")
@@ -129,10 +132,11 @@ def summary(rows: list[dict]) -> str:
     pairs = [r for r in rows if len(r["hidden"]) == 2]
     if pairs:
         out.append("")
-        out.append("| pair | named | explained |")
-        out.append("|---|---|---|")
+        out.append("| pair | named | explained | shrink | seed (condition) |")
+        out.append("|---|---|---|---|---|")
         for r in pairs:
-            out.append(f"| {' + '.join(r['hidden'])} | {', '.join(r['named']) or 'none'} | {r['explained']} |")
+            out.append(f"| {' + '.join(r['hidden'])} | {', '.join(r['named']) or 'none'} | {r['explained']} |"
+                       f" {r.get('shrink', float('nan')):.3f} | {r['seed']} ({r['kind']}) |")
     return "\n".join(out)
 
 

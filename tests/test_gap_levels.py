@@ -82,7 +82,7 @@ def test_compare_refuses_a_different_plant(duffing_levels):
 
 
 def test_a_clearance_distorts_the_bins_above_a_band_limited_full_multisine():
-    """A spring that engages beyond a gap of about 0.8 of the rms motion, 20 % of the structure's
+    """A spring that engages beyond a gap of about 0.7 of the rms motion, 20 % of the structure's
     own stiffness, under a 2-40 Hz full multisine (no detection lines): the harmonics above the band
     carry its distortion; the same structure without the clearance shows nothing."""
     w2 = (2 * np.pi * D.F0_HZ) ** 2

@@ -18,9 +18,10 @@ is local: an effect confined to a band is not averaged away by the lines it leav
 
 Plausibility: an effect found with a parameter at the bound of its search, an extra mode
 outside the excited band, an actuator lag far beyond the Nyquist frequency (in band only a
-phase lag, a delay's twin) or a delay at its largest value is flagged. ``explained`` is true
-only when no window is significant, nothing is flagged and the detection lines show no
-distortion.
+phase lag, a delay's twin) or a delay at its largest value is flagged (a candidate whose fit
+sits at a bound, :func:`bound_flags`, is not accepted by the search in the first place).
+``explained`` is true only when no window is significant, nothing is flagged and the
+non-excited bins show no distortion.
 """
 
 from __future__ import annotations
