@@ -7,6 +7,7 @@ Wilson interval; rows are appended to ``--out`` (JSON lines) as they finish, so 
 stopped and summarised (``--summary FILE``).
 
     python tests/eval_gap_hard.py --none 100 --seeds 4 --out hard.jsonl
+    python tests/eval_gap_hard.py --groups pair --pair-seeds 2 --seed0 2000 --out pairs.jsonl
     python tests/eval_gap_hard.py --summary hard.jsonl
 
 Scoring: a library single is right when it is named first; a pair when both are named and
@@ -44,7 +45,12 @@ def run(effects: tuple[str, ...], seed: int) -> dict:
     row = {"hidden": list(effects), "seed": seed, "kind": kind, "named": list(res.effects), "first": res.effect,
            "explained": res.explained, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
            "truth": {k: v for k, v in ph.notes.items()}, "found": [f.effect.to_text() for f in res.findings],
-           "notes": list(res.notes)}
+           "lr": [float(f.lr) for f in res.findings], "p_values": [float(f.p_value) for f in res.findings],
+           "notes": list(res.notes),
+           "detection_distorted": None if res.nonlinear is None else bool(res.nonlinear.distorted),
+           "band_distorted": None if res.nonlinear is None else bool(res.nonlinear.band_distorted),
+           "windows": None if res.check is None else len(res.check.windows),
+           "flags": None if res.check is None else [f["reason"] for f in res.check.flags]}
     if ph.linear and effects:
         Gt = P.true_response(ph, F_GAP, ds.fs)
 
@@ -95,6 +101,8 @@ def summary(rows: list[dict]) -> str:
     out = []
     for g in ("library", "pair", "none", "outside"):
         rs = [r for r in rows if group(r) == g]
+        if not rs:
+            continue
         k = sum(correct(r) for r in rs)
         lo, hi = wilson(k, len(rs))
         out.append(f"{g}: {k} of {len(rs)} right ({k / max(len(rs), 1):.1%}, 95 % CI {lo:.1%}-{hi:.1%})")
@@ -102,9 +110,10 @@ def summary(rows: list[dict]) -> str:
     fa = sum(not correct(r) for r in none)
     lo, hi = wilson(fa, len(none))
     out.append(f"false alarms on none: {fa} of {len(none)} (95 % CI {lo:.1%}-{hi:.1%})")
-    sh = [r["shrink"] for r in rows if group(r) == "library" and "shrink" in r]
-    if sh:
-        out.append(f"median shrink over library singles: {np.median(sh):.3f} (n = {len(sh)})")
+    for g in ("library", "pair"):
+        sh = [r["shrink"] for r in rows if group(r) == g and "shrink" in r]
+        if sh:
+            out.append(f"median shrink over {g} cases: {np.median(sh):.3f}, min {min(sh):.3f} (n = {len(sh)})")
     out.append(f"seconds a case: median {np.median([r['seconds'] for r in rows]):.1f}, max "
                f"{max(r['seconds'] for r in rows):.1f}; cpu seconds median "
                f"{np.median([r['cpu_seconds'] for r in rows]):.1f}, max {max(r['cpu_seconds'] for r in rows):.1f}")
@@ -123,10 +132,11 @@ def summary(rows: list[dict]) -> str:
     pairs = [r for r in rows if len(r["hidden"]) == 2]
     if pairs:
         out.append("")
-        out.append("| pair | named | explained |")
-        out.append("|---|---|---|")
+        out.append("| pair | named | explained | shrink | seed (condition) |")
+        out.append("|---|---|---|---|---|")
         for r in pairs:
-            out.append(f"| {' + '.join(r['hidden'])} | {', '.join(r['named']) or 'none'} | {r['explained']} |")
+            out.append(f"| {' + '.join(r['hidden'])} | {', '.join(r['named']) or 'none'} | {r['explained']} |"
+                       f" {r.get('shrink', float('nan')):.3f} | {r['seed']} ({r['kind']}) |")
     return "\n".join(out)
 
 
@@ -138,16 +148,26 @@ def main() -> None:
     ap.add_argument("--out", default="gap_hard.jsonl")
     ap.add_argument("--summary")
     ap.add_argument("--only", choices=("none", "effects"))
+    ap.add_argument("--groups", default="library,outside,pair,none",
+                    help="comma-separated groups to run (library, outside, pair, none)")
+    ap.add_argument("--pair-seeds", type=int, default=None, help="seeds per pair (default: half of --seeds)")
     a = ap.parse_args()
     if a.summary:
         rows = [json.loads(s) for s in open(a.summary)]
         print(summary(rows))
         return
+    groups = {g.strip() for g in a.groups.split(",")}
+    if a.only == "none":
+        groups &= {"none"}
+    elif a.only == "effects":
+        groups -= {"none"}
     cases = []
-    if a.only != "none":
-        cases += [((e,), a.seed0 + s) for s in range(a.seeds) for e in P.LIBRARY + P.OUTSIDE]
-        cases += [(p, a.seed0 + s) for s in range(max(1, a.seeds // 2)) for p in PAIRS]
-    if a.only != "effects":
+    singles = (P.LIBRARY if "library" in groups else ()) + (P.OUTSIDE if "outside" in groups else ())
+    cases += [((e,), a.seed0 + s) for s in range(a.seeds) for e in singles]
+    if "pair" in groups:
+        n_pair = a.pair_seeds if a.pair_seeds is not None else max(1, a.seeds // 2)
+        cases += [(p, a.seed0 + s) for s in range(n_pair) for p in PAIRS]
+    if "none" in groups:
         cases += [((), a.seed0 + 500 + s) for s in range(a.none)]
     with open(a.out, "a") as fh:
         for effects, seed in cases:
