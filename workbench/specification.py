@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import real_number
 from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, loop_response, pole_damping, shifted_plant
 from .errors import ControllerError
 from .models import LinearController, ModalModel
@@ -41,17 +42,10 @@ __all__ = ["Variant", "Specification", "Verdict", "variant_plants", "check_targe
 
 def _num(value, name: str, *, low: float | None = None, high: float | None = None, strict: bool = False,
          none: bool = False) -> float | None:
+    """:func:`workbench._checks.real_number` as a :class:`ControllerError`, ``None`` passed if ``none``."""
     if value is None and none:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(value)):
-        raise ControllerError(f"{name}: expected a number, got {value!r}")
-    v = float(value)
-    if low is not None and (v <= low if strict else v < low):
-        raise ControllerError(f"{name}: expected a value {'>' if strict else '>='} {low:g}, got {value!r}")
-    if high is not None and v > high:
-        raise ControllerError(f"{name}: expected a value <= {high:g}, got {value!r}")
-    return v
+    return real_number(value, name, ControllerError, low=low, high=high, strict=strict)
 
 
 @dataclass(frozen=True, kw_only=True)
