@@ -137,9 +137,10 @@ def test_exported_baseline_equals_its_realization_in_python_and_the_realization_
     f = np.geomspace(1.0, 4000.0, 200)
     H, Hr = K.frequency_response(f), Kr.frequency_response(f)
     rel = np.abs(Hr - H).max(axis=(1, 2)) / np.abs(H).max(axis=(1, 2))
-    # the evaluation of (zI - A)^-1 near the integrator (z = 1) loses digits as 1/f: measured 1.8e-9 at 1 Hz,
-    # 1.4e-10 at 10 Hz, 1.2e-11 at 100 Hz; both realizations are as far from the design's own polynomials
-    assert np.all(rel <= 3e-9 / f) and rel[f >= 10].max() <= 2e-10
+    # the evaluation of (zI - A)^-1 near the integrator (z = 1) loses digits as 1/f: measured 3.5e-9 at 1 Hz
+    # (the Schur-form evaluation; 1.8e-9 by dense solves), 1.4e-10 at 10 Hz, 1.2e-11 at 100 Hz; both
+    # realizations are as far from the design's own polynomials
+    assert np.all(rel <= 6e-9 / f) and rel[f >= 10].max() <= 4e-10
     bound = _roundoff_bound(K, rec.e) + _roundoff_bound(Kr, rec.e)     # 4.5e-8 + 1.5e-12 of the range
     err = np.abs(ur - rec.u).max()
     assert err <= bound and _roundoff_bound(Kr, rec.e) <= 1e-11 * rng   # measured: 2.7e-11 of the range

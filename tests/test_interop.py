@@ -146,7 +146,9 @@ def test_controller_export_has_dt_and_valid_names():
     assert Kc.name == control_name(K.name) == "baseline 88_125 Hz"
     assert Kc.input_labels == list(K.input_names) and Kc.output_labels == list(K.output_names)
     f = [1.0, 30.0, 918.4]
-    np.testing.assert_allclose(_ct_response(Kc, f), K.frequency_response(f), rtol=1e-12)
+    # at 1 Hz the integrator's pole is 6e-4 from z: the response itself is conditioned at ~1e-10
+    # there (both solvers differ from 40-digit arithmetic by 6e-11 to 9e-11)
+    np.testing.assert_allclose(_ct_response(Kc, f), K.frequency_response(f), rtol=1e-9)
     back = from_control(Kc)
     assert isinstance(back, LinearController) and back.name == K.name
     for key in ("Ak", "Bk", "Ck", "Dk"):
@@ -212,10 +214,12 @@ def test_loop_closed_in_python_control_gives_the_loop_metrics(design):
     H_S = _ct_response(S, f)
     H_L = -_ct_response(GKd, f)
     sigma = np.linalg.svd(H_S, compute_uv=False)[:, 0]
-    assert 20 * np.log10(sigma.max()) == pytest.approx(ref.S_peak_db, rel=1e-10)
+    # the baseline's integrators sit 1.4e-12 inside z = 1: its response below a few Hz is itself
+    # conditioned at ~3e-9 (either solver against 40-digit arithmetic), so 1e-8, not 1e-10
+    assert 20 * np.log10(sigma.max()) == pytest.approx(ref.S_peak_db, rel=1e-8)
     assert f[np.argmax(sigma)] == ref.S_peak_hz
     xo = [_first_crossing(f, np.abs(H_L[:, i, i]), 1.0) for i in range(l)]
-    np.testing.assert_allclose(xo, ref.crossover_hz, rtol=1e-10)
+    np.testing.assert_allclose(xo, ref.crossover_hz, rtol=1e-8)
     # the closed loop's poles are the loop's (stable) and S G is its process sensitivity
     assert np.max(np.abs(S.poles())) == pytest.approx(ref.spectral_radius, rel=1e-6)
     sg = np.linalg.svd(_ct_response(SG, f), compute_uv=False)[:, 0]

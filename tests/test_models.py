@@ -179,6 +179,36 @@ def test_dataclasses_replace_on_every_model_and_controller():
         LinearController(Bk=[[1.0]], Ck=[[1.0]], Dk=[[0.0]], dt=1e-4)
 
 
+@pytest.mark.parametrize("case", ["random", "discrete stage", "rotated rigid cluster", "wide"])
+def test_frequency_response_is_python_control_s(case):
+    """The Schur-form response against python-control's own evaluation, on systems that break
+    shortcuts: a defective A (the stage's double integrators, sampled), a near-nilpotent 12-state
+    cluster in random coordinates (an unbounded balancing of it loses three digits), more inputs
+    than outputs (the other substitution side). A point on a pole is refused as a dense solve is."""
+    import control as ct
+
+    rng = np.random.default_rng(7)
+    pm = paper_model()
+    if case == "random":
+        m = StateSpaceModel(rng.standard_normal((9, 9)), rng.standard_normal((9, 2)), rng.standard_normal((3, 9)),
+                            rng.standard_normal((3, 2)))
+    elif case == "discrete stage":
+        m = pm.to_statespace().c2d(1e-4)
+    elif case == "rotated rigid cluster":
+        Q = np.linalg.qr(rng.standard_normal((12, 12)))[0]
+        r = pm.select(list(range(6))).to_statespace()
+        m = StateSpaceModel(Q.T @ r.A @ Q * 1e-3 + Q.T @ r.A @ Q, Q.T @ r.B, r.C @ Q, r.D)
+    else:
+        m = StateSpaceModel(rng.standard_normal((6, 6)) - 3 * np.eye(6), rng.standard_normal((6, 5)),
+                            rng.standard_normal((2, 6)), np.zeros((2, 5)), 0.1)
+    f = np.geomspace(0.5, 0.45 / m.dt if m.dt else 3000.0, 200)
+    sys = ct.ss(m.A, m.B, m.C, m.D, m.dt if m.dt else 0)
+    G_ct = np.moveaxis(sys.frequency_response(2 * np.pi * f).complex, -1, 0).reshape(f.size, m.n_outputs, m.n_inputs)
+    np.testing.assert_allclose(m.frequency_response(f), G_ct, rtol=1e-9, atol=1e-12 * np.abs(G_ct).max())
+    with pytest.raises(np.linalg.LinAlgError):      # 0 Hz is a pole of an integrator
+        StateSpaceModel(np.diag([0.0, -1.0, -2.0]), np.ones((3, 1)), np.ones((1, 3)), [[0.0]]).frequency_response([0.0])
+
+
 def test_docstring_examples_run():
     import doctest
     import importlib

@@ -50,7 +50,7 @@ class FitWarning(UserWarning):
 
 #: Relative cost decrease per iteration at which the first fit (the refinement's start) stops
 #: by default (:func:`fit_modal`).
-START_TOL = 1e-6
+START_TOL = 1e-4
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -566,8 +566,9 @@ def fit_modal(identified, frf, *, start: ModalModel | None = None, fs: float | N
         both). By default the first fit, which only makes the refinement's start, stops at a
         relative cost decrease of :data:`START_TOL` per iteration: on a noisy estimate its
         Gauss-Newton steps otherwise crawl along poorly determined output coefficients for
-        their whole iteration limit, for a cost change of a few 1e-5; the refinement keeps
-        :class:`FitSettings`' tolerance.
+        their whole iteration limit, for a cost change of a few 1e-5, which the refinement
+        makes on the data anyway (it ends at the same optimum from either start); the
+        refinement keeps :class:`FitSettings`' tolerance.
     refine : "frf" or callable
         The refinement: ``"frf"``, the output error on ``G_hat`` weighted by its inverse
         variance (:func:`fit_to_frf`), or a function called as

@@ -4,8 +4,8 @@
 fractional-delay split of the package) are used by :meth:`StateSpaceModel.c2d
 <workbench.models.StateSpaceModel.c2d>`, :meth:`ModalModel.zoh_response
 <workbench.models.ModalModel.zoh_response>` and the stage's simulator; the private helpers
-(a frequency response by batched solves, the delay shift register, the matrix checks) are the
-model classes' own.
+(a frequency response by one Schur form and triangular solves, the delay shift register, the
+matrix checks) are the model classes' own.
 """
 
 from __future__ import annotations
@@ -55,14 +55,45 @@ def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``C (s I - A)^-1 B + D`` at every ``s``, shape ``(n_s, l, m)``."""
+    """``C (s I - A)^-1 B + D`` at every ``s``, shape ``(n_s, l, m)``.
+
+    One complex Schur form ``A = Z T Z^H`` (of ``A`` balanced) for all points, then a triangular
+    substitution per point, vectorised over the points: ``O(n^2)`` per point instead of a dense solve's
+    ``O(n^3)``, and, unlike an eigen-decomposition, exact for defective ``A`` (double
+    integrators). The substitution runs on the side with fewer signals (inputs or outputs).
+    """
     n = A.shape[0]
     if n == 0:
         return np.broadcast_to(D, (s.size,) + D.shape).astype(complex)
-    # batched linear solves: an eigen-decomposition is fragile for defective A (double integrators)
-    M = s[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B, (s.size, n, B.shape[1])))
-    return C[None] @ X + D[None]
+    if n <= 2:
+        M = s[:, None, None] * np.eye(n)[None] - A[None]
+        return C[None] @ np.linalg.solve(M, np.broadcast_to(B, (s.size, n, B.shape[1]))) + D[None]
+    # balanced (a permutation and a diagonal scaling, the scaling kept within 1e-3..1e3: a badly
+    # scaled A loses digits in the Schur form, an unbounded scaling of a near-nilpotent A more)
+    _, (scale, perm) = scipy.linalg.matrix_balance(A, separate=True)
+    scale = np.clip(scale, 1e-3, 1e3)
+    Ap = A[np.ix_(perm, perm)]
+    T, Z = scipy.linalg.schur(Ap * (1.0 / scale)[:, None] * scale[None, :], output="complex")
+    Bt, Ct = Z.conj().T @ (B[perm] / scale[:, None]), (C[:, perm] * scale[None, :]) @ Z
+    gap = s[None, :] - np.diag(T)[:, None]                               # (n, n_s)
+    if not np.all(gap):
+        raise np.linalg.LinAlgError("Singular matrix: a frequency point is a pole of the model")
+    inv = 1.0 / gap
+    l, m = C.shape[0], B.shape[1]
+    if m <= l:   # X = (s I - T)^-1 Bt, back substitution: row i from rows i+1..n-1
+        X = np.empty((n, s.size, m), complex)
+        for i in range(n - 1, -1, -1):
+            acc = Bt[i][None, :] + np.tensordot(T[i, i + 1:], X[i + 1:], axes=1) if i < n - 1 else \
+                np.broadcast_to(Bt[i], (s.size, m))
+            X[i] = acc * inv[i][:, None]
+        return np.einsum("ln,nsm->slm", Ct, X) + D[None]
+    # Y = Ct (s I - T)^-1, forward substitution: column j from columns 0..j-1
+    Y = np.empty((n, s.size, l), complex)
+    for j in range(n):
+        acc = Ct[:, j][None, :] + np.tensordot(T[:j, j], Y[:j], axes=1) if j else \
+            np.broadcast_to(Ct[:, 0], (s.size, l))
+        Y[j] = acc * inv[j][:, None]
+    return np.einsum("nsl,nm->slm", Y, Bt) + D[None]
 
 
 def _split_delay(tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
