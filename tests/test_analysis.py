@@ -255,3 +255,31 @@ def test_flexible_bands_come_from_the_plants_own_modes():
     assert flexible_modes_hz(paper_model().to_statespace().c2d(1 / FS)) == pytest.approx([918.4, 1031.5])
     with pytest.raises(ControllerError, match="margin"):
         flexible_bands([100.0], margin=1.5)
+
+
+def test_relative_gain_array_and_gershgorin_ratio_against_their_definitions():
+    """The 2x2 RGA against Bristol's closed form ``1 / (1 - g12 g21 / (g11 g22))``, rows and
+    columns summing to 1 for any square plant; the Gershgorin ratio against a loop over the
+    entries, 0 for a diagonal loop, and on the decoupled stage with the baseline below 1 near
+    the crossover (the loops interact only near the flexible modes)."""
+    from workbench.analysis import gershgorin_ratio, loop_response, relative_gain_array
+
+    rng = np.random.default_rng(3)
+    G = rng.standard_normal((20, 2, 2)) + 1j * rng.standard_normal((20, 2, 2))
+    lam = relative_gain_array(G)
+    closed = 1.0 / (1.0 - G[:, 0, 1] * G[:, 1, 0] / (G[:, 0, 0] * G[:, 1, 1]))
+    np.testing.assert_allclose(lam[:, 0, 0], closed, rtol=1e-10)
+    G4 = rng.standard_normal((7, 4, 4)) + 1j * rng.standard_normal((7, 4, 4))
+    lam4 = relative_gain_array(G4)
+    np.testing.assert_allclose(lam4.sum(axis=1), 1.0, atol=1e-10)
+    np.testing.assert_allclose(lam4.sum(axis=2), 1.0, atol=1e-10)
+    L = rng.standard_normal((5, 3, 3)) + 1j * rng.standard_normal((5, 3, 3))
+    ref = np.array([[sum(abs(L[k, i, j]) for j in range(3) if j != i) / abs(1 + L[k, i, i]) for i in range(3)]
+                    for k in range(5)])
+    np.testing.assert_allclose(gershgorin_ratio(L), ref, rtol=1e-12)
+    assert np.all(gershgorin_ratio(np.eye(3)[None] * (1 + 2j)) == 0)
+    with pytest.raises(ControllerError, match="L: expected a square loop gain"):
+        gershgorin_ratio(np.zeros((4, 2, 3)))
+    r = loop_response(Stage(), baseline_controller(paper_model(), FS, 60.0), FS)
+    near = (r.f_hz > 20) & (r.f_hz < 200)
+    assert gershgorin_ratio(r.L)[near].max() < 0.5

@@ -120,7 +120,7 @@ def test_scripts_and_cli_run(fitted, tmp_path):
     assert main(["validate", str(out_bl), "--plots", str(tmp_path / "plots"), "--effect",
                  "mode_shift:mode=m1,frequency_scale=0.97"]) == 0
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
-        "loop_bode.png", "pole_map.png", "scan_error.png", "sensitivity_sigma.png"]
+        "loop_bode.png", "loop_shaping.png", "nyquist.png", "pole_map.png", "scan_error.png", "sensitivity_sigma.png"]
     assert main(["design", str(ROOT / "designs" / "baseline.py"), "--model", str(tmp_path / "nope.npz"),
                  "--out", str(out_bl)]) == 2
 

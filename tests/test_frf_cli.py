@@ -77,7 +77,7 @@ def test_import_fit_design_validate_on_a_measured_frf(tmp_path, measured, fmt):
     with_model = run_json("validate", tmp_path / "pp.npz", "--plant-frf", path, *extra, "--plant",
                           tmp_path / "fit.npz", "--check", "--plots", tmp_path / "figs")
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
-        "loop_bode.png", "nyquist.png", "pole_map.png", "sensitivity_sigma.png"]
+        "loop_bode.png", "loop_shaping.png", "nyquist.png", "pole_map.png", "sensitivity_sigma.png"]
     assert with_model["stable"] and with_model["targets_met"]
     # the loop on the measured response is the loop on the true plant, to the measurement's error
     true_loop = run_json("validate", tmp_path / "pp.npz", "--plant", SISO_FILE(tmp_path), "--no-scan")

@@ -69,10 +69,51 @@ __all__ = [
     "search_bandwidth",
     "compare_controllers",
     "shifted_plant",
+    "gershgorin_ratio",
+    "relative_gain_array",
 ]
 
 
 # -- frequency domain -------------------------------------------------------------------------
+def gershgorin_ratio(L) -> np.ndarray:
+    """Per loop and frequency ``sum_{j != i} |L_ij| / |1 + L_ii|``, shape ``(n_freq, l)``.
+
+    The row Gershgorin bands of ``I + L``: where every ratio stays below 1, no band covers the
+    origin, so the MIMO loop encircles ``-1`` as the diagonal loops do (the loops may be
+    closed and judged one at a time); a ratio near or above 1 near crossover means the axes
+    interact there.
+
+    Examples
+    --------
+    >>> L = np.array([[[1.0, 0.2], [0.0, 3.0]]])            # one frequency
+    >>> gershgorin_ratio(L).round(3).tolist()
+    [[0.1, 0.0]]
+    """
+    L = np.asarray(L)
+    if L.ndim != 3 or L.shape[1] != L.shape[2]:
+        raise ControllerError(f"L: expected a square loop gain of shape (n_freq, l, l), got {L.shape}")
+    diag = np.diagonal(L, axis1=1, axis2=2)
+    off = np.sum(np.abs(L), axis=2) - np.abs(diag)
+    with np.errstate(divide="ignore"):
+        return off / np.abs(1.0 + diag)
+
+
+def relative_gain_array(G) -> np.ndarray:
+    """Bristol's relative gain array ``G .* (G^-1)^T`` at every frequency, ``(n_freq, l, l)``
+    (complex; a square ``G``). Diagonal entries near 1 mean each input acts on its own output.
+
+    Examples
+    --------
+    >>> G = np.array([[[2.0, 1.0], [1.0, 2.0]]])
+    >>> relative_gain_array(G)[0].real.round(4).tolist()                   # 1 / (1 - 1/4)
+    [[1.3333, -0.3333], [-0.3333, 1.3333]]
+    """
+    G = np.asarray(G)
+    if G.ndim != 3 or G.shape[1] != G.shape[2]:
+        raise ControllerError(f"G: expected a square response of shape (n_freq, l, l), got {G.shape}")
+    return G * np.swapaxes(np.linalg.inv(G), 1, 2)
+
+
 def frequency_grid(fs: float, f_min: float = 1.0, n: int = 2500, dense: Sequence[float] = ()) -> np.ndarray:
     """Log grid from ``f_min`` to just below Nyquist, refined (+/-8 %) around ``dense`` frequencies."""
     f = [np.geomspace(f_min, 0.499 * fs, n)]

@@ -59,7 +59,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true",
                    help="print crossover_hz, bandwidth_hz, S_peak_db, stable, flexible_damping, SG_peak_db, "
                         "margins, targets, ma, msd as JSON")
-    p.add_argument("--plots", metavar="DIR", help="write Bode (L, S, T), sigma(S), pole map and scan figures")
+    p.add_argument("--plots", metavar="DIR", help="write Bode (L, S, T), sigma(S), Nyquist, the loop-shaping view "
+                   "(sigma(S), sigma(T), the controller's roll-off, Nyquist with the ||S|| circle, interaction), "
+                   "pole map and scan figures")
     p.add_argument("--no-scan", action="store_true", help="skip the scan simulation (ma, msd = null)")
     p.set_defaults(func=run)
 
@@ -173,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
     out["fs"] = fs
     out["effects"] = list(args.effect)
     if args.plots:
-        _plots(Path(args.plots), resp, closed_loop_poles(plant, K, fs), fs, m, scan)
+        _plots(Path(args.plots), resp, closed_loop_poles(plant, K, fs), fs, m, scan, **_limits(stored))
     if args.json:
         print(dumps_json(out, indent=2))
     else:
@@ -243,7 +245,7 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
                effects=[], frf_method=frf.method, n_lines=int(frf.f_hz.size))
     if args.plots:
         poles = closed_loop_poles(model, K, fs) if model is not None else np.zeros(0, complex)
-        _plots(Path(args.plots), resp, poles, fs, m, None, nyquist=True)
+        _plots(Path(args.plots), resp, poles, fs, m, None, **_limits(stored))
     if args.json:
         print(dumps_json(out, indent=2))
     else:
@@ -266,7 +268,16 @@ def _run_on_frf(args: argparse.Namespace, K, meta: dict, fs: float) -> int:
     return 0 if m.stable is not False else 1
 
 
-def _plots(out_dir: Path, resp, poles, fs, metrics, scan, nyquist: bool = False) -> None:
+def _limits(stored: dict | None) -> dict:
+    """The ``||S||`` and ``||T||`` limits the figures mark: the stored specification's."""
+    from ..specification import Specification
+
+    spec = Specification.from_dict(stored) if stored else Specification()
+    return {"s_max_db": spec.s_max_db, "t_max_db": spec.t_max_db}
+
+
+def _plots(out_dir: Path, resp, poles, fs, metrics, scan, *, s_max_db: float = 6.0,
+           t_max_db: float | None = None) -> None:
     import matplotlib
     import numpy as np
 
@@ -277,9 +288,9 @@ def _plots(out_dir: Path, resp, poles, fs, metrics, scan, nyquist: bool = False)
     from ..plots import save_figure
 
     band = metrics.flexible_bands_hz or None
-    figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp)}
-    if nyquist:   # the measured loop: per-axis and characteristic-loci Nyquist plots
-        figs["nyquist.png"] = pc.loop_nyquist(resp)
+    figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp),
+            "nyquist.png": pc.loop_nyquist(resp, limit_db=s_max_db),
+            "loop_shaping.png": pc.loop_shaping(resp, limit_db=s_max_db, t_max_db=t_max_db)}
     if np.size(poles):
         figs["pole_map.png"] = pc.damping_map(poles, fs, band_hz=band)
     if scan is not None:

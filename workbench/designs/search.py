@@ -69,6 +69,9 @@ class SearchResult:
     elapsed_s : float
     starts : tuple of (float, bool)
         Per start: its crossover and feasibility before the search.
+    progress : tuple of (int, float, float)
+        Each time the best point changed: the evaluations spent, its crossover (Hz) and its
+        violation (how the search converged; its last entry is the result).
     """
 
     parameters: np.ndarray
@@ -80,6 +83,7 @@ class SearchResult:
     n_evaluations: int
     elapsed_s: float
     starts: tuple[tuple[float, bool], ...] = ()
+    progress: tuple[tuple[int, float, float], ...] = ()
 
 
 def _unstable(rho: float) -> float:
@@ -204,6 +208,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
     cache: dict = {}
     best: dict = {}
     count = [0]
+    progress: list[tuple[int, float, float]] = []
 
     def evaluate(p):
         key = p.tobytes()
@@ -249,13 +254,10 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
         viol = float(-np.sum(np.minimum(g_true, 0.0)))
         stable = ev.spectral_radius < 1.0
         cand = dict(p=p.copy(), K=K, ev=ev, xo=xo, viol=viol, score=score, stable=stable)
-        if not best:
+        if (not best or (viol <= 1e-9 and (best["viol"] > 1e-9 or score > best["score"]))
+                or (viol > 1e-9 and best["viol"] > 1e-9 and (viol < best["viol"] or (stable and not best["stable"])))):
             best.update(cand)
-            return
-        if viol <= 1e-9 and (best["viol"] > 1e-9 or score > best["score"]):
-            best.update(cand)
-        elif viol > 1e-9 and best["viol"] > 1e-9 and (viol < best["viol"] or (stable and not best["stable"])):
-            best.update(cand)
+            progress.append((count[0], xo, viol))
 
     def objective(u):
         if raise_t:
@@ -336,7 +338,7 @@ def optimise_design(make: Callable[[np.ndarray], LinearController], starts: Sequ
                               f"design gave a stable loop on the design model ({count[0]} tried)")
     return SearchResult(parameters=best["p"], controller=best["K"], evaluation=best["ev"], crossover_hz=best["xo"],
                         feasible=best["viol"] <= 1e-9, violation=best["viol"], n_evaluations=count[0],
-                        elapsed_s=time.perf_counter() - t0, starts=tuple(start_info))
+                        elapsed_s=time.perf_counter() - t0, starts=tuple(start_info), progress=tuple(progress))
 
 
 def checked_design(model, controller: LinearController, fs: float, spec: Specification, *,

@@ -117,13 +117,17 @@ def _covariance(ctx: Context, J: np.ndarray, cost: float, n_params: int) -> np.n
     return gauss_newton_covariance(J.T @ J, kappa)
 
 
+#: Relative tolerance of a candidate's fit (cost, step and gradient).
+TOL = 1e-8
+
+
 def _least_squares(fun, starts, lo, hi, max_nfev: int):
     best, nfev = None, 0
     for x0 in starts:
         x0 = _interior(x0, lo, hi)
         try:
             sol = scipy.optimize.least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
-                                               ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+                                               ftol=TOL, xtol=TOL, gtol=TOL, max_nfev=max_nfev)
         except (ValueError, np.linalg.LinAlgError):
             continue
         nfev += int(sol.nfev)

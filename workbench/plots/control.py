@@ -16,7 +16,8 @@ from matplotlib.figure import Figure
 from . import save_figure
 from ._common import continuous_poles, db, figure_axes, pole_sets
 
-__all__ = ["loop_bode", "sensitivity_sigma", "loop_nyquist", "damping_map", "scan_error", "add_control_section"]
+__all__ = ["loop_bode", "sensitivity_sigma", "loop_nyquist", "loop_shaping", "damping_map", "scan_error",
+           "add_control_section"]
 
 
 def _responses(resp):
@@ -78,9 +79,22 @@ def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
     return fig
 
 
-def loop_nyquist(resp, fig=None, *, radius: float = 3.0):
+def _limit_circle(ax, limit_db: float | None) -> None:
+    """The unit circle around -1 and, for ``limit_db``, the circle ``|1 + L| = 10^(-limit/20)``
+    (outside it ``|S| <= limit``)."""
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(-1 + np.cos(t), np.sin(t), "k:", lw=0.6)
+    if limit_db is not None:
+        r = 10 ** (-limit_db / 20)
+        ax.plot(-1 + r * np.cos(t), r * np.sin(t), color="C3", lw=0.8, label=f"|S| = {limit_db:g} dB")
+    ax.plot([-1], [0], "k+", ms=8)
+
+
+def loop_nyquist(resp, fig=None, *, radius: float = 3.0, limit_db: float | None = 6.0):
     """Nyquist plots near -1: each loop's ``L_ii`` (left) and the characteristic loci, the
-    eigenvalues of ``L`` per frequency (right, the MIMO loop), with the unit circle around -1."""
+    eigenvalues of ``L`` per frequency (right, the MIMO loop), with the unit circle around -1
+    and the circle of ``|S| = limit_db`` (a locus outside it keeps that loop's ``|S|`` below
+    the limit)."""
     fig = fig or Figure(figsize=(10, 4.5), layout="constrained")
     axes = fig.subplots(1, 2)
     L = np.asarray(resp.L)
@@ -90,10 +104,8 @@ def loop_nyquist(resp, fig=None, *, radius: float = 3.0):
     eig = np.linalg.eigvals(L)
     for j in range(eig.shape[1]):
         axes[1].plot(eig[:, j].real, eig[:, j].imag, ".", ms=1.0, color=f"C{j % 10}")
-    t = np.linspace(0, 2 * np.pi, 200)
     for ax, title in zip(axes, ("loops L_ii", "characteristic loci (eigenvalues of L)")):
-        ax.plot(-1 + np.cos(t), np.sin(t), "k:", lw=0.6)
-        ax.plot([-1], [0], "k+", ms=8)
+        _limit_circle(ax, limit_db)
         ax.set_xlim(-radius, radius)
         ax.set_ylim(-radius, radius)
         ax.set_aspect("equal")
@@ -102,6 +114,79 @@ def loop_nyquist(resp, fig=None, *, radius: float = 3.0):
         ax.set_xlabel("Re")
     axes[0].set_ylabel("Im")
     axes[0].legend(fontsize=7)
+    return fig
+
+
+def loop_shaping(resp, fig=None, *, limit_db: float = 6.0, t_max_db: float | None = None, radius: float = 2.5):
+    """The loop-shaping view of one loop (a :class:`~workbench.analysis.LoopResponse`, on a model
+    or a measured FRF), six panels: the singular values of ``S`` and ``T`` with their limits; the
+    controller's singular values (its roll-off); each loop ``L_ii`` and the characteristic loci
+    near -1 with the ``|S| = limit_db`` circle; the Gershgorin ratio of every loop
+    (:func:`workbench.analysis.gershgorin_ratio`: below 1, the loops can be judged one at a
+    time); the diagonal of the plant's relative gain array (square plants)."""
+    from ..analysis import gershgorin_ratio, relative_gain_array
+
+    fig = fig or Figure(figsize=(13, 7.5), layout="constrained")
+    fig.clear()
+    ax = fig.subplots(2, 3).ravel()
+    f = np.asarray(resp.f_hz)
+    names = list(resp.output_names) or [f"loop {i + 1}" for i in range(resp.L.shape[1])]
+    sS = np.linalg.svd(resp.S, compute_uv=False)
+    sT = np.linalg.svd(resp.T, compute_uv=False)
+    ax[0].semilogx(f, db(sS[:, 0]), color="C3", label="sigma_max(S)")
+    ax[0].semilogx(f, db(sS[:, -1]), color="C3", lw=0.5)
+    ax[0].semilogx(f, db(sT[:, 0]), color="C2", label="sigma_max(T)")
+    ax[0].semilogx(f, db(sT[:, -1]), color="C2", lw=0.5)
+    ax[0].axhline(limit_db, color="C3", ls="--", lw=0.7, label=f"||S|| limit {limit_db:g} dB")
+    if t_max_db is not None:
+        ax[0].axhline(t_max_db, color="C2", ls="--", lw=0.7, label=f"||T|| limit {t_max_db:g} dB")
+    ax[0].set_ylim(-80, 20)
+    ax[0].set_title("closed loop: singular values of S and T", fontsize=9)
+    sK = np.linalg.svd(resp.K, compute_uv=False)
+    ax[1].semilogx(f, db(sK[:, 0]), color="C0", label="sigma_max(K)")
+    ax[1].semilogx(f, db(sK[:, -1]), color="C0", lw=0.5, label="sigma_min(K)")
+    ax[1].set_title("controller: singular values (roll-off)", fontsize=9)
+    L = np.asarray(resp.L)
+    eig = np.linalg.eigvals(L)
+    ax[2].plot(eig.real.ravel(), eig.imag.ravel(), ".", ms=0.6, color="0.75", label="characteristic loci")
+    for i, name in enumerate(names):
+        ax[2].plot(L[:, i, i].real, L[:, i, i].imag, lw=0.8, label=name)
+    _limit_circle(ax[2], limit_db)
+    ax[2].set_xlim(-radius, radius)
+    ax[2].set_ylim(-radius, radius)
+    ax[2].set_aspect("equal")
+    ax[2].set_title("Nyquist near -1", fontsize=9)
+    g = gershgorin_ratio(L)
+    for i, name in enumerate(names):
+        ax[3].loglog(f, np.maximum(g[:, i], 1e-6), lw=0.8, label=name)
+    ax[3].axhline(1.0, color="k", ls="--", lw=0.7)
+    ax[3].set_ylim(1e-4, 1e2)
+    ax[3].set_title("interaction: Gershgorin ratio of I + L (< 1: loops one at a time)", fontsize=9)
+    G = np.asarray(resp.G)
+    if G.shape[1] == G.shape[2]:
+        try:
+            lam = np.abs(np.diagonal(relative_gain_array(G), axis1=1, axis2=2))
+            for i, name in enumerate(names):
+                ax[4].semilogx(f, lam[:, i], lw=0.8, label=name)
+        except np.linalg.LinAlgError:
+            ax[4].text(0.5, 0.5, "G singular", transform=ax[4].transAxes, ha="center")
+        ax[4].axhline(1.0, color="k", ls="--", lw=0.7)
+        ax[4].set_ylim(0, 3)
+        ax[4].set_title("plant: |diagonal of the relative gain array|", fontsize=9)
+    else:
+        ax[4].set_visible(False)
+    for i, name in enumerate(names):
+        ax[5].semilogx(f, db(L[:, i, i]), lw=0.8, label=name)
+    ax[5].axhline(0, color="k", lw=0.5)
+    ax[5].set_ylim(-80, 80)
+    ax[5].set_title("open loops |L_ii|", fontsize=9)
+    for a in (ax[0], ax[1], ax[3], ax[4], ax[5]):
+        a.grid(True, which="both", lw=0.3)
+        a.set_xlabel("frequency [Hz]")
+    ax[2].grid(True, lw=0.3)
+    for a in ax:
+        if a.get_visible():
+            a.legend(fontsize=6)
     return fig
 
 
@@ -196,6 +281,7 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
         "control_poles": damping_map([designs[n][3] for n in names], fs or 1.0 / designs[names[0]][0].dt,
                                      labels=names, band_hz=bands),
     }
+    figs["control_loop_shaping"] = loop_shaping(designs[names[0]][1])
     if scans:
         figs["control_scan"] = scan_error([scans[n] for n in names if n in scans],
                                           labels=[n for n in names if n in scans])
@@ -209,5 +295,7 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
     if out_dir is not None:  # write the PNGs now and hand the report their paths
         figures = [save_figure(fig, Path(out_dir) / f"{name}.png") for name, fig in figs.items()]
     captions = ["|L|, |S|, |T| per axis", "singular values of S", "closed-loop poles: frequency vs damping",
+                f"loop shaping of {names[0]}: sigma(S), sigma(T), the controller's roll-off, Nyquist with the "
+                "6 dB circle, interaction (Gershgorin ratio, relative gain array), open loops",
                 "scan error, MA and MSD"][:len(figures)]
     return report.add_section(title, text, table=[header] + rows, figures=figures, captions=captions)
