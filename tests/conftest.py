@@ -28,18 +28,20 @@ def no_unexpected_warnings(*expected: type[Warning]) -> Iterator[list[warnings.W
         f"  {w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})" for w in unexpected)
 
 
-#: The test files by their cost, the dearest first (the gap statistics, the demo, the fits;
+#: The test files by their cost, the dearest first (the sweeps, the fits, the demo, the gap statistics;
 #: update it from ``pytest --durations=0`` when a file's cost changes). ``make test`` hands whole
 #: files to its workers in this order (``--dist loadfile --no-loadscope-reorder``; xdist's own
 #: order is by the number of tests, which starts the 98 quick tests of test_data.py first and a
 #: four-test gap file last): the long files start first and the short ones fill the gaps, so the
 #: run ends at about the total over the workers. Files not listed and the doctests run after them.
 COST_ORDER: tuple[str, ...] = (
-    "test_gap_linear.py", "test_gap_mixed.py", "test_gap.py", "test_demo_regression.py", "test_fit.py",
-    "test_sml.py", "test_identify.py", "test_own_data.py", "test_validate.py", "test_sweep.py", "test_mpc.py",
-    "test_designs.py", "test_analysis.py", "test_identify_real.py", "test_identify_full_multisine.py",
-    "test_frontdoor.py", "test_interop.py", "test_frf_snr.py", "test_stage.py", "test_controllers.py",
-    "test_cli.py", "test_bench_fit.py", "test_experiment.py", "test_frf.py", "test_modal.py",
+    "test_sweep.py", "test_fit.py", "test_demo_regression.py", "test_sml.py", "test_gap_mixed.py",
+    "test_own_data.py", "test_gap.py", "test_identify_real.py", "test_gap_linear.py", "test_designs.py",
+    "test_frontdoor.py", "test_frf_cli.py", "test_real_records.py", "test_mpc.py", "test_gap_physics.py",
+    "test_identify_full_multisine.py", "test_identify.py", "test_validate.py", "test_analysis.py", "test_report.py",
+    "test_identify_order.py", "test_frf.py", "test_specification.py", "test_frf_snr.py", "test_modal.py",
+    "test_export.py", "test_stage.py", "test_interop.py", "test_controllers.py", "test_cli.py", "test_bench_fit.py",
+    "test_experiment.py",
 )
 
 

@@ -421,3 +421,34 @@ def test_experiment_table_is_experiment_config():
     assert "band: expected 0 < f_lo <= f_hi < fs/2 = 2000 Hz" in text, text
     with pytest.raises(ScenarioError, match=r"^base.experiment: noise: expected a number >= 0, got -0.5"):
         parse_spec(_with(lambda d: d["base"].update(experiment={"noise": -0.5})))
+
+
+def test_scenarios_that_differ_after_the_fit_share_one_design(tmp_path, monkeypatch):
+    """Two payloads applied after the fit: one experiment, fit and design for both (the worker
+    keeps it), each validated on its own true stage, with the numbers of running both alone."""
+    import workbench.fit as wf
+    from workbench.sweep import run as R
+
+    doc = TINY.replace("[base]\n", '[base]\nafter_fit = ["payload"]\n').replace(
+        "targets.crossover_hz = [60.0, -1.0]\n", "")
+    path = tmp_path / "shared.toml"
+    path.write_text(doc)
+    spec = load_spec(path)
+    assert len(spec.scenarios) == 2
+    calls = []
+    real = wf.fit_dataset
+    monkeypatch.setattr(wf, "fit_dataset", lambda *a, **k: calls.append(1) or real(*a, **k))
+    R._designs.clear()
+    shared = [R.run_scenario(s.params, str(tmp_path)) for s in spec.scenarios]
+    assert len(calls) == 1 and all(r["status"] == "ok" for r in shared)
+    alone = []
+    for s in spec.scenarios:
+        R._designs.clear()
+        alone.append(R.run_scenario(s.params, str(tmp_path)))
+    assert len(calls) == 3
+    for a, b in zip(shared, alone):
+        _numbers_equal(a["metrics"], b["metrics"])
+    # the heavier payload is on the true stage only: the same controller, a lower crossover
+    assert shared[0]["metrics"]["controller"] == shared[1]["metrics"]["controller"]
+    assert shared[1]["metrics"]["crossover_min_hz"] < shared[0]["metrics"]["crossover_min_hz"]
+    R._designs.clear()

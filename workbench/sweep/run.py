@@ -17,6 +17,12 @@ Steps, all seeded by the scenario's ``seed``:
    the design's verifiable targets, overridden by ``validation``
    (:func:`workbench.specification.check_targets`).
 
+Steps 1-3 depend only on what the experiment sees (the stage before ``after_fit``, the
+experiment, seed, fit, design and targets), so scenarios that differ only in what ``after_fit``
+names or in ``validation`` share them: a worker keeps the last :data:`SHARED_DESIGNS` designs
+and runs the experiment, fit and design once per such group (the same numbers as running them
+again: every step is seeded), then validates each scenario on its own true stage.
+
 Metrics (JSON; ``None`` where a number is not finite):
 
 ``crossover_hz`` (per loop), ``crossover_min_hz`` / ``crossover_mean_hz`` (over the loops of
@@ -33,9 +39,12 @@ and ``fit_input_delay_s``, the design model's own ``predicted_crossover_min_hz``
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 import traceback
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -131,18 +140,37 @@ def run_scenario(params: Mapping, root: str | None = None) -> dict:
         return {"status": "failed", "metrics": None, "error": text, "seconds": time.perf_counter() - t0}
 
 
-def _run(params: Mapping, root: str | None) -> dict:
+#: Designs (experiment -> fit -> design) a worker keeps for the scenarios that share them.
+SHARED_DESIGNS = 8
+_designs: OrderedDict[str, tuple] = OrderedDict()
+
+
+def _design_key(params: Mapping, stage, root: str | None) -> str:
+    """What steps 1-3 depend on: the experiment's stage (its effects) and the parameters that
+    are not the stage's (``STAGE_KEYS``: their effect is in the stage) nor the validation's."""
+    from .stages import STAGE_KEYS
+
+    doc = {k: v for k, v in params.items() if k not in STAGE_KEYS and k != "validation"}
+    doc["stage"] = [repr(e) for e in stage.effects]
+    doc["root"] = root
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def _designed(params: Mapping, stage, root: str | None) -> tuple:
+    """``(fitted, design output, warnings)`` of steps 1-3, shared by the scenarios of one key."""
     from ..controllers.scripts import run_design
     from ..designs import load_design
     from ..experiment import run_experiment
     from ..fit import fit_dataset
     from ..fit.structure import StructureOptions
-    from .stages import build_stages, design_path, experiment_config
+    from .stages import design_path, experiment_config
 
-    caught: list[str] = []
+    key = _design_key(params, stage, root)
+    if key in _designs:
+        _designs.move_to_end(key)
+        return _designs[key]
     with warnings.catch_warnings(record=True) as log:
         warnings.simplefilter("always")
-        stage, true_stage = build_stages(params)
         cfg = experiment_config(params)
         ds = run_experiment(stage, cfg, rng=int(params["seed"]), progress=False)
         f = params["fit"]
@@ -152,10 +180,25 @@ def _run(params: Mapping, root: str | None) -> dict:
         targets = dict(params["targets"])
         targets.setdefault("fs", cfg.fs)
         out = run_design(module, fitted.model, targets)
+    entry = (fitted, out, cfg.fs, tuple(log))
+    _designs[key] = entry
+    while len(_designs) > SHARED_DESIGNS:
+        _designs.popitem(last=False)
+    return entry
+
+
+def _run(params: Mapping, root: str | None) -> dict:
+    from .stages import build_stages
+
+    caught: list[str] = []
+    with warnings.catch_warnings(record=True) as log:
+        warnings.simplefilter("always")
+        stage, true_stage = build_stages(params)
+        fitted, out, fs, shared_log = _designed(params, stage, root)
         K = out["controller"]
         spec = _specification(out.get("specification"), params["validation"])
-        metrics = scenario_metrics(true_stage, K, cfg.fs, spec, band_margin=params["validation"]["band_margin"])
-    for w in log:
+        metrics = scenario_metrics(true_stage, K, fs, spec, band_margin=params["validation"]["band_margin"])
+    for w in list(shared_log) + list(log):
         text = f"{w.category.__name__}: {str(w.message)[:300]}"
         if text not in caught:
             caught.append(text)
