@@ -1,6 +1,7 @@
 """``workbench design DESIGN --model MODEL.npz --out CONTROLLER.npz``: run a design.
 
-``DESIGN`` is a built-in design (``baseline``, ``pole_placement``: :mod:`workbench.designs`) or
+``DESIGN`` is a built-in design (``baseline``, ``classical``, ``pole_placement``, ``mpc_modal``:
+:mod:`workbench.designs`) or
 the path of a design script (``designs/*.py``). ``--list-targets`` prints every target the
 design takes with its unit, default and meaning.
 """
@@ -18,8 +19,8 @@ def register(subparsers) -> None:
         help="design a controller (a built-in design or a design script) from a model file",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Load the design DESIGN (a built-in name: baseline, pole_placement; or a design script "
-            "by path, e.g. designs/pole_placement.py), call its design(model, **targets) with the model "
+            "Load the design DESIGN (a built-in name: baseline, classical, pole_placement, mpc_modal; or a "
+            "design script by path, e.g. designs/pole_placement.py), call its design(model, **targets) with the model "
             "from --model (a fitted model file written by 'workbench fit', or 'paper' for the paper's "
             "stage) and write the controller (workbench.controller/1, see docs/controller.md) with the "
             "targets it was made for (checked by 'workbench validate --check'). The controller runs at "
@@ -33,7 +34,8 @@ def register(subparsers) -> None:
         ),
     )
     p.add_argument("script", metavar="DESIGN",
-                   help="built-in design (baseline, pole_placement) or design script, e.g. designs/pole_placement.py")
+                   help="built-in design (baseline, classical, pole_placement, mpc_modal) or design script, "
+                        "e.g. designs/pole_placement.py")
     p.add_argument("--model", help="fitted model file (.npz) or 'paper'")
     p.add_argument("--out", help="controller file to write (.npz)")
     p.add_argument("--target", action="append", default=[], metavar="KEY=VALUE",

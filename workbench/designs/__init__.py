@@ -1,11 +1,13 @@
 """Designs shipped with the package, and loading a design by name or by script path.
 
 Layer 11 (the design layer). A design is a module with ``design(model, **targets) ->
-LinearController``. Three ship here: :mod:`workbench.designs.baseline` (rigid-body decoupling,
-PID-lead, low-pass; one bandwidth), :mod:`workbench.designs.pole_placement` (modal state
-feedback with an observer) and :mod:`workbench.designs.mpc_modal` (a constrained modal MPC,
-itself a LinearController: its unconstrained equivalent). The ``designs/`` folder of the
-source tree holds the same three as example scripts to copy; :func:`load_design` takes
+LinearController``. Four ship here: :mod:`workbench.designs.baseline` (rigid-body decoupling,
+PID-lead, low-pass; one bandwidth), :mod:`workbench.designs.classical` (the same loop with
+notches at the modes, every parameter searched for the specification),
+:mod:`workbench.designs.pole_placement` (modal state feedback with an observer) and
+:mod:`workbench.designs.mpc_modal` (a constrained modal MPC, itself a LinearController: its
+unconstrained equivalent). The ``designs/`` folder of the source tree holds the same four as
+example scripts to copy; :func:`load_design` takes
 either a built-in name or such a script's path.
 
 Examples
@@ -15,7 +17,7 @@ Examples
 >>> K.name
 'baseline 60 Hz'
 >>> sorted(BUILTIN)
-['baseline', 'mpc_modal', 'pole_placement']
+['baseline', 'classical', 'mpc_modal', 'pole_placement']
 """
 
 from __future__ import annotations
@@ -33,13 +35,13 @@ from ..models import ModalModel
 __all__ = ["BUILTIN", "load_design", "design", "design_model"]
 
 #: Built-in design name -> its module.
-BUILTIN = {"baseline": f"{__name__}.baseline", "pole_placement": f"{__name__}.pole_placement",
-           "mpc_modal": f"{__name__}.mpc_modal"}
+BUILTIN = {"baseline": f"{__name__}.baseline", "classical": f"{__name__}.classical",
+           "pole_placement": f"{__name__}.pole_placement", "mpc_modal": f"{__name__}.mpc_modal"}
 
 
 def load_design(spec: str | os.PathLike) -> ModuleType:
-    """The design module ``spec`` names: a built-in name (``"baseline"``,
-    ``"pole_placement"``) or the path of a design script (``*.py``)."""
+    """The design module ``spec`` names: a built-in name (``"baseline"``, ``"classical"``,
+    ``"pole_placement"``, ``"mpc_modal"``) or the path of a design script (``*.py``)."""
     if isinstance(spec, ModuleType):
         if not callable(getattr(spec, "design", None)):
             raise ConfigError(f"design: module {spec.__name__!r} has no design(model, **targets)")
