@@ -75,8 +75,8 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
 
     starts = []
     for shape in (SHAPE, DERIVED_SHAPE):
-        bw = scan_bandwidth(lambda b, s=shape: make(space.vector(s, b)), model, fs, spec)
-        starts.append(space.vector(shape, bw))
+        bw = scan_bandwidth(lambda b, s=shape: make(space.vector(s, b, spec)), model, fs, spec)
+        starts.append(space.vector(shape, bw, spec))   # (DERIVED_SHAPE's integrator: from the 10 Hz target)
     # 4. the search on the design model (and its variants); the damping is checked below, not searched
     found = optimise_design(make, starts, space.lower, space.upper, model, fs, spec.replace(flexible_damping=None),
                             log_scale=space.log, max_evaluations=max_evaluations)

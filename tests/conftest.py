@@ -37,7 +37,8 @@ def no_unexpected_warnings(*expected: type[Warning]) -> Iterator[list[warnings.W
 COST_ORDER: tuple[str, ...] = (
     "test_gap_linear.py", "test_gap_mixed.py", "test_gap.py", "test_demo_regression.py", "test_fit.py",
     "test_sml.py", "test_identify.py", "test_own_data.py", "test_validate.py", "test_sweep.py", "test_mpc.py",
-    "test_designs.py", "test_analysis.py", "test_identify_real.py", "test_identify_full_multisine.py",
+    "test_designs.py", "test_classical.py", "test_analysis.py", "test_identify_real.py",
+    "test_identify_full_multisine.py",
     "test_frontdoor.py", "test_interop.py", "test_frf_snr.py", "test_stage.py", "test_controllers.py",
     "test_cli.py", "test_bench_fit.py", "test_experiment.py", "test_frf.py", "test_modal.py",
 )
@@ -87,6 +88,8 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "test_real_records.py": ("test_realizations_of_one_period_each_are_experiments_of_one_input",),
     "test_frf_cli.py": ("test_import_fit_design_validate_on_a_measured_frf",),
     "test_mpc.py": ("test_design_script_is_the_shipped_design_and_runs",),
+    "test_classical.py": ("test_example_script_writes_the_design_out",
+                          "test_cli_design_check_and_validate"),
     "test_validate.py": ("test_explicit_pattern_on_the_stage_with_an_extra_1400_hz_mode",
                          "test_validate_on_the_stage_with_scan_options",
                          "test_design_warns_when_its_model_predicts_the_target_missed"),
@@ -112,6 +115,7 @@ SLOW_FIXTURES: dict[str, tuple[str, ...]] = {
     "test_designs.py": ("fitted",
                         "baseline_edge"),
     "test_mpc.py": ("mpc",),
+    "test_classical.py": ("searched",),
     "test_validate.py": ("designed",),
     "test_identify_order.py": ("draws",),
     "test_real_records.py": ("gvt_chain",

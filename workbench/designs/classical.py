@@ -101,10 +101,16 @@ class ClassicalSpace:
             i = n + self.SHAPE_FIELDS.index(name)
             self.lower[i] = self.upper[i] = float(value)
 
-    def vector(self, shape: dict, crossover_hz: float | Sequence[float]) -> np.ndarray:
+    def vector(self, shape: dict, crossover_hz: float | Sequence[float],
+               spec: Specification | None = None) -> np.ndarray:
         """The vector of ``shape`` (the shape fields, ``notch_pole_damping`` for every notch, or
-        ``notches``: Notch records in this space's order) at ``crossover_hz``."""
+        ``notches``: Notch records in this space's order) at ``crossover_hz``; an
+        ``integral_ratio`` of None is derived from ``spec`` (:func:`integral_ratio_for`, at the
+        lowest crossover)."""
         p = list(np.broadcast_to(np.asarray(crossover_hz, float).reshape(-1), (self.n,)))
+        if shape.get("integral_ratio") is None:
+            shape = {**shape, "integral_ratio": integral_ratio_for(spec or Specification(), min(p),
+                                                                   float(shape["lead_ratio"]))}
         p += [float(shape[k]) for k in self.SHAPE_FIELDS]
         given = shape.get("notches")
         for j, nt in enumerate(self.notches):
@@ -135,9 +141,9 @@ class ClassicalSpace:
 def integral_ratio_for(spec: Specification, crossover_hz: float, lead_ratio: float) -> float:
     """The integrator ratio whose rigid-axis loop meets ``low_frequency_s_db`` (less the design
     margin) at ``low_frequency_hz``: below the lead, ``|L(j w)| = (w_c / w)^2 / a sqrt(1 + (w_i / w)^2)``
-    and ``|S| ~ 1 / |L|``; clipped to the search box ``[2, 100]`` (100 without that target)."""
+    and ``|S| ~ 1 / |L|``; clipped to the search box ``[2, 100]`` (the baseline's 10 without that target)."""
     if spec.low_frequency_s_db is None:
-        return 100.0
+        return float(SHAPE["integral_ratio"])
     need = 10 ** (-(spec.low_frequency_s_db - spec.design_margin_db) / 20) + 1.0
     w, wc = spec.low_frequency_hz, float(crossover_hz)
     k = (wc / w) ** 2 / lead_ratio
@@ -167,7 +173,9 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     unknown = sorted(set(targets) - shape_keys - set(Specification.fields()))
     if unknown:
         raise TypeError(f"{unknown[0]}: not a classical target; expected one of {', '.join(SPECIFICATION)}")
-    fixed = {k: _number(v, k, strict=k != "integral_ratio") for k, v in targets.items() if k in shape_keys}
+    low = {"lead_ratio": (1.0, False), "integral_ratio": (0.0, True), "lowpass_ratio": (0.0, True),
+           "lowpass_damping": (0.0, True)}
+    fixed = {k: _number(v, k, *low[k]) for k, v in targets.items() if k in shape_keys}
     spec_args = {k: v for k, v in targets.items() if k not in shape_keys}
     spec = default_specification(model, **spec_args)
     if not model.integrating().size:
@@ -184,15 +192,10 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         def make(p: np.ndarray) -> LinearController:
             return classical_controller(model, fs, **space.loop(p))
 
-        def start(shape: dict, bw: float) -> np.ndarray:
-            if shape["integral_ratio"] is None:
-                shape = {**shape, "integral_ratio": integral_ratio_for(spec, bw, shape["lead_ratio"])}
-            return space.vector(shape, bw)
-
         starts = []
         for shape in ({**SHAPE, **fixed}, {**DERIVED_SHAPE, **fixed}):
-            bw = scan_bandwidth(lambda b, s=shape: make(start(s, b)), model, fs, spec)
-            starts.append(start(shape, bw))
+            bw = scan_bandwidth(lambda b, s=shape: make(space.vector(s, b, spec)), model, fs, spec)
+            starts.append(space.vector(shape, bw, spec))
         # the structure does not place the flexible poles: their damping is checked, not searched (module docstring)
         search = optimise_design(make, starts, space.lower, space.upper, model, fs,
                                  spec.replace(flexible_damping=None), log_scale=space.log,
