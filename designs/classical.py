@@ -6,7 +6,7 @@ by step, so each step can be changed:
 1. the specification (:func:`workbench.specification.default_specification`; here with a
    payload variant added: the design must also hold with a 10 % heavier moving body),
 2. the notches: one per (decoupled axis, flexible mode) whose peak on that axis is at least
-   ``NOTCH_THRESHOLD_DB`` relative to the rigid line there
+   ``NOTCH_THRESHOLD_DB`` (the package's, -12 dB) relative to the rigid line there
    (:func:`workbench.controllers.classical.modal_peak_ratio`), started as the inverse of the
    resonance,
 3. the search space and its starts (the baseline's loop shape and a derived one, each at the
@@ -33,7 +33,7 @@ import numpy as np
 
 from workbench.analysis import loop_metrics
 from workbench.controllers import LinearController
-from workbench.controllers.classical import Notch, classical_controller, modal_peak_ratio
+from workbench.controllers.classical import NOTCH_THRESHOLD_DB, Notch, classical_controller, modal_peak_ratio
 from workbench.controllers.pole_placement import DesignWarning
 from workbench.controllers.scripts import script_main
 from workbench.designs import classical as shipped
@@ -45,9 +45,6 @@ from workbench.specification import Variant, check_targets, default_specificatio
 SHAPE = dict(shipped.SHAPE)                   # the baseline's loop shape: one start of the search
 DERIVED_SHAPE = dict(shipped.DERIVED_SHAPE)   # the other start
 SPECIFICATION = shipped.SPECIFICATION         # every target: unit, default, meaning
-
-#: A notch where a mode's peak on the decoupled axis is at least this relative to the rigid line.
-NOTCH_THRESHOLD_DB = -6.0
 
 #: The variants this example adds to the default specification.
 VARIANTS = (Variant(name="payload +10 %", payload=1 / 1.1),)

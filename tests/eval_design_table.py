@@ -10,7 +10,8 @@ unmodelled 1400 Hz mode (:data:`eval_design_heldout.EXTRA_1400`). One design at 
 
     PYTHONPATH=. python tests/eval_design_table.py    # writes out/eval_design_table.json
 
-Per row: the lowest crossover of x, y, z and of the rotations, ``||S||inf``, ``||T||inf``,
+Per row (on the stage the case closes the loop on, and the same loop on the other one in
+``other_stage``): the lowest crossover of x, y, z and of the rotations, ``||S||inf``, ``||T||inf``,
 ``sigma_max(T)`` at 2 kHz (the roll-off), the default scan's largest MA / MSD
 (:func:`workbench.servo.simulate_scan`), the design's wall and CPU seconds, the targets its own
 check on the design model missed.
@@ -43,6 +44,12 @@ DESIGNS = (
 )
 
 
+def _t_at(stage, K, fs: float, f_hz: float) -> float:
+    """``sigma_max(T)`` at ``f_hz`` in dB."""
+    T = closed_loop_response(stage, K, [f_hz], fs=fs).T[0]
+    return round(float(20 * np.log10(np.linalg.svd(T, compute_uv=False)[0])), 2)
+
+
 def main() -> list[dict]:
     cfg = ExperimentConfig()
     fs = cfg.fs
@@ -63,9 +70,13 @@ def main() -> list[dict]:
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             K = rep["controller"]
             r = row(f"{name}, {case}", stage, K, fs, wall, cpu, model)
-            T2k = closed_loop_response(stage, K, [2000.0], fs=fs).T[0]
-            r["T_2000_hz_db"] = round(float(20 * np.log10(np.linalg.svd(T2k, compute_uv=False)[0])), 2)
+            r["T_2000_hz_db"] = _t_at(stage, K, fs, 2000.0)
             r["closed_on"] = "stage, 1 sample" if stage is nominal else "stage, 2.5 samples + 1400 Hz mode"
+            other = hard if stage is nominal else nominal   # the same loop on the other stage
+            o = row(name, other, K, fs, None, None, model)
+            r["other_stage"] = {k: o[k] for k in ("crossover_xyz_hz", "crossover_rot_hz", "S_peak_db", "stable",
+                                                  "T_peak_db", "scan_ma_max", "scan_msd_max")}
+            r["other_stage"]["T_2000_hz_db"] = _t_at(other, K, fs, 2000.0)
             r["design_model_missed"] = {v.target: round(float(v.missed_by), 3) for v in rep["verdicts"]
                                         if v.met is False}
             r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]

@@ -32,10 +32,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def searched():
-    """The classical design of the paper's stage, default specification, 120 evaluations (~4 s)."""
+    """The classical design of the paper's stage, default specification, 120 evaluations (~4 s).
+
+    At this budget with the notches at -6 dB (five: the default -12 dB adds x at 1031 Hz and y at
+    918 Hz, whose search needs the full budget to leave its start)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        rep = classical.design_report(paper_model(), fs=FS, max_evaluations=120)
+        rep = classical.design_report(paper_model(), fs=FS, max_evaluations=120, notch_threshold_db=-6.0)
     return rep, [w for w in caught if issubclass(w.category, DesignWarning)]
 
 
@@ -72,16 +75,18 @@ def test_searched_design_meets_its_specification_on_the_true_stage(searched):
 
 def test_notches_sit_at_the_modes_each_axis_sees_and_cut_the_gain_there(searched):
     model = paper_model()
-    # the modes each decoupled axis sees, from the stage's frequency response (python-control)
+    # the modes each decoupled axis sees at -6 dB, from the stage's frequency response (python-control)
     sys = to_control(model)
     G0 = model.c_q[:, :6] @ model.b[:6]
-    seen = set()
+    seen, seen_12 = set(), set()
     for k in model.indices("flexible"):
         f = float(model.frequency_hz[k])
         w = 2 * np.pi * f
         P = np.asarray(sys(1j * w)) @ np.linalg.inv(G0)            # decoupled plant at the mode
-        flex = np.abs(np.diagonal(P) + 1 / w**2) * w**2            # its flexible part over the rigid line
-        seen |= {(i, int(k)) for i in range(6) if 20 * np.log10(flex[i]) >= -6.0}
+        flex_db = 20 * np.log10(np.abs(np.diagonal(P) + 1 / w**2) * w**2)   # its flexible part over the rigid line
+        seen |= {(i, int(k)) for i in range(6) if flex_db[i] >= -6.0}
+        seen_12 |= {(i, int(k)) for i in range(6) if flex_db[i] >= -12.0}
+    assert {(n.axis, n.mode) for n in derived_notches(model, FS)} == seen_12      # the default threshold, -12 dB
     rep, _ = searched
     notches = [Notch(**n) for n in rep["targets"]["notches"]]
     assert {(n.axis, n.mode) for n in notches} == seen == {(2, 6), (2, 7), (3, 6), (3, 7), (4, 7)}
@@ -158,7 +163,8 @@ def test_cli_design_check_and_validate(tmp_path):
                  "--target", "s_max_db=7", "--target", "low_frequency_s_db=-22", "--check"]) == 1
     K, meta = load_controller_file(out)
     assert K.name == "classical 70 Hz" and meta["script"] == "classical"
-    assert [(n["axis"], n["mode"]) for n in meta["targets"]["notches"]] == [(2, 6), (2, 7), (3, 6), (3, 7), (4, 7)]
+    assert [(n["axis"], n["mode"]) for n in meta["targets"]["notches"]] == [(0, 7), (1, 6), (2, 6), (2, 7), (3, 6),
+                                                                            (3, 7), (4, 7)]
     assert [v["target"] for v in meta["design_verdicts"] if v["met"] is False] == ["flexible_damping"]
     assert main(["validate", str(out), "--check", "--no-scan"]) == 1
     # without the damping target every stored target holds on the design model

@@ -23,10 +23,10 @@ Examples
 >>> from workbench.models import paper_model
 >>> m = paper_model()
 >>> [(n.axis, n.mode) for n in derived_notches(m, 1e4)]
-[(2, 6), (2, 7), (3, 6), (3, 7), (4, 7)]
+[(0, 7), (1, 6), (2, 6), (2, 7), (3, 6), (3, 7), (4, 7)]
 >>> K = classical_controller(m, 1e4, 100.0, notches=derived_notches(m, 1e4))
 >>> K.name, K.n_states
-('classical 100 Hz', 34)
+('classical 100 Hz', 38)
 """
 
 from __future__ import annotations
@@ -42,7 +42,15 @@ from ..baseline import _axis_filter, rigid_gain
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 
-__all__ = ["Notch", "modal_peak_ratio", "derived_notches", "classical_controller", "tustin_prewarped"]
+__all__ = ["NOTCH_THRESHOLD_DB", "Notch", "modal_peak_ratio", "derived_notches", "classical_controller",
+           "tustin_prewarped"]
+
+
+#: A notch on an axis for each flexible mode whose peak on that decoupled axis is at least this
+#: relative to the rigid line (:func:`modal_peak_ratio`). Measured on the model fitted to the demo's
+#: data (docs/controller.md): -6 dB (5 notches) gives a lowest x/y/z crossover of 138 Hz, -12 dB
+#: (7) 162 Hz, -20 dB (9) 158 Hz at the same search budget.
+NOTCH_THRESHOLD_DB = -12.0
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -112,8 +120,8 @@ class Notch:
         return dataclasses.asdict(self)
 
 
-def tustin_prewarped(num: Sequence[float], den: Sequence[float], fs: float, f_hz: float) -> tuple[np.ndarray,
-                                                                                                   np.ndarray]:
+def tustin_prewarped(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray, fs: float,
+                     f_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Tustin's discretisation ``s = w0 / tan(w0 / (2 fs)) (z - 1) / (z + 1)``, exact at ``f_hz``.
 
     Parameters
@@ -161,7 +169,7 @@ def modal_peak_ratio(model: ModalModel) -> np.ndarray:
     return out
 
 
-def derived_notches(model: ModalModel, fs: float, threshold_db: float = -6.0) -> tuple[Notch, ...]:
+def derived_notches(model: ModalModel, fs: float, threshold_db: float = NOTCH_THRESHOLD_DB) -> tuple[Notch, ...]:
     """The notches the model asks for: one per (axis, flexible mode) whose peak on that decoupled
     axis is at least ``threshold_db`` relative to the rigid line (:func:`modal_peak_ratio`), for
     every mode below ``0.45 fs``; placed as the inverse resonance (zeros at the mode's frequency

@@ -34,14 +34,16 @@ notches; no search), its targets checked the same way. See ``docs/controller.md`
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .._checks import real_number
 from ..controllers.base import LinearController
-from ..controllers.classical import Notch, classical_controller, derived_notches
+from ..controllers.classical import NOTCH_THRESHOLD_DB, Notch, classical_controller, derived_notches
 from ..controllers.scripts import script_main
 from ..errors import ControllerError
 from ..io import jsonable
@@ -67,7 +69,8 @@ SPECIFICATION = {
     "integral_ratio": ("1", "searched from 10.0", "integrator corner at crossover / integral_ratio (given: fixed)"),
     "lowpass_ratio": ("1", "searched from 6.0", "second-order low-pass at lowpass_ratio x crossover (given: fixed)"),
     "lowpass_damping": ("1", "searched from 0.7", "damping of the low-pass (given: fixed)"),
-    "notch_threshold_db": ("dB", "-6", "a notch on an axis for each flexible mode whose peak on that decoupled axis "
+    "notch_threshold_db": ("dB", f"{NOTCH_THRESHOLD_DB:g}", "a notch on an axis for each flexible mode whose peak on "
+                           "that decoupled axis "
                            "is at least this relative to the rigid line"),
     **SPECIFICATION_HELP,
     "max_evaluations": ("1", "900", "design evaluations of the search (over all starts; its only budget)"),
@@ -156,7 +159,7 @@ def _number(value, name: str, low: float = 0.0, strict: bool = True) -> float:
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations: int = 900,
-                  notch_threshold_db: float = -6.0, bandwidth_hz: float | None = None, **targets) -> dict:
+                  notch_threshold_db: float = NOTCH_THRESHOLD_DB, bandwidth_hz: float | None = None, **targets) -> dict:
     """The design and what it was made for: ``{"controller", "targets", "specification",
     "verdicts", "predicted", "search"}`` (as :func:`workbench.designs.pole_placement.design_report`;
     ``targets`` the loop used: per-axis crossovers, shape and notches; ``search`` None for an
@@ -185,6 +188,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     n_axes = model.integrating().size
     space = ClassicalSpace(n_axes, fs, notches, fixed)
     search = None
+    loop: dict[str, Any]
     if bandwidth_hz is not None:
         loop = {"crossover_hz": _number(bandwidth_hz, "bandwidth_hz"), **SHAPE, **fixed, "notches": notches}
         K = classical_controller(model, fs, **loop)
@@ -192,9 +196,12 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         def make(p: np.ndarray) -> LinearController:
             return classical_controller(model, fs, **space.loop(p))
 
+        def make_at(shape: dict, b: float) -> LinearController:
+            return make(space.vector(shape, b, spec))
+
         starts = []
         for shape in ({**SHAPE, **fixed}, {**DERIVED_SHAPE, **fixed}):
-            bw = scan_bandwidth(lambda b, s=shape: make(space.vector(s, b, spec)), model, fs, spec)
+            bw = scan_bandwidth(functools.partial(make_at, shape), model, fs, spec)
             starts.append(space.vector(shape, bw, spec))
         # the structure does not place the flexible poles: their damping is checked, not searched (module docstring)
         search = optimise_design(make, starts, space.lower, space.upper, model, fs,
@@ -230,13 +237,15 @@ def design(model: ModalModel, *, fs: float | None = None, **targets) -> LinearCo
 
     Examples
     --------
+    ``design(paper_model())`` searches (about 35 s); an explicit loop warns what it misses:
+
     >>> import warnings
     >>> from workbench.models import paper_model
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     K = design(paper_model(), bandwidth_hz=60.0)
-    >>> K.name, K.n_inputs
-    ('classical 60 Hz', 6)
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     K = design(paper_model(), bandwidth_hz=60.0, robust_shift=0.0)
+    >>> K.name, sorted(str(w.message).split(":")[0] for w in caught)
+    ('classical 60 Hz', ['flexible_damping', 'low_frequency', 's_max_db'])
     """
     return design_report(model, fs=fs, **targets)["controller"]
 
