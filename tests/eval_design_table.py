@@ -14,7 +14,8 @@ Per row (on the stage the case closes the loop on, and the same loop on the othe
 ``other_stage``): the lowest crossover of x, y, z and of the rotations, ``||S||inf``, ``||T||inf``,
 ``sigma_max(T)`` at 2 kHz (the roll-off), the default scan's largest MA / MSD
 (:func:`workbench.servo.simulate_scan`), the design's wall and CPU seconds, the targets its own
-check on the design model missed.
+check on the design model missed and those :func:`~workbench.specification.check_targets` finds
+missed on the stage it is closed on (by how much).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from workbench.effects import ExtraMode, InputDelay
 from workbench.experiment import ExperimentConfig, run_experiment
 from workbench.fit import fit_dataset
 from workbench.io import atomic_write_text
+from workbench.specification import check_targets
 from workbench.stage import Stage
 
 DESIGNS = (
@@ -79,6 +81,8 @@ def main() -> list[dict]:
             r["other_stage"]["T_2000_hz_db"] = _t_at(other, K, fs, 2000.0)
             r["design_model_missed"] = {v.target: round(float(v.missed_by), 3) for v in rep["verdicts"]
                                         if v.met is False}
+            r["stage_missed"] = {v.target: round(float(v.missed_by), 3)
+                                 for v in check_targets(stage, K, fs, rep["specification"]) if v.met is False}
             r["warnings"] = [str(w.message) for w in caught if "misses" in str(w.message)]
             r["evaluations"] = rep["search"].n_evaluations
             print(json.dumps(r), flush=True)
