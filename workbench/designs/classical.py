@@ -18,7 +18,8 @@ lowest crossover of ``crossover_axes`` meeting every target of the
 starts: the baseline's :data:`~workbench.designs.baseline.SHAPE` with the inverse-resonance
 notches (zeros at the modes' frequencies and damping, poles damped 0.3), and
 :data:`DERIVED_SHAPE` with narrower notches, each at the highest crossover a scan finds
-meeting ``s_max_db``.
+meeting ``s_max_db`` on the nominal model, and :data:`DERIVED_SHAPE` again below that
+(:data:`START_STEPS`).
 
 A notch leaves the flexible mode it cuts at about its open-loop damping (0.009 on the paper's
 stage): this structure does not place the flexible poles, so the search does not constrain
@@ -52,13 +53,17 @@ from ..specification import SPECIFICATION_HELP, Specification, default_specifica
 from .baseline import SHAPE
 from .search import checked_design, optimise_design, scan_bandwidth
 
-__all__ = ["SHAPE", "DERIVED_SHAPE", "SPECIFICATION", "ClassicalSpace", "integral_ratio_for", "design", "design_report",
-           "main"]
+__all__ = ["SHAPE", "DERIVED_SHAPE", "START_STEPS", "SPECIFICATION", "ClassicalSpace", "integral_ratio_for", "design",
+           "design_report", "main"]
 
 #: The second start's loop shape: a higher, less damped low-pass and narrower notches; its integrator
 #: is derived from the specification at each scanned crossover (:func:`integral_ratio_for`).
 DERIVED_SHAPE = dict(lead_ratio=4.0, integral_ratio=None, lowpass_ratio=8.0, lowpass_damping=0.4,
                      notch_pole_damping=0.12)
+
+#: The derived shape also starts at the scanned crossover over these factors (the scan meets ``s_max_db``
+#: on the nominal plant only; a start that also holds on the shifted modes is one the search can raise).
+START_STEPS = (1.15, 1.3, 1.5, 1.7)
 
 #: What the design is asked for: (unit, default, meaning) -- the rate, the loop's own fields, the specification's.
 SPECIFICATION = {
@@ -203,6 +208,8 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
         for shape in ({**SHAPE, **fixed}, {**DERIVED_SHAPE, **fixed}):
             bw = scan_bandwidth(functools.partial(make_at, shape), model, fs, spec)
             starts.append(space.vector(shape, bw, spec))
+        # the scan meets s_max_db on the nominal plant only: lower starts for the shifted modes and the variants
+        starts += [space.vector({**DERIVED_SHAPE, **fixed}, bw / k, spec) for k in START_STEPS]
         # the structure does not place the flexible poles: their damping is checked, not searched (module docstring)
         search = optimise_design(make, starts, space.lower, space.upper, model, fs,
                                  spec.replace(flexible_damping=None), log_scale=space.log,
