@@ -10,7 +10,7 @@ by step, so each step can be changed:
    (:func:`workbench.controllers.classical.modal_peak_ratio`), started as the inverse of the
    resonance,
 3. the search space and its starts (the baseline's loop shape and a derived one, each at the
-   highest crossover a scan finds meeting ``s_max_db``),
+   highest crossover a scan finds meeting ``s_max_db``, and the derived one below that),
 4. the search (:func:`workbench.designs.search.optimise_design`: the highest lowest crossover
    meeting every target on the model and its variants; the flexible damping, which notches do
    not move, is checked and not searched),
@@ -74,6 +74,8 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     for shape in (SHAPE, DERIVED_SHAPE):
         bw = scan_bandwidth(lambda b, s=shape: make(space.vector(s, b, spec)), model, fs, spec)
         starts.append(space.vector(shape, bw, spec))   # (DERIVED_SHAPE's integrator: from the 10 Hz target)
+    # the scan sees the nominal model only: the derived shape also below it, for the shifted modes and the variants
+    starts += [space.vector(DERIVED_SHAPE, bw / k, spec) for k in shipped.START_STEPS]
     # 4. the search on the design model (and its variants); the damping is checked below, not searched
     found = optimise_design(make, starts, space.lower, space.upper, model, fs, spec.replace(flexible_damping=None),
                             log_scale=space.log, max_evaluations=max_evaluations)

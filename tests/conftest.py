@@ -37,8 +37,7 @@ def no_unexpected_warnings(*expected: type[Warning]) -> Iterator[list[warnings.W
 COST_ORDER: tuple[str, ...] = (
     "test_gap_linear.py", "test_gap_mixed.py", "test_gap.py", "test_demo_regression.py", "test_fit.py",
     "test_sml.py", "test_identify.py", "test_own_data.py", "test_validate.py", "test_sweep.py", "test_mpc.py",
-    "test_designs.py", "test_classical.py", "test_analysis.py", "test_identify_real.py",
-    "test_identify_full_multisine.py",
+    "test_designs.py", "test_analysis.py", "test_identify_real.py", "test_identify_full_multisine.py",
     "test_frontdoor.py", "test_interop.py", "test_frf_snr.py", "test_stage.py", "test_controllers.py",
     "test_cli.py", "test_bench_fit.py", "test_experiment.py", "test_frf.py", "test_modal.py",
 )

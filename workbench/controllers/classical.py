@@ -48,8 +48,8 @@ __all__ = ["NOTCH_THRESHOLD_DB", "Notch", "modal_peak_ratio", "derived_notches",
 
 #: A notch on an axis for each flexible mode whose peak on that decoupled axis is at least this
 #: relative to the rigid line (:func:`modal_peak_ratio`). Measured on the model fitted to the demo's
-#: data (docs/controller.md): -6 dB (5 notches) gives a lowest x/y/z crossover of 138 Hz, -12 dB
-#: (7) 162 Hz, -20 dB (9) 158 Hz at the same search budget.
+#: data (docs/controller.md): -6 dB (5 notches) gives a lowest x/y/z crossover of 120 Hz, -12 dB
+#: (7) 132 Hz, -20 dB (9) 135 Hz.
 NOTCH_THRESHOLD_DB = -12.0
 
 
