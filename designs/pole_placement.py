@@ -32,6 +32,7 @@ from workbench.controllers.pole_placement import DesignWarning, pole_placement
 from workbench.controllers.scripts import script_main
 from workbench.designs import pole_placement as shipped
 from workbench.designs.search import optimise_design
+from workbench.io import jsonable
 from workbench.models import ModalModel
 from workbench.specification import Variant, check_targets, default_specification, missed
 
@@ -74,7 +75,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, max_evaluations
     for v in missed(verdicts):
         warnings.warn(f"{v.target}: the design model misses the target by {v.missed_by:.3g} (required "
                       f"{v.required}; predicted {v.measured})", DesignWarning, stacklevel=2)
-    return {"controller": K, "targets": shipped._jsonable(space.pattern(found.parameters)), "specification": spec,
+    return {"controller": K, "targets": jsonable(space.pattern(found.parameters)), "specification": spec,
             "verdicts": verdicts, "predicted": m.to_dict(), "search": found}
 
 

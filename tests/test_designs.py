@@ -170,3 +170,19 @@ def test_shipped_design_runs_as_a_module(tmp_path):
                         "--out", str(out), "--target", "max_evaluations=30"], check=True, capture_output=True,
                        text=True)
     assert out.is_file() and "wrote" in r.stdout
+
+
+def test_pole_placement_script_searches_with_its_variant():
+    """The example script's own search (not the shipped design's): its payload variant is in the
+    stored specification, the pattern it stores is plain JSON, and its verdicts are that record
+    checked again on the design model (a short search on the paper's model)."""
+    from workbench.models import paper_model
+    from workbench.specification import check_targets
+
+    mod = _script("pole_placement")
+    rep = mod.design_report(paper_model(), fs=FS, max_evaluations=40)
+    assert [v.name for v in rep["specification"].variants][-1] == "payload +10 %"
+    json.dumps(rep["targets"])
+    again = check_targets(paper_model(), rep["controller"], FS, rep["specification"])
+    # the stored verdicts are the check of the stored record on the design model
+    assert [(v.target, v.met) for v in again] == [(v.target, v.met) for v in rep["verdicts"]]
