@@ -179,7 +179,7 @@ def test_control_report_section(tmp_path):
     designs, scans = compare_controllers(Stage(), ctrl, FS, scan_model=pm)
     rep = Report("t")
     sec = add_control_section(rep, designs, scans=scans)
-    assert len(sec.rows) == 2 and len(sec.figures) == 4
+    assert len(sec.rows) == 2 and len(sec.figures) == 5   # with the loop-shaping view of the first
     rep.write(tmp_path)
     assert len(list(tmp_path.glob("*.png"))) == 4
     md = (tmp_path / "index.md").read_text()
