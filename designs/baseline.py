@@ -37,7 +37,7 @@ def design(model: ModalModel, **targets) -> LinearController:
     return design_report(model, **targets)["controller"]
 
 
-def search(model: ModalModel, *, fs: float | None = None, s_max_db: float = 6.0) -> dict:
+def search(model: ModalModel, *, fs: float | None = None, s_max_db: float | None = None) -> dict:
     """Highest bandwidth of this loop shape with ``||S||inf <= s_max_db`` on the simulated stage."""
     return shipped.search(model, fs=fs, s_max_db=s_max_db, design=design)
 

@@ -219,3 +219,34 @@ def test_the_demo_gap_step_names_the_hidden_lowpass(demo_dir):
     m = re.search(r"named `(\w+)` \(lowpass:cutoff_hz=([0-9.]+)\)", text)
     assert m and m.group(1) == "actuator_lag", text[:2000]
     assert abs(float(m.group(2)) - 1500.0) < 15.0
+
+
+def test_the_report_validate_and_the_sweep_show_the_same_verdicts(demo_dir, capsys):
+    """One record, one check: the demo's verdicts for its pole placement on the stage (its
+    report's table), ``workbench validate --json`` on the controller file it wrote, and the
+    sweep's per-scenario metrics of the same controller (what the store keeps) are the same
+    rows, numbers included."""
+    import json
+
+    from workbench.cli import main
+    from workbench.controllers.files import load_controller
+    from workbench.stage import Stage
+    from workbench.sweep.run import scenario_metrics
+
+    out, state = demo_dir
+    ctl = state.results["control"]
+    demo = [v.to_dict() for v in ctl["stage_verdicts"]["pole placement"]]
+    path = ctl["paths"]["pole placement"]
+    assert main(["validate", str(path), "--json", "--no-scan"]) == 0
+    cli = json.loads(capsys.readouterr().out)["targets"]
+    K = load_controller(path)
+    sweep = scenario_metrics(Stage(), K, FS, ctl["specifications"]["pole placement"].to_dict())["targets"]
+    assert [r["target"] for r in demo] == [r["target"] for r in cli] == [r["target"] for r in sweep]
+    for a, b, c in zip(demo, cli, sweep):
+        assert a["met"] == b["met"] == c["met"], a["target"]
+        assert a["required"] == b["required"] == c["required"]
+        assert a["measured"] == b["measured"] == c["measured"], (a, b, c)
+    # the report's table lists the same rows
+    index = (out / "index.md").read_text()
+    for r in demo:
+        assert r["target"] in index

@@ -276,7 +276,7 @@ def _limits(stored: dict | None) -> dict:
     return {"s_max_db": spec.s_max_db, "t_max_db": spec.t_max_db}
 
 
-def _plots(out_dir: Path, resp, poles, fs, metrics, scan, *, s_max_db: float = 6.0,
+def _plots(out_dir: Path, resp, poles, fs, metrics, scan, *, s_max_db: float | None = None,
            t_max_db: float | None = None) -> None:
     import matplotlib
     import numpy as np
@@ -288,7 +288,8 @@ def _plots(out_dir: Path, resp, poles, fs, metrics, scan, *, s_max_db: float = 6
     from ..plots import save_figure
 
     band = metrics.flexible_bands_hz or None
-    figs = {"loop_bode.png": pc.loop_bode(resp), "sensitivity_sigma.png": pc.sensitivity_sigma(resp),
+    figs = {"loop_bode.png": pc.loop_bode(resp, limit_db=s_max_db),
+            "sensitivity_sigma.png": pc.sensitivity_sigma(resp, limit_db=s_max_db),
             "nyquist.png": pc.loop_nyquist(resp, limit_db=s_max_db),
             "loop_shaping.png": pc.loop_shaping(resp, limit_db=s_max_db, t_max_db=t_max_db)}
     if np.size(poles):

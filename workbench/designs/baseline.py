@@ -46,10 +46,11 @@ SPECIFICATION = {
     "fs": ("Hz", "the model's rate, else 10000", "controller sample rate"),
     "crossover_hz": ("Hz", "none: highest that meets s_max_db", "crossover of every axis (alias: bandwidth_hz)"),
     "bandwidth_hz": ("Hz", "crossover_hz", "the same as crossover_hz"),
-    "s_max_db": ("dB", "6.0", "||S||inf limit (the bandwidth search's and the validation target)"),
-    "design_margin_db": ("dB", "0.5", "the bandwidth search aims at s_max_db - design_margin_db on the model"),
-    "robust_shift": ("1", "0.03", "validation target: flexible frequencies scaled by 1 +/- robust_shift"),
-    "robust_s_max_db": ("dB", "s_max_db + 1.5", "validation target: ||S||inf of the shifted plants"),
+    "s_max_db": ("dB", "the Specification's", "||S||inf limit (the bandwidth search's and the validation target)"),
+    "design_margin_db": ("dB", "the Specification's",
+                         "the bandwidth search aims at s_max_db - design_margin_db on the model"),
+    "robust_shift": ("1", "the Specification's", "validation target: flexible frequencies x (1 +/- robust_shift)"),
+    "robust_s_max_db": ("dB", "the Specification's", "validation target: ||S||inf of the shifted plants"),
     "lead_ratio": ("1", "4.0", "lead zero at crossover / lead_ratio, pole at crossover x lead_ratio"),
     "integral_ratio": ("1", "10.0", "integrator corner at crossover / integral_ratio"),
     "lowpass_ratio": ("1", "6.0", "second-order low-pass at lowpass_ratio x crossover"),
@@ -62,14 +63,21 @@ def _number(value, name: str) -> float:
 
 
 def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: float | None = None,
-                  crossover_hz: float | None = None, s_max_db: float = 6.0, design_margin_db: float = 0.5,
-                  robust_shift: float = 0.03, robust_s_max_db: float | None = None, **shape) -> dict:
+                  crossover_hz: float | None = None, s_max_db: float | None = None,
+                  design_margin_db: float | None = None, robust_shift: float | None = None,
+                  robust_s_max_db: float | None = None, **shape) -> dict:
     """The design and what it was made for (see :func:`design`): ``{"controller", "targets",
-    "specification", "predicted"}``."""
+    "specification", "predicted"}``. Targets not given are :class:`Specification`'s defaults
+    (the one place they are written)."""
     from ..analysis import _flexible_hz, frequency_grid, loop_metrics, search_bandwidth
 
     fs = 10_000.0 if fs is None else _number(fs, "fs")
-    s_max_db = _number(s_max_db, "s_max_db")
+    base = Specification(flexible_damping=None)
+    given_targets = {k: v for k, v in dict(s_max_db=s_max_db, design_margin_db=design_margin_db,
+                                            robust_shift=robust_shift, robust_s_max_db=robust_s_max_db).items()
+                     if v is not None}
+    base = base.replace(**given_targets) if given_targets else base
+    s_max_db, design_margin_db = base.s_max_db, base.design_margin_db
     unknown = sorted(set(shape) - set(SHAPE))
     if unknown:
         raise TypeError(f"{unknown[0]}: not a baseline target; expected one of {', '.join(SPECIFICATION)}")
@@ -85,7 +93,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: f
 
     if given is None:
         try:
-            given = search_bandwidth(make, model, fs, s_max_db=s_max_db - _number(design_margin_db, "design_margin_db"),
+            given = search_bandwidth(make, model, fs, s_max_db=s_max_db - design_margin_db,
                                      lo=min(10.0, fs / 400), hi=0.999 * fs / 8, growth=1.15, tol=0.25,
                                      f_hz=f_hz).parameter
         except ControllerError as exc:
@@ -97,10 +105,7 @@ def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: f
         warnings.warn(f"s_max_db: the design model predicts ||S||inf = {m.S_peak_db:.2f} dB "
                       f"({'stable' if m.stable else 'UNSTABLE'}) above the target {s_max_db:g} dB", DesignWarning,
                       stacklevel=3)
-    spec = Specification(crossover_hz=float(given), crossover_tolerance=0.05, s_max_db=s_max_db,
-                         flexible_damping=None, robust_shift=float(robust_shift),
-                         robust_s_max_db=float(s_max_db + 1.5 if robust_s_max_db is None else robust_s_max_db),
-                         design_margin_db=float(design_margin_db))
+    spec = base.replace(crossover_hz=float(given))
     from ..specification import check_targets
 
     return {"controller": K, "targets": {"bandwidth_hz": float(given), **SHAPE, **shape}, "specification": spec,
@@ -108,11 +113,11 @@ def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: f
 
 
 def design(model: ModalModel, *, fs: float | None = None, bandwidth_hz: float | None = None,
-           crossover_hz: float | None = None, s_max_db: float = 6.0, **shape) -> LinearController:
+           crossover_hz: float | None = None, s_max_db: float | None = None, **shape) -> LinearController:
     """Baseline controller for ``model`` at ``fs`` with crossover ``crossover_hz`` (or ``bandwidth_hz``).
 
     Without a crossover: the highest one whose loop on the design model keeps
-    ``||S||inf <= s_max_db - design_margin_db`` (``design_margin_db`` 0.5 dB by default).
+    ``||S||inf <= s_max_db - design_margin_db`` (both :class:`Specification`'s by default).
     ``crossover_hz`` (or no crossover) also checks the design model's ``||S||inf`` and warns
     (:class:`~workbench.controllers.pole_placement.DesignWarning`) above ``s_max_db``;
     ``bandwidth_hz`` alone is the bare loop shape (no check; :func:`design_report` checks).
@@ -134,14 +139,16 @@ def design(model: ModalModel, *, fs: float | None = None, bandwidth_hz: float | 
                          **shape)["controller"]
 
 
-def search(model: ModalModel, *, fs: float | None = None, s_max_db: float = 6.0,
+def search(model: ModalModel, *, fs: float | None = None, s_max_db: float | None = None,
            design: Callable[..., LinearController] = design) -> dict:
-    """Highest bandwidth of this loop shape with ``||S||inf <= s_max_db`` on the simulated stage
-    (``design`` a function like :func:`design` taking ``fs`` and ``bandwidth_hz``)."""
+    """Highest bandwidth of this loop shape with ``||S||inf <= s_max_db`` (default: the
+    :class:`Specification`'s) on the simulated stage (``design`` a function like :func:`design`
+    taking ``fs`` and ``bandwidth_hz``)."""
     from ..analysis import search_bandwidth
     from ..stage import Stage
 
     fs = 10_000.0 if fs is None else fs
+    s_max_db = Specification().s_max_db if s_max_db is None else _number(s_max_db, "s_max_db")
     res = search_bandwidth(lambda bw: design(model, fs=fs, bandwidth_hz=bw), Stage(), fs, s_max_db=s_max_db,
                            lo=40.0, step=10.0, tol=0.25)
     return dict(bandwidth_hz=res.parameter, crossover_hz=res.metrics.to_dict()["crossover_hz"],

@@ -24,13 +24,21 @@ def _responses(resp):
     return resp if isinstance(resp, (list, tuple)) else [resp]
 
 
-def loop_bode(resp, fig=None, *, labels=None):
+def _s_limit(limit_db: float | None) -> float:
+    """``limit_db``, or the specification's default ``||S||inf`` limit."""
+    from ..specification import Specification
+
+    return Specification().s_max_db if limit_db is None else float(limit_db)
+
+
+def loop_bode(resp, fig=None, *, labels=None, limit_db: float | None = None):
     """Per-axis magnitude of ``L_ii``, ``S_ii`` and ``T_ii`` (one panel per axis).
 
     ``resp`` is one :class:`~workbench.analysis.LoopResponse` or a list of them (overlaid,
     named by ``labels``).
     """
     rs = _responses(resp)
+    lim = _s_limit(limit_db)
     labels = labels or ([""] if len(rs) == 1 else [f"controller {i + 1}" for i in range(len(rs))])
     l = rs[0].L.shape[1]
     fig = fig or Figure(figsize=(11, 6.5))
@@ -49,7 +57,7 @@ def loop_bode(resp, fig=None, *, labels=None):
         name = rs[0].output_names[i] if rs[0].output_names else f"y{i + 1}"
         ax.set_title(name)
         ax.axhline(0, color="k", lw=0.5)
-        ax.axhline(6, color="0.6", lw=0.5, ls="--", label="6 dB limit" if i == 0 else None)
+        ax.axhline(lim, color="0.6", lw=0.5, ls="--", label=f"{lim:g} dB limit" if i == 0 else None)
         ax.set_ylim(-60, 40)
         ax.grid(True, which="both", lw=0.3)
     for ax in axes[l:]:
@@ -61,9 +69,11 @@ def loop_bode(resp, fig=None, *, labels=None):
     return fig
 
 
-def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float = 6.0):
-    """Singular values of ``S`` over frequency, with the ``limit_db`` line."""
+def sensitivity_sigma(resp, ax=None, *, labels=None, limit_db: float | None = None):
+    """Singular values of ``S`` over frequency, with the ``limit_db`` line (default: the
+    specification's ``||S||inf`` limit)."""
     rs = _responses(resp)
+    limit_db = _s_limit(limit_db)
     labels = labels or (["S"] if len(rs) == 1 else [f"controller {i + 1}" for i in range(len(rs))])
     fig, ax = figure_axes(ax)
     for k, (r, lab) in enumerate(zip(rs, labels)):
@@ -90,11 +100,12 @@ def _limit_circle(ax, limit_db: float | None) -> None:
     ax.plot([-1], [0], "k+", ms=8)
 
 
-def loop_nyquist(resp, fig=None, *, radius: float = 3.0, limit_db: float | None = 6.0):
+def loop_nyquist(resp, fig=None, *, radius: float = 3.0, limit_db: float | None = None):
     """Nyquist plots near -1: each loop's ``L_ii`` (left) and the characteristic loci, the
     eigenvalues of ``L`` per frequency (right, the MIMO loop), with the unit circle around -1
     and the circle of ``|S| = limit_db`` (a locus outside it keeps that loop's ``|S|`` below
-    the limit)."""
+    the limit; default: the specification's ``||S||inf`` limit)."""
+    limit_db = _s_limit(limit_db)
     fig = fig or Figure(figsize=(10, 4.5), layout="constrained")
     axes = fig.subplots(1, 2)
     L = np.asarray(resp.L)
@@ -117,7 +128,8 @@ def loop_nyquist(resp, fig=None, *, radius: float = 3.0, limit_db: float | None 
     return fig
 
 
-def loop_shaping(resp, fig=None, *, limit_db: float = 6.0, t_max_db: float | None = None, radius: float = 2.5):
+def loop_shaping(resp, fig=None, *, limit_db: float | None = None, t_max_db: float | None = None,
+                 radius: float = 2.5):
     """The loop-shaping view of one loop (a :class:`~workbench.analysis.LoopResponse`, on a model
     or a measured FRF), six panels: the singular values of ``S`` and ``T`` with their limits; the
     controller's singular values (its roll-off); each loop ``L_ii`` and the characteristic loci
@@ -126,6 +138,7 @@ def loop_shaping(resp, fig=None, *, limit_db: float = 6.0, t_max_db: float | Non
     time); the diagonal of the plant's relative gain array (square plants)."""
     from ..analysis import gershgorin_ratio, relative_gain_array
 
+    limit_db = _s_limit(limit_db)
     fig = fig or Figure(figsize=(13, 7.5), layout="constrained")
     fig.clear()
     ax = fig.subplots(2, 3).ravel()
@@ -296,6 +309,6 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
         figures = [save_figure(fig, Path(out_dir) / f"{name}.png") for name, fig in figs.items()]
     captions = ["|L|, |S|, |T| per axis", "singular values of S", "closed-loop poles: frequency vs damping",
                 f"loop shaping of {names[0]}: sigma(S), sigma(T), the controller's roll-off, Nyquist with the "
-                "6 dB circle, interaction (Gershgorin ratio, relative gain array), open loops",
+                f"{_s_limit(None):g} dB circle, interaction (Gershgorin ratio, relative gain array), open loops",
                 "scan error, MA and MSD"][:len(figures)]
     return report.add_section(title, text, table=[header] + rows, figures=figures, captions=captions)
