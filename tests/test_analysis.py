@@ -181,7 +181,7 @@ def test_control_report_section(tmp_path):
     sec = add_control_section(rep, designs, scans=scans)
     assert len(sec.rows) == 2 and len(sec.figures) == 5   # with the loop-shaping view of the first
     rep.write(tmp_path)
-    assert len(list(tmp_path.glob("*.png"))) == 4
+    assert len(list(tmp_path.glob("*.png"))) == 5
     md = (tmp_path / "index.md").read_text()
     assert "baseline 60 Hz" in md and "S peak [dB]" in md
 
