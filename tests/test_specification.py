@@ -159,3 +159,38 @@ def test_noise_bounds_against_python_control(tuned):
     assert abs(ev.t_peak_db - want_t) < 0.1 and abs(ev.ks_peak_db - want_ks) < 0.1 and abs(ev.t_high_db - want_hi) < 0.1
     with pytest.raises(ControllerError, match="t_max_db: expected a number, got 'low'"):
         Specification(t_max_db="low")
+
+
+def test_robust_damping_is_checked_on_every_variant_and_searched():
+    """``robust_damping``: the robustness verdict names each variant's least flexible damping and
+    fails where it is below the limit (the limit set above what the variants give), and a design
+    searched with it keeps the shifted modes' damping at the limit on its model."""
+    from workbench.designs import pole_placement as pp
+
+    pm = paper_model()
+    K = pp.design(pm, fs=FS, **pp.TARGETS)
+    base = Specification(robust_shift=0.06)
+    loose = check_targets(pm, K, FS, base.replace(robust_damping=0.01))
+    rob = {v.target: v for v in loose}["robustness"]
+    assert rob.met and "damping" in rob.measured and "flexible damping >= 0.010" in rob.required
+    worst = min(float(x.split("damping ")[1].split(";")[0]) for x in rob.measured.split("; "))
+    strict = {v.target: v for v in check_targets(pm, K, FS, base.replace(robust_damping=worst + 0.02))}
+    assert strict["robustness"].met is False
+    with pytest.raises(ControllerError, match="robust_damping: expected"):
+        Specification(robust_damping=1.5)
+    # searched: the shifted modes keep the damping asked for, where the same search without the
+    # target leaves them at about 0.10 (a short search on the paper's model)
+    def least(rep):
+        got = {v.target: v for v in check_targets(pm, rep["controller"], FS,
+                                                  rep["specification"].replace(robust_damping=0.0))}
+        return min(float(x.split("damping ")[1]) for x in got["robustness"].measured.split("; "))
+
+    kw = dict(fs=FS, robust_shift=0.06, crossover_hz=150.0, max_evaluations=60)
+    from conftest import no_unexpected_warnings
+
+    from workbench.controllers.pole_placement import DesignWarning
+
+    with no_unexpected_warnings(DesignWarning):   # the short search may trade a little ||S||inf, and says so
+        asked = pp.design_report(pm, robust_damping=0.15, **kw)
+    free = pp.design_report(pm, **kw)
+    assert least(asked) >= 0.15 > least(free) + 0.03

@@ -129,6 +129,8 @@ SPECIFICATION_HELP = {
     "robust_shift": ("1", "0.03", "flexible frequencies x (1 -/+ robust_shift): stable, ||S||inf <= "
                      "robust_s_max_db (0: not checked)"),
     "robust_s_max_db": ("dB", "7.5", "||S||inf limit of every variant (shifted modes, largest delay, variants)"),
+    "robust_damping": ("1", "none", "every closed-loop pole in the flexible bands of every variant damped >= this "
+                       "(a mode that drifted keeps its damping; none: not checked)"),
     "low_frequency_hz": ("Hz", "10.0", "frequency of the low-frequency rejection target"),
     "t_max_db": ("dB", "none", "||T||inf <= this on the nominal plant (T = I - S: sensor noise to position; "
                  "none: not checked)"),
@@ -207,6 +209,7 @@ class Specification:
     flexible_damping: float | None = 0.1
     robust_shift: float = 0.03
     robust_s_max_db: float = 7.5
+    robust_damping: float | None = None
     low_frequency_hz: float = 10.0
     low_frequency_s_db: float | None = None
     t_max_db: float | None = None
@@ -237,6 +240,7 @@ class Specification:
         put("flexible_damping", _num(self.flexible_damping, "flexible_damping", low=0.0, high=1.0, none=True))
         put("robust_shift", _num(self.robust_shift, "robust_shift", low=0.0, high=0.5))
         put("robust_s_max_db", _num(self.robust_s_max_db, "robust_s_max_db"))
+        put("robust_damping", _num(self.robust_damping, "robust_damping", low=0.0, high=1.0, none=True))
         put("low_frequency_hz", _num(self.low_frequency_hz, "low_frequency_hz", low=0.0, strict=True))
         put("low_frequency_s_db", _num(self.low_frequency_s_db, "low_frequency_s_db", none=True))
         put("t_max_db", _num(self.t_max_db, "t_max_db", none=True))
@@ -461,24 +465,32 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     out += _noise_verdicts(plant, controller, fs, spec, response)
     variants = variant_plants(plant, spec, fs)
     if variants:
-        parts, ok, worst = [], True, -np.inf
+        parts, ok, worst, short = [], True, -np.inf, 0.0
         for v, other in variants:
             if other is None:
                 parts.append(f"{v.name}: not evaluated (no separable flexible modes)")
                 ok = None if ok is True else ok
                 continue
             ms = loop_metrics(other, controller, fs)
-            parts.append(f"{v.name}: {'stable' if ms.stable else 'UNSTABLE'} {ms.S_peak_db:.2f} dB")
+            text = f"{v.name}: {'stable' if ms.stable else 'UNSTABLE'} {ms.S_peak_db:.2f} dB"
             good = bool(ms.stable and ms.S_peak_db <= spec.robust_s_max_db + 1e-9)
+            if spec.robust_damping is not None:
+                zmin = ms.min_flexible_damping
+                text += f", damping {zmin:.3f}" if np.isfinite(zmin) else ", no poles in the bands"
+                good = good and bool(not np.isfinite(zmin) or zmin >= spec.robust_damping)
+                if np.isfinite(zmin):
+                    short = max(short, spec.robust_damping - zmin)
+            parts.append(text)
             worst = max(worst, ms.S_peak_db if ms.stable else np.inf)
             if not good:
                 ok = False
         if all(o is None for _, o in variants):
             ok = None
+        damp = "" if spec.robust_damping is None else f", flexible damping >= {spec.robust_damping:.3f}"
         out.append(Verdict("robustness", f"{', '.join(v.name for v, _ in variants)}: stable, ||S||inf <= "
-                           f"{spec.robust_s_max_db:.2f} dB", "; ".join(parts), ok,
+                           f"{spec.robust_s_max_db:.2f} dB{damp}", "; ".join(parts), ok,
                            float(worst) if np.isfinite(worst) else None, spec.robust_s_max_db,
-                           max(worst - spec.robust_s_max_db, 0.0) if ok is False else 0.0))
+                           (max(worst - spec.robust_s_max_db, 0.0) or short) if ok is False else 0.0))
     return tuple(out)
 
 
@@ -535,6 +547,7 @@ class Evaluation:
     ks_peak_db: float = float("nan")              # nominal ||K S||inf (the same)
     t_high_db: float = float("nan")               # nominal sigma_max(T) peak above uncertainty_hz (the same)
     variant_s_bins_db: np.ndarray | None = None   # (n_variants, n_bins), the same per variant
+    variant_damping: np.ndarray | None = None     # per variant, lowest damping in the flexible bands (nan: none)
 
 
 class _Plant:
@@ -633,13 +646,20 @@ class LoopEvaluator:
         for lo, hi in self.bands:
             sel |= (fn >= lo) & (fn <= hi)
         zmin = float(zeta[sel].min()) if np.any(sel) else float("nan")
-        vs, vr, vb = [], [], []
+        vs, vr, vb, vd = [], [], [], []
         for p in self.variants:
             Sv, _ = self._sigma(p.Gf, Kf)
             sv_db = 20 * np.log10(self._sigma_max(Sv))
             vs.append(sv_db.max())
             vb.append(np.maximum.reduceat(sv_db, self.bin_starts))
-            vr.append(self._radius(p.G, K)[0])
+            rv, zv = self._radius(p.G, K)
+            vr.append(rv)
+            if self.spec.robust_damping is not None:
+                fv, zetav = pole_damping(zv, self.fs)
+                inside = np.zeros(zv.shape, bool)
+                for lo, hi in self.bands:
+                    inside |= (fv >= lo) & (fv <= hi)
+                vd.append(float(zetav[inside].min()) if np.any(inside) else float("nan"))
         t_pk = ks_pk = t_hi = float("nan")
         if self.spec.t_max_db is not None or self.spec.uncertainty_hz is not None:
             sT = 20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S))
@@ -657,4 +677,5 @@ class LoopEvaluator:
                           variant_s_peak_db=np.array(vs), variant_radius=np.array(vr), flexible_damping=zmin,
                           low_frequency_db=low, s_bins_db=np.maximum.reduceat(20 * np.log10(sv), self.bin_starts),
                           variant_s_bins_db=np.array(vb).reshape(len(vb), self.bin_starts.size),
-                          t_peak_db=t_pk, ks_peak_db=ks_pk, t_high_db=t_hi)
+                          t_peak_db=t_pk, ks_peak_db=ks_pk, t_high_db=t_hi,
+                          variant_damping=np.array(vd) if self.spec.robust_damping is not None else None)

@@ -110,6 +110,9 @@ def constraints(ev: Evaluation, spec: Specification, primary: Sequence[int], t: 
     if spec.flexible_damping is not None and damping:
         g.append(50.0 * (ev.flexible_damping - spec.flexible_damping - spec.design_margin_damping)
                  if np.isfinite(ev.flexible_damping) else -1.0)
+    if spec.robust_damping is not None and damping and ev.variant_damping is not None:
+        g += [50.0 * (d - spec.robust_damping - spec.design_margin_damping) if np.isfinite(d) else 0.0
+              for d in ev.variant_damping]
     if spec.low_frequency_s_db is not None:
         g.append(spec.low_frequency_s_db - m - ev.low_frequency_db)
     for limit, peak in ((spec.t_max_db, ev.t_peak_db), (spec.ks_max_db, ev.ks_peak_db)):
