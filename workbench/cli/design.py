@@ -25,11 +25,12 @@ def register(subparsers) -> None:
             "stage) and write the controller (workbench.controller/1, see docs/controller.md) with the "
             "targets it was made for (checked by 'workbench validate --check'). The controller runs at "
             "the model file's sample rate (its 'fs') unless --target fs=... is given.\n\n"
-            "Targets of the built-in designs (workbench design DESIGN --list-targets for all of them):\n"
-            "  crossover_hz       Hz  lowest per-axis crossover; default: the highest meeting s_max_db\n"
-            "  s_max_db           dB  ||S||inf limit (default 6)\n"
-            "  flexible_damping   1   closed-loop damping of the flexible modes (pole_placement; default\n"
-            "                         0.2, scaled per mode by its controllability)\n"
+            "Targets of the built-in designs (workbench design DESIGN --list-targets for all of them, "
+            "with their defaults, which are workbench.specification's):\n"
+            "  crossover_hz       Hz  lowest per-axis crossover; default: the highest meeting the others\n"
+            "  s_max_db           dB  ||S||inf limit\n"
+            "  flexible_damping   1   least damping of the closed-loop poles at the flexible modes\n"
+            "  robust_damping     1   the same at every variant (shifted modes, delay, payload)\n"
             "  fs                 Hz  controller rate (default: the model file's, else 10000)"
         ),
     )
