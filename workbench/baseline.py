@@ -41,6 +41,14 @@ def rigid_gain(model: ModalModel) -> np.ndarray:
     return model.c_q[:, idx] @ model.b[idx]
 
 
+def _decoupling(model: ModalModel) -> np.ndarray:
+    """``(C_r B_r)^-1``, the rigid-body decoupling (refused unless ``C_r B_r`` is square and invertible)."""
+    G0 = rigid_gain(model)
+    if G0.shape[0] != G0.shape[1] or np.linalg.matrix_rank(G0) < G0.shape[0]:
+        raise ControllerError(f"model: the rigid-body gain C_r B_r must be square and invertible, got shape {G0.shape}")
+    return np.linalg.inv(G0)
+
+
 def _axis_filter(wc: float, lead_ratio: float, integral_ratio: float, lowpass_ratio: float,
                  lowpass_damping: float):
     a = lead_ratio
@@ -82,14 +90,11 @@ def baseline_controller(
         raise ControllerError(f"bandwidth_hz: expected 0 < bandwidth < fs/4 = {fs / 4:g} Hz, got {bandwidth_hz}")
     if lead_ratio < 1:
         raise ControllerError(f"lead_ratio: expected >= 1, got {lead_ratio}")
-    G0 = rigid_gain(model)
-    if G0.shape[0] != G0.shape[1] or np.linalg.matrix_rank(G0) < G0.shape[0]:
-        raise ControllerError(f"model: the rigid-body gain C_r B_r must be square and invertible, got shape {G0.shape}")
-    decouple = np.linalg.inv(G0)
+    decouple = _decoupling(model)
     num, den = _axis_filter(2 * np.pi * bandwidth_hz, lead_ratio, integral_ratio, lowpass_ratio, lowpass_damping)
     numd, dend = scipy.signal.bilinear(num, den, fs)
     a, b, c, d = scipy.signal.tf2ss(numd, dend)
-    n_axes = G0.shape[0]
+    n_axes = decouple.shape[0]
     Ak = scipy.linalg.block_diag(*[a] * n_axes)
     Bk = scipy.linalg.block_diag(*[b] * n_axes)
     Ck = -decouple @ scipy.linalg.block_diag(*[c] * n_axes)

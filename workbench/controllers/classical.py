@@ -35,10 +35,11 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
 from .._checks import real_number
-from ..baseline import _axis_filter, rigid_gain
+from ..baseline import _axis_filter, _decoupling
 from ..errors import ControllerError
 from ..models import LinearController, ModalModel
 
@@ -156,12 +157,9 @@ def modal_peak_ratio(model: ModalModel) -> np.ndarray:
     ``|(c_q,ik + j w_k c_v,ik) (b_k (C_r B_r)^-1)_i| / (2 zeta_k)``. This is the share of the
     axis in the mode's loop gain (the rank-one mode's loop eigenvalue is the sum over the axes).
     """
-    G0 = rigid_gain(model)
-    if G0.shape[0] != G0.shape[1] or np.linalg.matrix_rank(G0) < G0.shape[0]:
-        raise ControllerError(f"model: the rigid-body gain C_r B_r must be square and invertible, got shape {G0.shape}")
-    dec = np.linalg.inv(G0)
+    dec = _decoupling(model)
     fl = model.indices("flexible")
-    out = np.zeros((fl.size, G0.shape[0]))
+    out = np.zeros((fl.size, dec.shape[0]))
     for j, k in enumerate(fl):
         w = float(model.omega[k])
         c = model.c_q[:, k] + 1j * w * model.c_v[:, k]
@@ -233,10 +231,8 @@ def classical_controller(
         From the measured outputs to the plant inputs, feedback sign inside (as the baseline's).
     """
     fs = real_number(fs, "fs", ControllerError, low=0.0, strict=True)
-    G0 = rigid_gain(model)
-    if G0.shape[0] != G0.shape[1] or np.linalg.matrix_rank(G0) < G0.shape[0]:
-        raise ControllerError(f"model: the rigid-body gain C_r B_r must be square and invertible, got shape {G0.shape}")
-    n = G0.shape[0]
+    dec = _decoupling(model)
+    n = dec.shape[0]
     wc = np.broadcast_to(np.asarray(crossover_hz, float).reshape(-1), (n,)) if np.size(crossover_hz) in (1, n) \
         else None
     if wc is None:
@@ -261,16 +257,7 @@ def classical_controller(
         num, den = _axis_filter(2 * np.pi * wc[i], lead_ratio, integral_ratio, lowpass_ratio, lowpass_damping)
         sections = [scipy.signal.bilinear(num, den, fs)] + [nt.discrete(fs) for nt in notches if nt.axis == i]
         blocks.append(_series(sections))
-    sizes = [b[0].shape[0] for b in blocks]
-    N = sum(sizes)
-    Ak, Bk, Cb = np.zeros((N, N)), np.zeros((N, n)), np.zeros((n, N))
-    Db = np.zeros((n, n))
-    o = 0
-    for i, (a, b, c, d) in enumerate(blocks):
-        s = slice(o, o + a.shape[0])
-        Ak[s, s], Bk[s, i], Cb[i, s], Db[i, i] = a, b[:, 0], c[0], d[0, 0]
-        o += a.shape[0]
-    dec = np.linalg.inv(G0)
+    Ak, Bk, Cb, Db = (scipy.linalg.block_diag(*parts) for parts in zip(*blocks))
     label = f"{wc[0]:.4g} Hz" if np.allclose(wc, wc[0]) else f"{wc.min():.4g}-{wc.max():.4g} Hz"
     return LinearController(Ak, Bk, -dec @ Cb, -dec @ Db, 1.0 / fs, model.output_names, model.input_names,
                             name=f"classical {label}")
