@@ -625,6 +625,14 @@ class LoopEvaluator:
         S = np.linalg.inv(np.eye(L.shape[1])[None] + L)
         return S, L
 
+    def _least_damping(self, z: np.ndarray) -> float:
+        """The least damping of the closed-loop poles ``z`` in the flexible bands (nan: none there)."""
+        fn, zeta = pole_damping(z, self.fs)
+        sel = np.zeros(z.shape, bool)
+        for lo, hi in self.bands:
+            sel |= (fn >= lo) & (fn <= hi)
+        return float(zeta[sel].min()) if np.any(sel) else float("nan")
+
     def evaluate(self, K: LinearController) -> Evaluation:
         """The loop numbers of ``K`` on the plant and its variants."""
         Kf = self._controller_response(K, self.z) / self.z[:, None, None]
@@ -641,11 +649,7 @@ class LoopEvaluator:
                 j = idx[0]
                 t = np.log(Ld[j, i]) / (np.log(Ld[j, i]) - np.log(Ld[j + 1, i]))
                 xo[i] = float(np.exp(np.log(f[j]) + t * (np.log(f[j + 1]) - np.log(f[j]))))
-        fn, zeta = pole_damping(zc, self.fs)
-        sel = np.zeros(zc.shape, bool)
-        for lo, hi in self.bands:
-            sel |= (fn >= lo) & (fn <= hi)
-        zmin = float(zeta[sel].min()) if np.any(sel) else float("nan")
+        zmin = self._least_damping(zc)
         vs, vr, vb, vd = [], [], [], []
         for p in self.variants:
             Sv, _ = self._sigma(p.Gf, Kf)
@@ -655,11 +659,7 @@ class LoopEvaluator:
             rv, zv = self._radius(p.G, K)
             vr.append(rv)
             if self.spec.robust_damping is not None:
-                fv, zetav = pole_damping(zv, self.fs)
-                inside = np.zeros(zv.shape, bool)
-                for lo, hi in self.bands:
-                    inside |= (fv >= lo) & (fv <= hi)
-                vd.append(float(zetav[inside].min()) if np.any(inside) else float("nan"))
+                vd.append(self._least_damping(zv))
         t_pk = ks_pk = t_hi = float("nan")
         if self.spec.t_max_db is not None or self.spec.uncertainty_hz is not None:
             sT = 20 * np.log10(self._sigma_max(np.eye(S.shape[1])[None] - S))

@@ -72,11 +72,9 @@ def design_report(model: ModalModel, *, fs: float | None = None, bandwidth_hz: f
     from ..analysis import _flexible_hz, frequency_grid, loop_metrics, search_bandwidth
 
     fs = 10_000.0 if fs is None else _number(fs, "fs")
-    base = Specification(flexible_damping=None)
-    given_targets = {k: v for k, v in dict(s_max_db=s_max_db, design_margin_db=design_margin_db,
-                                            robust_shift=robust_shift, robust_s_max_db=robust_s_max_db).items()
-                     if v is not None}
-    base = base.replace(**given_targets) if given_targets else base
+    asked = dict(s_max_db=s_max_db, design_margin_db=design_margin_db, robust_shift=robust_shift,
+                 robust_s_max_db=robust_s_max_db)
+    base = Specification(flexible_damping=None).replace(**{k: v for k, v in asked.items() if v is not None})
     s_max_db, design_margin_db = base.s_max_db, base.design_margin_db
     unknown = sorted(set(shape) - set(SHAPE))
     if unknown:

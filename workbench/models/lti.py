@@ -65,9 +65,6 @@ def _response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, s: np.
     n = A.shape[0]
     if n == 0:
         return np.broadcast_to(D, (s.size,) + D.shape).astype(complex)
-    if n <= 2:
-        M = s[:, None, None] * np.eye(n)[None] - A[None]
-        return C[None] @ np.linalg.solve(M, np.broadcast_to(B, (s.size, n, B.shape[1]))) + D[None]
     # balanced (a permutation and a diagonal scaling, the scaling kept within 1e-3..1e3: a badly
     # scaled A loses digits in the Schur form, an unbounded scaling of a near-nilpotent A more)
     _, (scale, perm) = scipy.linalg.matrix_balance(A, separate=True)

@@ -144,7 +144,7 @@ def loop_shaping(resp, fig=None, *, limit_db: float | None = None, t_max_db: flo
     ax = fig.subplots(2, 3).ravel()
     f = np.asarray(resp.f_hz)
     names = list(resp.output_names) or [f"loop {i + 1}" for i in range(resp.L.shape[1])]
-    sS = np.linalg.svd(resp.S, compute_uv=False)
+    sS = resp.sigma_S
     sT = np.linalg.svd(resp.T, compute_uv=False)
     ax[0].semilogx(f, db(sS[:, 0]), color="C3", label="sigma_max(S)")
     ax[0].semilogx(f, db(sS[:, -1]), color="C3", lw=0.5)

@@ -157,7 +157,7 @@ def _design_key(params: Mapping, stage, root: str | None) -> str:
 
 
 def _designed(params: Mapping, stage, root: str | None) -> tuple:
-    """``(fitted, design output, warnings)`` of steps 1-3, shared by the scenarios of one key."""
+    """``(fitted, design output, fs, warnings)`` of steps 1-3, shared by the scenarios of one key."""
     from ..controllers.scripts import run_design
     from ..designs import load_design
     from ..experiment import run_experiment
