@@ -110,3 +110,23 @@ def test_report_section_renders(tmp_path, delayed):
     text = path.read_text() if path.is_file() else (tmp_path / "report.md").read_text()
     assert "time_delay" in text
     assert len(list(tmp_path.rglob("*.png"))) == 3
+
+
+def test_the_extra_mode_candidate_s_fast_response_is_the_stage_s(clean):
+    """The extra mode's response reuses one basis per frequency and damping (it is bilinear in
+    ``b`` and ``c_q``): at its starts and at perturbed points, the same response as the stage
+    built with the mode, behind a chain of a fractional delay, a low-pass and a gain error."""
+    from workbench.gap.candidates import Context, linear_candidates
+    from workbench.gap.workflow import measured_lines
+
+    model, lines, _ = measured_lines(clean)
+    found = (fx.InputDelay(0.7 / lines.fs), fx.ActuatorLowpass(3000.0, inputs=(2,)),
+             fx.ActuatorGainError([1.0, 1.05, 1.0, 0.97, 1.0, 1.0]))
+    ctx = Context(lines, model, found, stage_response(model, found, lines.f_hz, 1.0 / lines.fs))
+    (cand,) = linear_candidates(ctx, effects=("extra_mode",))
+    assert cand.starts
+    rng = np.random.default_rng(3)
+    for x0 in cand.starts:
+        for x in (x0, x0 + 0.05 * rng.standard_normal(x0.size)):
+            fast, full = cand.response(ctx, x), ctx.response((cand.build(x),))
+            assert np.abs(fast - full).max() <= 1e-9 * np.abs(full - ctx.G).max()

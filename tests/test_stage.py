@@ -428,3 +428,38 @@ def test_friction_shows_on_detection_lines_linear_effects_do_not():
     fl = _distortion(linear)
     mean = fl.distortion_ratio().mean(axis=0)  # ~1 on pure noise (exponential, mean over lines)
     assert np.all((mean > 0.75) & (mean < 1.3)), mean
+
+
+@pytest.mark.parametrize("effects", [
+    (),
+    (InputDelay([0.0, 1.4e-4, 2.0e-4, 0.0, 3.7e-4, 1.0e-4]), ActuatorLowpass(2500.0, inputs=(0, 5)),
+     MeasurementNoise(1e-9), ForceDisturbance(std=0.05, cutoff_hz=20.0)),
+], ids=["plain", "delays_lowpass_noise_disturbance"])
+def test_the_linear_closed_loop_is_the_sample_by_sample_loop(effects):
+    """simulate_closed_loop runs a linear stage and controller as one recursion of the loop's
+    state, with the noise and disturbance drawn ahead: the same outputs, inputs and random draws
+    as the simulator's own step protocol (run through a controller subclass with its own step),
+    to the loop's rounding (both are ~3e-11 of the peak from an extended-precision loop)."""
+    import dataclasses
+
+    from workbench.baseline import baseline_controller
+    from workbench.models import LinearController
+    from workbench.simulate import simulate_closed_loop
+
+    class Stepped(LinearController):
+        def step(self, x, y):
+            return super().step(x, y)
+
+    st = Stage(effects=effects)
+    K = baseline_controller(st.model, FS)
+    stepped = Stepped.__new__(Stepped)
+    for f in dataclasses.fields(K):
+        object.__setattr__(stepped, f.name, getattr(K, f.name))
+    rng = np.random.default_rng(4)
+    n = 3000
+    r1, r2 = 1e-2 * rng.standard_normal((2, n, 6)), 1e-7 * rng.standard_normal((2, n, 6))
+    fast = simulate_closed_loop(st, K, n, r1=r1, r2=r2, rng=7)
+    slow = simulate_closed_loop(st, stepped, n, r1=r1, r2=r2, rng=7)
+    for a, b in ((fast.y, slow.y), (fast.uc, slow.uc)):
+        assert np.abs(a - b).max() <= 1e-8 * np.abs(b).max()
+    assert np.abs(slow.y).max() > 0 and not np.allclose(fast.y[0], fast.y[1])

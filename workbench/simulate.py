@@ -168,13 +168,17 @@ def simulate_closed_loop(
     r2a = np.zeros((n_exp, n, l)) if r2a is None else r2a
 
     sim = stage.simulator(fs_k, n_exp, rng)
+    linear = isinstance(controller, LinearController) and type(controller).step is LinearController.step
+    if linear and getattr(sim, "is_linear", False):
+        y, uc = _linear_loop(sim, controller, np.ascontiguousarray(r1a.transpose(1, 0, 2)),
+                             np.ascontiguousarray(r2a.transpose(1, 0, 2)), progress)
+        return ClosedLoopResult(t=np.arange(n) / fs_k, r1=r1a, r2=r2a, u=uc + r1a, uc=uc, y=y, e=r2a - y, fs=fs_k)
     y = np.empty((n, n_exp, l))
     uc = np.empty((n, n_exp, m))
     r1t = np.ascontiguousarray(r1a.transpose(1, 0, 2))
     r2t = np.ascontiguousarray(r2a.transpose(1, 0, 2))
     # a LinearController's own step, unrolled with pre-transposed matrices for speed; a subclass
     # with its own step (e.g. a constrained controller that is also its linear equivalent) runs it
-    linear = isinstance(controller, LinearController) and type(controller).step is LinearController.step
     if linear:
         AkT, BkT, CkT, DkT = (np.ascontiguousarray(M.T) for M in (controller.Ak, controller.Bk, controller.Ck,
                                                                    controller.Dk))
@@ -211,6 +215,88 @@ def simulate_closed_loop(
     uc = uc.transpose(1, 0, 2)
     return ClosedLoopResult(t=np.arange(n) / fs_k, r1=r1a, r2=r2a, u=uc + r1a, uc=uc, y=y, e=r2a - y, fs=fs_k)
 
+
+
+def _linear_loop(sim, K: LinearController, r1t: np.ndarray, r2t: np.ndarray,
+                 progress: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The sample loop of :func:`simulate_closed_loop` for a linear stage and controller, as one
+    linear recursion ``s[k+1] = s[k] F + w[k] G`` of the loop's whole state.
+
+    ``s = [x, x_K, u_c, u[k-1], ..., u[k-D]]``: the plant state, the controller state, the
+    controller output held for the next sample (the one-sample computation delay) and the plant
+    inputs the input delays still need; ``w = [r1, noise - r2, disturbance]``. Returns ``y`` and
+    ``u_c``, each ``(n_exp, n, .)``.
+    """
+    n, b, m = r1t.shape
+    l = r2t.shape[2]
+    Ad, late, early, N, C, Bd = sim.linear_step()
+    noise, dist = sim.random_inputs(n)
+    nx, nk = Ad.shape[0], K.n_states
+    has_early = bool(np.any(early))
+    D = int(N.max()) + (1 if has_early else 0)               # past inputs the delays reach
+    ix, ik, iu = slice(0, nx), slice(nx, nx + nk), slice(nx + nk, nx + nk + m)
+
+    def ih(j):                                                # u[k-j], j = 1..D
+        return slice(nx + nk + j * m, nx + nk + (j + 1) * m)
+
+    ns = nx + nk + m + D * m
+
+    def P(j):                                                 # u[k-j] -> x[k+1] (row form)
+        return (np.diag((N == j).astype(float)) @ late.T + np.diag((N + 1 == j).astype(float)) @ early.T)
+
+    F = np.zeros((ns, ns))
+    F[ix, ix] = Ad.T
+    F[ix, ik] = C.T @ K.Bk.T
+    F[ix, iu] = C.T @ K.Dk.T
+    F[ik, ik] = K.Ak.T
+    F[ik, iu] = K.Ck.T
+    F[iu, ix] = P(0)                                          # u[k] = u_c[k] + r1[k]
+    for j in range(1, D + 1):
+        F[ih(j), ix] = P(j)
+        if j < D:
+            F[ih(j), ih(j + 1)] = np.eye(m)
+    if D:
+        F[iu, ih(1)] = np.eye(m)
+    G1 = np.zeros((m, ns))
+    G1[:, ix] = P(0)
+    if D:
+        G1[:, ih(1)] = np.eye(m)
+    Gv = np.zeros((l, ns))
+    Gv[:, ik], Gv[:, iu] = K.Bk.T, K.Dk.T
+    v = -r2t if noise is None else noise - r2t
+    W = r1t @ G1 + v @ Gv
+    if dist is not None:
+        W[:, :, ix] += dist @ Bd.T
+    keep = np.r_[np.arange(nx), np.arange(nx + nk, nx + nk + m)]       # x and u_c: what is returned
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="closed loop", unit="sample", unit_scale=True, leave=False)
+    S = _recursion(F, W, keep, bar)
+    if bar is not None:
+        bar.update(n - bar.n)
+        bar.close()
+    y = S[:, :, :nx] @ C.T
+    if noise is not None:
+        y += noise
+    return y.transpose(1, 0, 2), S[:, :, nx:].transpose(1, 0, 2).copy()
+
+
+_CHUNK = 8192
+
+
+def _recursion(F: np.ndarray, W: np.ndarray, keep: np.ndarray, bar=None) -> np.ndarray:
+    """``s[k][..., keep]`` of ``s[k+1] = s[k] F + W[k]``, ``s[0] = 0``: ``(n, b, keep.size)``."""
+    n, b, ns = W.shape
+    S = np.empty((n + 1, b, ns))
+    S[0] = 0.0
+    S[1:] = W
+    for k in range(n):
+        S[k + 1] += S[k] @ F
+        if bar is not None and (k + 1) % _CHUNK == 0:
+            bar.update(_CHUNK)
+    return S[:n, :, keep]
 
 
 # -- the loop in the frequency domain ------------------------------------------------------

@@ -242,6 +242,48 @@ class StageSimulator:
                        for e in stage.of_type(fx.Quantization)]
         self.reset()
 
+    # -- the linear sample map -----------------------------------------------------------------
+    @property
+    def is_linear(self) -> bool:
+        """No friction, ripple or quantization: one sample is a linear map of the state, the
+        inputs and the random streams (:meth:`linear_step`, :meth:`random_inputs`)."""
+        return not self._forces and not self._quant
+
+    def linear_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(Ad, late, early, N, C, Bdist)`` of one sample of the linear simulator:
+        ``x[k+1] = Ad x[k] + late u_N[k] + early u_N+1[k] + Bdist w[k]`` (``u_N[k]``: each input
+        ``N_j`` samples late, ``w``: the force disturbance) and ``y[k] = C x[k] + noise[k]``."""
+        Bd = self._Bdist.T.copy() if self._dist else None
+        return self._Ad.T.copy(), self._B0.T.copy(), self._B1.T.copy(), self._d.copy(), self._C.T.copy(), Bd
+
+    def random_inputs(self, n_samples: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The measurement noise ``(n, n_batch, l)`` and force disturbance ``(n, n_batch, m)`` of
+        the first ``n_samples`` samples (None without that effect), drawn from the random streams
+        exactly as ``n_samples`` calls of :meth:`output` and :meth:`step` draw them; for a
+        simulator run outside the step protocol (the linear closed loop of
+        :func:`~workbench.simulate.simulate_closed_loop`), which is not stepped afterwards."""
+        if self.k != 0 or self._y is not None or self._noise_block is not None:
+            raise ConfigError("simulator: random_inputs needs a simulator that has not been stepped")
+        n = integer(n_samples, "n_samples", ConfigError, low=1)
+        blocks = -(-n // self._BLOCK)
+        noise = None
+        if self._noise_std is not None:
+            shape = (self._BLOCK, self.n_batch, self.n_outputs)
+            draws = [self._noise_rng.standard_normal(shape) for _ in range(blocks)]
+            noise = self._noise_std * np.concatenate(draws)[:n]
+        dist = None
+        if self._dist:
+            from scipy.signal import lfilter
+
+            dist = np.zeros((n, self.n_batch, self.n_inputs))
+            for (a, gain, _, g), s0 in zip(self._dist, self._dist_state):
+                w = np.concatenate([g.standard_normal((self._BLOCK, self.n_batch, self.n_inputs))
+                                    for _ in range(blocks)])[:n]
+                x = np.empty_like(w)
+                x[0], x[1:] = s0, gain[None, None] * w[:-1]       # s[k] = a s[k-1] + gain w[k-1], s[0] = s0
+                dist += lfilter([1.0], [1.0, -a], x, axis=0)
+        return noise, dist
+
     # -- state -------------------------------------------------------------------------------
     def reset(self, x0: np.ndarray | None = None) -> None:
         """Zero (or set) the plant state and clear the input history; random streams continue."""

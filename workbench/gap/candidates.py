@@ -439,13 +439,28 @@ def _extra_mode(ctx: Context, f_lo: float, f_hi: float) -> Candidate | None:
         return {"frequency_hz": fh, "damping": zeta, "b": b.tolist(), "c_q": c.tolist()}
 
     nominal = ctx.structural()
+    basis_of: dict[tuple[float, float], np.ndarray] = {}
+
+    def basis(fh: float, zeta: float) -> np.ndarray:
+        """``Q[f, j, :]``: the chained response of the mode with ``b = e_j`` and one unit output.
+
+        The mode's response is bilinear in ``b`` and ``c_q`` (the chains are linear), so a
+        finite-difference step in ``b`` or ``c_q`` reuses the basis of its frequency and damping.
+        """
+        key = (fh, zeta)
+        if key not in basis_of:
+            if len(basis_of) > 64:
+                basis_of.clear()
+            modes = ModalModel(np.full(m, 2 * np.pi * fh), np.full(m, zeta), np.eye(m), np.eye(m),
+                               np.zeros((m, m)), input_delay=nominal.input_delay,
+                               input_names=nominal.input_names,
+                               output_names=tuple(f"basis_{j}" for j in range(m)))
+            basis_of[key] = ctx.mode_response(modes)
+        return basis_of[key]
 
     def fast(x, G):
         fh, zeta, b, c = unpack(x)
-        one = ModalModel([2 * np.pi * fh], [zeta], b[None], c[:, None], np.zeros((l, 1)),
-                         input_delay=nominal.input_delay, input_names=nominal.input_names,
-                         output_names=nominal.output_names)
-        return G + ctx.mode_response(one)
+        return G + np.einsum("a,j,fjk->fak", c, b, basis(fh, zeta))
 
     return Candidate("extra_mode", "", labels, lo, hi, tuple(starts), build, physical, fast)
 

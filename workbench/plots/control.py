@@ -44,14 +44,15 @@ def loop_bode(resp, fig=None, *, labels=None, limit_db: float | None = None):
     fig = fig or Figure(figsize=(11, 6.5))
     fig.clear()
     axes = fig.subplots(2, (l + 1) // 2, sharex=True, squeeze=False).ravel()
+    axes[0].set_xscale("log")        # once for the shared axes (semilogx per line re-scales all of them)
     styles = ["-", "--", ":", "-."]
     for k, (r, lab) in enumerate(zip(rs, labels)):
         ls = styles[k % len(styles)]
         for i in range(l):
             ax = axes[i]
-            ax.semilogx(r.f_hz, db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}".strip() if i == 0 else None)
-            ax.semilogx(r.f_hz, db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}".strip() if i == 0 else None)
-            ax.semilogx(r.f_hz, db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}".strip() if i == 0 else None)
+            ax.plot(r.f_hz, db(r.L[:, i, i]), ls, color="C0", label=f"L {lab}".strip() if i == 0 else None)
+            ax.plot(r.f_hz, db(r.S[:, i, i]), ls, color="C3", label=f"S {lab}".strip() if i == 0 else None)
+            ax.plot(r.f_hz, db(r.T[:, i, i]), ls, color="C2", label=f"T {lab}".strip() if i == 0 else None)
     for i in range(l):
         ax = axes[i]
         name = rs[0].output_names[i] if rs[0].output_names else f"y{i + 1}"

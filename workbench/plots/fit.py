@@ -65,23 +65,25 @@ def fit_overlay(f_hz, G_measured, responses: Mapping[str, np.ndarray], fig=None,
         fig.clear()
         fig.subplots_adjust(left=0.08, right=0.99, bottom=0.05, top=0.93, wspace=0.42, hspace=0.12)
         axes = fig.subplots(2 * l, m, sharex=True, squeeze=False)
+        axes[0, 0].set_xscale("log")     # once for the shared axes (semilogx per line re-scales all of them)
         cells = {(i, j): (axes[2 * i, j], axes[2 * i + 1, j]) for i, j in pairs}
     else:
         fig = fig or Figure(figsize=(3.2 * len(pairs), 5.2))
         fig.clear()
         axes = fig.subplots(2, len(pairs), sharex=True, squeeze=False)
+        axes[0, 0].set_xscale("log")
         cells = {p: (axes[0, c], axes[1, c]) for c, p in enumerate(pairs)}
     for (i, j), (ax_m, ax_p) in cells.items():
         shade_bands(ax_m, shade, label="noise-dominated")
         shade_bands(ax_p, shade)
-        ax_m.semilogx(f, db(G[:, i, j]), ".", ms=1.5, color="0.45", label="measured")
+        ax_m.plot(f, db(G[:, i, j]), ".", ms=1.5, color="0.45", label="measured")
         last = list(responses.values())[-1][:, i, j] if responses else None
         ref = phase_deg(last) if last is not None else phase_deg(G[:, i, j])
-        ax_p.semilogx(f, phase_near_deg(G[:, i, j], last) if last is not None else ref, ".", ms=1.5, color="0.45")
+        ax_p.plot(f, phase_near_deg(G[:, i, j], last) if last is not None else ref, ".", ms=1.5, color="0.45")
         for k, (label, R) in enumerate(responses.items()):
             ls = "-" if k == len(responses) - 1 else "--"
-            ax_m.semilogx(f, db(R[:, i, j]), lw=1.0, ls=ls, label=label, color=f"C{k}")
-            ax_p.semilogx(f, phase_deg(R[:, i, j], reference=ref), lw=1.0, ls=ls, color=f"C{k}")
+            ax_m.plot(f, db(R[:, i, j]), lw=1.0, ls=ls, label=label, color=f"C{k}")
+            ax_p.plot(f, phase_deg(R[:, i, j], reference=ref), lw=1.0, ls=ls, color=f"C{k}")
         if grid:
             if i == 0:
                 ax_m.set_title(f"from {in_n[j]}", fontsize=10)

@@ -83,6 +83,7 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
     else:
         fig.clear()
     axes = fig.subplots(rows, m, sharex=True, squeeze=False)
+    axes[0, 0].set_xscale("log")     # once for the shared axes (semilogx per line re-scales all of them)
     for i in range(l):
         for j in range(m):
             ax = axes[2 * i if phase else i, j]
@@ -91,9 +92,9 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
             if sigma is not None:
                 lo = np.maximum(mag - n_sigma * sigma[:, i, j], mag * 1e-3)
                 ax.fill_between(f, db(lo), db(mag + n_sigma * sigma[:, i, j]), color="C0", alpha=0.3, lw=0)
-            ax.semilogx(f, db(mag), color="C0", lw=0.7, label=data_label)
+            ax.plot(f, db(mag), color="C0", lw=0.7, label=data_label)
             if Gm is not None:
-                ax.semilogx(f, db(Gm[:, i, j]), color="C3", lw=0.8, ls="--", label=model_label)
+                ax.plot(f, db(Gm[:, i, j]), color="C3", lw=0.8, ls="--", label=model_label)
             ax.tick_params(labelsize=8)
             ax.xaxis.set_minor_locator(NullLocator())   # decades only: a 36-cell grid draws twice as fast
             ax.grid(True, lw=0.3)
@@ -105,10 +106,10 @@ def bode_grid(frf, model=None, var=None, fig=None, *, n_sigma: float = 2.0, inpu
                 axp = axes[2 * i + 1, j]
                 shade_bands(axp, shade)
                 if Gm is not None:   # the measurement on the model's branch
-                    axp.semilogx(f, phase_near_deg(G[:, i, j], Gm[:, i, j]), color="C0", lw=0.7)
-                    axp.semilogx(f, phase_deg(Gm[:, i, j]), color="C3", lw=0.8, ls="--")
+                    axp.plot(f, phase_near_deg(G[:, i, j], Gm[:, i, j]), color="C0", lw=0.7)
+                    axp.plot(f, phase_deg(Gm[:, i, j]), color="C3", lw=0.8, ls="--")
                 else:
-                    axp.semilogx(f, phase_deg(G[:, i, j]), color="C0", lw=0.7)
+                    axp.plot(f, phase_deg(G[:, i, j]), color="C0", lw=0.7)
                 axp.tick_params(labelsize=8)
                 axp.xaxis.set_minor_locator(NullLocator())
                 axp.grid(True, lw=0.3)
