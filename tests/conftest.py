@@ -38,7 +38,7 @@ COST_ORDER: tuple[str, ...] = (
     "test_sweep.py", "test_fit.py", "test_demo_regression.py", "test_sml.py", "test_gap_mixed.py",
     "test_own_data.py", "test_gap.py", "test_identify_real.py", "test_gap_linear.py", "test_designs.py",
     "test_classical.py", "test_frontdoor.py", "test_frf_cli.py", "test_real_records.py", "test_mpc.py",
-    "test_gap_physics.py",
+    "test_gap_physics.py", "test_case.py",
     "test_identify_full_multisine.py", "test_identify.py", "test_validate.py", "test_analysis.py", "test_report.py",
     "test_identify_order.py", "test_frf.py", "test_specification.py", "test_frf_snr.py", "test_modal.py",
     "test_export.py", "test_stage.py", "test_interop.py", "test_controllers.py", "test_cli.py", "test_bench_fit.py",

@@ -224,14 +224,14 @@ def test_the_demo_gap_step_names_the_hidden_lowpass(demo_dir):
 def test_the_report_validate_and_the_sweep_show_the_same_verdicts(demo_dir, capsys):
     """One record, one check: the demo's verdicts for its pole placement on the stage (its
     report's table), ``workbench validate --json`` on the controller file it wrote, and the
-    sweep's per-scenario metrics of the same controller (what the store keeps) are the same
-    rows, numbers included."""
+    sweep's per-scenario metrics of the same controller (what the store keeps: the validation
+    step of workbench.case) are the same rows, numbers included."""
     import json
 
+    from workbench.case import validate
     from workbench.cli import main
     from workbench.controllers.files import load_controller
     from workbench.stage import Stage
-    from workbench.sweep.run import scenario_metrics
 
     out, state = demo_dir
     ctl = state.results["control"]
@@ -240,7 +240,7 @@ def test_the_report_validate_and_the_sweep_show_the_same_verdicts(demo_dir, caps
     assert main(["validate", str(path), "--json", "--no-scan"]) == 0
     cli = json.loads(capsys.readouterr().out)["targets"]
     K = load_controller(path)
-    sweep = scenario_metrics(Stage(), K, FS, ctl["specifications"]["pole placement"].to_dict())["targets"]
+    sweep = validate(Stage(), K, FS, ctl["specifications"]["pole placement"].to_dict())["targets"]
     assert [r["target"] for r in demo] == [r["target"] for r in cli] == [r["target"] for r in sweep]
     for a, b, c in zip(demo, cli, sweep):
         assert a["met"] == b["met"] == c["met"], a["target"]

@@ -14,9 +14,9 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 PIPELINE = ["Stage", "effects", "fit", "identify", "ExperimentConfig", "run_experiment", "load_dataset",
             "save_dataset", "estimate_frf", "identify_ort", "to_modal", "fit_dataset", "load_model", "save_model",
-            "design", "loop_metrics", "to_control", "from_control", "paper_model"]
+            "design", "loop_metrics", "to_control", "from_control", "paper_model", "Case", "run_case"]
 TYPES = ["Dataset", "FRF", "Identified", "ModalConversion", "DatasetFit", "FitResult", "StateSpaceModel",
-         "ModalModel", "Controller", "LinearController", "LoopMetrics"]
+         "ModalModel", "Controller", "LinearController", "LoopMetrics", "CaseResult"]
 ERRORS = ["WorkbenchError", "ConfigError", "DatasetError", "ModelError", "IdentificationError", "ModalError",
           "FitError", "ControllerError"]
 

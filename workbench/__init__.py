@@ -20,6 +20,8 @@ The front door: ``import workbench as wb`` gives the whole pipeline::
 ``wb.design``              a built-in design (``"baseline"``, ``"pole_placement"``) or a design
                            script by path, on a model -> ``LinearController``
 ``wb.loop_metrics``        the loop closed on the stage: crossovers, ``||S||inf``, damping, ...
+``wb.run_case``            all of it at once: a ``wb.Case`` (experiment or dataset -> fit ->
+                           design -> validation, each step optional) -> ``CaseResult``
 ``wb.to_control``,         python-control both ways
 ``wb.from_control``
 =========================  =====================================================================
@@ -41,6 +43,7 @@ Examples
 # DeprecationWarning for one release.
 from . import effects, fit, identify
 from .analysis import LoopMetrics, loop_metrics
+from .case import Case, CaseResult, run_case
 from .data import Dataset, load_dataset, save_dataset
 from .designs import design
 from .errors import (
@@ -66,10 +69,10 @@ __all__ = [
     # the pipeline
     "Stage", "effects", "fit", "identify", "ExperimentConfig", "run_experiment", "load_dataset", "save_dataset",
     "estimate_frf", "identify_ort", "to_modal", "fit_dataset", "load_model", "save_model", "design", "loop_metrics",
-    "to_control", "from_control", "paper_model",
+    "to_control", "from_control", "paper_model", "Case", "run_case",
     # what it passes along
     "Dataset", "FRF", "Identified", "ModalConversion", "DatasetFit", "FitResult", "StateSpaceModel", "ModalModel",
-    "Controller", "LinearController", "LoopMetrics",
+    "Controller", "LinearController", "LoopMetrics", "CaseResult",
     # errors
     "WorkbenchError", "ConfigError", "DatasetError", "ModelError", "IdentificationError", "ModalError", "FitError",
     "ControllerError",

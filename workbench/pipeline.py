@@ -1,10 +1,10 @@
 """The demo pipeline: a sequence of small steps that share one :class:`DemoState`.
 
-Layer 13 (above everything it runs, below the command line). Each step is a function
+Layer 15 (above everything it runs, below the command line). Each step is a function
 ``step(state) -> None`` that reads what earlier steps left in the state, adds its results (and
-a report section) and returns. :data:`DEMO_STEPS` lists them in order: the experiment, the one
-identify -> modal -> fit orchestration (:func:`workbench.fit.fit_dataset`), one report step per
-result it produced, the controllers (the designs shipped in :mod:`workbench.designs`), the
+a report section) and returns. :data:`DEMO_STEPS` lists them in order: the experiment, the fit
+(the steps of :func:`workbench.case.run_case`, the orchestration the sweep and the tests run),
+one report step per result the fit produced, the controllers (the designs shipped in :mod:`workbench.designs`), the
 MPC with its bounded scan and the report. Other steps go before :func:`step_write_report`::
 
     steps = DEMO_STEPS[:-1] + (my_step,) + DEMO_STEPS[-1:]
@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from .experiment import ExperimentConfig, run_experiment
+from .case import Case, run_case
+from .experiment import ExperimentConfig
 from .frf import relative_error
 from .report import Report
 from .stage import Stage
@@ -70,9 +71,9 @@ def step_experiment(state: DemoState) -> None:
     """Run the default closed-loop experiment and save it as ``dataset.npz``."""
     from .data import save_dataset
 
-    t0 = time.perf_counter()
-    ds = run_experiment(state.stage, state.config, state.rng, progress=state.progress)
-    elapsed = time.perf_counter() - t0
+    case = run_case(Case(state.stage, experiment=state.config, seed=state.rng), until="experiment",
+                    progress=state.progress)
+    ds, elapsed = case.dataset, case.seconds["experiment"]
     path = save_dataset(state.out_dir / "dataset.npz", ds)
     state.results["experiment"] = {"dataset": ds, "path": path, "runtime_s": elapsed}
     cfg = state.config
@@ -96,12 +97,10 @@ def step_experiment(state: DemoState) -> None:
 
 
 def step_fit_dataset(state: DemoState) -> None:
-    """Identify -> modal -> fit on the experiment: :func:`workbench.fit.fit_dataset`, the same
-    orchestration as ``workbench fit`` and ``workbench.fit``. The next steps report its parts."""
-    from .fit import fit_dataset
-
+    """Identify -> modal -> fit on the experiment: the case's fit step
+    (:func:`workbench.fit.fit_dataset`, as ``workbench fit`` runs it). The next steps report its parts."""
     ds = state.results["experiment"]["dataset"]
-    state.results["fit_dataset"] = fit_dataset(ds)
+    state.results["fit_dataset"] = run_case(Case(state.stage, dataset=ds), until="fit").fitted
 
 
 def step_frf(state: DemoState) -> None:
@@ -258,7 +257,7 @@ def step_control(state: DemoState) -> None:
 
     from .analysis import compare_controllers, loop_metrics, search_bandwidth, shifted_plant
     from .controllers.pole_placement import DesignWarning
-    from .controllers.scripts import run_design, write_design
+    from .controllers.scripts import write_design
     from .plots.control import add_control_section
     from .specification import Specification, check_targets
 
@@ -273,7 +272,8 @@ def step_control(state: DemoState) -> None:
                             s_max_db=base_spec.s_max_db, lo=40.0, step=10.0, tol=0.25)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DesignWarning)
-        pp_out = run_design(pp_script, model, {"fs": fs})   # the default specification, searched
+        # the default specification, searched: the case's design step
+        pp_out = run_case(Case(state.stage, model=model, fs=fs, design=pp_script), until="design").design
     controllers = {"baseline": base_script.design(model, fs=fs, bandwidth_hz=edge.parameter),
                    "pole placement": pp_out["controller"]}
     specs = {"baseline": base_spec,
@@ -468,7 +468,7 @@ def step_gap(state: DemoState) -> None:
     hidden = parse_effect(GAP_DEMO_EFFECT)
     cfg = dataclasses.replace(state.config, period=int(state.config.fs // 4), n_periods=5, n_transient=1)
     seed = int(state.rng.integers(2**31))
-    ds = run_experiment(state.stage.with_effects(hidden), cfg, rng=seed)
+    ds = run_case(Case(state.stage.with_effects(hidden), experiment=cfg, seed=seed), until="experiment").dataset
     res = find_gap(ds, progress=state.progress)
     b, a = res.gap_before["normalised_residual"], res.gap_after["normalised_residual"]
     state.results["gap"] = {"hidden": hidden.to_text(), "result": res, "summary": [

@@ -1,6 +1,6 @@
 """Scenario sweeps: many scenarios, each the whole pipeline, into a resumable results store.
 
-Layer 13 (with the demo pipeline it generalizes; below the command line). A scenario file
+Layer 15 (with the demo pipeline it generalizes; below the command line). A scenario file
 (``scenarios/*.toml``, ``docs/scenarios.md``) is checked against the pydantic models of
 :mod:`~workbench.sweep.schema` (``docs/scenario-schema.md`` is generated from them) and
 expanded by :mod:`~workbench.sweep.spec`; :mod:`~workbench.sweep.stages` builds a scenario's

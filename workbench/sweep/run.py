@@ -6,16 +6,16 @@ a plain dict (``status``, ``metrics``, ``error``, ``seconds``) that pickles and 
 It never raises: a scenario that fails is ``status = "failed"`` with the error's text, and the
 sweep goes on.
 
-Steps, all seeded by the scenario's ``seed``:
+Steps, all seeded by the scenario's ``seed``, run as a :class:`~workbench.case.Case`
+(:func:`workbench.case.run_case`, the orchestration the demo and the tests use):
 
 1. the closed-loop experiment on the scenario's stage
    (:func:`workbench.experiment.run_experiment`);
 2. identify -> modal -> fit (:func:`workbench.fit.fit_dataset`);
 3. the design on the fitted model (``targets``, with ``fs`` the experiment's rate);
 4. the controller closed on the *true* stage (with what ``after_fit`` names on top of the
-   experiment's stage): loop metrics (:func:`workbench.analysis.loop_metrics`) and
-   the design's verifiable targets, overridden by ``validation``
-   (:func:`workbench.specification.check_targets`).
+   experiment's stage): loop metrics and the design's verifiable targets, overridden by
+   ``validation`` (:func:`workbench.case.validate`).
 
 Steps 1-3 depend only on what the experiment sees (the stage before ``after_fit``, the
 experiment, seed, fit, design and targets), so scenarios that differ only in what ``after_fit``
@@ -52,61 +52,12 @@ import numpy as np
 
 from ..io import jsonable
 
-__all__ = ["run_scenario", "scenario_metrics"]
+__all__ = ["run_scenario"]
 
 
 def _finite(x):
     """A JSON number: ``None`` for NaN / inf."""
     return None if x is None else jsonable(float(x))
-
-
-_clean = jsonable
-
-
-def _specification(design_spec, validation: Mapping):
-    """The design's :class:`~workbench.specification.Specification` with the scenario's
-    ``validation`` on top (0 turns the damping and robustness checks off)."""
-    from ..specification import Specification
-
-    spec = Specification.from_dict(design_spec or {"flexible_damping": None, "robust_shift": 0.0})
-    changes = {key: validation[key] for key in ("crossover_hz", "crossover_tolerance", "s_max_db",
-                                                "flexible_damping", "robust_shift", "robust_s_max_db")
-               if validation.get(key) is not None}
-    if validation.get("crossover_axes"):
-        changes["crossover_axes"] = tuple(validation["crossover_axes"])
-    if changes.get("flexible_damping") == 0:
-        changes["flexible_damping"] = None
-    return spec.replace(**changes)
-
-
-def scenario_metrics(stage, controller, fs: float, specification, *, band_margin: float = 0.2) -> dict:
-    """The loop metrics and the targets of ``controller`` closed on ``stage`` (see the module docstring)."""
-    from ..analysis import loop_metrics
-    from ..specification import Specification, check_targets
-
-    specification = Specification.from_dict(specification)
-    m = loop_metrics(stage, controller, fs, band_margin=band_margin)
-    rows = [v.to_dict() for v in check_targets(stage, controller, fs, specification, metrics=m)]
-    axes = list(specification.crossover_axes or m.axes)
-    xo = np.array([m.crossover_hz[list(m.axes).index(a)] for a in axes], float)
-    fin = xo[np.isfinite(xo)]
-    return {
-        "crossover_hz": {a: _finite(v) for a, v in zip(m.axes, m.crossover_hz)},
-        "crossover_axes": axes,
-        "crossover_min_hz": _finite(fin.min()) if fin.size == xo.size and fin.size else None,
-        "crossover_mean_hz": _finite(fin.mean()) if fin.size == xo.size and fin.size else None,
-        "S_peak_db": _finite(m.S_peak_db),
-        "S_peak": _finite(10 ** (m.S_peak_db / 20)),
-        "S_peak_hz": _finite(m.S_peak_hz),
-        "stable": bool(m.stable),
-        "spectral_radius": _finite(m.spectral_radius),
-        "disk_margin_mimo": _finite(m.disk_margin_mimo),
-        "flexible_damping_min": _finite(m.min_flexible_damping),
-        "flexible_poles": [{"frequency_hz": _finite(f), "damping": _finite(d)}
-                           for f, d in zip(m.flexible_frequency_hz, m.flexible_damping)],
-        "targets": _clean(rows),
-        "targets_met": bool(all(r["met"] is not False for r in rows)),
-    }
 
 
 def run_scenario(params: Mapping, root: str | None = None) -> dict:
@@ -156,31 +107,23 @@ def _design_key(params: Mapping, stage, root: str | None) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
 
 
-def _designed(params: Mapping, stage, root: str | None) -> tuple:
-    """``(fitted, design output, fs, warnings)`` of steps 1-3, shared by the scenarios of one key."""
-    from ..controllers.scripts import run_design
-    from ..designs import load_design
-    from ..experiment import run_experiment
-    from ..fit import fit_dataset
-    from ..fit.structure import StructureOptions
+def _designed(params: Mapping, stage, root: str | None):
+    """The :class:`~workbench.case.CaseResult` of steps 1-3 and its warnings, shared by the
+    scenarios of one key."""
+    from ..case import Case, run_case
     from .stages import design_path, experiment_config
 
     key = _design_key(params, stage, root)
     if key in _designs:
         _designs.move_to_end(key)
         return _designs[key]
+    f = params["fit"]
+    case = Case(stage, experiment=experiment_config(params), seed=int(params["seed"]),
+                fit={"order": f["order"] or None, "fit_delay": f["fit_delay"], "refine": f["refine"]},
+                design=design_path(params["design"], root), targets=dict(params["targets"]))
     with warnings.catch_warnings(record=True) as log:
         warnings.simplefilter("always")
-        cfg = experiment_config(params)
-        ds = run_experiment(stage, cfg, rng=int(params["seed"]), progress=False)
-        f = params["fit"]
-        fitted = fit_dataset(ds, order=f["order"] or None, options=StructureOptions(fit_delay=f["fit_delay"]),
-                             refine=f["refine"])
-        module = load_design(design_path(params["design"], root))
-        targets = dict(params["targets"])
-        targets.setdefault("fs", cfg.fs)
-        out = run_design(module, fitted.model, targets)
-    entry = (fitted, out, cfg.fs, tuple(log))
+        entry = (run_case(case, until="design"), tuple(log))
     _designs[key] = entry
     while len(_designs) > SHARED_DESIGNS:
         _designs.popitem(last=False)
@@ -188,27 +131,28 @@ def _designed(params: Mapping, stage, root: str | None) -> tuple:
 
 
 def _run(params: Mapping, root: str | None) -> dict:
+    from ..case import specification_of, validate
     from .stages import build_stages
 
     caught: list[str] = []
     with warnings.catch_warnings(record=True) as log:
         warnings.simplefilter("always")
         stage, true_stage = build_stages(params)
-        fitted, out, fs, shared_log = _designed(params, stage, root)
-        K = out["controller"]
-        spec = _specification(out.get("specification"), params["validation"])
-        metrics = scenario_metrics(true_stage, K, fs, spec, band_margin=params["validation"]["band_margin"])
+        designed, shared_log = _designed(params, stage, root)
+        out, K = designed.design, designed.controller
+        spec = specification_of(out, params["validation"])
+        metrics = validate(true_stage, K, designed.fs, spec, band_margin=params["validation"]["band_margin"])
     for w in list(shared_log) + list(log):
         text = f"{w.category.__name__}: {str(w.message)[:300]}"
         if text not in caught:
             caught.append(text)
-    result = fitted.result
+    result = designed.fitted.result
     check = getattr(result, "check", None)
     model = result.model
     predicted = out.get("predicted") or {}
     pxo = [v for v in (predicted.get("crossover_hz") or {}).values() if v is not None]
     metrics.update({
-        "specification": _clean(spec.to_dict()),
+        "specification": jsonable(spec.to_dict()),
         "controller": K.name,
         "fit_converged": bool(result.converged),
         "fit_consistent": None if check is None else bool(check.consistent),
