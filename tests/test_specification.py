@@ -194,3 +194,50 @@ def test_robust_damping_is_checked_on_every_variant_and_searched():
         asked = pp.design_report(pm, robust_damping=0.15, **kw)
     free = pp.design_report(pm, **kw)
     assert least(asked) >= 0.15 > least(free) + 0.03
+
+
+def test_the_scan_s_servo_error_is_a_target_under_the_stage_s_own_disturbance():
+    """scan_ma_max / scan_msd_max: the verdict is the default scan simulated on the plant as
+    given (the same numbers as simulate_scan), it flips at the measured value, and a force
+    disturbance on the stage raises the MSD it checks (the stated disturbance is the stage's)."""
+    from workbench import effects as fx
+    from workbench.baseline import baseline_controller
+    from workbench.servo import simulate_scan
+    from workbench.stage import Stage
+
+    K = baseline_controller(paper_model(), 10_000.0, 80.0)
+    quiet, shaken = Stage(), Stage(effects=(fx.ForceDisturbance(std=0.2, cutoff_hz=200.0),))
+    ref = simulate_scan(quiet, K, paper_model(), axis="x", rng=0)
+
+    def verdicts(stage, ma, msd):
+        spec = Specification(scan_ma_max=ma, scan_msd_max=msd, scan_axis="x", flexible_damping=None,
+                             robust_shift=0.0)
+        return {v.target: v for v in check_targets(stage, K, 10_000.0, spec)}
+
+    v = verdicts(quiet, 1.01 * ref.ma_max, 0.99 * ref.msd_max)
+    assert v["scan_ma"].met is True and v["scan_msd"].met is False
+    assert v["scan_ma"].value == ref.ma_max and v["scan_msd"].value == ref.msd_max
+    loud = verdicts(shaken, 1.0, 1.0)["scan_msd"].value
+    assert loud > 3 * ref.msd_max
+    # a state-space plant cannot be scanned: said, not guessed
+    nv = verdicts(paper_model().to_statespace(), 1.0, 1.0)
+    assert nv["scan_msd"].met is None and "not evaluated" in nv["scan_msd"].measured
+    with pytest.raises(ControllerError, match="scan_axis"):
+        Specification(scan_axis="")
+
+
+def test_the_cumulative_power_spectrum_is_the_periodogram_s_and_sums_to_the_variance():
+    """Against scipy's periodogram (one-sided power spectrum, mean removed), summed: the same
+    curve, its last value the variance (Parseval), for even and odd lengths."""
+    import scipy.signal
+
+    from workbench.servo import cumulative_power_spectrum
+
+    rng = np.random.default_rng(8)
+    for n in (1000, 1001):
+        e = np.cumsum(rng.standard_normal(n)) * 1e-9 + 3e-9
+        f, cps = cumulative_power_spectrum(e, 5000.0)
+        fr, p = scipy.signal.periodogram(e, 5000.0, detrend="constant", scaling="spectrum")
+        np.testing.assert_allclose(f, fr)
+        np.testing.assert_allclose(cps, np.cumsum(p), rtol=1e-10, atol=1e-12 * cps[-1])
+        assert abs(cps[-1] - np.var(e)) <= 1e-10 * np.var(e)

@@ -27,6 +27,13 @@ The servo error ``e = r - y`` on the scan axis is averaged over an exposure wind
 ``MA(t)`` is the window mean and ``MSD(t)`` the window standard deviation, evaluated at every
 sample whose whole (centred) window lies inside the constant-velocity part. The summaries
 are ``max |MA|`` and ``max MSD``.
+
+Cumulative power spectrum
+-------------------------
+:func:`cumulative_power_spectrum` of the error over the constant-velocity part: the variance
+of ``e`` in ``[0, f]`` for every frequency ``f`` of its one-sided periodogram (its last value is
+the variance of ``e``, by Parseval), so its square root shows which frequencies make the servo
+error and how much each band adds.
 """
 
 from __future__ import annotations
@@ -39,7 +46,8 @@ from .baseline import rigid_gain
 from .errors import ConfigError
 from .models import LinearController, ModalModel
 
-__all__ = ["Setpoint", "ScanResult", "scan_setpoint", "feedforward", "moving_average_std", "simulate_scan"]
+__all__ = ["Setpoint", "ScanResult", "scan_setpoint", "feedforward", "moving_average_std", "simulate_scan",
+           "cumulative_power_spectrum"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +156,29 @@ def moving_average_std(e: np.ndarray, window: int, valid: slice) -> tuple[np.nda
     return idx, ma, msd
 
 
+def cumulative_power_spectrum(e, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(f_hz, cps)``: the variance of ``e`` (mean removed) below each frequency of its one-sided
+    periodogram, ``cps[-1] = var(e)``; ``e`` of shape ``(n,)`` or ``(n, k)`` (one column each).
+
+    Examples
+    --------
+    >>> t = np.arange(1000) / 1000.0
+    >>> f, cps = cumulative_power_spectrum(np.sin(2 * np.pi * 50 * t), 1000.0)
+    >>> float(cps[f < 49].max()) < 1e-20, round(float(cps[-1]), 6)      # A^2 / 2, all at 50 Hz
+    (True, 0.5)
+    """
+    x = np.asarray(e, float)
+    if x.ndim not in (1, 2) or x.shape[0] < 2 or not np.all(np.isfinite(x)):
+        raise ConfigError(f"e: expected finite samples of shape (n,) or (n, k), n >= 2, got shape {x.shape}")
+    if not fs > 0:
+        raise ConfigError(f"fs: expected a sample rate > 0 Hz, got {fs!r}")
+    n = x.shape[0]
+    X = np.fft.rfft(x - x.mean(axis=0), axis=0)
+    p = np.abs(X) ** 2 / n**2
+    p[1:(n + 1) // 2] *= 2.0                  # both halves of every line but DC and Nyquist
+    return np.fft.rfftfreq(n, 1.0 / fs), np.cumsum(p, axis=0)
+
+
 @dataclass(frozen=True, eq=False)
 class ScanResult:
     """A simulated scan: setpoint, signals and the MA / MSD of the scan axis."""
@@ -170,6 +201,12 @@ class ScanResult:
     @property
     def msd_max(self) -> float:
         return float(np.max(self.msd))
+
+    @property
+    def cps(self) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`cumulative_power_spectrum` of the scan axis's error over the constant-velocity part."""
+        sl = self.setpoint.constant_velocity
+        return cumulative_power_spectrum(self.e[sl, self.axis], self.setpoint.fs)
 
 
 def simulate_scan(stage, controller: LinearController, model: ModalModel | np.ndarray, *, axis: str | int = "y",

@@ -32,7 +32,7 @@ import numpy as np
 
 from ._checks import real_number
 from .analysis import flexible_bands, flexible_modes_hz, loop_metrics, loop_response, pole_damping, shifted_plant
-from .errors import ControllerError
+from .errors import ControllerError, WorkbenchError
 from .models import LinearController, ModalModel
 from .simulate import closed_loop_response, plant_model
 
@@ -140,6 +140,11 @@ SPECIFICATION_HELP = {
                        "output uncertainty weight); robust stability: sigma_max(T) < -uncertainty_db there"),
     "uncertainty_db": ("dB", "0", "relative size of the unmodelled dynamics above uncertainty_hz (0 dB: as large "
                        "as the model itself)"),
+    "scan_ma_max": ("stage units", "none", "largest |MA| of the default scan's servo error (scan_axis, 2 ms window, "
+                    "acceleration feedforward) on the plant as given, its noise and disturbance effects included; "
+                    "checked, not searched (none: not checked)"),
+    "scan_msd_max": ("stage units", "none", "largest MSD of the same scan (none: not checked)"),
+    "scan_axis": ("-", "y", "the scan's axis (a loop name) for scan_ma_max and scan_msd_max"),
     "low_frequency_s_db": ("dB", "-35 with rigid modes, none without",
                            "sigma_max(S) at low_frequency_hz <= this (none: not checked)"),
     "delay_samples": ("samples", "[1, 1]", "loop delay range (1: the computation delay only); the largest is "
@@ -216,6 +221,9 @@ class Specification:
     ks_max_db: float | None = None
     uncertainty_hz: float | None = None
     uncertainty_db: float = 0.0
+    scan_ma_max: float | None = None
+    scan_msd_max: float | None = None
+    scan_axis: str = "y"
     delay_samples: tuple[float, float] = (1.0, 1.0)
     variants: tuple[Variant, ...] = ()
     design_margin_db: float = 0.1
@@ -247,6 +255,10 @@ class Specification:
         put("ks_max_db", _num(self.ks_max_db, "ks_max_db", none=True))
         put("uncertainty_hz", _num(self.uncertainty_hz, "uncertainty_hz", low=0.0, strict=True, none=True))
         put("uncertainty_db", _num(self.uncertainty_db, "uncertainty_db"))
+        put("scan_ma_max", _num(self.scan_ma_max, "scan_ma_max", low=0.0, strict=True, none=True))
+        put("scan_msd_max", _num(self.scan_msd_max, "scan_msd_max", low=0.0, strict=True, none=True))
+        if not isinstance(self.scan_axis, str) or not self.scan_axis:
+            raise ControllerError(f"scan_axis: expected a loop name, got {self.scan_axis!r}")
         d = self.delay_samples
         if isinstance(d, (int, float)) and not isinstance(d, bool):
             d = (d, d)
@@ -373,7 +385,7 @@ def _axis_index(axes: Sequence[str], wanted, what: str) -> list[int]:
 
 
 def check_targets(plant, controller: LinearController, fs: float, specification: Specification | Mapping | None,
-                  metrics=None, response=None) -> tuple[Verdict, ...]:
+                  metrics=None, response=None, scan_model=None) -> tuple[Verdict, ...]:
     """Every target of ``specification`` measured on ``plant`` (and its variants): one :class:`Verdict` each.
 
     The one check of a specification: the design checks its own model with it before storing,
@@ -391,7 +403,11 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
     ``min_crossover_hz``, ``s_max_db`` (stable, ``||S||inf <= s_max_db``), ``flexible_damping``,
     ``low_frequency`` (``sigma_max(S)`` at ``low_frequency_hz``), ``t_max_db`` and ``ks_max_db``
     (``||T||inf`` and ``||K S||inf`` of the nominal loop, on the same grid), and ``robustness``: every
-    variant (:meth:`Specification.all_variants`) stable with ``||S||inf <= robust_s_max_db``.
+    variant (:meth:`Specification.all_variants`) stable with ``||S||inf <= robust_s_max_db``;
+    ``scan_ma`` and ``scan_msd``: the default scan (:func:`workbench.servo.simulate_scan`, seed 0)
+    simulated on the plant as given (a :class:`~workbench.stage.Stage` with its noise and
+    disturbance, or a modal model), with the feedforward of ``scan_model`` (default: the plant's
+    own model, a perfect feedforward; give the design model to include its mismatch).
 
     Examples
     --------
@@ -463,6 +479,7 @@ def check_targets(plant, controller: LinearController, fs: float, specification:
             out.append(Verdict("low_frequency", required, f"{got:.1f} dB{where}", ok, got, spec.low_frequency_s_db,
                                max(got - spec.low_frequency_s_db, 0.0)))
     out += _noise_verdicts(plant, controller, fs, spec, response)
+    out += _scan_verdicts(plant, controller, spec, scan_model)
     variants = variant_plants(plant, spec, fs)
     if variants:
         parts, ok, worst, short = [], True, -np.inf, 0.0
@@ -525,6 +542,38 @@ def _noise_verdicts(plant, controller, fs: float, spec: Specification, response=
         got = _peak_db(H)
         ok = bool(got <= limit + 1e-9)
         out.append(Verdict(name, f"{what} <= {limit:.2f} dB", f"{got:.2f} dB", ok, got, limit, max(got - limit, 0.0)))
+    return out
+
+
+def _scan_verdicts(plant, controller, spec: Specification, scan_model=None) -> list[Verdict]:
+    """The ``scan_ma`` and ``scan_msd`` verdicts (see :func:`check_targets`)."""
+    items = [(n, lim) for n, lim in (("scan_ma", spec.scan_ma_max), ("scan_msd", spec.scan_msd_max)) if lim is not None]
+    if not items:
+        return []
+    from .servo import simulate_scan
+    from .stage import Stage
+
+    def not_evaluated(why: str) -> list[Verdict]:
+        return [Verdict(n, f"scan {spec.scan_axis}: max {'|MA|' if n == 'scan_ma' else 'MSD'} <= {lim:.3g}",
+                        f"not evaluated ({why})", None) for n, lim in items]
+
+    stage = plant if hasattr(plant, "simulator") else Stage(plant) if isinstance(plant, ModalModel) else None
+    if stage is None:
+        return not_evaluated("a scan needs a stage or a modal model")
+    if spec.scan_axis not in stage.output_names:
+        raise ControllerError(f"scan_axis: expected one of {', '.join(stage.output_names)}, got {spec.scan_axis!r}")
+    try:
+        scan = simulate_scan(stage, controller, scan_model if scan_model is not None else stage.model,
+                             axis=spec.scan_axis, rng=0)
+    except WorkbenchError as exc:       # e.g. a model with a feedthrough, which the simulator refuses
+        return not_evaluated(str(exc))
+    out = []
+    for name, lim in items:
+        got = scan.ma_max if name == "scan_ma" else scan.msd_max
+        what = "|MA|" if name == "scan_ma" else "MSD"
+        ok = bool(got <= lim)
+        out.append(Verdict(name, f"scan {spec.scan_axis}: max {what} <= {lim:.3g}", f"{got:.3g}", ok, got, lim,
+                           max(got - lim, 0.0)))
     return out
 
 

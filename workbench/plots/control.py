@@ -233,17 +233,27 @@ def damping_map(poles, fs: float, ax=None, *, band_hz=(750.0, 1250.0), labels=No
 
 
 def scan_error(scans, fig=None, *, labels=None):
-    """Scan-axis servo error over time with MA and MSD over the constant-velocity part."""
+    """Scan-axis servo error over time with MA and MSD over the constant-velocity part, and the
+    cumulative RMS of the error there over frequency (the square root of its cumulative power
+    spectrum, :func:`workbench.servo.cumulative_power_spectrum`: which frequencies make the error)."""
     ss = scans if isinstance(scans, (list, tuple)) else [scans]
     labels = labels or [s_.axis_name for s_ in ss]
-    fig = fig or Figure(figsize=(9, 6))
+    fig = fig or Figure(figsize=(9, 8.5))
     fig.clear()
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1, ax2, ax3 = fig.subplots(3, 1)
+    ax2.sharex(ax1)
+    ax3.set_xscale("log")
     for k, (s_, lab) in enumerate(zip(ss, labels)):
         ax1.plot(s_.t, s_.e[:, s_.axis], color=f"C{k}", lw=0.8, label=f"{lab} error")
         t = s_.t[s_.index]
         ax2.plot(t, s_.ma, color=f"C{k}", label=f"{lab} MA (max {s_.ma_max:.2g})")
         ax2.plot(t, s_.msd, "--", color=f"C{k}", label=f"{lab} MSD (max {s_.msd_max:.2g})")
+        f, cps = s_.cps
+        ax3.plot(f[1:], np.sqrt(cps[1:]), color=f"C{k}", lw=1.0, label=f"{lab} (rms {np.sqrt(cps[-1]):.2g})")
+    ax3.set_xlabel("frequency [Hz]")
+    ax3.set_ylabel("cumulative rms [stage units]")
+    ax3.grid(True, which="both", lw=0.3)
+    ax3.legend(fontsize=7)
     sp = ss[0].setpoint
     cv = sp.t[sp.constant_velocity]
     for ax in (ax1, ax2):
@@ -253,6 +263,7 @@ def scan_error(scans, fig=None, *, labels=None):
     ax1.set_ylabel(f"error {ss[0].axis_name} [stage units]")
     ax2.set_ylabel("MA / MSD")
     ax2.set_xlabel("time [s]")
+    ax3.set_title("the error over the constant-velocity part: cumulative rms from low to high frequency", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -311,5 +322,5 @@ def add_control_section(report, designs: dict, out_dir=None, *, fs: float | None
     captions = ["|L|, |S|, |T| per axis", "singular values of S", "closed-loop poles: frequency vs damping",
                 f"loop shaping of {names[0]}: sigma(S), sigma(T), the controller's roll-off, Nyquist with the "
                 f"{_s_limit(None):g} dB circle, interaction (Gershgorin ratio, relative gain array), open loops",
-                "scan error, MA and MSD"][:len(figures)]
+                "scan error, MA and MSD, and the error's cumulative rms over frequency"][:len(figures)]
     return report.add_section(title, text, table=[header] + rows, figures=figures, captions=captions)
