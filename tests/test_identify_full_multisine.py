@@ -16,8 +16,8 @@ import pytest
 import realistic as R
 
 from workbench.identify import identify_ort
+from workbench.identify._hankel import _circulant_hankel_gram, _noise_hankel_gram
 from workbench.identify._projection import project_periodic
-from workbench.identify._subspace import _circulant_hankel_gram, _noise_hankel_gram
 
 TRUE_F = np.array([918.4, 1031.5])
 TRUE_Z = np.array([0.0091, 0.0095])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from workbench.errors import IdentificationError
-from workbench.identify import _projection, _subspace
+from workbench.identify import _bd, _hankel, _projection
 from workbench.identify._projection import project_onto_excitation
 
 
@@ -19,8 +19,8 @@ def _stacked_hankel(w, m, i, circulant):
     """``[U_f; U_p; Y_p; Y_f]`` formed explicitly, experiments' columns side by side."""
     blocks = []
     for x in w:
-        Hu = _subspace._block_hankel(x[:, :m], 2 * i, circulant)
-        Hy = _subspace._block_hankel(x[:, m:], 2 * i, circulant)
+        Hu = _hankel._block_hankel(x[:, :m], 2 * i, circulant)
+        Hy = _hankel._block_hankel(x[:, m:], 2 * i, circulant)
         mi, li = Hu.shape[0] // 2, Hy.shape[0] // 2
         blocks.append(np.vstack([Hu[mi:], Hu[:mi], Hy[:li], Hy[li:]]))
     return np.hstack(blocks)
@@ -29,8 +29,8 @@ def _stacked_hankel(w, m, i, circulant):
 @pytest.mark.parametrize("rows,c", [(2, 1), (6, 3), (10, 5)])
 def test_circulant_hankel_gram_equals_explicit_product(rows, c):
     x = np.random.default_rng(rows * 10 + c).standard_normal((257, c)) + 3.0
-    H = _subspace._block_hankel(x, rows, True)
-    G = _subspace._circulant_hankel_gram(x, rows)
+    H = _hankel._block_hankel(x, rows, True)
+    G = _hankel._circulant_hankel_gram(x, rows)
     np.testing.assert_allclose(G, H @ H.T, rtol=0, atol=1e-12 * np.abs(H @ H.T).max())
 
 
@@ -40,8 +40,8 @@ def test_hankel_gram_from_spectra_equals_explicit_products(T, rows):
     that the wrap-around and edge terms matter."""
     w = np.random.default_rng(T + rows).standard_normal((3, T, 4)) + 2.0
     Wf = np.fft.rfft(w, axis=1)
-    G = _subspace._hankel_gram_from_spectra(w, Wf, rows)
-    ref = sum(_subspace._block_hankel(x, rows, False) @ _subspace._block_hankel(x, rows, False).T for x in w)
+    G = _hankel._hankel_gram_from_spectra(w, Wf, rows)
+    ref = sum(_hankel._block_hankel(x, rows, False) @ _hankel._block_hankel(x, rows, False).T for x in w)
     np.testing.assert_allclose(G, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
@@ -53,10 +53,10 @@ def test_lq_gram_path_and_explicit_hankel_path_agree(monkeypatch, circulant):
     y = np.cumsum(u @ rng.standard_normal((m, l)), axis=1) * 0.05 + 0.1 * rng.standard_normal((2, 400, l))
     w = np.concatenate([u, y], axis=2)
     H = _stacked_hankel(w, m, i, circulant)
-    L_gram = _subspace._lq(w, m, i, circulant, False)
+    L_gram = _hankel._lq(w, m, i, circulant, False)
     # force the explicit Hankel path (second Cholesky-QR pass on the formed Hankel matrices)
-    monkeypatch.setattr(_subspace, "GRAM_MIN_DIAGONAL_RATIO", 2.0)
-    L_qr = _subspace._lq(w, m, i, circulant, False)
+    monkeypatch.setattr(_hankel, "GRAM_MIN_DIAGONAL_RATIO", 2.0)
+    L_qr = _hankel._lq(w, m, i, circulant, False)
     scale = np.abs(H @ H.T).max()
     for L in (L_gram, L_qr):
         assert np.allclose(np.triu(L, 1), 0.0)
@@ -74,7 +74,7 @@ def test_lq_falls_back_on_noise_free_data():
         y[0, t] = 0.9 * y[0, t - 1] + u[0, t - 1]
     w = np.concatenate([u, y], axis=2)
     H = _stacked_hankel(w, 1, 5, False)
-    L = _subspace._lq(w, 1, 5, False, False)
+    L = _hankel._lq(w, 1, 5, False, False)
     np.testing.assert_allclose(L @ L.T, H @ H.T, rtol=0, atol=1e-10 * np.abs(H @ H.T).max())
 
 
@@ -131,9 +131,9 @@ def test_resolvent_by_eigendecomposition_equals_the_solve(monkeypatch):
     rng = np.random.default_rng(7)
     A, C = _clustered_model(rng)
     z = np.exp(2j * np.pi * np.linspace(1e-4, 0.49, 777))
-    fast = _subspace._resolvent_rows(A, C, z)
-    monkeypatch.setattr(_subspace, "RESOLVENT_EIG_MAX_CONDITION", 0.0)
-    slow = _subspace._resolvent_rows(A, C, z)
+    fast = _bd._resolvent_rows(A, C, z)
+    monkeypatch.setattr(_bd, "RESOLVENT_EIG_MAX_CONDITION", 0.0)
+    slow = _bd._resolvent_rows(A, C, z)
     direct = np.stack([C @ np.linalg.inv(zk * np.eye(A.shape[0]) - A) for zk in z[::50]])
     np.testing.assert_allclose(slow[::50], direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
     np.testing.assert_allclose(fast, slow, rtol=1e-8, atol=1e-8 * np.abs(slow).max())
@@ -152,8 +152,8 @@ def test_bd_normal_equations_equal_the_stacked_least_squares(feedthrough, transi
     U = rng.standard_normal((E, K, m)) + 1j * rng.standard_normal((E, K, m))
     Y = rng.standard_normal((E, K, l)) + 1j * rng.standard_normal((E, K, l))
     w = rng.uniform(0.5, 2.0, K)
-    M = _subspace._resolvent_rows(A, C, z)
-    B, D, X = _subspace._bd_least_squares(M, z, U, Y, w, E if transient else 0, feedthrough)
+    M = _bd._resolvent_rows(A, C, z)
+    B, D, X = _bd._bd_least_squares(M, z, U, Y, w, E if transient else 0, feedthrough)
     # explicit regression: unknowns [vec B (m, n order), vec D (m, l order), X (E, n)]
     nb, nd, nx = n * m, (l * m if feedthrough else 0), (E * n if transient else 0)
     rows, rhs = [], []

@@ -49,6 +49,7 @@ summary.
 """
 
 from .._deprecation import callable_package
+from ._bd import BD_REWEIGHTING_PASSES
 from ._core import (
     PAST_SECONDS,
     RIGID_TOLERANCE_FS_FRACTION,
@@ -64,8 +65,9 @@ from ._core import (
     modes_from_poles,
     rigid_tolerance,
 )
+from ._hankel import N4SID_TRUNCATION, select_order
 from ._projection import CG_MAX_ITERATIONS, CG_TOLERANCE, DIRECT_FIR_PARAMETERS, project_onto_excitation
-from ._subspace import BD_REWEIGHTING_PASSES, N4SID_TRUNCATION, select_order, simulation_vaf
+from ._simulation import simulation_vaf
 
 callable_package(__name__, identify_ort, "workbench.identify", "workbench.identify_ort")
 

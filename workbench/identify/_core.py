@@ -17,13 +17,13 @@ from ..models import StateSpaceModel
 from ..periodicity import MAX_SPREAD, period_spread
 from ._order import OrderSelection, balanced_truncations, order_by_validation, reestimate_stable
 from ._projection import is_periodic, project_onto_excitation, project_periodic
+from ._simulation import simulation_vaf
 from ._subspace import (
     DeterministicData,
     ExcitedLines,
     SubspaceFit,
     default_horizon,
     model_of_order,
-    simulation_vaf,
     subspace_step,
     subspace_svd,
 )

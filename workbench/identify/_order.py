@@ -27,13 +27,12 @@ import numpy as np
 import scipy.linalg
 
 from ..models import StateSpaceModel
+from ._simulation import simulation_residual, simulation_vaf
 from ._subspace import (
     DeterministicData,
     OrderEstimate,
     SubspaceSVD,
     model_of_order,
-    simulation_residual,
-    simulation_vaf,
     subspace_svd,
 )
 
