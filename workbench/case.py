@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, ControllerError
 from .io import jsonable
 from .models import LinearController, ModalModel
 from .stage import Stage
@@ -145,6 +145,12 @@ class CaseResult:
     metrics: dict | None
     warnings: tuple[str, ...]
     seconds: dict[str, float]
+
+    def designed(self) -> dict:
+        """The design's output; a :class:`~workbench.errors.ControllerError` when the case ran no design."""
+        if self.design is None:
+            raise ControllerError("design: the case ran no design step (design None, or until before 'design')")
+        return self.design
 
     @property
     def controller(self) -> LinearController | None:
