@@ -166,7 +166,7 @@ def default_specification(model, **targets) -> Specification:
 
     Every loop's crossover is the objective, except on a model with the stage's six loops
     (:data:`STAGE_AXES`): there the translations x, y, z are the objective, the rotations
-    must keep half of their crossover (``other_crossover_ratio = 0.5``) and ``sigma_max(S)`` at
+    must keep 55 % of their crossover (``other_crossover_ratio = 0.55``) and ``sigma_max(S)`` at
     10 Hz must stay <= -35 dB (``low_frequency_s_db``), what a higher translation crossover may
     not buy. ``targets`` (fields of :class:`Specification`) replace any default.
 
@@ -175,7 +175,7 @@ def default_specification(model, **targets) -> Specification:
     >>> from workbench.models import paper_model
     >>> s = default_specification(paper_model())
     >>> s.crossover_axes, s.other_crossover_ratio, s.low_frequency_s_db
-    (('x', 'y', 'z'), 0.5, -35.0)
+    (('x', 'y', 'z'), 0.55, -35.0)
     """
     unknown = sorted(set(targets) - set(Specification.fields()))
     if unknown:
@@ -184,7 +184,7 @@ def default_specification(model, **targets) -> Specification:
     base: dict = {}
     names = tuple(getattr(model, "output_names", ()) or ())
     if names == STAGE_AXES:
-        base = dict(crossover_axes=STAGE_AXES[:3], other_crossover_ratio=0.5, low_frequency_s_db=-35.0)
+        base = dict(crossover_axes=STAGE_AXES[:3], other_crossover_ratio=0.55, low_frequency_s_db=-35.0)
     return Specification(**{**base, **targets})
 
 
