@@ -107,8 +107,9 @@ def step_control(state: DemoState) -> None:
 
 
 #: Evaluations of the demo's MPC weight search (a crossover given: the search holds it and
-#: meets the other targets, measured within 150 evaluations on the demo's model).
-MPC_SEARCH_EVALUATIONS = 150
+#: meets the other targets; on the demo's model 150 were enough at the pole placement's 258 Hz,
+#: not at 269 Hz, where the best point after 150 had ||S||inf 6.04 dB and after 300 5.81 dB).
+MPC_SEARCH_EVALUATIONS = 300
 
 
 def step_mpc(state: DemoState) -> None:
