@@ -56,6 +56,7 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
                       "test_dask_local_gives_the_same_results_as_the_pool",
                       "test_a_lower_bandwidth_fails_the_regression_naming_the_scenario",
                       "test_an_edited_file_reruns_only_what_changed"),
+    "test_case.py": ("test_a_sweep_scenario_is_a_case",),
     "test_gap.py": ("test_two_effects_one_after_the_other_with_json_augmented_model_and_plots",
                     "test_report_section_renders"),
     "test_identify_real.py": ("test_simulated_structures_stable_accurate_and_predictive",
