@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError, ControllerError
+from .io import json_number as _finite
 from .io import jsonable
 from .models import LinearController, ModalModel
 from .stage import Stage
@@ -180,10 +181,6 @@ def specification_of(design: Mapping | None, validation: Mapping[str, Any] | Non
     if changes.get("flexible_damping") == 0:
         changes["flexible_damping"] = None
     return spec.replace(**changes)
-
-
-def _finite(x):
-    return None if x is None else jsonable(float(x))
 
 
 def validate(stage, controller: LinearController, fs: float, specification, *, band_margin: float = 0.2) -> dict:

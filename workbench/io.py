@@ -42,7 +42,7 @@ import numpy as np
 from .errors import WorkbenchError
 
 __all__ = ["atomic_write", "atomic_write_text", "NpzContent", "save_npz", "write_npz", "load_npz", "to_json",
-           "jsonable", "dumps_json"]
+           "json_number", "jsonable", "dumps_json"]
 
 SCHEMA_KEY = "schema"
 METADATA_KEY = "metadata"
@@ -75,6 +75,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], object]) 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def json_number(x) -> float | None:
+    """A JSON number: ``None`` for ``None``, NaN and infinity, else ``float(x)``.
+
+    >>> json_number(float("nan")), json_number(3), json_number(None), json_number(-float("inf"))
+    (None, 3.0, None, None)
+    """
+    return None if x is None else jsonable(float(x))
 
 
 def jsonable(value: Any) -> Any:

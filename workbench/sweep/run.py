@@ -50,14 +50,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import json_number as _finite
 from ..io import jsonable
 
 __all__ = ["run_scenario"]
-
-
-def _finite(x):
-    """A JSON number: ``None`` for NaN / inf."""
-    return None if x is None else jsonable(float(x))
 
 
 def run_scenario(params: Mapping, root: str | None = None) -> dict:
