@@ -43,7 +43,7 @@ from .io import jsonable
 from .models import LinearController, ModalModel
 from .stage import Stage
 
-__all__ = ["Case", "CaseResult", "run_case", "validate", "STEPS"]
+__all__ = ["Case", "CaseResult", "run_case", "validate", "specification_of", "warning_texts", "STEPS"]
 
 #: The steps of a case, in order (``run_case(..., until=...)`` stops after one).
 STEPS = ("experiment", "fit", "design", "validation")
@@ -285,10 +285,16 @@ def run_case(case: Case, *, until: str = "validation", progress: bool = False) -
             spec = specification_of(design, case.validation)
             metrics = validate(case.validate_on, design["controller"], fs, spec, band_margin=case.band_margin)
             seconds["validation"] = time.perf_counter() - t0
-    caught: list[str] = []
     for w in log:   # recorded for the result, and passed on to the caller's own filters
-        text = f"{w.category.__name__}: {str(w.message)[:300]}"
-        if text not in caught:
-            caught.append(text)
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return CaseResult(case, dataset, fitted, model, fs, design, metrics, tuple(caught), seconds)
+    return CaseResult(case, dataset, fitted, model, fs, design, metrics, warning_texts(log), seconds)
+
+
+def warning_texts(records) -> tuple[str, ...]:
+    """``Category: message`` (at most 300 characters of it) of recorded warnings, each once, in order."""
+    out: list[str] = []
+    for w in records:
+        text = f"{w.category.__name__}: {str(w.message)[:300]}"
+        if text not in out:
+            out.append(text)
+    return tuple(out)

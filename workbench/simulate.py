@@ -168,15 +168,14 @@ def simulate_closed_loop(
     r2a = np.zeros((n_exp, n, l)) if r2a is None else r2a
 
     sim = stage.simulator(fs_k, n_exp, rng)
+    r1t = np.ascontiguousarray(r1a.transpose(1, 0, 2))
+    r2t = np.ascontiguousarray(r2a.transpose(1, 0, 2))
     linear = isinstance(controller, LinearController) and type(controller).step is LinearController.step
     if linear and getattr(sim, "is_linear", False):
-        y, uc = _linear_loop(sim, controller, np.ascontiguousarray(r1a.transpose(1, 0, 2)),
-                             np.ascontiguousarray(r2a.transpose(1, 0, 2)), progress)
+        y, uc = _linear_loop(sim, controller, r1t, r2t, progress)
         return ClosedLoopResult(t=np.arange(n) / fs_k, r1=r1a, r2=r2a, u=uc + r1a, uc=uc, y=y, e=r2a - y, fs=fs_k)
     y = np.empty((n, n_exp, l))
     uc = np.empty((n, n_exp, m))
-    r1t = np.ascontiguousarray(r1a.transpose(1, 0, 2))
-    r2t = np.ascontiguousarray(r2a.transpose(1, 0, 2))
     # a LinearController's own step, unrolled with pre-transposed matrices for speed; a subclass
     # with its own step (e.g. a constrained controller that is also its linear equivalent) runs it
     if linear:

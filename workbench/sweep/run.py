@@ -127,10 +127,9 @@ def _designed(params: Mapping, stage, root: str | None):
 
 
 def _run(params: Mapping, root: str | None) -> dict:
-    from ..case import specification_of, validate
+    from ..case import specification_of, validate, warning_texts
     from .stages import build_stages
 
-    caught: list[str] = []
     with warnings.catch_warnings(record=True) as log:
         warnings.simplefilter("always")
         stage, true_stage = build_stages(params)
@@ -138,10 +137,7 @@ def _run(params: Mapping, root: str | None) -> dict:
         out, K = designed.design, designed.controller
         spec = specification_of(out, params["validation"])
         metrics = validate(true_stage, K, designed.fs, spec, band_margin=params["validation"]["band_margin"])
-    for w in list(shared_log) + list(log):
-        text = f"{w.category.__name__}: {str(w.message)[:300]}"
-        if text not in caught:
-            caught.append(text)
+    caught = list(warning_texts(list(shared_log) + list(log)))
     result = designed.fitted.result
     check = getattr(result, "check", None)
     model = result.model
